@@ -140,3 +140,46 @@ def test_absgrad_native() -> None:
     assert absgrad.shape == grad.shape
     assert (absgrad >= grad.abs() - 1e-6).all()
     assert (absgrad > grad.abs() + 1e-6).any()
+
+
+@pytest.mark.parametrize("degree", [1, 3])
+def test_split_sh_bands_match_concatenated(degree: int) -> None:
+    """``colors=sh0, sh_rest=shN`` (native, no concatenation, culled Gaussians skipped) equals the
+    reference on ``cat([sh0, shN])``: values and the gradients of both halves."""
+    scene = random_scene(40 + degree, n=300, C=3, width=37, height=29, sh_degree=3)
+    scene.sh_degree = degree
+    ref = run(scene, "torch")
+    full = scene.colors.clone()
+    sh0 = full[:, :1].clone().requires_grad_(True)
+    shN = full[:, 1:].clone().requires_grad_(True)
+    params = [p.clone().requires_grad_(True) for p in scene.params()[:4]]
+    render, alpha, info = rasterize(
+        *params, sh0, scene.viewmats, scene.Ks, scene.width, scene.height, sh_degree=degree,
+        backend="native", sh_rest=shN,
+    )  # fmt: skip
+    assert (info["radii"] == 0).any(), "the scene should cull some Gaussians"
+    g = torch.Generator().manual_seed(7)
+    w_render = torch.randn(render.shape, generator=g)
+    w_alpha = torch.randn(alpha.shape, generator=g)
+    ((render * w_render).sum() + (alpha * w_alpha).sum()).backward()
+    assert (render.detach() - ref["render"]).abs().max().item() <= FWD_TOL  # type: ignore[operator]
+    g_ref = ref["grads"]["colors"]  # type: ignore[index]
+    assert sh0.grad is not None and shN.grad is not None
+    assert rel_err(torch.cat([sh0.grad, shN.grad], 1), g_ref) <= GRAD_REL_TOL
+    nb = (degree + 1) ** 2
+    assert torch.all(shN.grad[:, nb - 1:] == 0), "bands above the active degree get no gradient"
+    for name, p in zip(NAMES[:4], params, strict=True):
+        assert p.grad is not None
+        assert rel_err(p.grad, ref["grads"][name]) <= GRAD_REL_TOL, name  # type: ignore[index]
+
+
+def test_sh_rest_bad_shapes_are_clear_errors() -> None:
+    scene = random_scene(50, n=20, sh_degree=3)
+    sh0, shN = scene.colors[:, :1], scene.colors[:, 1:]
+    base = (scene.means, scene.quats, scene.scales, scene.opacities)
+    with pytest.raises(ValueError, match="sh_rest needs sh_degree"):
+        rasterize(*base, sh0, scene.viewmats, scene.Ks, 8, 8, sh_rest=shN)
+    with pytest.raises(ValueError, match="sh_rest must be"):
+        rasterize(*base, sh0, scene.viewmats, scene.Ks, 8, 8, sh_degree=3, sh_rest=shN[:5])
+    with pytest.raises(ValueError, match="K>=16"):
+        rasterize(*base, sh0, scene.viewmats, scene.Ks, 8, 8, sh_degree=3, sh_rest=shN[:, :3])

@@ -26,7 +26,7 @@ from torch import Tensor
 
 NATIVE_DIR = Path(__file__).resolve().parent / "_native"
 LIB_PATH = NATIVE_DIR / "libradiant_raster.so"
-ABI_VERSION = 1
+ABI_VERSION = 2
 
 _lib: ctypes.CDLL | None = None
 _lib_lock = threading.Lock()
@@ -70,8 +70,8 @@ def _load() -> ctypes.CDLL:
         lib.rd_raster_fwd.restype = _p
         lib.rd_raster_bwd.argtypes = [_p] * 14
         lib.rd_raster_bwd.restype = _i
-        lib.rd_sh_fwd.argtypes = [_i, _i, _i, _i] + [_p] * 4
-        lib.rd_sh_bwd.argtypes = [_i, _i, _i, _i] + [_p] * 6
+        lib.rd_sh_fwd.argtypes = [_i] * 5 + [_p] * 6
+        lib.rd_sh_bwd.argtypes = [_i] * 5 + [_p] * 9
         lib.rd_blur_sep.argtypes = [_i, _i, _i, _i] + [_p] * 3
         lib.rd_ssim_fwd.argtypes = [_i] * 5 + [_p] * 3 + [_f, _f, _i, _p, _p]
         lib.rd_ssim_bwd.argtypes = [_i] * 5 + [_p] * 3 + [_f, _f, _i] + [_p] * 3
@@ -267,40 +267,43 @@ class _SphericalHarmonics(torch.autograd.Function):
         ctx: Any,
         degree: int,
         means: Tensor,  # [N, 3]
-        coeffs: Tensor,  # [N, K, 3]
+        coeffs: Tensor,  # [N, K0, 3] (bands 0..K0-1)
+        rest: Tensor | None,  # [N, K1, 3] (bands K0..K0+K1-1) or None
         campos: Tensor,  # [C, 3]
+        radii: Tensor | None,  # [C, N, 2] int32 (0 = culled: colour 0, no gradient) or None
     ) -> Tensor:
         lib = _load()
-        N, K = coeffs.shape[0], coeffs.shape[1]
+        N, K0 = coeffs.shape[0], coeffs.shape[1]
+        K1 = 0 if rest is None else rest.shape[1]
         C = campos.shape[0]
         m, cf, cp = _f32(means), _f32(coeffs), _f32(campos)
+        rs = None if rest is None else _f32(rest)
+        rd = None if radii is None else radii.to(torch.int32).contiguous()
         colors = torch.empty((C, N, 3), dtype=torch.float32)
-        lib.rd_sh_fwd(C, N, K, degree, _ptr(m), _ptr(cp), _ptr(cf), _ptr(colors))
+        lib.rd_sh_fwd(C, N, K0, K1, degree, _ptr(m), _ptr(cp), _ptr(cf), _ptr(rs), _ptr(rd), _ptr(colors))
         ctx.degree = degree
-        ctx.save_for_backward(m, cf, cp)
+        ctx.has_rest = rs is not None
+        ctx.has_radii = rd is not None
+        ctx.save_for_backward(m, cf, cp, rs if rs is not None else torch.empty(0), rd if rd is not None else torch.empty(0))
         return colors
 
     @staticmethod
     def backward(ctx: Any, v_colors: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
-        m, cf, cp = ctx.saved_tensors
-        N, K = cf.shape[0], cf.shape[1]
+        m, cf, cp, rs, rd = ctx.saved_tensors
+        rs = rs if ctx.has_rest else None
+        rd = rd if ctx.has_radii else None
+        N, K0 = cf.shape[0], cf.shape[1]
+        K1 = 0 if rs is None else rs.shape[1]
         C = cp.shape[0]
         v_coeffs = torch.empty_like(cf)
+        v_rest = None if rs is None else torch.empty_like(rs)
         v_means = torch.empty_like(m)
         vc = _f32(v_colors)  # held: a temporary's buffer would be freed before the call
         _load().rd_sh_bwd(
-            C,
-            N,
-            K,
-            ctx.degree,
-            _ptr(m),
-            _ptr(cp),
-            _ptr(cf),
-            _ptr(vc),
-            _ptr(v_coeffs),
-            _ptr(v_means),
-        )
-        return None, v_means, v_coeffs, None
+            C, N, K0, K1, ctx.degree, _ptr(m), _ptr(cp), _ptr(cf), _ptr(rs), _ptr(rd), _ptr(vc),
+            _ptr(v_coeffs), _ptr(v_rest), _ptr(v_means),
+        )  # fmt: skip
+        return None, v_means, v_coeffs, v_rest, None, None
 
 
 class _SeparableBlur(torch.autograd.Function):
@@ -391,9 +394,21 @@ def fused_ssim(x: Tensor, y: Tensor, taps: Tensor, c1: float, c2: float, crop: i
     return out  # type: ignore[no-any-return]
 
 
-def sh_colors(degree: int, means: Tensor, coeffs: Tensor, campos: Tensor) -> Tensor:
-    """``clamp_min(SH_degree(normalise(means - campos)) . coeffs + 0.5, 0)`` -> [C, N, 3] (native)."""
-    out = _SphericalHarmonics.apply(degree, means, coeffs, campos)
+def sh_colors(
+    degree: int,
+    means: Tensor,  # [N, 3]
+    coeffs: Tensor,  # [N, K0, 3]
+    campos: Tensor,  # [C, 3]
+    rest: Tensor | None = None,  # [N, K1, 3]
+    radii: Tensor | None = None,  # [C, N, 2]
+) -> Tensor:  # [C, N, 3]
+    """``clamp_min(SH_degree(normalise(means - campos)) . cat([coeffs, rest], 1) + 0.5, 0)`` (native).
+
+    ``rest`` holds the bands after ``coeffs`` (the trainer's ``shN`` after ``sh0``) and saves the
+    concatenation. With ``radii`` only Gaussians visible in a camera are evaluated; the others get
+    colour 0 and no gradient (exact for the compositor, which never reads culled Gaussians).
+    """
+    out = _SphericalHarmonics.apply(degree, means, coeffs, rest, campos, radii)
     return out  # type: ignore[no-any-return]
 
 

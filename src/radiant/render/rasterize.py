@@ -39,6 +39,7 @@ def _check_inputs(
     sh_degree: int | None,
     backgrounds: Tensor | None,
     render_mode: str,
+    n_rest_bands: int = 0,
 ) -> None:
     if means.dim() != 2 or means.shape[-1] != 3:
         raise ValueError(f"rasterize: means must be [N, 3], got {tuple(means.shape)}")
@@ -65,7 +66,7 @@ def _check_inputs(
         if not 0 <= sh_degree <= 3:
             raise ValueError(f"rasterize: sh_degree must be 0..3, got {sh_degree}")
         K = (sh_degree + 1) ** 2
-        if colors.dim() != 3 or colors.shape[0] != N or colors.shape[2] != 3 or colors.shape[1] < K:
+        if colors.dim() != 3 or colors.shape[0] != N or colors.shape[2] != 3 or colors.shape[1] + n_rest_bands < K:
             raise ValueError(
                 f"rasterize: SH coefficients must be [N, K>={K}, 3] for degree {sh_degree}, "
                 f"got {tuple(colors.shape)}"
@@ -105,6 +106,7 @@ def rasterize(
     eps2d: float = 0.3,
     absgrad: bool = False,
     stats: dict[str, int] | None = None,
+    sh_rest: Tensor | None = None,  # [N, K1, 3]
 ) -> tuple[Tensor, Tensor, dict[str, Any]]:
     """Render Gaussians into C cameras -> (render [C,H,W,3|4], alpha [C,H,W,1], info).
 
@@ -116,10 +118,22 @@ def rasterize(
     ``width``, ``height``, ``n_cameras``, ``tile_size`` and ``gaussian_ids=None``.
     ``stats`` (native only), when given, receives ``blends`` (pixel-Gaussian blends) and
     ``intersections`` (tile-Gaussian pairs).
+    ``sh_rest`` (with ``sh_degree``): the SH bands after those in ``colors``; the same as passing
+    ``torch.cat([colors, sh_rest], 1)``, but the native backend reads both without the copy (the
+    trainer's ``sh0`` and ``shN`` parameters).
     """
+    if sh_rest is not None:
+        if sh_degree is None:
+            raise ValueError("rasterize: sh_rest needs sh_degree (it holds higher SH bands)")
+        if sh_rest.dim() != 3 or sh_rest.shape[0] != means.shape[0] or sh_rest.shape[2] != 3:
+            raise ValueError(f"rasterize: sh_rest must be [N, K1, 3] with N = {means.shape[0]}, got {tuple(sh_rest.shape)}")
+        if colors.dim() != 3:
+            raise ValueError(f"rasterize: with sh_rest, colors must be SH bands [N, K0, 3], got {tuple(colors.shape)}")
+        if resolve_backend(backend, means.device) != "native":
+            colors, sh_rest = torch.cat([colors, sh_rest], dim=1), None
     _check_inputs(
         means, quats, scales, opacities, colors, viewmats, Ks, width, height, sh_degree, backgrounds,
-        render_mode,
+        render_mode, n_rest_bands=0 if sh_rest is None else sh_rest.shape[1],
     )  # fmt: skip
     which = resolve_backend(backend, means.device)
     if which == "gsplat":
@@ -144,7 +158,7 @@ def rasterize(
     else:
         campos = torch.linalg.inv(viewmats.detach())[:, :3, 3]  # [C, 3] camera centres
         if which == "native":
-            cols = native.sh_colors(sh_degree, means, colors, campos)
+            cols = native.sh_colors(sh_degree, means, colors, campos, rest=sh_rest, radii=radii)
         else:
             dirs = means[None, :, :] - campos[:, None, :]  # [C, N, 3]
             cols = sh_to_color(sh_degree, dirs, colors[None].expand(C, *colors.shape))

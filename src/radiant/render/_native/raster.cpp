@@ -650,7 +650,7 @@ inline void fov_limits(const Cam &c, int W, int H, float &lxp, float &lxn, float
 
 extern "C" {
 
-int rd_abi_version() { return 1; }
+int rd_abi_version() { return 2; }
 
 void rd_set_num_threads(int n) { g_threads = n > 0 ? n : 1; }
 
@@ -1067,49 +1067,70 @@ inline void sh_bases(int degree, float x, float y, float z, float *Y, float (*dY
 
 extern "C" {
 
-// means [N,3], campos [C,3], coeffs [N,K,3] -> colors [C,N,3]
-void rd_sh_fwd(int C, int N, int K, int degree, const float *means, const float *campos, const float *coeffs,
-               float *colors) {
+// Colours of the Gaussians from SH coefficients split in two arrays (so the trainer's DC and
+// higher bands need no concatenation): band b of Gaussian g is dc[g, b] for b < K0 and
+// rest[g, b - K0] otherwise (rest may be null when K1 = 0).  Only Gaussians visible in a
+// camera (radii[c, g] != 0; radii may be null = all) are evaluated; the others get colour 0,
+// which the compositor never reads (it skips culled Gaussians).
+// colors [C,N,3] = clamp_min(sum_b Y_b(normalise(mean - campos)) coeff_b + 0.5, 0)
+void rd_sh_fwd(int C, int N, int K0, int K1, int degree, const float *means, const float *campos,
+               const float *dc, const float *rest, const int32_t *radii, float *colors) {
     const int nb = (degree + 1) * (degree + 1);
 #pragma omp parallel for num_threads(n_threads()) schedule(static) if (N >= PAR_MIN_ITEMS)
     for (int g = 0; g < N; ++g) {
-        const float *cf = coeffs + size_t(g) * K * 3;
+        const float *c0 = dc + size_t(g) * K0 * 3;
+        const float *c1 = rest ? rest + size_t(g) * K1 * 3 : nullptr;
         for (int ci = 0; ci < C; ++ci) {
+            const size_t o = size_t(ci) * N + g;
+            float *out = colors + o * 3;
+            if (radii && radii[2 * o] == 0 && radii[2 * o + 1] == 0) {
+                out[0] = out[1] = out[2] = 0.0f;
+                continue;
+            }
             float d[3];
             for (int i = 0; i < 3; ++i) d[i] = means[3 * size_t(g) + i] - campos[3 * ci + i];
             const float n = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
             const float inv = 1.0f / std::max(n, 1e-12f);
             float Y[16];
             sh_bases(degree, d[0] * inv, d[1] * inv, d[2] * inv, Y, nullptr);
-            float *out = colors + (size_t(ci) * N + g) * 3;
             for (int k = 0; k < 3; ++k) {
                 float s = 0.0f;
-                for (int b = 0; b < nb; ++b) s += Y[b] * cf[3 * b + k];
+                for (int b = 0; b < nb; ++b) s += Y[b] * (b < K0 ? c0[3 * b + k] : c1[3 * (b - K0) + k]);
                 out[k] = std::max(s + 0.5f, 0.0f);
             }
         }
     }
 }
 
-// v_colors [C,N,3] -> v_coeffs [N,K,3], v_means [N,3] (overwritten; cameras summed in order)
-void rd_sh_bwd(int C, int N, int K, int degree, const float *means, const float *campos, const float *coeffs,
-               const float *v_colors, float *v_coeffs, float *v_means) {
+// v_colors [C,N,3] -> v_dc [N,K0,3], v_rest [N,K1,3] (if rest), v_means [N,3]; all
+// overwritten (zero where not visible or above the degree); cameras summed in order.
+void rd_sh_bwd(int C, int N, int K0, int K1, int degree, const float *means, const float *campos,
+               const float *dc, const float *rest, const int32_t *radii, const float *v_colors, float *v_dc,
+               float *v_rest, float *v_means) {
     const int nb = (degree + 1) * (degree + 1);
 #pragma omp parallel for num_threads(n_threads()) schedule(static) if (N >= PAR_MIN_ITEMS)
     for (int g = 0; g < N; ++g) {
-        const float *cf = coeffs + size_t(g) * K * 3;
-        float *vcf = v_coeffs + size_t(g) * K * 3;
-        for (int q = 0; q < K * 3; ++q) vcf[q] = 0.0f;
+        const float *c0 = dc + size_t(g) * K0 * 3;
+        const float *c1 = rest ? rest + size_t(g) * K1 * 3 : nullptr;
+        float *v0 = v_dc + size_t(g) * K0 * 3;
+        float *v1 = rest ? v_rest + size_t(g) * K1 * 3 : nullptr;
+        for (int q = 0; q < K0 * 3; ++q) v0[q] = 0.0f;
+        if (v1)
+            for (int q = 0; q < K1 * 3; ++q) v1[q] = 0.0f;
         float vm[3] = {0, 0, 0};
         for (int ci = 0; ci < C; ++ci) {
+            const size_t o = size_t(ci) * N + g;
+            if (radii && radii[2 * o] == 0 && radii[2 * o + 1] == 0) continue;
             float d[3];
             for (int i = 0; i < 3; ++i) d[i] = means[3 * size_t(g) + i] - campos[3 * ci + i];
             const float n = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
             const float inv = 1.0f / std::max(n, 1e-12f);
             const float u[3] = {d[0] * inv, d[1] * inv, d[2] * inv};
-            float Y[16], dY[16][3];
+            float Y[16], dY[16][3], cf[16 * 3];
+            for (int b = 0; b < nb; ++b)
+                for (int k = 0; k < 3; ++k) cf[3 * b + k] = b < K0 ? c0[3 * b + k] : c1[3 * (b - K0) + k];
             sh_bases(degree, u[0], u[1], u[2], Y, dY);
-            const float *vc = v_colors + (size_t(ci) * N + g) * 3;
+            const float *vc = v_colors + o * 3;
             float vk[3];
             for (int k = 0; k < 3; ++k) {
                 float s = 0.0f;
@@ -1119,7 +1140,8 @@ void rd_sh_bwd(int C, int N, int K, int degree, const float *means, const float 
             float vu[3] = {0, 0, 0};
             for (int b = 0; b < nb; ++b) {
                 const float vb = vk[0] * cf[3 * b] + vk[1] * cf[3 * b + 1] + vk[2] * cf[3 * b + 2];
-                for (int k = 0; k < 3; ++k) vcf[3 * b + k] += Y[b] * vk[k];
+                float *vcf = b < K0 ? v0 + 3 * b : v1 + 3 * (b - K0);
+                for (int k = 0; k < 3; ++k) vcf[k] += Y[b] * vk[k];
                 for (int i = 0; i < 3; ++i) vu[i] += vb * dY[b][i];
             }
             const float dot = vu[0] * u[0] + vu[1] * u[1] + vu[2] * u[2];
