@@ -27,6 +27,7 @@ from gsplat.strategy import DefaultStrategy
 from gsplat.strategy.ops import reset_opa
 from torch import Tensor
 
+from radiant._malloc import retain_freed_memory
 from radiant.data import Camera
 from radiant.gaussians import GaussianModel
 from radiant.train.checkpoint import (
@@ -254,6 +255,7 @@ def train_gaussians(
     if not (scene_extent > 0 and math.isfinite(scene_extent)):
         raise ValueError(f"scene_extent must be positive and finite, got {scene_extent}")
     set_threads(config.num_threads)
+    retain_freed_memory()  # each step reallocates its gradients: reuse the heap, not fresh pages
     sched = config.schedule()
     background = parse_background(config.background)
     model = model.detach().to("cpu").with_sh_degree(config.sh_degree)
@@ -340,11 +342,11 @@ def train_gaussians(
             bg = _background_tensor(background, bg_gen)
             optimizers["means"].param_groups[0]["lr"] = means_lr_at(step, sched.total, config, scene_extent)
 
-            colors = torch.cat([params["sh0"], params["shN"]], dim=1)  # [N, K, 3]
             render, _alpha, info = rasterize(
                 params["means"], params["quats"], torch.exp(params["scales"]), torch.sigmoid(params["opacities"]),
-                colors, viewmats[vi][None], Ks[vi][None], view.camera.width, view.camera.height,
-                sh_degree=sh_deg, backgrounds=bg[None], backend=config.backend)  # type: ignore[arg-type]  # validated by rasterize
+                params["sh0"], viewmats[vi][None], Ks[vi][None], view.camera.width, view.camera.height,
+                sh_degree=sh_deg, backgrounds=bg[None], backend=config.backend,  # type: ignore[arg-type]  # validated by rasterize
+                sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None)
             if config.densify:
                 strategy.step_pre_backward(params, optimizers, strategy_state, step, info)
             pred = render[0]  # [H, W, 3]
