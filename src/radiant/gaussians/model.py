@@ -88,7 +88,7 @@ class GaussianModel:
     def as_params(self, requires_grad: bool = True) -> torch.nn.ParameterDict:
         """A gsplat-style ``ParameterDict`` holding copies of the fields."""
         return torch.nn.ParameterDict(
-            {k: torch.nn.Parameter(v.detach().clone(), requires_grad=requires_grad) for k, v in self.tensors().items()}
+            {k: torch.nn.Parameter(v.detach().clone(memory_format=torch.contiguous_format), requires_grad=requires_grad) for k, v in self.tensors().items()}
         )
 
     @classmethod

@@ -139,7 +139,7 @@ def load_ply(path: str | Path, device: torch.device | str = "cpu") -> GaussianMo
 
     def cols(props: list[str]) -> np.ndarray:  # [N, len(props)] float32, a copy
         if table is not None:
-            return np.array(table[:, [column[p] for p in props]], dtype=np.float32)
+            return np.ascontiguousarray(table[:, [column[p] for p in props]], dtype=np.float32)
         out = np.empty((n, len(props)), np.float32)
         for i, p in enumerate(props):
             col = v[p]
