@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from render_scenes import Scene, pile_scene, random_scene
+from render_scenes import Scene, cameras, pile_scene, random_scene
 
 from radiant.render import rasterize
 
@@ -183,3 +183,33 @@ def test_sh_rest_bad_shapes_are_clear_errors() -> None:
         rasterize(*base, sh0, scene.viewmats, scene.Ks, 8, 8, sh_degree=3, sh_rest=shN[:5])
     with pytest.raises(ValueError, match="K>=16"):
         rasterize(*base, sh0, scene.viewmats, scene.Ks, 8, 8, sh_degree=3, sh_rest=shN[:, :3])
+
+
+def test_projection_culls_exactly_at_the_image_border() -> None:
+    """Gaussians whose footprint just reaches, or just misses, the image (the native projection's
+    early off-screen test before the covariance): the same radii and screen positions as the
+    reference, Gaussian by Gaussian."""
+    from radiant.render import native, reference
+
+    g = torch.Generator().manual_seed(11)
+    width, height = 40, 30
+    vms, Ks = cameras(1, width, height)
+    n = 4000
+    # Screen positions in a band around the border, at depths 0.5..8, with log-uniform sizes.
+    u = torch.rand(n, generator=g) * (width + 60) - 30
+    v = torch.rand(n, generator=g) * (height + 60) - 30
+    z = 0.5 + torch.rand(n, generator=g) * 7.5
+    K = Ks[0]
+    pc = torch.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1)
+    R, t = vms[0, :3, :3], vms[0, :3, 3]
+    means = (pc - t) @ R  # camera -> world (R orthonormal)
+    scales = torch.exp(torch.rand(n, 3, generator=g) * 6.0 - 6.0)
+    quats = torch.randn(n, 4, generator=g)
+    opac = torch.rand(n, generator=g) * 0.98 + 0.01
+    args = (means, quats, scales, opac, vms, Ks, width, height, 0.3, 0.01, 1e10, 0.0)
+    r_nat, m_nat, _, _ = native.project(*args)
+    r_ref, m_ref, _, _ = reference.project(*args)
+    assert torch.equal(r_nat, r_ref)
+    vis = r_ref[..., 0] > 0
+    assert 0.2 < vis.float().mean() < 0.9, "the band should hold both culled and visible Gaussians"
+    assert torch.allclose(m_nat[vis], m_ref[vis], atol=1e-3)

@@ -681,6 +681,22 @@ void rd_project_fwd(int C, int N, const float *means, const float *quats, const 
                 mc[i] = cam.R[3 * i] * m[0] + cam.R[3 * i + 1] * m[1] + cam.R[3 * i + 2] * m[2] + cam.t[i];
             depths[o] = mc[2];
             if (!(mc[2] >= near_plane && mc[2] <= far_plane)) continue;
+            {
+                // Conservative early cull, before the covariance (most Gaussians of a large scene
+                // are off-screen): radius <= ceil(3.33 sqrt(lmax(J Sigma J^T) + eps2d)) and
+                // lmax(J Sigma J^T) <= ||J||_F^2 max(scale)^2.  With a margin for rounding, a
+                // Gaussian culled here is one the exact test below culls too.
+                const float *sc = scales + 3 * size_t(g);
+                const float smax = std::max(std::fabs(sc[0]), std::max(std::fabs(sc[1]), std::fabs(sc[2])));
+                const float rz0 = 1.0f / mc[2];
+                const float ux = std::min(lxp, std::max(-lxn, mc[0] * rz0));
+                const float uy = std::min(lyp, std::max(-lyn, mc[1] * rz0));
+                const float fxz = cam.fx * rz0, fyz = cam.fy * rz0;
+                const float jf2 = fxz * fxz * (1.0f + ux * ux) + fyz * fyz * (1.0f + uy * uy);
+                const float rb = 3.33f * std::sqrt(jf2 * smax * smax + eps2d) * 1.001f + 1.0f;
+                const float u0 = fxz * mc[0] + cam.cx, v0 = fyz * mc[1] + cam.cy;
+                if (u0 + rb <= 0 || u0 - rb >= W || v0 + rb <= 0 || v0 - rb >= H) continue;
+            }
             float qn[4], Rq[9], M[9], Sig[9], qnorm;
             covar3d(quats + 4 * size_t(g), scales + 3 * size_t(g), qn, Rq, M, Sig, qnorm);
             float tmp[9], Sc[9];
