@@ -10,7 +10,14 @@ import pytest
 from PIL import Image
 
 from radiant.data import Camera, load_scene
-from radiant.data.synth import SKY, SyntheticWorld, make_synthetic_scene, pixel_rays, plan_survey
+from radiant.data.synth import (
+    SKY,
+    SyntheticWorld,
+    held_out_views,
+    make_synthetic_scene,
+    pixel_rays,
+    plan_survey,
+)
 
 SEED = 3
 EXTENT = 20.0  # a small area keeps pixels (~0.8 units at 64x48) close to the default scene's scale
@@ -52,7 +59,12 @@ def test_layout_and_metadata(scene_dir: Path) -> None:
     assert all(c.width == 64 and c.height == 48 for c in scene.cameras)
     assert 1000 <= len(scene.points) <= 1200
     assert np.allclose(scene.up, [0, 0, 1])
-    assert scene.test_names == frozenset({"img_00000.png", "img_00008.png"})  # every 8th by name
+    # split.json: every 8th in capture order, but never a flight line's first camera
+    survey = plan_survey(12, 64, 48, extent=EXTENT, seed=SEED)
+    starts = {c.name for i, c in enumerate(survey.cameras) if i in np.cumsum([0, *survey.per_strip[:-1]])}
+    assert scene.test_names == frozenset(held_out_views(survey))
+    assert len(scene.test_names) == 2 and not scene.test_names & starts
+    assert "img_00000.png" in starts
     # cameras look down from above the whole area
     assert all(c.forward[2] < -0.7 for c in scene.cameras)
     assert scene.centers()[:, 2].min() > meta["bounds"]["max"][2]
@@ -260,3 +272,18 @@ def test_cli_writes_a_loadable_binary_scene(tmp_path: Path, capsys: pytest.Captu
     assert len(scene.cameras) == 3 and len(scene.points) == 90
     with pytest.raises(SystemExit):
         main(["scene", "synth", "--out", str(out), "--cameras", "0"])
+
+
+def test_held_out_views_skip_line_starts_on_the_default_survey() -> None:
+    survey = plan_survey(200, 160, 120)  # the default scene's layout
+    starts = [int(i) for i in np.cumsum([0, *survey.per_strip[:-1]])]
+    names = held_out_views(survey)
+    index = {c.name: i for i, c in enumerate(survey.cameras)}
+    assert len(names) == 25 and len(set(names)) == 25
+    assert not {index[n] for n in names} & set(starts)
+    # the plain every-8th rule would have held out line starts; each was replaced by its neighbour
+    plain = set(range(0, 200, 8))
+    moved = plain & set(starts)
+    assert moved and {index[n] for n in names} == (plain - moved) | {i + 1 for i in moved}
+    with pytest.raises(ValueError, match="every must be"):
+        held_out_views(survey, every=0)

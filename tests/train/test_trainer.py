@@ -124,6 +124,20 @@ def test_densification_clones_splits_prunes_and_resets_on_schedule(tiny_scene, t
     assert hist[51]["n_gaussians"] == hist[50]["n_gaussians"]
 
 
+def test_absgrad_densifies_by_the_absolute_gradient(tiny_scene) -> None:
+    """absgrad=True accumulates |per-pixel gradients|, which is >= the plain gradient's norm, so at the
+    same threshold it grows at least as many Gaussians at the first refinement, and strictly more here."""
+    start, views, cfg = _densify_setup(tiny_scene)
+    cfg = replace(cfg, iters=41, grow_grad2d=0.01)
+
+    def grown(config: TrainConfig) -> int:
+        res = train_gaussians(start, views, config, scene_extent=_extent(views))
+        return sum(n for s, k, n in res.stats["densification_events"] if s == 40 and k in ("clone", "split"))
+
+    plain, absolute = grown(cfg), grown(replace(cfg, absgrad=True))
+    assert absolute > plain
+
+
 def test_gsplat_default_strategy_reset_condition_is_the_known_bug() -> None:
     # Why RadiantDefaultStrategy performs the reset itself: gsplat 1.5.3's test is always false.
     step, reset_every = 3000, 3000

@@ -35,10 +35,15 @@ def default_cache() -> Path:
 
 def synthetic_scene(cache: Path) -> Path:
     """The default synthetic aerial scene, generated into ``cache`` on first use."""
-    from radiant.data.synth import make_synthetic_scene
+    import shutil
+
+    from radiant.data.synth import GENERATOR_VERSION, make_synthetic_scene
 
     root = cache / "synth-default"
-    if not (root / "sparse" / "0").is_dir():
+    meta = root / "scene.json"
+    current = meta.is_file() and json.loads(meta.read_text()).get("generator_version") == GENERATOR_VERSION
+    if not current or not (root / "sparse" / "0").is_dir():
+        shutil.rmtree(root, ignore_errors=True)  # made by another generator version: regenerate
         cache.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix="synth-", dir=cache))
         make_synthetic_scene(tmp / "scene")

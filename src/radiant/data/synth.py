@@ -49,7 +49,7 @@ import numpy as np
 from radiant._atomic import write_json_atomic
 from radiant.data.camera import Camera
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: split.json (line starts are not held out)
 SKY_ZENITH = np.array([0.35, 0.55, 0.85])
 SKY_HORIZON = np.array([0.80, 0.86, 0.92])
 SUN_DIRECTION = np.array([-0.45, -0.55, 0.70]) / np.linalg.norm([-0.45, -0.55, 0.70])
@@ -949,6 +949,32 @@ def plan_survey(
     return Survey(cams, S, per, float(altitude), float(tilt_deg), float(hfov_deg))
 
 
+TEST_EVERY = 8
+
+
+def held_out_views(survey: Survey, every: int = TEST_EVERY) -> list[str]:
+    """Test view names: every ``every``-th camera in capture order (3DGS's rule), except that the
+    first camera of a flight line is replaced by the line's second.
+
+    A line's first camera looks forward over ground behind the line's start, outside the surveyed
+    square, that every other camera sees only at the far edge of the opposite lines' images (over
+    55 m away at grazing angles with the default survey). Held out, such a view measures
+    extrapolation, not reconstruction: measured on the default scene (7,000 steps), the bottom
+    sixth of those views scored 17-19 dB against 26-34 dB for the rest of the image. With 20
+    cameras per line and ``every = 8`` the plain rule held out all five eastbound line starts.
+    """
+    if every < 1:
+        raise ValueError(f"synthetic scene: every must be >= 1, got {every}")
+    starts = {int(i) for i in np.cumsum([0, *survey.per_strip[:-1]])}
+    n = len(survey.cameras)
+    names = []
+    for i in range(0, n, every):
+        if i in starts and i + 1 < n and i + 1 not in starts:
+            i += 1
+        names.append(survey.cameras[i].name)
+    return names
+
+
 # --------------------------------------------------------------------------------------
 # writing
 
@@ -1120,7 +1146,8 @@ def make_synthetic_scene(
     """Generate the synthetic aerial scene into ``out_dir`` (created) and return it.
 
     Writes ``images/img_NNNNN.png``, ``sparse/0/{cameras,images,points3D}.txt`` (``.bin``
-    with ``binary=True``) and ``scene.json``. Deterministic for a given set of arguments.
+    with ``binary=True``), ``split.json`` (the test views, :func:`held_out_views`) and
+    ``scene.json``. Deterministic for a given set of arguments.
     ``points`` sparse points are split evenly over the images. ``workers`` > 1 renders in
     that many processes (same output). ``progress``: True prints to stderr, or a callable
     ``(done, total, seconds)``.
@@ -1222,7 +1249,8 @@ def make_synthetic_scene(
         "background": [0.0, 0.0, 0.0],
         "sky": "none visible (all rays hit the ground); a ray that escaped would get a gradient from "
         f"{SKY_HORIZON.tolist()} (horizon) to {SKY_ZENITH.tolist()} (zenith)",
-        "test_every": 8,
+        "test_split": f"split.json: every {TEST_EVERY}th camera in capture order, a flight line's first camera "
+        "replaced by its second (radiant.data.synth.held_out_views)",
         "cameras": cameras,
         "width": width,
         "height": height,
@@ -1240,5 +1268,6 @@ def make_synthetic_scene(
         "ambient": AMBIENT,
         "format": "bin" if binary else "txt",
     }
+    write_json_atomic(out / "split.json", {"test": held_out_views(survey)})
     write_json_atomic(out / "scene.json", meta)
     return out

@@ -64,6 +64,8 @@ class TrainConfig:
     """Reset all opacities to 2·prune_opa every this many steps while densifying (before scaling)."""
     grow_grad2d: float = 0.0002
     """Clone or split Gaussians whose mean screen-space position gradient exceeds this."""
+    absgrad: bool = False
+    """Densify by the accumulated absolute screen-space gradient (AbsGS, gsplat's ``absgrad``) instead of the gradient's norm; use a grow_grad2d about 4x larger."""
     grow_scale3d: float = 0.01
     """Gaussians larger than this fraction of the scene extent are split, smaller ones cloned."""
     prune_opa: float = 0.005

@@ -264,7 +264,7 @@ def train_gaussians(
 
     strategy = RadiantDefaultStrategy(
         prune_opa=config.prune_opa, grow_grad2d=config.grow_grad2d, grow_scale3d=config.grow_scale3d,
-        prune_scale3d=config.prune_scale3d, refine_start_iter=sched.densify_start,
+        prune_scale3d=config.prune_scale3d, absgrad=config.absgrad, refine_start_iter=sched.densify_start,
         refine_stop_iter=sched.densify_stop, reset_every=sched.opacity_reset_every,
         refine_every=sched.densify_every)
 
@@ -346,7 +346,7 @@ def train_gaussians(
                 params["means"], params["quats"], torch.exp(params["scales"]), torch.sigmoid(params["opacities"]),
                 params["sh0"], viewmats[vi][None], Ks[vi][None], view.camera.width, view.camera.height,
                 sh_degree=sh_deg, backgrounds=bg[None], backend=config.backend,  # type: ignore[arg-type]  # validated by rasterize
-                sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None)
+                sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None, absgrad=config.densify and config.absgrad)
             if config.densify:
                 strategy.step_pre_backward(params, optimizers, strategy_state, step, info)
             pred = render[0]  # [H, W, 3]
