@@ -120,3 +120,17 @@ def test_cli_bad_inputs(scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureF
         (empty / "sparse" / "0" / name).write_text("# empty\n")
     assert main(["train", "--scene", str(empty), "--out", out, *COMMON]) == 2
     assert "no cameras" in capsys.readouterr().err
+
+
+def test_train_benchmark_runs_and_reports(scene_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``python -m radiant.bench train`` (its own subprocess per run) on the tiny scene: the JSON record."""
+    from radiant.bench.train import main as bench_main
+
+    assert bench_main(["--scene", str(scene_dir), "--steps-scaler", "0.002", "--threads", "1", "--set", "sh_degree=1",
+                       "--set", "absgrad=true", "--progress-every", "0", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    (run,) = out["runs"]
+    assert run["steps"] == 40 and run["train_views"] == N_VIEWS - 2 and run["test_views"] == 2
+    assert run["overrides"] == {"sh_degree": 1, "absgrad": True}
+    assert np.isfinite(run["test_psnr"]) and 0 < run["test_ssim"] <= 1
+    assert run["final_gaussians"] > 0 and run["train_seconds"] > 0 and run["peak_rss_mib"] > 0

@@ -24,6 +24,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+#: The benchmark's densification on the default synthetic scene (AbsGS; see docs/train.md): applied
+#: when no ``--scene`` is given, under any ``--set`` of the same fields.
+SYNTH_PRESET: dict[str, Any] = {"absgrad": True, "grow_grad2d": 0.004}
+
 TARGET_PSNR_7K = 28.0
 TARGET_SECONDS_7K = 600.0
 
@@ -190,6 +194,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     scene = args.scene if args.scene is not None else synthetic_scene(args.cache or default_cache())
+    set_items = list(args.set)
+    if args.scene is None:
+        preset = {k: v for k, v in SYNTH_PRESET.items() if k not in overrides}
+        set_items = [f"{k}={json.dumps(v)}" for k, v in preset.items()] + set_items
+        if preset:
+            print(f"[bench train] default scene: benchmark preset {preset}", file=sys.stderr, flush=True)
     results = []
     for s in scalers:
         cmd = [
@@ -211,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
             cmd += ["--threads", str(args.threads)]
         if args.out is not None:
             cmd += ["--out", str(args.out)]
-        for item in args.set:
+        for item in set_items:
             cmd += ["--set", item]
         print(f"[bench train] {scene.name}: steps scaler {s} ...", file=sys.stderr, flush=True)
         # OpenMP threads that spin while waiting collapse when the machine is busy (measured: 2 threads
