@@ -25,13 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
-        try:
-            module = importlib.import_module(f"radiant.cli.{name}")
-        except ModuleNotFoundError as exc:  # subcommand not built yet
-            if exc.name == f"radiant.cli.{name}":
-                continue
-            raise
-        module.add_parser(sub)
+        importlib.import_module(f"radiant.cli.{name}").add_parser(sub)
     return parser
 
 
