@@ -282,16 +282,12 @@ class _SphericalHarmonics(torch.autograd.Function):
         colors = torch.empty((C, N, 3), dtype=torch.float32)
         lib.rd_sh_fwd(C, N, K0, K1, degree, _ptr(m), _ptr(cp), _ptr(cf), _ptr(rs), _ptr(rd), _ptr(colors))
         ctx.degree = degree
-        ctx.has_rest = rs is not None
-        ctx.has_radii = rd is not None
-        ctx.save_for_backward(m, cf, cp, rs if rs is not None else torch.empty(0), rd if rd is not None else torch.empty(0))
+        ctx.save_for_backward(m, cf, cp, rs, rd)  # rs, rd may be None
         return colors
 
     @staticmethod
     def backward(ctx: Any, v_colors: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
         m, cf, cp, rs, rd = ctx.saved_tensors
-        rs = rs if ctx.has_rest else None
-        rd = rd if ctx.has_radii else None
         N, K0 = cf.shape[0], cf.shape[1]
         K1 = 0 if rs is None else rs.shape[1]
         C = cp.shape[0]

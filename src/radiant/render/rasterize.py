@@ -122,6 +122,7 @@ def rasterize(
     ``torch.cat([colors, sh_rest], 1)``, but the native backend reads both without the copy (the
     trainer's ``sh0`` and ``shN`` parameters).
     """
+    which = resolve_backend(backend, means.device)
     if sh_rest is not None:
         if sh_degree is None:
             raise ValueError("rasterize: sh_rest needs sh_degree (it holds higher SH bands)")
@@ -129,13 +130,12 @@ def rasterize(
             raise ValueError(f"rasterize: sh_rest must be [N, K1, 3] with N = {means.shape[0]}, got {tuple(sh_rest.shape)}")
         if colors.dim() != 3:
             raise ValueError(f"rasterize: with sh_rest, colors must be SH bands [N, K0, 3], got {tuple(colors.shape)}")
-        if resolve_backend(backend, means.device) != "native":
+        if which != "native":
             colors, sh_rest = torch.cat([colors, sh_rest], dim=1), None
     _check_inputs(
         means, quats, scales, opacities, colors, viewmats, Ks, width, height, sh_degree, backgrounds,
         render_mode, n_rest_bands=0 if sh_rest is None else sh_rest.shape[1],
     )  # fmt: skip
-    which = resolve_backend(backend, means.device)
     if which == "gsplat":
         return _rasterize_gsplat(
             means, quats, scales, opacities, colors, viewmats, Ks, width, height, sh_degree, backgrounds,

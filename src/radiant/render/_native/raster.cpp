@@ -104,6 +104,9 @@ inline void tile_rect(float mx, float my, int rx, int ry, int tiles_x, int tiles
     y1 = std::min(std::max(0, int(std::ceil(ty + try_))), tiles_y);
 }
 
+// Whether entry o of radii [C*N, 2] is culled (both radii 0); radii == null: nothing is.
+inline bool culled(const int32_t *radii, size_t o) { return radii && radii[2 * o] <= 0 && radii[2 * o + 1] <= 0; }
+
 inline uint32_t float_bits(float f) {
     uint32_t u;
     std::memcpy(&u, &f, 4);
@@ -119,7 +122,7 @@ void bin_camera(int N, const int32_t *radii, const float *means2d, const float *
 #pragma omp parallel for num_threads(n_threads()) schedule(static) if (N >= PAR_MIN_ITEMS)
     for (int g = 0; g < N; ++g) {
         int c = 0;
-        if (radii[2 * g] > 0 || radii[2 * g + 1] > 0) {
+        if (!culled(radii, size_t(g))) {
             int x0, x1, y0, y1;
             tile_rect(means2d[2 * g], means2d[2 * g + 1], radii[2 * g], radii[2 * g + 1], tiles_x, tiles_y,
                       x0, x1, y0, y1);
@@ -681,31 +684,28 @@ void rd_project_fwd(int C, int N, const float *means, const float *quats, const 
                 mc[i] = cam.R[3 * i] * m[0] + cam.R[3 * i + 1] * m[1] + cam.R[3 * i + 2] * m[2] + cam.t[i];
             depths[o] = mc[2];
             if (!(mc[2] >= near_plane && mc[2] <= far_plane)) continue;
+            const float x = mc[0], y = mc[1], z = mc[2];
+            const float rz = 1.0f / z, rz2 = rz * rz;
+            const float ux = std::min(lxp, std::max(-lxn, x * rz)), uy = std::min(lyp, std::max(-lyn, y * rz));
+            const float tx = z * ux, ty = z * uy;
+            const float u = cam.fx * x * rz + cam.cx, v = cam.fy * y * rz + cam.cy;
             {
                 // Conservative early cull, before the covariance (most Gaussians of a large scene
                 // are off-screen): radius <= ceil(3.33 sqrt(lmax(J Sigma J^T) + eps2d)) and
-                // lmax(J Sigma J^T) <= ||J||_F^2 max(scale)^2.  With a margin for rounding, a
-                // Gaussian culled here is one the exact test below culls too.
+                // lmax(J Sigma J^T) <= ||J||_F^2 max(scale)^2 with ||J||_F^2 below.  With a margin
+                // for rounding, a Gaussian culled here is one the exact test below culls too.
                 const float *sc = scales + 3 * size_t(g);
                 const float smax = std::max(std::fabs(sc[0]), std::max(std::fabs(sc[1]), std::fabs(sc[2])));
-                const float rz0 = 1.0f / mc[2];
-                const float ux = std::min(lxp, std::max(-lxn, mc[0] * rz0));
-                const float uy = std::min(lyp, std::max(-lyn, mc[1] * rz0));
-                const float fxz = cam.fx * rz0, fyz = cam.fy * rz0;
+                const float fxz = cam.fx * rz, fyz = cam.fy * rz;
                 const float jf2 = fxz * fxz * (1.0f + ux * ux) + fyz * fyz * (1.0f + uy * uy);
                 const float rb = 3.33f * std::sqrt(jf2 * smax * smax + eps2d) * 1.001f + 1.0f;
-                const float u0 = fxz * mc[0] + cam.cx, v0 = fyz * mc[1] + cam.cy;
-                if (u0 + rb <= 0 || u0 - rb >= W || v0 + rb <= 0 || v0 - rb >= H) continue;
+                if (u + rb <= 0 || u - rb >= W || v + rb <= 0 || v - rb >= H) continue;
             }
             float qn[4], Rq[9], M[9], Sig[9], qnorm;
             covar3d(quats + 4 * size_t(g), scales + 3 * size_t(g), qn, Rq, M, Sig, qnorm);
             float tmp[9], Sc[9];
             mm3(cam.R, Sig, tmp);
             mmt3(tmp, cam.R, Sc);
-            const float x = mc[0], y = mc[1], z = mc[2];
-            const float rz = 1.0f / z, rz2 = rz * rz;
-            const float tx = z * std::min(lxp, std::max(-lxn, x * rz));
-            const float ty = z * std::min(lyp, std::max(-lyn, y * rz));
             const float J[6] = {cam.fx * rz, 0.f, -cam.fx * tx * rz2, 0.f, cam.fy * rz, -cam.fy * ty * rz2};
             // cov2 = J Sc J^T
             float JS[6];
@@ -725,7 +725,6 @@ void rd_project_fwd(int C, int N, const float *means, const float *quats, const 
             const float rx = std::ceil(extend * std::sqrt(a));
             const float ry = std::ceil(extend * std::sqrt(c));
             if (rx <= radius_clip && ry <= radius_clip) continue;
-            const float u = cam.fx * x * rz + cam.cx, v = cam.fy * y * rz + cam.cy;
             if (u + rx <= 0 || u - rx >= W || v + ry <= 0 || v - ry >= H) continue;
             const float idet = 1.0f / det;
             radii[2 * o] = int32_t(rx);
@@ -761,7 +760,7 @@ void rd_project_bwd(int C, int N, const float *means, const float *quats, const 
         const float *m = means + 3 * size_t(g);
         for (int ci = 0; ci < C; ++ci) {
             const size_t o = size_t(ci) * N + g;
-            if (radii[2 * o] <= 0 && radii[2 * o + 1] <= 0) continue;
+            if (culled(radii, o)) continue;
             const Cam &cam = cams[ci];
             const float lxp = lims[4 * ci], lxn = lims[4 * ci + 1], lyp = lims[4 * ci + 2],
                         lyn = lims[4 * ci + 3];
@@ -1079,6 +1078,13 @@ inline void sh_bases(int degree, float x, float y, float z, float *Y, float (*dY
     }
 }
 
+// The first nb SH bands of one Gaussian, [nb, 3], from its two arrays: band b is dc[b] for
+// b < K0 and rest[b - K0] otherwise.
+inline void gather_bands(int nb, int K0, const float *dc, const float *rest, float *cf) {
+    for (int b = 0; b < nb; ++b)
+        for (int k = 0; k < 3; ++k) cf[3 * b + k] = b < K0 ? dc[3 * b + k] : rest[3 * (b - K0) + k];
+}
+
 }  // namespace
 
 extern "C" {
@@ -1099,7 +1105,7 @@ void rd_sh_fwd(int C, int N, int K0, int K1, int degree, const float *means, con
         for (int ci = 0; ci < C; ++ci) {
             const size_t o = size_t(ci) * N + g;
             float *out = colors + o * 3;
-            if (radii && radii[2 * o] == 0 && radii[2 * o + 1] == 0) {
+            if (culled(radii, o)) {
                 out[0] = out[1] = out[2] = 0.0f;
                 continue;
             }
@@ -1107,11 +1113,12 @@ void rd_sh_fwd(int C, int N, int K0, int K1, int degree, const float *means, con
             for (int i = 0; i < 3; ++i) d[i] = means[3 * size_t(g) + i] - campos[3 * ci + i];
             const float n = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
             const float inv = 1.0f / std::max(n, 1e-12f);
-            float Y[16];
+            float Y[16], cf[16 * 3];
+            gather_bands(nb, K0, c0, c1, cf);
             sh_bases(degree, d[0] * inv, d[1] * inv, d[2] * inv, Y, nullptr);
             for (int k = 0; k < 3; ++k) {
                 float s = 0.0f;
-                for (int b = 0; b < nb; ++b) s += Y[b] * (b < K0 ? c0[3 * b + k] : c1[3 * (b - K0) + k]);
+                for (int b = 0; b < nb; ++b) s += Y[b] * cf[3 * b + k];
                 out[k] = std::max(s + 0.5f, 0.0f);
             }
         }
@@ -1136,15 +1143,14 @@ void rd_sh_bwd(int C, int N, int K0, int K1, int degree, const float *means, con
         float vm[3] = {0, 0, 0};
         for (int ci = 0; ci < C; ++ci) {
             const size_t o = size_t(ci) * N + g;
-            if (radii && radii[2 * o] == 0 && radii[2 * o + 1] == 0) continue;
+            if (culled(radii, o)) continue;
             float d[3];
             for (int i = 0; i < 3; ++i) d[i] = means[3 * size_t(g) + i] - campos[3 * ci + i];
             const float n = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
             const float inv = 1.0f / std::max(n, 1e-12f);
             const float u[3] = {d[0] * inv, d[1] * inv, d[2] * inv};
             float Y[16], dY[16][3], cf[16 * 3];
-            for (int b = 0; b < nb; ++b)
-                for (int k = 0; k < 3; ++k) cf[3 * b + k] = b < K0 ? c0[3 * b + k] : c1[3 * (b - K0) + k];
+            gather_bands(nb, K0, c0, c1, cf);
             sh_bases(degree, u[0], u[1], u[2], Y, dY);
             const float *vc = v_colors + o * 3;
             float vk[3];
