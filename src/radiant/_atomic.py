@@ -10,7 +10,10 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -50,3 +53,54 @@ def json_safe(obj: Any) -> Any:
 def write_json_atomic(path: str | Path, doc: Any) -> Path:
     """Write ``doc`` as indented strict JSON (see :func:`json_safe`) atomically."""
     return write_text_atomic(path, json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n")
+
+
+@contextmanager
+def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
+    """A temporary path beside ``path`` for writers that want a file name (``savefig``,
+    ``torch.save``, PIL, PLY writers); renamed over ``path`` when the block exits normally,
+    removed when it raises. ``suffix`` (default: ``path``'s own) keeps format sniffing by
+    extension working.
+
+    Equivalent to writing ``path`` directly, except that readers never see half a file."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{p.name}.", suffix=(p.suffix if suffix is None else suffix),
+                                    dir=p.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        os.replace(tmp, p)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+@contextmanager
+def atomic_directory(path: str | Path) -> Iterator[Path]:
+    """A fresh temporary folder beside ``path``; when the block exits normally it replaces
+    ``path`` (an existing folder is moved aside first and deleted after the swap), when it raises
+    it is deleted and ``path`` is left as it was."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old: Path | None = None
+    if p.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".old", dir=p.parent))
+        os.replace(p, old / p.name)
+    try:
+        os.replace(tmp, p)
+    except BaseException:
+        if old is not None:
+            os.replace(old / p.name, p)
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)

@@ -21,3 +21,35 @@ def test_failed_write_keeps_old_file_and_leaves_no_temp(tmp_path):
         write_json_atomic(p, {"bad": object()})
     assert p.read_text() == "old"
     assert [f.name for f in tmp_path.iterdir()] == ["x.json"]
+
+
+def test_atomic_path_replaces_on_success_and_cleans_on_failure(tmp_path):
+    from radiant._atomic import atomic_path
+
+    p = tmp_path / "fig.png"
+    p.write_bytes(b"old")
+    with atomic_path(p) as tmp:
+        assert tmp.suffix == ".png" and tmp.parent == tmp_path
+        tmp.write_bytes(b"new")
+    assert p.read_bytes() == b"new"
+    with pytest.raises(RuntimeError), atomic_path(p) as tmp:
+        tmp.write_bytes(b"half")
+        raise RuntimeError("boom")
+    assert p.read_bytes() == b"new"
+    assert [f.name for f in tmp_path.iterdir()] == ["fig.png"]
+
+
+def test_atomic_directory_swaps_whole_folder(tmp_path):
+    from radiant._atomic import atomic_directory
+
+    d = tmp_path / "model"
+    d.mkdir()
+    (d / "a.txt").write_text("old")
+    with pytest.raises(RuntimeError), atomic_directory(d) as tmp:
+        (tmp / "b.txt").write_text("half")
+        raise RuntimeError("boom")
+    assert sorted(f.name for f in d.iterdir()) == ["a.txt"]
+    with atomic_directory(d) as tmp:
+        (tmp / "b.txt").write_text("new")
+    assert sorted(f.name for f in d.iterdir()) == ["b.txt"]
+    assert [f.name for f in tmp_path.iterdir()] == ["model"]
