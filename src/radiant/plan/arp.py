@@ -88,7 +88,8 @@ class ArpResult:
     start_times: FloatArray = field(default_factory=lambda: np.zeros(0))  # (M,) T^m of the Voronoi start
 
 
-def _check_feasible(oracles: Sequence[EdgeOracle], n: int) -> None:
+def check_feasible(oracles: Sequence[EdgeOracle], n: int) -> None:
+    """InfeasibleSystemError unless the edges' devices can hold ``n`` cameras in all."""
     total = sum(o.capacity() for o in oracles)
     if total < n:
         raise InfeasibleSystemError(
@@ -164,7 +165,7 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
     exy = np.ascontiguousarray(edge_xy, dtype=np.float64)
     m_count = exy.shape[0]
     assert len(oracles) == m_count
-    _check_feasible(oracles, xy.shape[0])
+    check_feasible(oracles, xy.shape[0])
     d0 = camera_spacing(xy, seed) if step is None else float(step)
     if not (d0 > 0 and math.isfinite(d0)):
         raise ValueError(f"ARP step d must be a positive number (got {d0})")

@@ -20,8 +20,8 @@ import numpy as np
 import numpy.typing as npt
 from shapely.geometry.base import BaseGeometry
 
-from radiant.plan.arp import ArpResult, _check_feasible, imbalance, run_arp, voronoi_plan
-from radiant.plan.edge import EdgePlan, LocalEdge
+from radiant.plan.arp import ArpResult, check_feasible, imbalance, run_arp, voronoi_plan
+from radiant.plan.edge import EdgeOracle, EdgePlan, LocalEdge
 from radiant.plan.geometry import polygon_rings
 from radiant.plan.system import System
 
@@ -98,43 +98,85 @@ def _ring_area(ring: list[list[float]]) -> float:
     return float(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2)
 
 
-def make_plan(camera_xy: npt.ArrayLike, system: System, planner: Planner = "radiant", *,
-              seed: int = 0, step: float | None = None, threshold: float | None = None,
-              max_iterations: int | None = None) -> Plan:
-    """Plan cameras (N, 2) over the system's edges and devices."""
+@dataclass
+class RegionTiling:
+    """The cloud's half of a plan: regions over the edges and region-level times only."""
+
+    planner: str
+    edge_xy: FloatArray  # (M, 2)
+    regions: list[BaseGeometry]  # (M,)
+    labels: npt.NDArray[np.int64]  # (N,) region index per camera
+    times: FloatArray  # (M,) predicted T^m
+    imbalance: list[float]  # per iteration ([0] = Voronoi start; one value for "even")
+    bounds: tuple[float, float, float, float]
+    step: float | None  # ARP's initial d (None for "even")
+    iterations: int
+    converged: bool
+    start_times: FloatArray  # (M,) T^m of the Voronoi start
+    cloud_aggregate: float  # predicted seconds of the cloud's fusion
+
+
+def check_camera_xy(camera_xy: npt.ArrayLike) -> FloatArray:
     xy = np.ascontiguousarray(camera_xy, dtype=np.float64)
     if xy.ndim != 2 or xy.shape[1] != 2 or xy.shape[0] == 0:
         raise ValueError(f"need camera ground positions of shape (N, 2), N >= 1 (got {xy.shape})")
     if not np.all(np.isfinite(xy)):
         raise ValueError("camera ground positions must be finite")
+    return xy
+
+
+def plan_regions(camera_xy: npt.ArrayLike, system: System, oracles: Sequence[EdgeOracle],
+                 planner: Planner = "radiant", *, seed: int = 0, step: float | None = None,
+                 threshold: float | None = None, max_iterations: int | None = None) -> RegionTiling:
+    """Regions over the cameras (N, 2): ARP balancing the edges' answers (``planner="radiant"``)
+    or the unbalanced Voronoi tiling (``"even"``). ``oracles`` answer ``completion_time(k)`` and
+    ``capacity()`` per edge, in the system's edge order: local :class:`LocalEdge` objects when
+    planning offline, the real edges (through the transport) at run time."""
+    xy = check_camera_xy(camera_xy)
+    if len(oracles) != len(system.edges):
+        raise ValueError(f"{system.source}: {len(oracles)} edge oracles for {len(system.edges)} edges")
     edge_xy = system.edge_positions(xy)
-    oracles = [LocalEdge(e, "rtp" if planner == "radiant" else "even") for e in system.edges]
     if planner == "radiant":
         res: ArpResult = run_arp(
             xy, edge_xy, oracles,
             threshold=system.arp.threshold if threshold is None else threshold,
             max_iterations=system.arp.max_iterations if max_iterations is None else max_iterations,
             step=system.arp.step if step is None else step, seed=seed)
-        regions, labels, bounds = res.regions, res.labels, res.bounds
+        regions, labels, bounds, times = res.regions, res.labels, res.bounds, res.times
         history, d0, iterations, converged = res.imbalance, res.step, res.iterations, res.converged
         start = res.start_times
     elif planner == "even":
-        _check_feasible(oracles, xy.shape[0])
+        check_feasible(oracles, xy.shape[0])
         tiling = voronoi_plan(xy, edge_xy)
         regions, labels = tiling.regions, tiling.labels
         bounds = tiling.bounds_poly.bounds  # type: ignore[assignment]
         start = np.array([o.completion_time(int(c)) for o, c in zip(oracles, tiling.counts, strict=True)])
+        times = start.copy()
         history, d0, iterations, converged = [imbalance(start)], None, 0, False
     else:
         raise ValueError(f"unknown planner {planner!r} (radiant or even)")
+    b4 = (float(bounds[0]), float(bounds[1]), float(bounds[2]), float(bounds[3]))
+    return RegionTiling(planner, edge_xy, list(regions), np.asarray(labels, dtype=np.int64),
+                        np.asarray(times, dtype=np.float64), list(history), b4, d0, iterations, converged,
+                        np.asarray(start, dtype=np.float64), system.cloud.aggregate_s.at(xy.shape[0]))
+
+
+def make_plan(camera_xy: npt.ArrayLike, system: System, planner: Planner = "radiant", *,
+              seed: int = 0, step: float | None = None, threshold: float | None = None,
+              max_iterations: int | None = None) -> Plan:
+    """Plan cameras (N, 2) over the system's edges and devices."""
+    xy = check_camera_xy(camera_xy)
+    if planner not in ("radiant", "even"):
+        raise ValueError(f"unknown planner {planner!r} (radiant or even)")
+    oracles = [LocalEdge(e, "rtp" if planner == "radiant" else "even") for e in system.edges]
+    rt = plan_regions(xy, system, oracles, planner, seed=seed, step=step, threshold=threshold,
+                      max_iterations=max_iterations)
     edges = []
     for m, oracle in enumerate(oracles):
-        ids = np.flatnonzero(labels == m).astype(np.int64)
+        ids = np.flatnonzero(rt.labels == m).astype(np.int64)
         try:
             edges.append(oracle.plan(ids, xy[ids]))
         except ValueError as exc:
             raise ValueError(f"{system.source}: {exc} under the {planner} plan") from None
-    cloud = system.cloud.aggregate_s.at(xy.shape[0])
-    b4 = (float(bounds[0]), float(bounds[1]), float(bounds[2]), float(bounds[3]))
-    return Plan(planner, edge_xy, list(regions), edges, list(history), cloud, b4, d0,
-                iterations, converged, start)
+    return Plan(rt.planner, rt.edge_xy, rt.regions, edges, rt.imbalance, rt.cloud_aggregate, rt.bounds, rt.step,
+                rt.iterations, rt.converged, rt.start_times)
