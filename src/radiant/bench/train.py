@@ -19,10 +19,11 @@ import os
 import resource
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+from radiant._atomic import atomic_directory
 
 #: The benchmark's densification on the default synthetic scene (AbsGS; see docs/train.md): applied
 #: when no ``--scene`` is given, under any ``--set`` of the same fields.
@@ -38,21 +39,16 @@ def default_cache() -> Path:
 
 
 def synthetic_scene(cache: Path) -> Path:
-    """The default synthetic aerial scene, generated into ``cache`` on first use."""
-    import shutil
-
+    """The default synthetic aerial scene, generated into ``cache`` on first use (and again when
+    it was made by another generator version; the old one is replaced only once the new one is whole)."""
     from radiant.data.synth import GENERATOR_VERSION, make_synthetic_scene
 
     root = cache / "synth-default"
     meta = root / "scene.json"
     current = meta.is_file() and json.loads(meta.read_text()).get("generator_version") == GENERATOR_VERSION
     if not current or not (root / "sparse" / "0").is_dir():
-        shutil.rmtree(root, ignore_errors=True)  # made by another generator version: regenerate
-        cache.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix="synth-", dir=cache))
-        make_synthetic_scene(tmp / "scene")
-        os.replace(tmp / "scene", root)
-        tmp.rmdir()
+        with atomic_directory(root) as tmp:
+            make_synthetic_scene(tmp)
     return root
 
 

@@ -8,11 +8,10 @@ scores). ``render.json`` in the output folder lists the files.
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from radiant._atomic import atomic_path
 from radiant.cli.eval import SPLITS
 
 
@@ -39,15 +38,8 @@ def png_name(image_name: str) -> str:
 def _write_png_atomic(path: Path, pixels: Any) -> None:
     from PIL import Image
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp.png", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         Image.fromarray(pixels, mode="RGB").save(tmp, format="PNG")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def run(args: argparse.Namespace) -> int:

@@ -12,13 +12,12 @@ keyed by source file, size, modification time, target size and background.
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
 
+from radiant._atomic import atomic_path
 from radiant.data.camera import Camera
 from radiant.data.errors import SceneError
 from radiant.data.scene import Scene
@@ -192,13 +191,5 @@ def _read_npy(path: Path, shape: tuple[int, int, int]) -> np.ndarray | None:
 
 
 def _write_npy_atomic(path: Path, arr: np.ndarray) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.save(f, arr, allow_pickle=False)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.save(f, arr, allow_pickle=False)

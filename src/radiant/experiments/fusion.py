@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from radiant.figures import save_figure
 from radiant.runtime.executor import FusionOutcome, LocalExecutor, RunConfig, print_log
 from radiant.runtime.report import fmt, plot_crops
 from radiant.runtime.store import write_json, write_text
@@ -101,8 +102,6 @@ def plot_epochs(result: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from radiant.runtime.report import _save_fig
-
     ep = result["epochs"]
     x = [e["epochs"] for e in ep]
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
@@ -123,7 +122,7 @@ def plot_epochs(result: dict, path: Path) -> None:
     ax.set_ylabel("PSNR (dB)")
     ax.legend(fontsize=7)
     ax.set_title("quality against aggregation epochs")
-    _save_fig(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
 
 

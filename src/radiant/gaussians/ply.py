@@ -14,14 +14,13 @@ normals are written as zeros and ignored on reading. The SH degree d comes from 
 
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from radiant._atomic import atomic_path
 from radiant.gaussians.model import GaussianModel, num_sh_bases, sh_degree_from_bases
 
 
@@ -77,16 +76,8 @@ def save_ply(model: GaussianModel, path: str | Path) -> Path:
     vertex = np.ascontiguousarray(flat, dtype="<f4").view(np.dtype([(name, "<f4") for name in names])).reshape(n)
     ply = PlyData([PlyElement.describe(vertex, "vertex")], text=False, byte_order="<")
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            ply.write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        ply.write(f)
     return path
 
 

@@ -1,34 +1,20 @@
 """Figures of a plan: regions and cameras (paper Figs. 6/10) and ARP convergence (Fig. 13).
 
 matplotlib (Agg backend) is imported inside the functions so that importing
-:mod:`radiant.plan` stays light; images are written atomically.
+:mod:`radiant.plan` stays light; images are written atomically (:func:`radiant.figures.save_figure`).
 """
 
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 import shapely
 
+from radiant.figures import save_figure
 from radiant.plan.planner import Plan
-
-
-def _save(fig: object, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight")  # type: ignore[attr-defined]
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def plot_plan(plan: Plan, camera_xy: npt.NDArray[np.float64], path: str | Path) -> None:
@@ -66,7 +52,7 @@ def plot_plan(plan: Plan, camera_xy: npt.NDArray[np.float64], path: str | Path) 
                  f"imbalance {plan.final_imbalance:.1%}")
     ax.set_xlabel("ground x")
     ax.set_ylabel("ground y")
-    _save(fig, Path(path))
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -87,5 +73,5 @@ def plot_convergence(plan: Plan, path: str | Path, threshold: float | None = Non
     ax.set_ylabel(r"max$_m|T^m-\bar T|/\bar T$")
     ax.set_title(f"{plan.planner}: convergence")
     ax.grid(alpha=0.3)
-    _save(fig, Path(path))
+    save_figure(fig, path, dpi=120)
     plt.close(fig)

@@ -2,28 +2,14 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from radiant.figures import save_figure
 from radiant.runtime.store import write_text
-
-
-def _save_fig(fig: Any, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _plt():
@@ -79,7 +65,7 @@ def plot_latency(latency: dict, path: Path) -> None:
         ax.axvline(pred, color="k", ls="--", lw=1, label="plan's prediction")
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(f"latency breakdown (end-to-end {latency['end_to_end']['emulated_s']:.1f} s emulated)")
-    _save_fig(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -94,7 +80,7 @@ def plot_crops(images: Sequence[tuple[str, np.ndarray]], path: Path, title: str 
         ax.axis("off")
     if title:
         fig.suptitle(title, fontsize=10)
-    _save_fig(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
 
 

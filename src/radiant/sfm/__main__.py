@@ -19,6 +19,7 @@ import numpy as np
 from PIL import Image
 from scipy.spatial import cKDTree
 
+from radiant._atomic import write_text_atomic
 from radiant.data import Camera
 from radiant.sfm.initialize import MATCHERS, MATCHINGS, initialize_points
 
@@ -97,9 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     text = json.dumps(figures, indent=2)
     print(text)
     if args.json is not None:
-        tmp = args.json.with_suffix(args.json.suffix + ".tmp")
-        tmp.write_text(text + "\n")
-        tmp.replace(args.json)
+        write_text_atomic(args.json, text + "\n")
     return 0
 
 
