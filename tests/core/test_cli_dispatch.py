@@ -1,18 +1,78 @@
-"""The ``radiant`` dispatcher: every listed subcommand is registered."""
+"""The ``radiant`` dispatcher: every listed subcommand exists, and only the one that runs is imported."""
 
 from __future__ import annotations
 
+import argparse
+import json
+import subprocess
+import sys
+
 import pytest
 
-from radiant.cli import SUBCOMMANDS, build_parser, main
+from radiant.cli import SUBCOMMANDS, build_parser, command_of, main
+
+
+def _subparsers(parser: argparse.ArgumentParser) -> argparse._SubParsersAction:  # type: ignore[type-arg]
+    return next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
 
 
 def test_every_subcommand_is_registered() -> None:
-    parser = build_parser()
-    sub = next(a for a in parser._actions if a.dest == "command")
-    assert set(sub.choices) == set(SUBCOMMANDS)  # type: ignore[arg-type]
+    # build_parser() with no argument imports every subcommand's module: a missing or broken
+    # module fails here, not only when a user runs it.
+    sub = _subparsers(build_parser())
+    assert set(sub.choices) == set(SUBCOMMANDS)
+    for name, parser in sub.choices.items():
+        assert parser.get_default("func") is not None, f"radiant {name} sets no func"
+
+
+def test_listed_help_is_the_modules_own() -> None:
+    """``radiant --help`` shows the registry's line; the module's parser must say the same."""
+    listed = {a.dest: a.help for a in _subparsers(build_parser())._choices_actions}
+    assert listed == {name: spec.help for name, spec in SUBCOMMANDS.items()}
 
 
 def test_no_command_prints_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert main([]) == 1
-    assert "COMMAND" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "COMMAND" in out
+    for name, spec in SUBCOMMANDS.items():
+        assert name in out and spec.help.split()[0] in out
+
+
+def test_unknown_command_names_the_choices(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["no-such-command"])
+    assert exc.value.code == 2
+    assert "invalid choice: 'no-such-command'" in capsys.readouterr().err
+
+
+def test_command_of() -> None:
+    assert command_of(["plan", "--scene", "x"]) == "plan"
+    assert command_of(["-h", "plan", "-h"]) == "plan"
+    assert command_of(["--help"]) is None
+    assert command_of([]) is None
+
+
+def _modules_after(argv: list[str]) -> list[str]:
+    """radiant.cli.* and heavy modules imported by ``radiant ARGV`` in a fresh interpreter."""
+    code = (
+        "import sys\n"
+        "from radiant.cli import main\n"
+        "try:\n"
+        f"    main({argv!r})\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "import json\n"
+        "mods = [m for m in sys.modules if m.startswith('radiant.cli.') or m in ('torch', 'matplotlib', 'pycolmap')]\n"
+        "print('\\nMODULES=' + json.dumps(sorted(mods)))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    return json.loads(res.stdout.rsplit("MODULES=", 1)[1])
+
+
+def test_help_imports_no_subcommand_module() -> None:
+    assert _modules_after(["--help"]) == []
+
+
+def test_plan_help_imports_only_plan() -> None:
+    assert _modules_after(["plan", "-h"]) == ["radiant.cli.plan"]

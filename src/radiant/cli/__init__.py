@@ -1,8 +1,11 @@
 """The ``radiant`` command: one entry point, one module per subcommand.
 
-Each module in :data:`SUBCOMMANDS` defines ``add_parser(subparsers)``, which adds its
-sub-parser and sets ``func`` (a callable taking the parsed ``argparse.Namespace`` and
-returning an exit code) as the parser default.
+:data:`SUBCOMMANDS` names each subcommand with its one-line help and the module that builds
+its parser. That module defines ``add_parser(subparsers)``, which adds the sub-parser and
+sets ``func`` (a callable taking the parsed ``argparse.Namespace`` and returning an exit code)
+as its default. A module is imported only when its subcommand runs (or prints its own help):
+several of them import torch, which alone takes seconds, and ``radiant --help`` or
+``radiant plan`` need none of it.
 """
 
 from __future__ import annotations
@@ -10,27 +13,72 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 
-SUBCOMMANDS = ("demo", "scene", "plan", "profile", "train", "run", "eval", "render", "experiment")
+
+@dataclass(frozen=True)
+class Subcommand:
+    """A subcommand as ``radiant --help`` lists it, before its module is loaded."""
+
+    help: str
+    """The one-line help; the module's ``add_parser`` passes the same text (a test checks it)."""
+    module: str
+    """The module whose ``add_parser(subparsers)`` adds the full sub-parser."""
+
+
+SUBCOMMANDS: dict[str, Subcommand] = {
+    "demo": Subcommand("the embedded default: synthetic scene, plan, hierarchy, evaluation, report",
+                       "radiant.cli.demo"),
+    "scene": Subcommand("make scenes (synthetic aerial scene)", "radiant.cli.scene"),
+    "plan": Subcommand("partition cameras over edges and devices (ARP + RTP)", "radiant.cli.plan"),
+    "profile": Subcommand("measure/fit device cost functions, or derive a scaled class", "radiant.cli.profile"),
+    "train": Subcommand("train one 3DGS model on a scene's images", "radiant.cli.train"),
+    "run": Subcommand("run the whole hierarchy locally", "radiant.cli.run"),
+    "eval": Subcommand("image metrics of a model on a scene's views", "radiant.cli.eval"),
+    "render": Subcommand("render a model at a scene's cameras (PNG per view)", "radiant.cli.render"),
+    "experiment": Subcommand("the paper's experiments (fusion)", "radiant.cli.experiment"),
+}
 
 
 class CLIError(Exception):
     """A user-facing error: printed without a traceback, exit code 2."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(load: Iterable[str] | None = None) -> argparse.ArgumentParser:
+    """The parser with every subcommand; the full sub-parsers of ``load`` (default: all of them).
+
+    Subcommands not in ``load`` get a bare sub-parser carrying only their help line, which
+    is all ``radiant --help`` shows of them.
+    """
+    full = set(SUBCOMMANDS) if load is None else set(load)
+    unknown = full - set(SUBCOMMANDS)
+    if unknown:
+        raise KeyError(f"no such subcommand(s): {sorted(unknown)}")
     parser = argparse.ArgumentParser(
         prog="radiant",
         description="Hierarchical cloud-edge-device 3D Gaussian Splatting for large scenes.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in SUBCOMMANDS:
-        importlib.import_module(f"radiant.cli.{name}").add_parser(sub)
+    for name, spec in SUBCOMMANDS.items():
+        if name in full:
+            importlib.import_module(spec.module).add_parser(sub)
+        else:
+            sub.add_parser(name, help=spec.help)
     return parser
 
 
+def command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` runs: its first word that is not an option (the top-level parser
+    takes no option but ``-h``), or None."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    command = command_of(argv)
+    # An unknown word loads nothing: argparse then names the valid choices.
+    parser = build_parser([command] if command in SUBCOMMANDS else [])
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
         parser.print_help()
