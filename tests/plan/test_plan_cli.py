@@ -170,3 +170,35 @@ def test_profile_measure_fits_the_measured_points(tmp_path: Path, monkeypatch) -
     doc = json.loads(out.read_text())
     assert doc["classes"]["host"]["points"]["k"] == [4, 8, 16, 32]
     assert doc["classes"]["host"]["fit_error"]["train_s"]["relative"] < 1e-6
+
+
+@pytest.mark.parametrize(("text", "vectorised"), [
+    ("name,x,y\na,1.5,-2\nb, 3 ,4e1\n", True),    # header, spaces
+    ("a,1.5,-2,extra\nb,3,40\n", True),            # no header, extra column
+    ("# survey\na,1.5,-2\n\nb,3,40\n", False),     # comment and blank line: row by row
+    ('"a",1.5,-2\n"b",3,40\n', False),             # quoted names: row by row
+])
+def test_csv_readers_agree(tmp_path: Path, text: str, vectorised: bool) -> None:
+    from radiant.cli.plan import _parse_plain_csv, read_positions_csv
+
+    path = tmp_path / "cams.csv"
+    path.write_text(text)
+    assert (_parse_plain_csv(text) is not None) == vectorised
+    names, xy = read_positions_csv(path)
+    assert names == ["a", "b"]
+    np.testing.assert_array_equal(xy, [[1.5, -2.0], [3.0, 40.0]])
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("a,1,2\nb,1\n", "cams.csv:2: expected name,x,y"),
+    ("a,1,2\nb,nan,3\n", "cams.csv:2: x and y must be finite"),
+    ("a,1,2\na,3,4\n", "duplicate camera names"),
+    ("name,x,y\n", "no camera positions"),
+])
+def test_csv_errors_name_the_line(tmp_path: Path, text: str, message: str) -> None:
+    from radiant.cli.plan import read_positions_csv
+
+    path = tmp_path / "cams.csv"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=message):
+        read_positions_csv(path)
