@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import nnls
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -96,6 +95,9 @@ def fit_polynomial(k: npt.ArrayLike, y: npt.ArrayLike, degree: int) -> FitResult
     vander = np.stack([kk**i for i in range(degree + 1)], axis=1)  # (P, degree+1)
     norms = np.linalg.norm(vander, axis=0)
     norms[norms == 0.0] = 1.0
+    # Imported here: scipy.optimize would add ~0.2 s to every `radiant plan`, which fits nothing.
+    from scipy.optimize import nnls
+
     scaled_coeffs, _ = nnls(vander / norms, yy)
     coeffs = np.maximum(scaled_coeffs / norms, 0.0)
     poly = Polynomial.of(coeffs.tolist())
