@@ -39,6 +39,11 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 def json_safe(obj: Any) -> Any:
     """``obj`` with numpy scalars/arrays as plain lists and numbers, non-finite floats as None
     (strict JSON has no NaN or Infinity)."""
+    kind = type(obj)
+    if kind is str or kind is int or kind is bool or obj is None:  # most leaves (a plan names 1e5 cameras)
+        return obj
+    if kind is float:
+        return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
         return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
