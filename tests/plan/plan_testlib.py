@@ -24,7 +24,7 @@ def lawnmower(n_side: int = 14, extent: float = 100.0) -> np.ndarray:
 def system_doc(edges: list[dict[str, Any]], classes: dict[str, Any] | None = None) -> dict[str, Any]:
     return {
         "arp": {"step": "auto", "threshold": 0.05, "max_iterations": 200},
-        "cloud": {"aggregation": "retrain", "epochs": 10},
+        "cloud": {"fusion": "aggregate", "epochs": 10},
         "classes": classes or {"fast": {"train_s": [5.0, 2.0, 0.01], "init_s": [1.0, 0.2], "model_bytes": [1e5, 1e5],
                                         "max_images": 1000},
                                "slow": {"derive": "fast", "speed": 0.3}},

@@ -8,7 +8,7 @@ import pytest
 
 TINY_SYSTEM = """
 arp: {step: auto, threshold: 0.05, max_iterations: 50}
-cloud: {aggregation: retrain, epochs: 1, aggregate_s: [1.0, 0.1]}
+cloud: {fusion: aggregate, epochs: 1, aggregate_s: [1.0, 0.1]}
 classes:
   fast:
     train_s: [5.0, 1.0]

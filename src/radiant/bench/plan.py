@@ -79,7 +79,7 @@ def synthetic_system(n_edges: int, n_devices: int, n_cameras: int, seed: int) ->
         )
     return {
         "arp": {"step": "auto", "threshold": 0.05, "max_iterations": 3000},
-        "cloud": {"aggregation": "retrain", "epochs": 10},
+        "cloud": {"fusion": "aggregate", "epochs": 10},
         "classes": classes,
         "edges": edges,
     }

@@ -34,7 +34,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "plan": Subcommand("partition cameras over edges and devices (ARP + RTP)", "radiant.cli.plan"),
     "profile": Subcommand("measure/fit device cost functions, or derive a scaled class", "radiant.cli.profile"),
     "train": Subcommand("train one 3DGS model on a scene's images", "radiant.cli.train"),
-    "run": Subcommand("run the whole hierarchy locally", "radiant.cli.run"),
+    "run": Subcommand("run the whole hierarchy (Ray actors, or --executor local in this process)", "radiant.cli.run"),
     "eval": Subcommand("image metrics of a model on a scene's views", "radiant.cli.eval"),
     "render": Subcommand("render a model at a scene's cameras (PNG per view)", "radiant.cli.render"),
     "experiment": Subcommand("the paper's experiments (fusion)", "radiant.cli.experiment"),

@@ -1,64 +1,110 @@
-"""``radiant run``: the whole hierarchy locally (plan -> devices -> edges -> cloud -> evaluate -> export)."""
+"""``radiant run``: the whole hierarchy (plan -> devices -> edges -> cloud -> evaluate -> export).
+
+The options are :class:`~radiant.runtime.config.RunConfig`'s fields; their help is the fields'
+attribute docstrings.
+"""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
+
+HELP = "run the whole hierarchy (Ray actors, or --executor local in this process)"
+
+
+def _doc(name: str, default: Any = None) -> str:
+    from radiant.runtime.config import field_docs
+
+    text = field_docs().get(name, "")
+    return f"{text} (default {default})" if default is not None else text
 
 
 def add_run_options(p: argparse.ArgumentParser, *, schedule_default: str = "paper",
                     downscale_default: float = 1.0) -> None:
-    p.add_argument("--planner", choices=("radiant", "even"), default="radiant",
-                   help="radiant: ARP + RTP (default); even: Voronoi regions, equal split over devices")
-    p.add_argument("--steps-scaler", type=float, default=None,
-                   help="multiplies every device training step count (20,000 steps at 1.0)")
-    p.add_argument("--iters", type=int, default=20_000, help="device training steps before scaling (default 20000)")
+    """The training and fusion options shared by ``radiant run`` and the experiments."""
+    p.add_argument("--planner", choices=("radiant", "even"), default="radiant", help=_doc("planner", "radiant"))
+    p.add_argument("--steps-scaler", type=float, default=None, help=_doc("steps_scaler", 1.0))
+    p.add_argument("--iters", type=int, default=20_000, help=_doc("iters", 20000))
     p.add_argument("--schedule", choices=("paper", "short"), default=schedule_default,
-                   help="paper: every step count of the 3DGS schedule scaled by --steps-scaler; short: densify "
-                        f"every 100 steps from 10%% to 70%% of the run, no opacity reset (default {schedule_default})")
-    p.add_argument("--downscale", type=float, default=downscale_default,
-                   help=f"load images downscaled by this factor (>= 1; default {downscale_default:g})")
-    p.add_argument("--optimise", choices=("all", "appearance"), default="all",
-                   help="what aggregation retrains: all parameters (default) or colours+opacities only")
-    p.add_argument("--threads", type=int, default=None, help="CPU threads for torch and the rasterizer")
-    p.add_argument("--backend", default="auto", help="rasterizer backend: auto, native, torch, gsplat")
-    p.add_argument("--seed", type=int, default=0)
+                   help=_doc("schedule", schedule_default).replace("%", "%%"))
+    p.add_argument("--downscale", type=float, default=downscale_default, help=_doc("downscale", downscale_default))
+    p.add_argument("--optimise", choices=("all", "appearance"), default="all", help=_doc("optimise", "all"))
+    p.add_argument("--threads", type=int, default=None, help=_doc("num_threads"))
+    p.add_argument("--backend", default="auto", help=_doc("backend", "auto"))
+    p.add_argument("--seed", type=int, default=0, help=_doc("seed", 0))
     p.add_argument("--no-lpips", action="store_true", help="skip LPIPS (reported as null with the reason)")
     p.add_argument("--no-progress", action="store_true", help="no per-step progress bars")
 
 
-def run_main(args: argparse.Namespace) -> int:
-    from radiant.plan.system import resolve_system_path
-    from radiant.runtime.executor import LocalExecutor, RunConfig
+def parse_image_roots(items: list[str] | None) -> dict[str, Path]:
+    out: dict[str, Path] = {}
+    for item in items or []:
+        name, sep, folder = item.partition("=")
+        if not sep or not name or not folder:
+            raise ValueError(f"--images-root {item!r}: expected DEVICE=DIR")
+        out[name] = Path(folder)
+    return out
 
-    if args.steps_scaler is not None and not args.steps_scaler > 0:
-        raise ValueError(f"--steps-scaler must be positive, got {args.steps_scaler}")
-    if args.epochs is not None and args.epochs < 0:
-        raise ValueError(f"--epochs must be >= 0, got {args.epochs}")
-    cfg = RunConfig(
-        scene=Path(args.scene), system=resolve_system_path(args.system), out=Path(args.out), planner=args.planner,
+
+def run_config_from_args(args: argparse.Namespace, out: Path | None = None) -> Any:
+    from radiant.plan.system import resolve_system_path
+    from radiant.runtime.config import Fault, RunConfig
+
+    run_dir = Path(out if out is not None else args.out)
+    return RunConfig(
+        scene=Path(args.scene), system=resolve_system_path(args.system), out=run_dir, planner=args.planner,
         steps_scaler=1.0 if args.steps_scaler is None else args.steps_scaler, iters=args.iters,
         epochs=args.epochs, downscale=args.downscale, edge_mode=args.edge_fusion, cloud_mode=args.cloud_fusion,
         schedule=args.schedule, optimise=args.optimise, seed=args.seed, backend=args.backend, num_threads=args.threads,
-        with_lpips=not args.no_lpips, progress=not args.no_progress)
-    LocalExecutor(cfg).run()
+        with_lpips=not args.no_lpips, progress=not args.no_progress, executor=args.executor, address=args.address,
+        checkpoint_every=args.checkpoint_every, retries=args.retries, on_device_failure=args.on_device_failure,
+        faults=tuple(Fault.parse(f) for f in args.inject_fault or ()),
+        image_roots=parse_image_roots(args.images_root))
+
+
+def run_main(args: argparse.Namespace) -> int:
+    from radiant.runtime.executor import make_executor
+
+    if args.resume is not None and args.out is not None and Path(args.resume) != Path(args.out):
+        raise ValueError("give either --out RUNDIR or --resume RUNDIR (the same folder), not two folders")
+    out = args.resume if args.resume is not None else args.out
+    if out is None:
+        raise ValueError("--out RUNDIR is required (or --resume RUNDIR)")
+    if args.resume is not None and not Path(args.resume, "plan.json").is_file():
+        raise ValueError(f"--resume {args.resume}: not a run folder (no plan.json); start it with --out")
+    cfg = run_config_from_args(args, Path(out))
+    ex = make_executor(cfg)
+    try:
+        ex.run()
+    finally:
+        ex.runner.shutdown()
     return 0
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        "run", help="run the whole hierarchy locally",
-        description="Plan, train every device, aggregate at the edges and the cloud, evaluate and export: "
-                    "RUNDIR/{plan.json, latency.json, metrics.json, global.ply, report.md}. Device results are "
-                    "saved in RUNDIR/devices as they finish; a rerun with the same RUNDIR reuses them.")
-    p.add_argument("--scene", required=True, help="scene folder (COLMAP, transforms.json or Mega-NeRF layout)")
-    p.add_argument("--system", required=True, help="SYSTEM.yaml, or system1 / system2 for a shipped one")
-    p.add_argument("--out", required=True, help="run folder RUNDIR")
-    p.add_argument("--epochs", type=int, default=None,
-                   help="aggregation epochs at edges and cloud (default: 10 at edges, the system file's at the cloud)")
+        "run", help=HELP,
+        description="Plan, train every device, fuse at the edges and the cloud, evaluate and export: "
+                    "RUNDIR/{plan.json, latency.json, metrics.json, global.ply, report.md}. Each role keeps its "
+                    "work in RUNDIR as it goes (devices/, edges/, cloud/); the same command again, or --resume "
+                    "RUNDIR, reuses finished devices and continues interrupted ones from their checkpoints.")
+    p.add_argument("--scene", required=True, help=_doc("scene"))
+    p.add_argument("--system", required=True, help=_doc("system"))
+    p.add_argument("--out", default=None, help=_doc("out"))
+    p.add_argument("--resume", default=None, metavar="RUNDIR", help="continue a stopped run in RUNDIR")
+    p.add_argument("--epochs", type=int, default=None, help=_doc("epochs"))
     p.add_argument("--edge-fusion", choices=("aggregate", "merge"), default="aggregate",
-                   help="how edges fuse device models (default aggregate)")
-    p.add_argument("--cloud-fusion", choices=("aggregate", "merge"), default=None,
-                   help="how the cloud fuses edge models (default: the system file's cloud.aggregation)")
+                   help=_doc("edge_mode", "aggregate"))
+    p.add_argument("--cloud-fusion", choices=("aggregate", "merge"), default=None, help=_doc("cloud_mode"))
+    p.add_argument("--executor", choices=("ray", "local"), default="ray", help=_doc("executor", "ray"))
+    p.add_argument("--address", default=None, help=_doc("address"))
+    p.add_argument("--checkpoint-every", type=int, default=None, help=_doc("checkpoint_every"))
+    p.add_argument("--retries", type=int, default=2, help=_doc("retries", 2))
+    p.add_argument("--on-device-failure", choices=("fail", "skip"), default="fail",
+                   help=_doc("on_device_failure", "fail"))
+    p.add_argument("--inject-fault", action="append", default=None, metavar="ROLE:NAME:step=K",
+                   help=_doc("faults"))
+    p.add_argument("--images-root", action="append", default=None, metavar="DEVICE=DIR", help=_doc("image_roots"))
     add_run_options(p)
     p.set_defaults(func=run_main)

@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from radiant.figures import save_figure
 from radiant.runtime.executor import FusionOutcome, LocalExecutor, RunConfig, print_log
@@ -53,21 +52,18 @@ def fusion_seconds(outcome: FusionOutcome) -> float:
 
 def train_centralized(ex: LocalExecutor) -> tuple[Any, float, dict]:
     """A single model from every training image (the privacy-violating upper reference)."""
-    from radiant.gaussians import GaussianModel
-    from radiant.sfm import initialize_points
-    from radiant.train import TrainView, scene_extent_of, train_gaussians
+    from radiant.train import train_from_images
 
     cams = [ex.loader.camera(n) for n in ex.train_names]
     images = [ex.loader.load(n) for n in ex.train_names]
-    t0 = time.perf_counter()
-    init = initialize_points(cams, images, **ex.sfm_options())
-    init_s = time.perf_counter() - t0
-    ex.log(f"centralized: {len(init.points)} initial points ({init.method}) from {len(cams)} images in {init_s:.1f} s")
-    model = GaussianModel.from_points(init.points, init.colors, sh_degree=3)
-    views = [TrainView(c, torch.from_numpy(im)) for c, im in zip(cams, images, strict=True)]
-    res = train_gaussians(model, views, ex.train_config(), scene_extent=scene_extent_of(cams), progress=ex.cfg.progress)
-    return res.model, init_s + res.seconds, {"init_s": init_s, "train_s": res.seconds, "steps": res.steps,
-                                             "init_method": init.method}
+    job = train_from_images(cams, images, ex.train_config(), init="sfm", sfm_options=ex.sfm_options(),
+                            progress=ex.cfg.progress)
+    ex.log(f"centralized: {job.n_points} initial points ({job.init_method}) from {len(cams)} images in "
+           f"{job.init_s:.1f} s")
+    if job.message:
+        ex.log(f"centralized: {job.message}")
+    return job.model, job.init_s + job.train_s, {"init_s": job.init_s, "train_s": job.train_s, "steps": job.steps,
+                                                 "init_method": job.init_method}
 
 
 def boundary_crops(ex: LocalExecutor, models: dict[str, Any], metrics: dict[str, dict], path: Path) -> dict:
@@ -159,7 +155,7 @@ def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, cen
     ex.plan()
     ex.write_plan(out)
     t0 = time.perf_counter()
-    ex.train_devices(out / "devices")
+    ex.train_devices()
     devices_s = time.perf_counter() - t0
     cache: dict = {}
     metrics: dict[str, dict] = {}
@@ -167,7 +163,7 @@ def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, cen
     audits: dict[str, dict] = {}
 
     log("fusion (a): merge at edges and cloud")
-    o = ex.fuse("merge", "merge", 0, 0, views_cache=cache)
+    o = ex.fuse("merge", "merge", 0, 0)
     metrics["merge"] = ex.evaluate(o.model)
     models["merge"] = o.model
     audits["merge"] = o.transport.audit().as_dict()
@@ -176,7 +172,7 @@ def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, cen
     sweep = []
     for e in eps:
         log(f"fusion (b/c): aggregate at edges and cloud, {e} epochs")
-        o = ex.fuse("aggregate", "aggregate", e, e, views_cache=cache)
+        o = ex.fuse("aggregate", "aggregate", e, e)
         m = ex.evaluate(o.model)
         fig = figures(m, len(o.model), fusion_seconds(o), epochs=e,
                       edge_render_s=sum(r.render_s for r in o.edge_results.values()),

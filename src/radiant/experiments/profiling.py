@@ -44,15 +44,11 @@ def measure_points(
 
     ``{"k": [...], "train_s": [...], "init_s": [...], "model_bytes": [...], "aggregate_s": [...]}``,
     one entry per count in ``counts`` (ValueError if a count exceeds the scene's training images)."""
-    import torch
-
     from radiant.aggregate.retrain import AggregateConfig, AggregationPart, aggregate_models
     from radiant.data import load_scene
     from radiant.data.images import ImageLoader
-    from radiant.gaussians import GaussianModel
-    from radiant.runtime.executor import short_schedule
-    from radiant.sfm import initialize_points
-    from radiant.train import TrainConfig, TrainView, scene_extent_of, train_gaussians
+    from radiant.runtime.config import short_schedule
+    from radiant.train import TrainConfig, train_from_images
 
     scene = load_scene(scene_dir)
     loader = ImageLoader(scene, downscale)
@@ -71,24 +67,19 @@ def measure_points(
         names = [train[i].name for i in _patch(xy, k)]
         cams = [loader.camera(n) for n in names]
         images = [loader.load(n) for n in names]
-        init = initialize_points(cams, images, seed=seed, num_threads=num_threads)
-        model = GaussianModel.from_points(init.points, init.colors, sh_degree=3)
         extra: dict[str, Any] = dict(short_schedule(iters, steps_scaler)) if schedule == "short" else {}
         cfg = TrainConfig(iters=iters, steps_scaler=steps_scaler, seed=seed, num_threads=num_threads, background=bg,
                           **extra)
-        views = [TrainView(c, torch.from_numpy(im)) for c, im in zip(cams, images, strict=True)]
-        t0 = time.perf_counter()
-        trained = train_gaussians(model, views, cfg, scene_extent=scene_extent_of(cams)) if len(model) else None
-        train_s = time.perf_counter() - t0
-        m = trained.model if trained is not None else model
+        job = train_from_images(cams, images, cfg, init="sfm", sfm_options={"seed": seed, "num_threads": num_threads})
+        m, train_s = job.model, job.train_s
         t0 = time.perf_counter()
         aggregate_models([AggregationPart("profile", m, tuple(cams))],
                          AggregateConfig(epochs=epochs, background=bg, seed=seed, num_threads=num_threads))
         agg_s = time.perf_counter() - t0
-        for key, v in (("k", k), ("train_s", train_s), ("init_s", float(init.seconds)),
+        for key, v in (("k", k), ("train_s", train_s), ("init_s", job.init_s),
                        ("model_bytes", float(m.nbytes())), ("aggregate_s", agg_s)):
             out[key].append(float(v))
         if log is not None:
-            log(f"k={k}: init {init.seconds:.1f} s ({init.method}), train {train_s:.1f} s, "
+            log(f"k={k}: init {job.init_s:.1f} s ({job.init_method}), train {train_s:.1f} s, "
                 f"{len(m)} Gaussians ({m.nbytes()} bytes), aggregate {agg_s:.1f} s")
     return out

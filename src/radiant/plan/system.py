@@ -3,7 +3,7 @@
 Units: seconds, bytes, bytes per second, scene units for positions. Layout::
 
     arp: {step: auto, threshold: 0.05, max_iterations: 500}
-    cloud: {aggregation: retrain, epochs: 10, aggregate_s: [c0, c1]}   # aggregate_s optional
+    cloud: {fusion: aggregate, epochs: 10, aggregate_s: [c0, c1]}   # fusion: aggregate or merge; aggregate_s optional
     profiles: profiles.json          # optional, relative to this file (``radiant profile``)
     classes:
       rtx4090: {train_s: [..], init_s: [..], model_bytes: [..], max_images: 900}
@@ -60,7 +60,7 @@ class ArpSettings:
 
 @dataclass(frozen=True)
 class CloudSettings:
-    aggregation: str = "retrain"  # "retrain" or "merge"
+    fusion: str = "aggregate"  # "aggregate" or "merge" (the same words as the code and the CLI)
     epochs: int = 10
     aggregate_s: Polynomial = ZERO  # cloud aggregation time as a function of all cameras
 
@@ -202,16 +202,19 @@ def parse_system(data: Any, source: str = "<system>", base_dir: Path | None = No
     arp = ArpSettings(step=step, threshold=threshold, max_iterations=int(max_it))
 
     cloud_raw = _mapping(src, "cloud", doc.get("cloud"))
-    unknown = set(cloud_raw) - {"aggregation", "epochs", "aggregate_s"}
+    if "aggregation" in cloud_raw:
+        raise _err(src, "cloud.aggregation", "is now called cloud.fusion, with the values aggregate or merge "
+                                             "(aggregate was called retrain)")
+    unknown = set(cloud_raw) - {"fusion", "epochs", "aggregate_s"}
     if unknown:
         raise _err(src, "cloud", f"unknown keys {sorted(unknown)}")
-    aggregation = str(cloud_raw.get("aggregation", "retrain"))
-    if aggregation not in ("retrain", "merge"):
-        raise _err(src, "cloud.aggregation", f"must be 'retrain' or 'merge' (got {aggregation!r})")
+    fusion = str(cloud_raw.get("fusion", "aggregate"))
+    if fusion not in ("aggregate", "merge"):
+        raise _err(src, "cloud.fusion", f"must be 'aggregate' or 'merge' (got {fusion!r})")
     epochs = _number(src, "cloud.epochs", cloud_raw.get("epochs", 10), positive=True)
     if epochs != int(epochs):
         raise _err(src, "cloud.epochs", f"must be an integer (got {epochs})")
-    cloud = CloudSettings(aggregation, int(epochs),
+    cloud = CloudSettings(fusion, int(epochs),
                           _poly(src, "cloud.aggregate_s", cloud_raw.get("aggregate_s", [0.0])))
 
     base: dict[str, DeviceClass] = {}

@@ -1,23 +1,30 @@
-"""The hierarchy: device, edge and cloud roles (plain classes), the transport with byte accounting
-and bandwidth emulation, the latency clock, the privacy audit and the local executor."""
+"""The hierarchy: device, edge and cloud roles (plain classes), the messages between them, the
+transport with byte accounting and bandwidth emulation, the latency clock, the privacy audit, the
+pipeline schedule and its two runners (local, Ray)."""
 
 from radiant.runtime.clock import LatencyClock, Stage
-from radiant.runtime.executor import LocalExecutor, RunConfig
-from radiant.runtime.roles import (
-    Cloud,
+from radiant.runtime.config import RunConfig
+from radiant.runtime.executor import LocalExecutor, make_executor
+from radiant.runtime.messages import (
     CloudResult,
-    Device,
     DeviceResult,
     DeviceTask,
-    Edge,
     EdgeResult,
-    OwnImages,
+    EdgeSplit,
+    Message,
+    PlanAnswer,
+    PlanQuery,
     RegionAssignment,
+    RegionPlan,
+    decode_message,
 )
-from radiant.runtime.transport import Link, Message, PrivacyAudit, Transport, payload_nbytes
+from radiant.runtime.pipeline import Pipeline
+from radiant.runtime.roles import Cloud, CloudConfig, Device, DeviceConfig, Edge, EdgeConfig
+from radiant.runtime.transport import Link, PrivacyAudit, Sent, Transport
 
 __all__ = [
-    "Cloud", "CloudResult", "Device", "DeviceResult", "DeviceTask", "Edge", "EdgeResult", "LatencyClock", "Link",
-    "LocalExecutor", "Message", "OwnImages", "PrivacyAudit", "RegionAssignment", "RunConfig", "Stage", "Transport",
-    "payload_nbytes",
+    "Cloud", "CloudConfig", "CloudResult", "Device", "DeviceConfig", "DeviceResult", "DeviceTask", "Edge",
+    "EdgeConfig", "EdgeResult", "EdgeSplit", "LatencyClock", "Link", "LocalExecutor", "Message", "Pipeline",
+    "PlanAnswer", "PlanQuery", "PrivacyAudit", "RegionAssignment", "RegionPlan", "RunConfig", "Sent", "Stage",
+    "Transport", "decode_message", "make_executor",
 ]

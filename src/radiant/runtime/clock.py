@@ -1,8 +1,11 @@
 """The latency clock: measured host time and emulated time of every stage, the plan's
 prediction beside them, and the end-to-end figure along the pipeline's dependency graph.
 
-Emulation (DESIGN §4): a compute stage's emulated time is ``host time / speed`` of the class of
-hardware it is modelled on; a transfer's is ``bytes / bandwidth + latency``. The graph:
+Emulation (DESIGN §4): a compute stage's emulated time is ``time / speed`` of the class of
+hardware it is modelled on, where ``time`` is the stage's CPU time per thread it computed with
+(capped at its wall time; the host time where no CPU time is known), so roles that share this
+host's cores in parallel do not look slower than they are; a transfer's is
+``bytes / bandwidth + latency``. The graph:
 
     device n   : T^n = init + train + upload                       (Eqns. 13-16)
     edge m     : T^m = max_{n in m} T^n + aggregate + upload        (Eqns. 5-8)
@@ -26,9 +29,12 @@ class Stage:
     emulated_s: float
     predicted_s: float | None = None
     bytes: int | None = None
+    cpu_s: float | None = None
 
     def as_dict(self) -> dict:
         d: dict = {"host_s": self.host_s, "emulated_s": self.emulated_s, "predicted_s": self.predicted_s}
+        if self.cpu_s is not None:
+            d["cpu_s"] = self.cpu_s
         if self.bytes is not None:
             d["bytes"] = self.bytes
         return d
@@ -58,10 +64,13 @@ class LatencyClock:
             raise ValueError(f"{tier} {name!r}: speed must be positive, got {speed}")
         self.nodes[name] = Node(name, tier, parent, speed, {}, predicted_total, dict(info))
 
-    def compute(self, node: str, stage: str, host_s: float, predicted_s: float | None = None) -> Stage:
-        """A compute stage measured on this host: emulated = host / the node's speed."""
+    def compute(self, node: str, stage: str, host_s: float, predicted_s: float | None = None,
+                cpu_s: float | None = None) -> Stage:
+        """A compute stage measured on this host: emulated = its time / the node's speed, where its
+        time is ``cpu_s`` (CPU time per thread it computed with) when given, else ``host_s``."""
         n = self.nodes[node]
-        st = Stage(float(host_s), float(host_s) / n.speed, predicted_s)
+        st = Stage(float(host_s), float(host_s if cpu_s is None else cpu_s) / n.speed, predicted_s,
+                   cpu_s=None if cpu_s is None else float(cpu_s))
         n.stages[stage] = st
         return st
 
@@ -122,7 +131,8 @@ class LatencyClock:
         return {
             "figures": {
                 "host_s": "measured on this host (each node as if it had the host to itself)",
-                "emulated_s": "modelled hardware: compute host_s / class speed, transfers bytes / bandwidth + latency",
+                "emulated_s": "modelled hardware: compute (CPU time per thread, else host_s) / class speed, "
+                              "transfers bytes / bandwidth + latency",
                 "predicted_s": "the plan's prediction (plan.json)",
             },
             "devices": {n.name: node_dict(n) for n in self.nodes.values() if n.tier == "device"},

@@ -1,371 +1,411 @@
 """The hierarchy's roles as plain classes: :class:`Device`, :class:`Edge`, :class:`Cloud`.
 
-No Ray here: a distributed runtime wraps each role in a thin actor and calls the same methods.
-What crosses a tier is an explicit dataclass (:class:`DeviceTask`, :class:`DeviceResult`,
-:class:`RegionAssignment`, :class:`EdgeResult`), so the code shows what is sent.
+No Ray here: the Ray executor wraps each role in a thin actor (``runtime.ray_executor``) and calls
+the same methods. A role gets its state only through its constructor (a config dataclass) and the
+messages of ``runtime.messages``; it returns messages. Nothing else passes between roles.
 
-Privacy by construction: only a :class:`Device` holds an image loader, restricted to its own
-cameras (:class:`OwnImages`). :class:`Edge` and :class:`Cloud` are constructed without any
-image access; aggregation trains on renderings of models. The cloud plans through each edge's
-completion-time answer (``EdgeOracle``) and gets region-level results, never device-level
-camera assignments.
+Privacy by construction: only a :class:`Device` opens images, and only its own, from its own
+image folder. :class:`Edge` and :class:`Cloud` have no image access; aggregation trains on
+renderings of models. The cloud plans through each edge's completion-time answers and receives
+region-level results, never device-level camera assignments.
+
+Work that must survive a crash is kept in the role's ``workdir`` (in the run folder): a device's
+finished result, its initial points and its training checkpoints; an edge's assignment and the
+device models it received; the cloud's edge models. A role restarted with the same config picks
+up from there.
 """
 
 from __future__ import annotations
 
-import math
+import os
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from shapely.geometry.base import BaseGeometry
 
-import radiant.plan.arp as arp_module
-from radiant.aggregate.merge import CloudMergePolicy, EdgeMergePolicy, merge_models
-from radiant.aggregate.retrain import AggregateConfig, AggregationPart, aggregate_models
+from radiant.aggregate.merge import CloudMergePolicy, EdgeMergePolicy
+from radiant.aggregate.retrain import AggregateConfig, AggregationPart
+from radiant.aggregate.strategy import FusionMode, ViewsCache, make_strategy
 from radiant.data.camera import Camera
-from radiant.data.ground import to_ground
 from radiant.gaussians import GaussianModel
-from radiant.plan.edge import EdgePlan, LocalEdge
+from radiant.plan.edge import LocalEdge
+from radiant.plan.planner import Planner, plan_regions
 from radiant.plan.system import Edge as EdgeSpec
 from radiant.plan.system import System
-
-FusionMode = Literal["aggregate", "merge"]
-
-
-# ----------------------------------------------------------------------------- messages
-@dataclass(frozen=True)
-class DeviceTask:
-    """Edge -> device: which of the device's cameras to train on (image names), and the plan's
-    predicted times for it."""
-
-    device: str
-    edge: str
-    cameras: tuple[str, ...]
-    predicted: dict[str, float] = field(default_factory=dict)
-
-
-@dataclass
-class DeviceResult:
-    """Device -> edge: the trained model, its cameras (poses and intrinsics, no pixels), timings."""
-
-    device: str
-    edge: str
-    model: GaussianModel
-    cameras: tuple[Camera, ...]
-    init_s: float
-    train_s: float
-    steps: int = 0
-    init_method: str = ""
-    n_points: int = 0
-    message: str = ""
-    """Non-empty when something is worth saying (e.g. the model is empty)."""
-
-
-@dataclass(frozen=True)
-class RegionAssignment:
-    """Cloud -> edge: the edge's region and its cameras (names and ground positions)."""
-
-    edge: str
-    region: BaseGeometry
-    camera_names: tuple[str, ...]
-    camera_xy: np.ndarray  # [K, 2]
-
-
-@dataclass
-class EdgeResult:
-    """Edge -> cloud: the edge model and all its cameras, without saying which device had which."""
-
-    edge: str
-    model: GaussianModel
-    cameras: tuple[Camera, ...]
-    aggregate_s: float
-    render_s: float = 0.0
-    retrain_s: float = 0.0
-    mode: str = "aggregate"
-    gaussians_in: int = 0
-    pruned: int = 0
-    message: str = ""
-
-
-@dataclass
-class CloudResult:
-    model: GaussianModel
-    aggregate_s: float
-    mode: str
-    gaussians_in: int = 0
-    pruned: int = 0
-    message: str = ""
-
-
-@dataclass
-class RegionPlan:
-    """What the cloud knows after planning: region geometry and camera labels, region-level times."""
-
-    planner: str
-    edge_names: list[str]
-    edge_xy: np.ndarray  # [M, 2]
-    regions: list[BaseGeometry]
-    labels: np.ndarray  # [N] region index per camera
-    times: np.ndarray  # [M] predicted T^m
-    imbalance: list[float]
-    bounds: tuple[float, float, float, float]
-    step: float | None
-    iterations: int
-    converged: bool
-    start_times: np.ndarray
-    cloud_aggregate: float
-    seconds: float
-
-
-# ----------------------------------------------------------------------------- device
-class OwnImages:
-    """An image loader restricted to one device's cameras: any other name is refused."""
-
-    def __init__(self, loader: Any, names: Sequence[str]) -> None:
-        self._loader = loader
-        self.names = tuple(names)
-        self._allowed = frozenset(names)
-
-    def _check(self, name: str) -> None:
-        if name not in self._allowed:
-            raise PermissionError(f"image {name!r} does not belong to this device")
-
-    def camera(self, name: str) -> Camera:
-        self._check(name)
-        return self._loader.camera(name)
-
-    def load(self, name: str) -> np.ndarray:
-        self._check(name)
-        return self._loader.load(name)
-
+from radiant.runtime import store
+from radiant.runtime.messages import (
+    CloudResult,
+    DeviceResult,
+    DeviceTask,
+    EdgeResult,
+    EdgeSplit,
+    PlanAnswer,
+    PlanQuery,
+    RegionAssignment,
+    RegionPlan,
+)
 
 Initializer = Callable[..., Any]  # radiant.sfm.initialize_points-compatible
 
 
+class RoleFailure(RuntimeError):
+    """A role cannot do its job (missing images, nothing to fuse...); the message says which role."""
+
+
+def _fault(kind: str, name: str, workdir: Path | None, at_step: int | None) -> Callable[[int], None] | None:
+    """A hook that kills this process once, at ``at_step`` (fault injection for tests and demos).
+    A marker in ``workdir`` makes the restarted role run through."""
+    if at_step is None:
+        return None
+    if workdir is None:
+        raise ValueError(f"fault injection for {kind} {name} needs a run folder")
+    marker = workdir / f"fault-injected-{kind}"
+
+    def hook(step: int) -> None:
+        if step >= at_step and not marker.exists():
+            marker.parent.mkdir(parents=True, exist_ok=True)
+            marker.write_text(f"{kind} {name}: killed at step {step}\n")
+            os._exit(17)  # a dead worker process, as a crash or an OOM kill would leave it
+
+    return hook
+
+
+def _threads(asked: int | None) -> int:
+    """The threads a role computes with (torch's count when not asked)."""
+    if asked:
+        return int(asked)
+    import torch
+
+    return int(torch.get_num_threads())
+
+
+# ----------------------------------------------------------------------------- device
+@dataclass(frozen=True)
+class DeviceConfig:
+    """Everything a device is built with: where its images are, how it trains."""
+
+    name: str
+    edge: str
+    image_root: Path
+    """The device's own image folder (on its own node)."""
+    train: Any  # radiant.train.TrainConfig (kept untyped here so this module imports without torch)
+    downscale: float = 1.0
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    sfm: Mapping[str, Any] = field(default_factory=dict)
+    workdir: Path | None = None
+    """RUNDIR/devices/NAME: finished result, initial points, checkpoints (None: nothing kept)."""
+    checkpoint_every: int = 0
+    """Training checkpoint interval in steps (0: no checkpoints)."""
+    identity: Mapping[str, Any] = field(default_factory=dict)
+    """What else a saved result must match to be reused (e.g. the scene's path)."""
+    fault_step: int | None = None
+    """Kill the device's process once at this training step (fault injection)."""
+
+
 class Device:
-    """A device: its own images and cameras; initialises and trains its model."""
+    """A device: opens its own images, initialises (SfM on them) and trains its model."""
 
-    def __init__(self, name: str, edge: str, images: OwnImages, train_config: Any, *,
-                 sh_degree: int = 3, sfm_options: dict | None = None, workdir: Path | None = None,
-                 initializer: Initializer | None = None) -> None:
-        self.name = name
-        self.edge = edge
-        self.images = images
-        self.train_config = train_config
-        self.sh_degree = sh_degree
-        self.sfm_options = dict(sfm_options or {})
-        self.workdir = workdir
+    def __init__(self, config: DeviceConfig, *, initializer: Initializer | None = None) -> None:
+        self.config = config
+        self.name = config.name
         self._initializer = initializer
-        self.cameras = tuple(images.camera(n) for n in images.names)
-        self.init_result: Any = None
+        self.node_id = "local"
+        self.log: list[str] = []
 
-    def initialize(self) -> Any:
-        """SfM points from the device's own images (radiant.sfm.initialize_points)."""
-        if self._initializer is None:
-            from radiant.sfm import initialize_points as init
-        else:
-            init = self._initializer
-        images = [self.images.load(n) for n in self.images.names]
-        t0 = time.perf_counter()
-        res = init(list(self.cameras), images, workdir=self.workdir, **self.sfm_options)
-        self.init_s = time.perf_counter() - t0
-        self.init_result = res
-        return res
+    def _key(self, task: DeviceTask) -> str:
+        cfg = self.config
+        from radiant.train.config import RUNTIME_ONLY_FIELDS
 
-    def train(self, progress: bool | Callable[[dict], None] = False) -> DeviceResult:
-        """Train on the device's images from its initial points; returns its model only."""
-        from radiant.train import TrainView, scene_extent_of, train_gaussians
+        train = {k: v for k, v in cfg.train.to_dict().items() if k not in RUNTIME_ONLY_FIELDS}
+        sfm = {k: v for k, v in cfg.sfm.items() if k != "num_threads"}
+        cams = [[c.name, c.width, c.height, c.K.tolist(), c.viewmat.tolist()] for c in task.cameras]
+        return store.fingerprint({"cameras": cams, "downscale": cfg.downscale, "train": train, "sfm": sfm,
+                                  "background": list(cfg.background), **dict(cfg.identity)})
 
-        if self.init_result is None:
-            self.initialize()
-        res = self.init_result
-        init_s = float(getattr(res, "seconds", self.init_s))
-        points = np.asarray(res.points, dtype=np.float32).reshape(-1, 3)
-        if not self.cameras or len(points) == 0:
-            why = "no cameras" if not self.cameras else f"initialisation gave no points ({res.message})"
-            return DeviceResult(self.name, self.edge, GaussianModel.empty(self.sh_degree), self.cameras,
-                                init_s, 0.0, 0, str(getattr(res, "method", "")), 0,
-                                f"device {self.name}: empty model: {why}")
-        import torch
+    def _images(self, task: DeviceTask) -> tuple[list[Camera], list[np.ndarray]]:
+        """The task's cameras at the training size and this device's own images for them."""
+        from radiant.data.images import ImageLoader
+        from radiant.data.scene import Scene
 
-        model = GaussianModel.from_points(points, res.colors, sh_degree=self.sh_degree)
-        views = [TrainView(c, torch.from_numpy(np.ascontiguousarray(self.images.load(c.name), dtype=np.float32)))
-                 for c in self.cameras]
-        out = train_gaussians(model, views, self.train_config, scene_extent=scene_extent_of(list(self.cameras)),
-                              progress=progress)
-        msg = "" if len(out.model) else f"device {self.name}: training left no Gaussians"
-        return DeviceResult(self.name, self.edge, out.model.detach(), self.cameras, init_s, float(out.seconds),
-                            int(out.steps), str(res.method), int(len(points)), msg)
+        root = Path(self.config.image_root)
+        missing = [c.name for c in task.cameras if not (root / c.name).is_file()]
+        if missing:
+            raise RoleFailure(f"device {self.name} (node {self.node_id}): {len(missing)} of its images are missing "
+                              f"under {root}: {', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}")
+        scene = Scene(root=root, cameras=list(task.cameras), image_dir=root, background=self.config.background)
+        loader = ImageLoader(scene, self.config.downscale)
+        names = [c.name for c in task.cameras]
+        return [loader.camera(n) for n in names], [loader.load(n) for n in names]
+
+    def run(self, task: DeviceTask) -> DeviceResult:
+        """Train on the task's cameras; reuse a finished result, or resume from a checkpoint."""
+        cfg = self.config
+        if task.device != self.name or task.edge != cfg.edge:
+            raise RoleFailure(f"device {self.name}: got the task of device {task.device} of edge {task.edge}")
+        key = self._key(task)
+        wd = Path(cfg.workdir) if cfg.workdir is not None else None
+        if wd is not None:
+            saved = store.load_message(wd / "result.rdnt", DeviceResult, key)
+            if saved is not None:
+                self.log.append(f"device {self.name}: reused its finished result ({len(saved.model)} Gaussians)")
+                return replace(saved, reused=True, node_id=self.node_id)
+        if not task.cameras:
+            return DeviceResult(self.name, cfg.edge, GaussianModel.empty(), (), 0.0, 0.0, node_id=self.node_id,
+                                message=f"device {self.name}: empty model: no cameras assigned")
+        result = self._train(task, key, wd)
+        if wd is not None:
+            store.save_message(wd / "result.rdnt", result, key)
+        return result
+
+    def _train(self, task: DeviceTask, key: str, wd: Path | None) -> DeviceResult:
+        from radiant.train import train_from_images
+        from radiant.train.checkpoint import FILENAME as CKPT
+
+        cfg = self.config
+        cpu0 = time.process_time()
+        cameras, images = self._images(task)
+        train_cfg = cfg.train
+        resume = None
+        if wd is not None and cfg.checkpoint_every > 0:
+            ckpt_dir = wd / "checkpoint" / key
+            train_cfg = replace(train_cfg, checkpoint_every=cfg.checkpoint_every, checkpoint_dir=str(ckpt_dir))
+            if (ckpt_dir / CKPT).is_file():
+                resume = ckpt_dir / CKPT
+        initializer = store.cached_initializer(wd / f"init-{key}.npz", self._initializer) if wd is not None \
+            else self._initializer
+        fault = _fault("device", self.name, wd, cfg.fault_step)
+
+        def progress(rec: dict) -> None:
+            if fault is not None:
+                fault(int(rec["step"]))
+
+        job = train_from_images(cameras, images, train_cfg, init="sfm", sfm_options=dict(cfg.sfm),
+                                initializer=initializer, progress=progress, resume=resume)
+        init_s, init_method, n_points = job.init_s, job.init_method, job.n_points
+        resumed_step = 0
+        if resume is not None:  # the initial points were made before the crash: report them as they were
+            from radiant.train.checkpoint import load_checkpoint
+
+            resumed_step = int(load_checkpoint(resume)["step"])
+            kept = store.kept_init(wd / f"init-{key}.npz") if wd is not None else None
+            if kept is not None:
+                init_s, init_method, n_points = kept
+            self.log.append(f"device {self.name}: resumed from its checkpoint at step {resumed_step}")
+        threads = _threads(train_cfg.num_threads)
+        msg = job.message
+        return DeviceResult(self.name, cfg.edge, job.model, tuple(cameras), float(init_s), float(job.train_s),
+                            cpu_s=time.process_time() - cpu0, threads=threads, steps=int(job.steps),
+                            init_method=str(init_method), n_points=int(n_points),
+                            message=msg and f"device {self.name}: {msg}", node_id=self.node_id,
+                            resumed_from_step=int(resumed_step))
 
 
 # ----------------------------------------------------------------------------- edge
+@dataclass(frozen=True)
+class EdgeConfig:
+    spec: EdgeSpec
+    up: tuple[float, float, float]
+    allocator: Literal["rtp", "even"] = "rtp"
+    fusion: FusionMode = "aggregate"
+    aggregation: AggregateConfig = field(default_factory=AggregateConfig)
+    workdir: Path | None = None
+    """RUNDIR/edges/NAME: the assignment and the device models received."""
+    fault_step: int | None = None
+    """Kill the edge's process once at this aggregation step (fault injection)."""
+
+
 class Edge:
     """An edge server: answers planning queries with RTP over its devices, splits its region into
-    device tasks, receives device models and fuses them (aggregate or merge). No image access."""
+    device tasks, receives device models and fuses them. No image access."""
 
-    def __init__(self, spec: EdgeSpec, up: np.ndarray, *, allocator: Literal["rtp", "even"] = "rtp",
-                 mode: FusionMode = "aggregate", aggregation: AggregateConfig | None = None) -> None:
-        self.spec = spec
-        self.name = spec.name
-        self.up = np.asarray(up, dtype=np.float64)
-        self.mode = mode
-        self.aggregation = aggregation or AggregateConfig()
-        self._oracle = LocalEdge(spec, allocator)
-        self.assignment: RegionAssignment | None = None
-        self.edge_plan: EdgePlan | None = None
-        self.results: dict[str, DeviceResult] = {}
+    def __init__(self, config: EdgeConfig, *, views_cache: ViewsCache | None = None) -> None:
+        self.config = config
+        self.name = config.spec.name
+        self.up = np.asarray(config.up, dtype=np.float64)
+        self._oracle = LocalEdge(config.spec, config.allocator)
+        self._views_cache = views_cache
+        self._assignment: RegionAssignment | None = None
+        self._results: dict[str, DeviceResult] = {}
+        self.node_id = "local"
 
-    # EdgeOracle: the only thing the cloud asks while planning
-    def completion_time(self, n_cameras: int) -> float:
-        return self._oracle.completion_time(n_cameras)
+    def _path(self, *parts: str) -> Path | None:
+        return None if self.config.workdir is None else Path(self.config.workdir, *parts)
 
-    def capacity(self) -> float:
-        return self._oracle.capacity()
+    def answer(self, query: PlanQuery) -> PlanAnswer:
+        """The only thing the cloud asks while planning: T^m for a camera count, or the capacity."""
+        if query.question == "capacity":
+            return PlanAnswer(self.name, self._oracle.capacity())
+        return PlanAnswer(self.name, self._oracle.completion_time(int(query.n_cameras)))
 
-    def assign(self, assignment: RegionAssignment) -> list[DeviceTask]:
+    def assign(self, assignment: RegionAssignment) -> EdgeSplit:
         """RTP over the region's cameras: one task per device (consecutive runs along the longer axis)."""
-        self.assignment = assignment
-        ids = np.arange(len(assignment.camera_names), dtype=np.int64)
+        if assignment.edge != self.name:
+            raise RoleFailure(f"edge {self.name}: got the region of edge {assignment.edge}")
+        self._assignment = assignment
+        if (p := self._path("assignment.rdnt")) is not None:
+            store.save_message(p, assignment)
+        ids = np.arange(len(assignment.cameras), dtype=np.int64)
         plan = self._oracle.plan(ids, np.asarray(assignment.camera_xy, dtype=np.float64).reshape(-1, 2))
-        self.edge_plan = plan
-        return [DeviceTask(d.device, self.name, tuple(assignment.camera_names[int(i)] for i in d.cameras),
-                           {"init": d.times.init, "train": d.times.train, "com": d.times.com, "total": d.times.total})
-                for d in plan.devices]
+        tasks = tuple(DeviceTask(d.device, self.name, tuple(assignment.cameras[int(i)] for i in d.cameras),
+                                 {"init": d.times.init, "train": d.times.train, "com": d.times.com,
+                                  "total": d.times.total})
+                      for d in plan.devices)
+        return EdgeSplit(self.name, tasks, plan)
 
     def receive(self, result: DeviceResult) -> None:
-        if result.edge != self.name:
-            raise ValueError(f"edge {self.name}: received the model of device {result.device} of edge {result.edge}")
-        self.results[result.device] = result
+        """Keep a device's model (in memory and in the run folder, for a restart)."""
+        devices = {d.name for d in self.config.spec.devices}
+        if result.edge != self.name or result.device not in devices:
+            raise RoleFailure(f"edge {self.name}: received the model of device {result.device} of edge {result.edge}")
+        self._results[result.device] = result
+        if (p := self._path("received", f"{result.device}.rdnt")) is not None:
+            store.save_message(p, result)
 
-    def aggregate(self, views_cache: dict | None = None) -> EdgeResult:
-        """Fuse the received device models into the edge model."""
-        if not self.results:
-            raise ValueError(f"edge {self.name}: no device results to aggregate")
-        order = [d.name for d in self.spec.devices if d.name in self.results]
-        res = [self.results[d] for d in order]
+    def _received(self) -> list[DeviceResult]:
+        """The device models received, in the system file's order (reloaded after a restart)."""
+        for d in self.config.spec.devices:
+            if d.name not in self._results and (p := self._path("received", f"{d.name}.rdnt")) is not None \
+                    and p.is_file():
+                r = store.load_message(p, DeviceResult)
+                if r is not None:
+                    self._results[d.name] = r
+        return [self._results[d.name] for d in self.config.spec.devices if d.name in self._results]
+
+    def fuse(self) -> EdgeResult:
+        """Fuse the received device models into the edge model (the strategy of the configured mode)."""
+        res = self._received()
+        if not res:
+            raise RoleFailure(f"edge {self.name}: no device results to fuse")
+        if self._assignment is None and (p := self._path("assignment.rdnt")) is not None and p.is_file():
+            self._assignment = store.load_message(p, RegionAssignment)
+        if self._assignment is None:
+            raise RoleFailure(f"edge {self.name}: fusing before it was assigned a region")
+        cfg = self.config
+        fault = _fault("edge", self.name, None if cfg.workdir is None else Path(cfg.workdir), cfg.fault_step)
+        aggregation = cfg.aggregation
+        progress = None if fault is None else (lambda rec: fault(int(rec["step"])))
+        if fault is not None and (cfg.fusion == "merge" or aggregation.epochs == 0):
+            fault(cfg.fault_step or 0)
+        strategy = make_strategy(cfg.fusion, aggregation=aggregation, up=self.up, views_cache=self._views_cache,
+                                 merge_policy=EdgeMergePolicy(self._assignment.region), progress=progress)
+        cpu0 = time.process_time()
+        out = strategy.fuse([AggregationPart(r.device, r.model, r.cameras) for r in res])
         # the edge model stands for the cameras of the devices that produced something
         cameras = tuple(c for r in res if len(r.model) > 0 for c in r.cameras)
-        notes = [r.message for r in res if r.message]
-        t0 = time.perf_counter()
-        if self.mode == "merge":
-            assert self.assignment is not None, "merge at an edge needs its region assignment"
-            policy = EdgeMergePolicy(self.assignment.region)
-            dev_xy = {r.device: to_ground(np.stack([c.center for c in r.cameras]), self.up) if r.cameras
-                      else np.zeros((0, 2)) for r in res}
-            cuts = policy.cut_regions(dev_xy)
-            model = merge_models([r.model for r in res], [cuts[r.device] for r in res], self.up)
-            dt = time.perf_counter() - t0
-            return EdgeResult(self.name, model, cameras, dt, 0.0, dt, "merge",
-                              sum(len(r.model) for r in res), 0, "; ".join(notes))
-        parts = [AggregationPart(r.device, r.model, r.cameras) for r in res]
-        views = _cached_views(views_cache, (self.name, tuple((r.device, id(r.model)) for r in res)), parts,
-                              self.aggregation)
-        t0 = time.perf_counter()  # rendering (cached or not) is added from views.seconds below
-        agg = aggregate_models(parts, self.aggregation, views=views)
-        # synthetic views rendered once and cached still count, so the time is that of a real run
-        dt = time.perf_counter() - t0 + (agg.render_s if views is not None else 0.0)
-        return EdgeResult(self.name, agg.model, cameras, dt, agg.render_s, agg.retrain_s, "aggregate",
-                          agg.gaussians_in, agg.pruned, "; ".join(notes))
+        notes = "; ".join(r.message for r in res if r.message)
+        return EdgeResult(self.name, out.model, cameras, out.seconds, cpu_s=time.process_time() - cpu0,
+                          threads=_threads(aggregation.num_threads), render_s=out.render_s, retrain_s=out.retrain_s,
+                          mode=out.mode, gaussians_in=out.gaussians_in, pruned=out.pruned, parts=len(res),
+                          message=notes, node_id=self.node_id)
 
 
 # ----------------------------------------------------------------------------- cloud
+@dataclass(frozen=True)
+class CloudConfig:
+    system: System
+    up: tuple[float, float, float]
+    planner: Planner = "radiant"
+    fusion: FusionMode = "aggregate"
+    aggregation: AggregateConfig = field(default_factory=AggregateConfig)
+    seed: int = 0
+    workdir: Path | None = None
+    """RUNDIR/cloud: the region plan and the edge models received."""
+
+
+class EdgeOracle:
+    """The cloud's view of one edge while planning: a question out, a number back (both messages)."""
+
+    def __init__(self, name: str, ask: Callable[[PlanQuery], PlanAnswer]) -> None:
+        self.name = name
+        self._ask = ask
+
+    def completion_time(self, n_cameras: int) -> float:
+        return float(self._ask(PlanQuery(self.name, int(n_cameras))).value)
+
+    def capacity(self) -> float:
+        return float(self._ask(PlanQuery(self.name, 0, "capacity")).value)
+
+
 class Cloud:
     """The cloud: plans regions with the edges' completion-time answers (ARP or the even
     baseline), receives edge models, fuses them into the global model. No image access."""
 
-    def __init__(self, system: System, up: np.ndarray, *, planner: str = "radiant",
-                 mode: FusionMode | None = None, aggregation: AggregateConfig | None = None) -> None:
-        if planner not in ("radiant", "even"):
-            raise ValueError(f"unknown planner {planner!r} (radiant or even)")
-        self.system = system
-        self.up = np.asarray(up, dtype=np.float64)
-        self.planner = planner
-        cloud_mode = "merge" if system.cloud.aggregation == "merge" else "aggregate"
-        self.mode: FusionMode = mode or cloud_mode  # type: ignore[assignment]
-        self.aggregation = aggregation or AggregateConfig(epochs=system.cloud.epochs)
-        self.region_plan: RegionPlan | None = None
-        self.results: dict[str, EdgeResult] = {}
+    def __init__(self, config: CloudConfig, *, views_cache: ViewsCache | None = None) -> None:
+        if config.planner not in ("radiant", "even"):
+            raise ValueError(f"unknown planner {config.planner!r} (radiant or even)")
+        self.config = config
+        self.up = np.asarray(config.up, dtype=np.float64)
+        self._views_cache = views_cache
+        self._plan: RegionPlan | None = None
+        self._results: dict[str, EdgeResult] = {}
+        self.node_id = "local"
 
-    def plan(self, camera_xy: np.ndarray, oracles: Sequence[Any], *, seed: int = 0) -> RegionPlan:
-        """Regions over the cameras [N, 2]; ``oracles`` answer ``completion_time(k)`` per edge
-        (in the system's edge order)."""
+    def _path(self, *parts: str) -> Path | None:
+        return None if self.config.workdir is None else Path(self.config.workdir, *parts)
+
+    def plan(self, camera_xy: np.ndarray, oracles: Sequence[EdgeOracle]) -> RegionPlan:
+        """Regions over the training cameras' ground positions [N, 2], from the edges' answers."""
         t0 = time.perf_counter()
-        xy = np.ascontiguousarray(camera_xy, dtype=np.float64)
-        edge_xy = self.system.edge_positions(xy)
-        if self.planner == "radiant":
-            a = self.system.arp
-            run_arp = getattr(arp_module, "run_arp", None) or arp_module.arp  # type: ignore[attr-defined]
-            res = run_arp(xy, edge_xy, oracles, threshold=a.threshold, max_iterations=a.max_iterations,
-                      step=a.step, seed=seed)
-            regions, labels, times, bounds = res.regions, res.labels, res.times, res.bounds
-            hist, step, iters, conv, start = res.imbalance, res.step, res.iterations, res.converged, res.start_times
-        else:
-            arp_module._check_feasible(oracles, xy.shape[0])
-            tiling = arp_module.voronoi_plan(xy, edge_xy)
-            regions, labels = tiling.regions, tiling.labels
-            bounds = tiling.bounds_poly.bounds  # type: ignore[assignment]
-            times = np.array([o.completion_time(int(c)) for o, c in zip(oracles, tiling.counts, strict=True)])
-            hist, step, iters, conv, start = [arp_module.imbalance(times)], None, 0, False, times.copy()
-        cloud_s = self.system.cloud.aggregate_s.at(xy.shape[0])
-        self.region_plan = RegionPlan(self.planner, [e.name for e in self.system.edges], edge_xy, list(regions),
-                                      np.asarray(labels), np.asarray(times, dtype=np.float64), list(hist),
-                                      tuple(bounds), step, iters, conv, np.asarray(start), cloud_s,
-                                      time.perf_counter() - t0)
-        return self.region_plan
+        sysm = self.config.system
+        rt = plan_regions(camera_xy, sysm, oracles, self.config.planner, seed=self.config.seed)
+        self._plan = RegionPlan(rt.planner, tuple(e.name for e in sysm.edges), rt.edge_xy, tuple(rt.regions),
+                                rt.labels, rt.times, tuple(rt.imbalance), rt.bounds, rt.step, rt.iterations,
+                                rt.converged, rt.start_times, rt.cloud_aggregate, time.perf_counter() - t0)
+        if (p := self._path("region_plan.rdnt")) is not None:
+            store.save_message(p, self._plan)
+        return self._plan
 
-    def assignments(self, camera_names: Sequence[str], camera_xy: np.ndarray) -> list[RegionAssignment]:
-        assert self.region_plan is not None, "plan first"
-        rp = self.region_plan
+    def adopt_plan(self, plan: RegionPlan) -> None:
+        """A region plan made earlier (a cloud restarted for another fusion of the same devices)."""
+        self._plan = plan
+
+    def _region_plan(self) -> RegionPlan:
+        if self._plan is None and (p := self._path("region_plan.rdnt")) is not None and p.is_file():
+            self._plan = store.load_message(p, RegionPlan)
+        if self._plan is None:
+            raise RoleFailure("cloud: no region plan yet (plan first)")
+        return self._plan
+
+    def assignments(self, cameras: Sequence[Camera], camera_xy: np.ndarray) -> list[RegionAssignment]:
+        """One assignment per edge: its region and the cameras in it."""
+        rp = self._region_plan()
+        xy = np.asarray(camera_xy, dtype=np.float64)
         out = []
         for m, name in enumerate(rp.edge_names):
             ids = np.flatnonzero(rp.labels == m)
-            out.append(RegionAssignment(name, rp.regions[m], tuple(camera_names[int(i)] for i in ids),
-                                        np.asarray(camera_xy)[ids]))
+            out.append(RegionAssignment(name, rp.regions[m], tuple(cameras[int(i)] for i in ids), xy[ids]))
         return out
 
-    @property
-    def predicted_latency(self) -> float:
-        assert self.region_plan is not None
-        t = self.region_plan.times
-        return float(t.max()) + self.region_plan.cloud_aggregate if np.all(np.isfinite(t)) else math.inf
-
     def receive(self, result: EdgeResult) -> None:
-        self.results[result.edge] = result
+        if result.edge not in {e.name for e in self.config.system.edges}:
+            raise RoleFailure(f"cloud: received the model of unknown edge {result.edge}")
+        self._results[result.edge] = result
+        if (p := self._path("received", f"{result.edge}.rdnt")) is not None:
+            store.save_message(p, result)
 
-    def aggregate(self, views_cache: dict | None = None) -> CloudResult:
-        if not self.results:
-            raise ValueError("cloud: no edge models to fuse")
-        order = [e.name for e in self.system.edges if e.name in self.results]
-        res = [self.results[e] for e in order]
-        notes = [r.message for r in res if r.message]
-        t0 = time.perf_counter()
-        if self.mode == "merge":
-            assert self.region_plan is not None, "merge at the cloud needs the ARP regions"
-            policy = CloudMergePolicy(dict(zip(self.region_plan.edge_names, self.region_plan.regions, strict=True)))
-            cuts = policy.cut_regions([r.edge for r in res])
-            model = merge_models([r.model for r in res], [cuts[r.edge] for r in res], self.up)
-            return CloudResult(model, time.perf_counter() - t0, "merge", sum(len(r.model) for r in res), 0,
-                               "; ".join(notes))
-        parts = [AggregationPart(r.edge, r.model, r.cameras) for r in res]
-        views = _cached_views(views_cache, ("cloud", tuple((r.edge, id(r.model)) for r in res)), parts,
-                              self.aggregation)
-        t0 = time.perf_counter()  # rendering (cached or not) is added from views.seconds below
-        agg = aggregate_models(parts, self.aggregation, views=views)
-        dt = time.perf_counter() - t0 + (agg.render_s if views is not None else 0.0)
-        return CloudResult(agg.model, dt, "aggregate", agg.gaussians_in, agg.pruned,
-                           "; ".join(notes))
+    def _received(self) -> list[EdgeResult]:
+        for e in self.config.system.edges:
+            if e.name not in self._results and (p := self._path("received", f"{e.name}.rdnt")) is not None \
+                    and p.is_file():
+                r = store.load_message(p, EdgeResult)
+                if r is not None:
+                    self._results[e.name] = r
+        return [self._results[e.name] for e in self.config.system.edges if e.name in self._results]
 
-
-def _cached_views(cache: dict | None, key: tuple, parts: list[AggregationPart], cfg: AggregateConfig) -> Any:
-    """Synthetic views of ``parts`` rendered once per key (None without a cache: render inside)."""
-    if cache is None or cfg.epochs == 0:
-        return None
-    if key not in cache:
-        from radiant.aggregate.retrain import render_synthetic_views
-
-        cache[key] = render_synthetic_views(parts, cfg.background, cfg.backend)
-    return cache[key]
+    def fuse(self) -> CloudResult:
+        res = self._received()
+        if not res:
+            raise RoleFailure("cloud: no edge models to fuse")
+        rp = self._region_plan()
+        cfg = self.config
+        strategy = make_strategy(cfg.fusion, aggregation=cfg.aggregation, up=self.up, views_cache=self._views_cache,
+                                 merge_policy=CloudMergePolicy(dict(zip(rp.edge_names, rp.regions, strict=True))))
+        cpu0 = time.process_time()
+        out = strategy.fuse([AggregationPart(r.edge, r.model, r.cameras) for r in res])
+        notes = "; ".join(r.message for r in res if r.message)
+        return CloudResult(out.model, out.seconds, out.mode, cpu_s=time.process_time() - cpu0,
+                           threads=_threads(cfg.aggregation.num_threads), gaussians_in=out.gaussians_in,
+                           pruned=out.pruned, parts=len(res), message=notes, node_id=self.node_id)

@@ -1,20 +1,31 @@
-"""Files of a run: atomic JSON, device results saved as they finish (and reused on a rerun)."""
+"""Files of a run: atomic JSON, and messages kept in the run folder so that work survives a crash.
+
+A kept message is the message's own pickle-free encoding (``runtime.codec``) with the fingerprint
+of the inputs it was made from, written atomically. Loading never unpickles anything: a file that
+is not a Radiant message (a pickle, say) is refused with an error naming it; a message made from
+other inputs is ignored (the work is redone and the file replaced).
+"""
 
 from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
-import torch
 
-from radiant._atomic import json_safe, write_json_atomic, write_text_atomic
-from radiant.data.camera import Camera
-from radiant.gaussians import GaussianModel
+from radiant._atomic import json_safe, write_bytes_atomic, write_json_atomic, write_text_atomic
+from radiant.runtime import codec
+from radiant.runtime.messages import Message
+
+M = TypeVar("M", bound=Message)
+STORED = "stored:"
+
+
+class RunFileError(ValueError):
+    """A file in a run folder that cannot be used (not ours, or damaged)."""
 
 
 def write_json(path: str | Path, doc: Any) -> None:
@@ -26,53 +37,63 @@ def write_text(path: str | Path, text: str) -> None:
     write_text_atomic(path, text)
 
 
-def camera_to_dict(c: Camera) -> dict:
-    return {"name": c.name, "K": c.K.tolist(), "viewmat": c.viewmat.tolist(), "width": c.width, "height": c.height}
-
-
-def camera_from_dict(d: dict) -> Camera:
-    return Camera(d["name"], np.asarray(d["K"]), np.asarray(d["viewmat"]), int(d["width"]), int(d["height"]))
-
-
 def fingerprint(doc: Any) -> str:
     """A stable digest of a JSON-able description (what a saved result was made from)."""
     return hashlib.sha256(json.dumps(json_safe(doc), sort_keys=True).encode()).hexdigest()[:24]
 
 
-def save_device_result(path: Path, result: Any, key: str) -> None:
-    """Save a :class:`~radiant.runtime.roles.DeviceResult` with the fingerprint of its inputs."""
-    doc = {
-        "key": key,
-        "model": {k: v.detach().cpu() for k, v in result.model.tensors().items()},
-        "cameras": [camera_to_dict(c) for c in result.cameras],
-        "meta": {k: getattr(result, k) for k in ("device", "edge", "init_s", "train_s", "steps", "init_method",
-                                                  "n_points", "message")},
-    }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(doc, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def save_message(path: Path, message: Message, key: str = "") -> None:
+    fields, arrays = message.pack()
+    write_bytes_atomic(path, codec.encode(STORED + message.KIND, {"key": key, "message": fields}, arrays))
 
 
-def load_device_result(path: Path, key: str) -> Any | None:
-    """The saved result at ``path`` if it was made from the same inputs (``key``), else None."""
-    from radiant.runtime.roles import DeviceResult
-
-    if not path.exists():
+def load_message(path: Path, cls: type[M], key: str | None = None) -> M | None:
+    """The message kept at ``path``; None if absent or (with ``key``) made from other inputs.
+    RunFileError if the file is not a kept Radiant message of type ``cls``."""
+    if not path.is_file():
         return None
     try:
-        doc = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception:  # a truncated or foreign file: train again
+        p = codec.decode(path.read_bytes(), STORED + cls.KIND)
+        if key is not None and p.fields.get("key") != key:
+            return None
+        return cls.unpack(codec.Packet(cls.KIND, dict(p.fields["message"]), p.arrays))
+    except (codec.CodecError, KeyError, TypeError, ValueError) as exc:
+        raise RunFileError(f"{path}: not a usable kept {cls.KIND} ({exc}); it was not loaded. "
+                           "Delete it to redo that work.") from None
+
+
+def cached_initializer(path: Path, initializer: Callable[..., Any] | None) -> Callable[..., Any]:
+    """``initializer`` (default ``radiant.sfm.initialize_points``) whose result is kept at ``path``
+    (``.npz``, no pickle) and returned from there on a later call: a restarted device does not
+    redo its SfM."""
+
+    def init(cameras: list, images: list, **kw: Any) -> Any:
+        from radiant.sfm import initialize_points
+        from radiant.sfm.result import InitResult
+
+        if path.is_file():
+            with np.load(path, allow_pickle=False) as z:
+                meta = json.loads(str(z["meta"]))
+                return InitResult(points=np.array(z["points"]), colors=np.array(z["colors"]), **meta)
+        res = (initializer or initialize_points)(cameras, images, **kw)
+        meta = {k: getattr(res, k) for k in ("seconds", "method", "message", "n_images", "n_features", "n_matches",
+                                              "n_verified_pairs", "n_triangulated", "n_sfm_points",
+                                              "n_fallback_points", "matcher", "matching") if hasattr(res, k)}
+        import io
+
+        buf = io.BytesIO()
+        np.savez(buf, points=np.asarray(res.points, np.float32), colors=np.asarray(res.colors, np.uint8),
+                 meta=np.array(json.dumps(json_safe(meta))))
+        write_bytes_atomic(path, buf.getvalue())
+        return res
+
+    return init
+
+
+def kept_init(path: Path) -> tuple[float, str, int] | None:
+    """(seconds, method, points) of the initialisation kept at ``path`` by :func:`cached_initializer`."""
+    if not path.is_file():
         return None
-    if not isinstance(doc, dict) or doc.get("key") != key:
-        return None
-    m = doc["meta"]
-    return DeviceResult(m["device"], m["edge"], GaussianModel(**doc["model"]),
-                        tuple(camera_from_dict(c) for c in doc["cameras"]), float(m["init_s"]), float(m["train_s"]),
-                        int(m["steps"]), str(m["init_method"]), int(m["n_points"]), str(m["message"]))
+    with np.load(path, allow_pickle=False) as z:
+        meta = json.loads(str(z["meta"]))
+        return float(meta.get("seconds", 0.0)), str(meta.get("method", "")), int(z["points"].shape[0])

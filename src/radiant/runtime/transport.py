@@ -3,10 +3,13 @@ time and the privacy audit.
 
 A message's emulated transfer time is ``bytes / bandwidth + latency`` for the link it travels
 (device -> edge: the device's uplink; edge -> cloud: the edge's uplink; downlinks, when not
-given, are treated as the same link). The host time of a send is measured too (in-process it is
-only the bookkeeping). The audit checks, over everything that was sent, that no message of kind
-``image`` (or any payload holding pixels) crossed a tier, and that the cloud never received
-device-level camera assignments.
+given, are treated as the same link). What is counted is the message's encoded size
+(``runtime.messages``): a send encodes, and the receiver gets the decoded copy, in process too.
+
+The privacy audit checks, over everything sent, that no payload holding pixels crossed a tier and
+that the cloud never received device-level camera assignments. Both properties are the message
+type's declaration *or* what an inspection of the decoded payload finds, so a new message type
+cannot smuggle pixels by calling itself something else.
 """
 
 from __future__ import annotations
@@ -15,14 +18,17 @@ import dataclasses
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
-import shapely
+import torch
 from shapely.geometry.base import BaseGeometry
 
+from radiant.gaussians import GaussianModel
+from radiant.runtime.messages import Message, decode_message
+
 TIERS = ("device", "edge", "cloud")
-IMAGE_KINDS = frozenset({"image", "images"})
+M = TypeVar("M", bound=Message)
 
 
 @dataclass(frozen=True)
@@ -43,87 +49,67 @@ class Link:
 
 
 @dataclass(frozen=True)
-class Message:
-    """What the transport recorded about one send (the payload itself is not kept)."""
+class Sent:
+    """What the transport recorded about one message (the payload itself is not kept)."""
 
     kind: str
     sender: str
     receiver: str
     sender_tier: str
     receiver_tier: str
-    nbytes: int
+    nbytes: int  # the encoded size: what travels
     transfer_s: float  # emulated
-    host_s: float  # measured
-    device_assignment: bool  # payload carries device-level camera assignments
-    pixels: bool  # payload carries image pixels
+    host_s: float  # measured: encode + decode + inspection in process
+    device_assignment: bool  # declared by the message type, or found in the decoded payload
+    pixels: bool  # declared by the message type, or found in the decoded payload
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
 
 
-def payload_nbytes(obj: Any) -> int:
-    """Serialized size of a payload: tensors/arrays by their bytes, models by ``nbytes()``,
-    geometries by their WKB size, dataclasses and containers by their parts, strings by their
-    UTF-8 length, scalars 8 bytes."""
-    import torch
-
-    if obj is None:
-        return 0
-    if hasattr(obj, "nbytes") and callable(obj.nbytes):
-        return int(obj.nbytes())
-    if isinstance(obj, torch.Tensor):
-        return int(obj.numel() * obj.element_size())
-    if isinstance(obj, np.ndarray):
-        return int(obj.nbytes)
-    if isinstance(obj, str | bytes):
-        return len(obj.encode() if isinstance(obj, str) else obj)
-    if isinstance(obj, bool | int | float | np.number):
-        return 8
-    if isinstance(obj, BaseGeometry):
-        return len(shapely.to_wkb(obj))  # a region polygon travels as well-known binary
-    if isinstance(obj, Mapping):
-        return sum(payload_nbytes(k) + payload_nbytes(v) for k, v in obj.items())
-    if isinstance(obj, list | tuple | set | frozenset):
-        return sum(payload_nbytes(v) for v in obj)
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return sum(payload_nbytes(getattr(obj, f.name)) for f in dataclasses.fields(obj))
-    raise TypeError(f"transport: cannot size a payload of type {type(obj).__name__}")
-
-
-def _holds_pixels(obj: Any, depth: int = 0) -> bool:
-    """True if a payload contains an image-shaped array/tensor ([..., H, W, 3|4] with H, W > 1)
-    or an image loader."""
-    import torch
-
-    if depth > 6 or obj is None:
-        return False
-    if type(obj).__name__ in ("ImageLoader", "OwnImages"):
+def looks_like_pixels(a: np.ndarray | torch.Tensor) -> bool:
+    """An image-shaped array: [..., H, W, 1|3|4] with H, W > 4, or a 2-D 8-bit array larger than 16×16."""
+    shape = tuple(a.shape)
+    if len(shape) >= 3 and shape[-1] in (1, 3, 4) and shape[-2] > 4 and shape[-3] > 4:
         return True
+    dtype = str(a.dtype)
+    return len(shape) == 2 and dtype in ("uint8", "torch.uint8") and shape[0] > 16 and shape[1] > 16
+
+
+def find_pixels(obj: Any, depth: int = 0) -> bool:
+    """True if a decoded payload holds image pixels anywhere (Gaussian models excepted: their
+    parameter tensors are validated as a model, whatever shape an image would have)."""
+    if depth > 8 or obj is None or isinstance(obj, GaussianModel | BaseGeometry | str | bytes | int | float):
+        return False
     if isinstance(obj, torch.Tensor | np.ndarray):
-        return obj.ndim >= 3 and obj.shape[-1] in (3, 4) and obj.shape[-2] > 4 and obj.shape[-3] > 4
+        return looks_like_pixels(obj)
     if isinstance(obj, Mapping):
-        return any(_holds_pixels(v, depth + 1) for v in obj.values())
-    if isinstance(obj, list | tuple):
-        return any(_holds_pixels(v, depth + 1) for v in obj[:64])
+        return any(find_pixels(v, depth + 1) for v in obj.values())
+    if isinstance(obj, list | tuple | set | frozenset):
+        return any(find_pixels(v, depth + 1) for v in obj)
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        if type(obj).__name__ == "GaussianModel":
-            return False
-        return any(_holds_pixels(getattr(obj, f.name), depth + 1) for f in dataclasses.fields(obj))
+        return any(find_pixels(getattr(obj, f.name), depth + 1) for f in dataclasses.fields(obj))
     return False
 
 
-def _has_device_assignment(obj: Any) -> bool:
-    """True if a payload names which cameras a device holds (a DeviceResult, or a mapping with
-    per-device camera lists as plan.json's ``devices`` entries have)."""
-    if type(obj).__name__ in ("DeviceResult", "DeviceTask"):
-        return True
-    if isinstance(obj, Mapping):
-        if "devices" in obj and isinstance(obj["devices"], list | tuple) and any(
-            isinstance(d, Mapping) and "cameras" in d for d in obj["devices"]):
+def find_device_assignment(obj: Any, depth: int = 0) -> bool:
+    """True if a decoded payload names which cameras a device holds: a value with both a
+    ``device`` name and ``cameras``, or a mapping whose ``devices`` entries list cameras (as
+    plan.json's do)."""
+    if depth > 8 or obj is None:
+        return False
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        names = {f.name for f in dataclasses.fields(obj)}
+        if {"device", "cameras"} <= names and getattr(obj, "device", None) and len(getattr(obj, "cameras", ())):
             return True
-        return any(_has_device_assignment(v) for v in obj.values() if isinstance(v, Mapping | list | tuple))
+        return any(find_device_assignment(getattr(obj, f), depth + 1) for f in names
+                   if isinstance(getattr(obj, f), Mapping | list | tuple))
+    if isinstance(obj, Mapping):
+        if {"device", "cameras"} <= set(obj) and obj["device"] and obj["cameras"]:
+            return True
+        return any(find_device_assignment(v, depth + 1) for v in obj.values() if isinstance(v, Mapping | list | tuple))
     if isinstance(obj, list | tuple):
-        return any(_has_device_assignment(v) for v in obj[:256])
+        return any(find_device_assignment(v, depth + 1) for v in obj)
     return False
 
 
@@ -151,7 +137,7 @@ class Transport:
             raise ValueError(f"transport: unknown tier(s) {bad}")
         self.nodes = dict(nodes)
         self.links = dict(links)
-        self.log: list[Message] = []
+        self.log: list[Sent] = []
 
     def link(self, sender: str, receiver: str) -> Link:
         if (sender, receiver) in self.links:
@@ -160,25 +146,31 @@ class Transport:
             return self.links[(receiver, sender)]
         raise ValueError(f"transport: no link between {sender!r} and {receiver!r}")
 
-    def send(self, kind: str, sender: str, receiver: str, payload: Any) -> Any:
-        """Record and deliver ``payload`` (returned unchanged: delivery is in-process)."""
+    def send(self, sender: str, receiver: str, message: M) -> M:
+        """Encode ``message``, count its bytes, decode it on the receiving side and return the
+        decoded copy: the receiver never shares an object with the sender, in process too."""
+        return self.carry(sender, receiver, message.encode(), type(message))
+
+    def carry(self, sender: str, receiver: str, data: bytes | bytearray | memoryview,
+              expect: type[M] | None = None) -> M:
+        """Record and decode a message that is already encoded (as a distributed executor passes it)."""
         t0 = time.perf_counter()
         for n in (sender, receiver):
             if n not in self.nodes:
                 raise ValueError(f"transport: unknown node {n!r}")
         link = self.link(sender, receiver)
-        nbytes = payload_nbytes(payload)
-        msg = Message(
-            kind=kind, sender=sender, receiver=receiver,
-            sender_tier=self.nodes[sender], receiver_tier=self.nodes[receiver],
-            nbytes=nbytes, transfer_s=link.transfer_s(nbytes), host_s=0.0,
-            device_assignment=_has_device_assignment(payload), pixels=_holds_pixels(payload),
-        )
-        msg = dataclasses.replace(msg, host_s=time.perf_counter() - t0)
-        self.log.append(msg)
-        return payload
+        decoded = expect.decode(data) if expect is not None else decode_message(data)
+        nbytes = memoryview(data).nbytes
+        cls = type(decoded)
+        sent = Sent(kind=cls.KIND, sender=sender, receiver=receiver,
+                    sender_tier=self.nodes[sender], receiver_tier=self.nodes[receiver],
+                    nbytes=nbytes, transfer_s=link.transfer_s(nbytes), host_s=0.0,
+                    device_assignment=cls.DEVICE_LEVEL or find_device_assignment(decoded),
+                    pixels=cls.CARRIES_PIXELS or find_pixels(decoded))
+        self.log.append(dataclasses.replace(sent, host_s=time.perf_counter() - t0))
+        return decoded  # type: ignore[return-value]
 
-    def messages(self, kind: str | None = None, sender: str | None = None, receiver: str | None = None) -> list[Message]:
+    def messages(self, kind: str | None = None, sender: str | None = None, receiver: str | None = None) -> list[Sent]:
         return [m for m in self.log if (kind is None or m.kind == kind) and (sender is None or m.sender == sender)
                 and (receiver is None or m.receiver == receiver)]
 
@@ -189,7 +181,7 @@ class Transport:
         violations = []
         for i, m in enumerate(self.log):
             crosses = m.sender_tier != m.receiver_tier
-            if crosses and (m.kind in IMAGE_KINDS or m.pixels):
+            if crosses and m.pixels:
                 violations.append(f"message {i}: {m.kind} from {m.sender} ({m.sender_tier}) to {m.receiver} "
                                   f"({m.receiver_tier}) carries images")
             if m.receiver_tier == "cloud" and m.device_assignment:

@@ -31,7 +31,7 @@
 #   paper's "randomly and uniformly distributed" edge servers.
 arp: {step: auto, threshold: 0.05, max_iterations: 500}
 cloud:
-  aggregation: retrain
+  fusion: aggregate
   epochs: 10
   aggregate_s: [20.0, 0.6]          # cloud retraining over all |C| synthetic views (assumed)
 classes:

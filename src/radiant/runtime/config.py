@@ -1,0 +1,132 @@
+"""``RunConfig``: every option of a run, with attribute docstrings that are also the CLI help."""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import textwrap
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import Any, Literal
+
+from radiant.aggregate.strategy import FusionMode
+
+Executor = Literal["ray", "local"]
+OnDeviceFailure = Literal["fail", "skip"]
+
+
+def short_schedule(iters: int, steps_scaler: float) -> dict[str, int]:
+    """TrainConfig overrides (counts before scaling) for short CPU runs: densify every 100 actual
+    steps from 10 % to 70 % of the run, no opacity reset (a scaled reset every 3000·s steps would
+    reset a 1,000-step run six times), SH degree raised every 5 % of the run."""
+    return {"densify_start": int(round(0.1 * iters)), "densify_every": max(1, int(round(100 / steps_scaler))),
+            "densify_stop": int(round(0.7 * iters)), "opacity_reset_every": 10 * iters,
+            "sh_increase_every": max(1, int(round(0.05 * iters)))}
+
+
+@dataclass(frozen=True)
+class Fault:
+    """An injected fault: kill ``role`` (``device`` or ``edge``) ``name``'s process once at ``step``."""
+
+    role: Literal["device", "edge"]
+    name: str
+    step: int
+
+    @classmethod
+    def parse(cls, text: str) -> Fault:
+        parts = text.split(":")
+        if len(parts) != 3 or parts[0] not in ("device", "edge") or not parts[2].startswith("step="):
+            raise ValueError(f"--inject-fault {text!r}: expected device:NAME:step=K or edge:NAME:step=K")
+        try:
+            step = int(parts[2][5:])
+        except ValueError:
+            raise ValueError(f"--inject-fault {text!r}: step must be an integer") from None
+        if step < 0:
+            raise ValueError(f"--inject-fault {text!r}: step must be >= 0")
+        return cls(parts[0], parts[1], step)  # type: ignore[arg-type]
+
+
+@dataclass
+class RunConfig:
+    """Everything a run needs (the ``radiant run`` options)."""
+
+    scene: Path
+    """Scene folder (COLMAP, transforms.json or Mega-NeRF layout)."""
+    system: Path
+    """SYSTEM.yaml, or system1 / system2 for a shipped one."""
+    out: Path
+    """Run folder RUNDIR."""
+    planner: Literal["radiant", "even"] = "radiant"
+    """radiant: ARP + RTP; even: Voronoi regions, equal split over each edge's devices."""
+    steps_scaler: float = 1.0
+    """Multiplies every device training step count (20,000 steps at 1.0)."""
+    iters: int = 20_000
+    """Device training steps before scaling."""
+    epochs: int | None = None
+    """Aggregation epochs at edges and cloud (default: 10 at edges, the system file's at the cloud)."""
+    downscale: float = 1.0
+    """Load images downscaled by this factor (>= 1)."""
+    edge_mode: FusionMode = "aggregate"
+    """How edges fuse device models: aggregate or merge."""
+    cloud_mode: FusionMode | None = None
+    """How the cloud fuses edge models (default: the system file's cloud.fusion)."""
+    optimise: Literal["all", "appearance"] = "all"
+    """What aggregation retrains: all parameters, or colours and opacities only."""
+    seed: int = 0
+    """Seed of every random choice of the run."""
+    backend: str = "auto"
+    """Rasterizer backend: auto, native, torch, gsplat."""
+    matcher: str = "auto"
+    """Device SfM pair selection: auto, exhaustive, spatial, sequential."""
+    num_threads: int | None = None
+    """CPU threads per role (torch and the rasterizer); default: 1 per device under Ray, all cores locally."""
+    with_lpips: bool = True
+    """Score LPIPS (null with the reason where its weights are absent)."""
+    schedule: Literal["paper", "short"] = "paper"
+    """paper: every step count of the 3DGS schedule scaled; short: densify every 100 steps from 10 to 70 %, no opacity reset."""
+    executor: Executor = "local"
+    """ray: every role a Ray actor on the node offering its resource; local: all roles in this process, in turn."""
+    address: str | None = None
+    """Ray cluster to join (ray executor); default: start a local one-node instance."""
+    checkpoint_every: int | None = None
+    """Device training checkpoint interval in steps (default: a tenth of the run; 0: none)."""
+    retries: int = 2
+    """How often a role whose process died is restarted (ray executor)."""
+    on_device_failure: OnDeviceFailure = "fail"
+    """A device that fails past its retries: fail stops the run with an error; skip goes on without it."""
+    faults: tuple[Fault, ...] = ()
+    """Injected faults (ray executor): device:NAME:step=K, edge:NAME:step=K."""
+    image_roots: dict[str, Path] = field(default_factory=dict)
+    """Per-device image folders where they differ from the scene's images/ (DEVICE=DIR)."""
+    train_overrides: dict[str, Any] = field(default_factory=dict)
+    sfm_overrides: dict[str, Any] = field(default_factory=dict)
+    progress: bool = True
+    """Per-step progress bars."""
+
+    def __post_init__(self) -> None:
+        if not self.steps_scaler > 0:
+            raise ValueError(f"steps_scaler must be positive, got {self.steps_scaler}")
+        if self.epochs is not None and self.epochs < 0:
+            raise ValueError(f"epochs must be >= 0, got {self.epochs}")
+        if self.executor not in ("ray", "local"):
+            raise ValueError(f"unknown executor {self.executor!r} (ray or local)")
+        if self.on_device_failure not in ("fail", "skip"):
+            raise ValueError(f"on_device_failure must be fail or skip, got {self.on_device_failure!r}")
+        if self.retries < 0:
+            raise ValueError(f"retries must be >= 0, got {self.retries}")
+        if self.faults and self.executor != "ray":
+            raise ValueError("fault injection kills a role's process: it needs --executor ray")
+
+
+@cache
+def field_docs(cls: type = RunConfig) -> dict[str, str]:
+    """``{field: docstring}`` of a dataclass, read from the attribute docstrings in its source."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs: dict[str, str] = {}
+    for a, b in zip(body, body[1:], strict=False):
+        if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name) and isinstance(b, ast.Expr) \
+                and isinstance(b.value, ast.Constant) and isinstance(b.value.value, str):
+            docs[a.target.id] = " ".join(b.value.value.split())
+    return docs

@@ -1,0 +1,431 @@
+"""The pipeline schedule, written once (paper Fig. 5); an executor only says how a role's method is called.
+
+    setup     scene, system, role configs
+    plan      cloud runs ARP (or the even planner) asking each edge for its completion time
+    assign    cloud -> edge: its region and cameras; edge -> device: its RTP run of cameras
+    devices   every device: init (SfM on its own images), train, upload to its edge
+    edges     each edge fuses as soon as its own devices are done, uploads to the cloud
+    cloud     fuses the edge models -> global model
+    evaluate  the experimenter scores the global model on the held-out test views
+    export    plan.json, latency.json, metrics.json, global.ply, report.md
+
+The schedule is a dependency graph, not a sequence of barriers: it hands every call to the
+:class:`~radiant.runtime.runner.RoleRunner` with the handles of what it depends on. The local
+runner computes each call at once, in this order; the Ray runner starts them all and Ray runs each
+when its inputs exist, so devices train in parallel and an edge fuses while others still train.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from radiant.aggregate.retrain import AggregateConfig
+from radiant.aggregate.strategy import FusionMode
+from radiant.runtime.clock import LatencyClock
+from radiant.runtime.config import RunConfig, short_schedule
+from radiant.runtime.evaluation import Evaluator
+from radiant.runtime.messages import CloudResult, DeviceResult, EdgeResult, EdgeSplit, RegionPlan
+from radiant.runtime.roles import CloudConfig, DeviceConfig, EdgeConfig
+from radiant.runtime.runner import Handle, RoleRunner, RoleSetup
+from radiant.runtime.store import write_json
+from radiant.runtime.transport import Link, Transport
+
+Log = Callable[[str], None]
+
+
+def print_log(msg: str) -> None:
+    print(f"[radiant] {msg}", file=sys.stderr, flush=True)
+
+
+@dataclass
+class FusionOutcome:
+    """One way of fusing the device results into a global model, as the transport delivered it."""
+
+    edge_results: dict[str, EdgeResult]
+    cloud: CloudResult
+    transport: Transport
+    device_results: dict[str, DeviceResult] = field(default_factory=dict)
+    failed: dict[str, str] = field(default_factory=dict)
+    """Roles that failed past their retries -> the error."""
+
+    @property
+    def model(self):
+        return self.cloud.model
+
+
+class Pipeline:
+    """Runs the hierarchy with a :class:`RoleRunner`. :meth:`run` for the whole pipeline, or the
+    stages (:meth:`setup`, :meth:`plan`, :meth:`train_devices`, :meth:`fuse`, :meth:`evaluate`)."""
+
+    def __init__(self, config: RunConfig, runner: RoleRunner, log: Log = print_log) -> None:
+        self.cfg = config
+        self.runner = runner
+        self.log = log
+        self.timings: dict[str, float] = {}
+        self.reused: list[str] = []
+        self.notes: list[str] = []
+        self.device_handles: dict[str, Handle] = {}
+
+    # ------------------------------------------------------------------ setup
+    def setup(self) -> None:
+        from radiant.data import load_scene
+        from radiant.data.images import ImageLoader
+        from radiant.plan import load_system
+
+        cfg = self.cfg
+        t0 = time.perf_counter()
+        self.scene = load_scene(cfg.scene)
+        self.system = load_system(cfg.system)
+        self.loader = ImageLoader(self.scene, cfg.downscale)  # the experimenter's: test views only
+        self.up = np.asarray(self.scene.up, dtype=np.float64)
+        self.train_names = [c.name for c in self.scene.train_cameras]
+        if not self.train_names:
+            raise ValueError(f"{cfg.scene}: the scene has no training views")
+        self.train_xy = self.scene.ground_xy(self.scene.train_cameras)
+        self.device_specs = {d.name: (e.name, d) for e in self.system.edges for d in e.devices}
+        unknown = sorted(set(cfg.image_roots) - set(self.device_specs))
+        if unknown:
+            raise ValueError(f"image folders given for unknown device(s) {unknown} (system {self.system.source})")
+        for f in cfg.faults:
+            names = self.device_specs if f.role == "device" else {e.name for e in self.system.edges}
+            if f.name not in names:
+                raise ValueError(f"--inject-fault: no {f.role} named {f.name!r} in {self.system.source}")
+        nodes = {"cloud": "cloud", **{e.name: "edge" for e in self.system.edges},
+                 **{d: "device" for d in self.device_specs}}
+        links = {(e.name, "cloud"): Link(e.uplink) for e in self.system.edges}
+        links.update({(d.name, e.name): Link(d.uplink) for e in self.system.edges for d in e.devices})
+        self.nodes, self.links = nodes, links
+        self.runner.start(self.role_setup(cfg.edge_mode, self.cloud_mode, self.edge_epochs(), self.cloud_epochs()),
+                          Transport(nodes, links))
+        self.transport = self.runner.transport
+        self.timings["setup_s"] = time.perf_counter() - t0
+
+    @property
+    def cloud_mode(self) -> FusionMode:
+        if self.cfg.cloud_mode is not None:
+            return self.cfg.cloud_mode
+        return "merge" if self.system.cloud.fusion == "merge" else "aggregate"
+
+    def edge_epochs(self) -> int:
+        return 10 if self.cfg.epochs is None else self.cfg.epochs
+
+    def cloud_epochs(self) -> int:
+        return self.system.cloud.epochs if self.cfg.epochs is None else self.cfg.epochs
+
+    def threads(self) -> int | None:
+        """Threads per role: as asked; under Ray one per device by default (devices share the cores)."""
+        if self.cfg.num_threads is not None:
+            return self.cfg.num_threads
+        return 1 if self.cfg.executor == "ray" else None
+
+    def aggregation(self, epochs: int) -> AggregateConfig:
+        bg = tuple(float(x) for x in self.scene.background)
+        return AggregateConfig(epochs=epochs, optimise=self.cfg.optimise, background=bg,  # type: ignore[arg-type]
+                               backend=self.cfg.backend, seed=self.cfg.seed, num_threads=self.threads())
+
+    def train_config(self):
+        from radiant.train import TrainConfig
+
+        kw: dict[str, Any] = dict(iters=self.cfg.iters, steps_scaler=self.cfg.steps_scaler, seed=self.cfg.seed,
+                                  backend=self.cfg.backend, num_threads=self.threads(),
+                                  background=tuple(float(x) for x in self.scene.background))
+        if self.cfg.schedule == "short":
+            kw.update(short_schedule(self.cfg.iters, self.cfg.steps_scaler))
+        elif self.cfg.schedule != "paper":
+            raise ValueError(f"unknown training schedule {self.cfg.schedule!r} (paper or short)")
+        kw.update(self.cfg.train_overrides)
+        return TrainConfig(**kw)
+
+    def sfm_options(self) -> dict:
+        return {"matcher": self.cfg.matcher, "seed": self.cfg.seed, "num_threads": self.threads(),
+                **self.cfg.sfm_overrides}
+
+    def checkpoint_every(self) -> int:
+        if self.cfg.checkpoint_every is not None:
+            return self.cfg.checkpoint_every
+        return max(1, self.train_config().schedule().total // 10)
+
+    def role_setup(self, edge_mode: FusionMode, cloud_mode: FusionMode, edge_epochs: int, cloud_epochs: int,
+                   workdirs: bool = True) -> RoleSetup:
+        """Every role's constructor arguments (nothing else reaches a role but messages)."""
+        cfg = self.cfg
+        out = Path(cfg.out).resolve()
+        up = (float(self.up[0]), float(self.up[1]), float(self.up[2]))
+        faults = {(f.role, f.name): f.step for f in cfg.faults}
+        tc = self.train_config()
+        identity = {"scene": str(Path(cfg.scene).resolve())}
+        devices = {}
+        for name, (edge, _spec) in self.device_specs.items():
+            root = Path(cfg.image_roots.get(name, self.scene.image_dir))
+            devices[name] = DeviceConfig(
+                name, edge, root, tc, cfg.downscale, tuple(float(x) for x in self.scene.background),  # type: ignore[arg-type]
+                self.sfm_options(), out / "devices" / name if workdirs else None, self.checkpoint_every(),
+                identity, faults.get(("device", name)))
+        allocator = "rtp" if cfg.planner == "radiant" else "even"
+        edges = {e.name: EdgeConfig(e, up, allocator, edge_mode, self.aggregation(edge_epochs),  # type: ignore[arg-type]
+                                    out / "edges" / e.name if workdirs else None, faults.get(("edge", e.name)))
+                 for e in self.system.edges}
+        cloud = CloudConfig(self.system, up, cfg.planner, cloud_mode, self.aggregation(cloud_epochs), cfg.seed,
+                            out / "cloud" if workdirs else None)
+        return RoleSetup(devices, edges, cloud)
+
+    # ------------------------------------------------------------------- plan
+    def plan(self) -> dict:
+        """Cloud plans regions with the edges' answers; edges split their regions over devices.
+        Returns (and keeps) the plan.json document."""
+        from radiant.plan.planner import Plan
+
+        t0 = time.perf_counter()
+        r = self.runner
+        rp: RegionPlan = r.plan(self.train_xy)
+        self.region_plan = rp
+        cams = [self.scene.camera(n) for n in self.train_names]
+        assignments = r.get(r.call("cloud", "assignments", cams, self.train_xy))
+        self.splits: dict[str, EdgeSplit] = {}
+        index = {n: i for i, n in enumerate(self.train_names)}
+        edge_plans = []
+        for a in assignments:
+            split: EdgeSplit = r.get(r.call(a.edge, "assign", r.send("cloud", a.edge, a)))
+            self.splits[a.edge] = split
+            # plan.json is the operator's record: the edges' device splits, in scene camera indices
+            glob = np.array([index[c.name] for c in a.cameras], dtype=np.int64)
+            ep = split.plan
+            from radiant.plan.edge import DevicePlan, EdgePlan
+
+            edge_plans.append(EdgePlan(ep.edge, glob[ep.cameras], ep.times,
+                                       [DevicePlan(d.device, glob[d.cameras], d.times) for d in ep.devices]))
+        self.tasks = {t.device: t for s in self.splits.values() for t in s.tasks}
+        self.plan_obj = Plan(rp.planner, rp.edge_xy, list(rp.regions), edge_plans, list(rp.imbalance),
+                             rp.cloud_aggregate, rp.bounds, rp.step, rp.iterations, rp.converged, rp.start_times)
+        self.plan_json = self.plan_obj.to_json(self.train_names)
+        self.timings["plan_s"] = time.perf_counter() - t0
+        self.log(f"plan ({rp.planner}): {len(rp.regions)} regions, {len(self.tasks)} devices, "
+                 f"imbalance {rp.imbalance[-1] if rp.imbalance else float('nan'):.3f} after {rp.iterations} "
+                 f"iterations, predicted latency {rp.predicted_latency:.1f} s")
+        return self.plan_json
+
+    def write_plan(self, out: Path) -> None:
+        write_json(out / "plan.json", self.plan_json)
+        try:
+            from radiant.plan.figures import plot_convergence, plot_plan
+
+            plot_plan(self.plan_obj, self.train_xy, out / "plan.png")
+            if self.cfg.planner == "radiant":
+                plot_convergence(self.plan_obj, out / "convergence.png", self.system.arp.threshold)
+        except Exception as exc:  # a figure must never lose a run
+            self.log(f"plan figures not written: {exc}")
+
+    # --------------------------------------------------------- devices, fusion
+    def train_devices(self) -> dict[str, Handle]:
+        """Start every device on its task (the edge hands it over through the transport)."""
+        r = self.runner
+        for name, task in self.tasks.items():
+            edge, spec = self.device_specs[name]
+            self.log(f"device {name} ({spec.cls.name}, edge {edge}): {len(task.cameras)} images")
+            self.device_handles[name] = r.call(name, "run", r.send(edge, name, task))
+        return self.device_handles
+
+    def schedule_fusion(self, device_handles: dict[str, Handle]) -> tuple[dict[str, Handle], Handle]:
+        """Each edge receives its devices' models and fuses; the cloud receives the edges' models
+        and fuses. Returns the handles of the edges' and the cloud's results."""
+        r = self.runner
+        edge_handles: dict[str, Handle] = {}
+        for e in self.system.edges:
+            for d in e.devices:
+                if d.name in device_handles:
+                    r.call(e.name, "receive", r.send(d.name, e.name, device_handles[d.name]))
+            edge_handles[e.name] = r.call(e.name, "fuse")
+            r.call("cloud", "receive", r.send(e.name, "cloud", edge_handles[e.name]))
+        return edge_handles, r.call("cloud", "fuse")
+
+    def collect(self, device_handles: dict[str, Handle], edge_handles: dict[str, Handle], cloud: Handle) -> FusionOutcome:
+        """Wait for the global model; what the transport delivered is the outcome."""
+        r = self.runner
+        failed: dict[str, str] = {}
+        if self.cfg.on_device_failure == "fail":
+            for name, h in device_handles.items():
+                err = r.error(h)
+                if err is not None:
+                    r.cancel_all()
+                    raise RuntimeError(f"device {name} failed past its {self.cfg.retries} retries: {err}") from None
+        cloud_result: CloudResult = r.get(cloud)
+        r.flush()
+        devices: dict[str, DeviceResult] = {}
+        for name in device_handles:
+            edge = self.device_specs[name][0]
+            res = r.delivered(name, edge)
+            if res is None:
+                failed[name] = r.error(device_handles[name]) or "no result"
+            else:
+                devices[name] = res  # type: ignore[assignment]
+        edges = {}
+        for e in self.system.edges:
+            res = r.delivered(e.name, "cloud")
+            if res is None:
+                failed[e.name] = r.error(edge_handles[e.name]) or "no result"
+            else:
+                edges[e.name] = res
+        for name, why in failed.items():
+            msg = f"{name} failed and is missing from the global model: {why}"
+            self.log(msg)
+            if msg not in self.notes:
+                self.notes.append(msg)
+        return FusionOutcome(edges, cloud_result, self.transport, devices, failed)  # type: ignore[arg-type]
+
+    def fuse(self, edge_mode: FusionMode, cloud_mode: FusionMode, edge_epochs: int, cloud_epochs: int) -> FusionOutcome:
+        """The trained devices' models fused again another way, by fresh edge and cloud roles."""
+        r = self.runner
+        transport = Transport(self.nodes, self.links)
+        r.restart_fusion(self.role_setup(edge_mode, cloud_mode, edge_epochs, cloud_epochs, workdirs=False), transport,
+                         self.region_plan, {e: s for e, s in self._assignments().items()})
+        edge_h, cloud_h = self.schedule_fusion(self.device_handles)
+        return self.collect(self.device_handles, edge_h, cloud_h)
+
+    def _assignments(self) -> dict:
+        cams = [self.scene.camera(n) for n in self.train_names]
+        return {a.edge: a for a in self.runner.get(self.runner.call("cloud", "assignments", cams, self.train_xy))}
+
+    # ------------------------------------------------------------- evaluation
+    def evaluator(self) -> Evaluator:
+        if not hasattr(self, "_evaluator"):
+            test = self.scene.test_cameras
+            if not test:
+                raise ValueError(f"{self.cfg.scene}: the scene has no test views to evaluate on")
+            names = [c.name for c in test]
+            rp = self.region_plan
+            regions = dict(zip(rp.edge_names, rp.regions, strict=True))
+            self._evaluator = Evaluator([self.loader.camera(n) for n in names], [self.loader.load(n) for n in names],
+                                        regions, self.up, self.scene.points,
+                                        background=tuple(float(x) for x in self.scene.background),  # type: ignore[arg-type]
+                                        backend=self.cfg.backend, with_lpips=self.cfg.with_lpips)
+        return self._evaluator
+
+    def evaluate(self, model) -> dict:
+        return self.evaluator().evaluate(model)
+
+    # ---------------------------------------------------------------- latency
+    def latency(self, outcome: FusionOutcome, include_planning: bool = True) -> dict:
+        """latency.json for a fusion outcome (stages from the delivered results, transfers from the transport)."""
+        clock = LatencyClock()
+        rp = self.region_plan
+        pred = rp.predicted_latency
+        node_of = self.runner.node_ids()
+        clock.add_node("cloud", "cloud", None, 1.0, predicted_total=pred if np.isfinite(pred) else None,
+                       node_id=outcome.cloud.node_id)
+        ep = {e.edge: e for e in self.plan_obj.edges}
+        tr = outcome.transport
+        for name, task in self.tasks.items():
+            edge_name, spec = self.device_specs[name]
+            r = outcome.device_results.get(name)
+            if r is None:
+                continue
+            clock.add_node(name, "device", edge_name, spec.cls.speed, predicted_total=task.predicted.get("total"),
+                           device_class=spec.cls.name, cameras=len(task.cameras), gaussians=len(r.model),
+                           reused=r.reused, resumed_from_step=r.resumed_from_step, node_id=r.node_id,
+                           init_method=r.init_method, points=r.n_points, threads=r.threads)
+            wall = r.init_s + r.train_s
+            # CPU time per thread, not wall time: devices sharing this host's cores do not look slower
+            cpu_share = min(1.0, r.cpu_s / max(r.threads, 1) / wall) if wall > 0 and r.cpu_s > 0 else 1.0
+            clock.compute(name, "init", r.init_s, task.predicted.get("init"), cpu_s=r.init_s * cpu_share)
+            clock.compute(name, "train", r.train_s, task.predicted.get("train"), cpu_s=r.train_s * cpu_share)
+            msg = tr.messages("device_result", sender=name)[-1]
+            clock.transfer(name, "upload", msg.host_s, msg.transfer_s, msg.nbytes, task.predicted.get("com"))
+        for e in self.system.edges:
+            er = outcome.edge_results.get(e.name)
+            if er is None:
+                continue
+            clock.add_node(e.name, "edge", "cloud", 1.0, predicted_total=ep[e.name].times.total, node_id=er.node_id)
+            cpu = er.cpu_s / max(er.threads, 1) if er.cpu_s > 0 else None
+            clock.compute(e.name, "aggregate", er.aggregate_s, ep[e.name].times.aggregate,
+                          cpu_s=None if cpu is None else min(cpu, er.aggregate_s))
+            msg = tr.messages("edge_result", sender=e.name)[-1]
+            clock.transfer(e.name, "upload", msg.host_s, msg.transfer_s, msg.nbytes, ep[e.name].times.com)
+            clock.nodes[e.name].info.update(mode=er.mode, gaussians=len(er.model), render_s=er.render_s,
+                                            retrain_s=er.retrain_s, parts=er.parts)
+        c = outcome.cloud
+        cpu = c.cpu_s / max(c.threads, 1) if c.cpu_s > 0 else None
+        clock.compute("cloud", "aggregate", c.aggregate_s, rp.cloud_aggregate,
+                      cpu_s=None if cpu is None else min(cpu, c.aggregate_s))
+        clock.nodes["cloud"].info.update(mode=c.mode, gaussians=len(c.model))
+        doc = clock.as_dict()
+        doc["executor"] = self.cfg.executor
+        doc["nodes"] = node_of
+        if outcome.failed:
+            doc["failed"] = dict(outcome.failed)
+        if include_planning:
+            doc["planning"] = {"host_s": self.timings.get("plan_s"), "arp_host_s": rp.seconds,
+                               "note": "planning runs before capture; not part of the end-to-end figure"}
+        audit = tr.audit()
+        if self.transport is not tr:
+            plan_audit = self.transport.audit()
+            audit.violations.extend(plan_audit.violations)
+            audit.ok = audit.ok and plan_audit.ok
+            audit.messages += plan_audit.messages
+        doc["privacy"] = audit.as_dict()
+        doc["transport"] = {"messages": len(tr.log) + (len(self.transport.log) if self.transport is not tr else 0),
+                            "bytes": {"device_to_edge": sum(m.nbytes for m in tr.messages("device_result")),
+                                      "edge_to_cloud": sum(m.nbytes for m in tr.messages("edge_result"))}}
+        doc["host_wall_s"] = dict(self.timings)
+        return doc
+
+    # -------------------------------------------------------------------- run
+    def run(self) -> dict:
+        """The whole pipeline; writes plan.json, latency.json, metrics.json, global.ply, report.md."""
+        from radiant.gaussians.ply import save_ply
+        from radiant.runtime.report import write_run_report
+
+        out = Path(self.cfg.out)
+        out.mkdir(parents=True, exist_ok=True)
+        t_start = time.perf_counter()
+        try:
+            self.setup()
+            self.plan()
+            self.write_plan(out)
+            t0 = time.perf_counter()
+            dev = self.train_devices()
+            edge_h, cloud_h = self.schedule_fusion(dev)
+            outcome = self.collect(dev, edge_h, cloud_h)
+            self.timings["devices_and_fusion_s"] = time.perf_counter() - t0
+        except BaseException:
+            self.runner.cancel_all()
+            raise
+        for name, r in outcome.device_results.items():
+            if r.reused:
+                self.reused.append(name)
+                self.log(f"device {name}: reused its finished result ({len(r.model)} Gaussians)")
+            elif r.resumed_from_step:
+                self.log(f"device {name}: resumed from its checkpoint at step {r.resumed_from_step}")
+            if r.message and r.message not in self.notes:
+                self.log(r.message)
+                self.notes.append(r.message)
+        model = outcome.model
+        save_ply(model, out / "global.ply")
+        t0 = time.perf_counter()
+        metrics = self.evaluate(model)
+        self.timings["evaluate_s"] = time.perf_counter() - t0
+        metrics["notes"] = list(self.notes)
+        metrics["reused_devices"] = list(self.reused)
+        write_json(out / "metrics.json", metrics)
+        self.timings["total_s"] = time.perf_counter() - t_start
+        latency = self.latency(outcome)
+        write_json(out / "latency.json", latency)
+        self.outcome = outcome
+        write_run_report(out, self, outcome, metrics, latency)
+        for role, node in sorted(latency["nodes"].items()):
+            self.log(f"{role}: ran on node {node}")
+        self.log(f"PSNR {metrics['overall']['psnr']:.2f} dB overall, "
+                 f"{metrics['boundary']['psnr'] if metrics['boundary']['psnr'] is not None else float('nan'):.2f} dB "
+                 f"on {metrics['boundary']['n_views']} boundary views; emulated end-to-end "
+                 f"{latency['end_to_end']['emulated_s']:.1f} s; wrote {out}")
+        return {"metrics": metrics, "latency": latency, "plan": self.plan_json}
+
+
+def replace_config(cfg: RunConfig, **changes: Any) -> RunConfig:
+    return replace(cfg, **changes)

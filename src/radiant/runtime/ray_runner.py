@@ -1,0 +1,311 @@
+"""The Ray runner: every device, edge and the cloud as a Ray actor on the node that offers its resource.
+
+:class:`RoleActor` is a thin shell: it builds the plain role of ``runtime.roles`` from its config,
+decodes message arguments, calls the role's method and encodes message results. No role logic
+lives here. Placement is by custom resources, one unit each, named exactly
+``radiant:cloud``, ``radiant:edge:<edge name>`` and ``radiant:device:<device name>`` (the names
+of the system file). A call returns a Ray object reference; references are passed to further calls
+directly, so Ray starts each call when its inputs exist and moves models between nodes as Ray
+objects. The driver records every cross-tier message in the one transport when it arrives.
+
+Failures: a device or edge actor whose process dies is restarted by Ray (``retries`` times) and
+its call retried; the restarted role picks up from its run folder (a device from its last
+checkpoint, an edge from the device models it had received).
+
+Security: a local instance binds to 127.0.0.1 only; Ray's token authentication is on by default
+in this Ray version (see docs/cluster.md).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from radiant.runtime.codec import MAGIC
+from radiant.runtime.config import RunConfig
+from radiant.runtime.messages import Message, PlanAnswer, RegionAssignment, RegionPlan, decode_message
+from radiant.runtime.pipeline import Log
+from radiant.runtime.roles import Cloud, Device, Edge, EdgeOracle, Initializer
+from radiant.runtime.runner import Handle, RoleSetup
+from radiant.runtime.transport import Link, Sent, Transport
+
+LOOPBACK = "127.0.0.1"
+
+
+def resource_name(tier: str, name: str) -> str:
+    """The custom resource a role asks for: ``radiant:cloud``, ``radiant:edge:E``, ``radiant:device:D``."""
+    return "radiant:cloud" if tier == "cloud" else f"radiant:{tier}:{name}"
+
+
+def role_resources(setup: RoleSetup) -> dict[str, str]:
+    """Role name -> the resource it needs."""
+    out = {d: resource_name("device", d) for d in setup.devices}
+    out.update({e: resource_name("edge", e) for e in setup.edges})
+    out["cloud"] = resource_name("cloud", "cloud")
+    return out
+
+
+def _wire_in(value: Any) -> Any:
+    if isinstance(value, bytes | bytearray) and bytes(value[: len(MAGIC)]) == MAGIC:
+        return decode_message(value)
+    return value
+
+
+def _wire_out(value: Any) -> Any:
+    if isinstance(value, Message):
+        return value.encode()
+    if isinstance(value, list | tuple) and value and all(isinstance(v, Message) for v in value):
+        return [v.encode() for v in value]
+    return value
+
+
+class RoleActor:
+    """The shell around one role (see module docstring)."""
+
+    def __init__(self, tier: str, config: Any, initializer: Initializer | None = None) -> None:
+        import ray
+
+        self.role: Device | Edge | Cloud
+        if tier == "device":
+            self.role = Device(config, initializer=initializer)
+        elif tier == "edge":
+            self.role = Edge(config)
+        else:
+            self.role = Cloud(config)
+        self.role.node_id = ray.get_runtime_context().get_node_id()
+
+    def node(self) -> str:
+        return self.role.node_id
+
+    def pid(self) -> int:
+        return os.getpid()
+
+    def call(self, method: str, *args: Any) -> Any:
+        return _wire_out(getattr(self.role, method)(*[_wire_in(a) for a in args]))
+
+    def plan(self, camera_xy: np.ndarray, edges: Mapping[str, Any], nodes: Mapping[str, str],
+             links: Mapping[tuple[str, str], Link]) -> tuple[bytes, list[dict]]:
+        """The cloud plans, asking each edge actor through a transport; returns the plan and what was sent."""
+        import ray
+
+        transport = Transport(nodes, links)
+
+        def asker(edge: str):
+            def ask(q):
+                data = q.encode()
+                transport.carry("cloud", edge, data)
+                return transport.carry(edge, "cloud", ray.get(edges[edge].call.remote("answer", data)), PlanAnswer)
+            return ask
+
+        cloud = self.role
+        assert isinstance(cloud, Cloud)
+        oracles = [EdgeOracle(e.name, asker(e.name)) for e in cloud.config.system.edges]
+        plan = cloud.plan(camera_xy, oracles)
+        return plan.encode(), [s.as_dict() for s in transport.log]
+
+
+class PlacementError(RuntimeError):
+    """Roles that no node of the cluster can host."""
+
+
+class RayRunner:
+    """Roles as Ray actors; handles are object references (see module docstring)."""
+
+    def __init__(self, config: RunConfig, log: Log, initializer: Initializer | None = None) -> None:
+        self.cfg = config
+        self.log = log
+        self.initializer = initializer
+        self.actors: dict[str, Any] = {}
+        self._tiers: dict[str, str] = {}
+        self._pending: list[tuple[str, str, Any]] = []
+        self._delivered: dict[tuple[str, str], Message] = {}
+        self._started_ray = False
+        self._nodes: dict[str, str] = {}
+        self._watchers: list[threading.Thread] = []
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ start
+    def _init_ray(self, setup: RoleSetup) -> None:
+        import ray
+
+        if ray.is_initialized():
+            return
+        if self.cfg.address:
+            ray.init(address=self.cfg.address, include_dashboard=False, log_to_driver=False)
+        else:
+            needed = {r: 1.0 for r in role_resources(setup).values()}
+            ray.init(num_cpus=os.cpu_count() or 1, resources=needed, _node_ip_address=LOOPBACK,
+                     include_dashboard=False, log_to_driver=False)
+            self._started_ray = True
+
+    def start(self, setup: RoleSetup, transport: Transport) -> None:
+        import ray
+
+        self.transport = transport
+        self._init_ray(setup)
+        missing = unplaceable(setup, ray.nodes())
+        if missing:
+            raise PlacementError("no node of the Ray cluster offers the resource of: "
+                                 + ", ".join(f"{role} ({res})" for role, res in missing)
+                                 + "; start those nodes with `ray start --resources ...` (radiant cluster commands)")
+        for name, cfg in setup.devices.items():
+            threads = int(cfg.train.num_threads or 1)
+            self._create(name, "device", cfg, num_cpus=threads, initializer=self.initializer)
+        self._fusion_actors(setup)
+
+    def _create(self, name: str, tier: str, config: Any, *, num_cpus: float, initializer: Initializer | None = None,
+                restarts: int | None = None) -> None:
+        import ray
+
+        retries = self.cfg.retries if restarts is None else restarts
+        actor_cls = ray.remote(RoleActor)
+        self.actors[name] = actor_cls.options(  # type: ignore[attr-defined]
+            resources={resource_name(tier, name): 1}, num_cpus=num_cpus, max_restarts=retries,
+            max_task_retries=retries, name=None).remote(tier, config, initializer)
+        self._tiers[name] = tier
+
+    def _fusion_actors(self, setup: RoleSetup) -> None:
+        # edges and the cloud hold no CPU reservation: a device's reservation is what a waiting
+        # device queues behind, and an edge must be able to fuse while others still train
+        for name, cfg in setup.edges.items():
+            self._create(name, "edge", cfg, num_cpus=0)
+        self._create("cloud", "cloud", setup.cloud, num_cpus=0)
+
+    def restart_fusion(self, setup: RoleSetup, transport: Transport, plan: RegionPlan,
+                       assignments: Mapping[str, RegionAssignment]) -> None:
+        import ray
+
+        for name in [*setup.edges, "cloud"]:
+            if name in self.actors:
+                ray.kill(self.actors.pop(name), no_restart=True)
+        self.transport = transport
+        self._delivered = {}
+        self._pending = []
+        self._fusion_actors(setup)
+        ray.get(self.actors["cloud"].call.remote("adopt_plan", plan.encode()))
+        for edge, a in assignments.items():
+            self.get(self.call(edge, "assign", self.send("cloud", edge, a)))
+
+    # ------------------------------------------------------------------ calls
+    def plan(self, camera_xy: np.ndarray) -> RegionPlan:
+        import ray
+
+        edges = {n: a for n, a in self.actors.items() if self._tiers[n] == "edge"}
+        data, sent = ray.get(self.actors["cloud"].plan.remote(np.asarray(camera_xy), edges, self.transport.nodes,
+                                                              self.transport.links))
+        self.transport.log.extend(Sent(**s) for s in sent)
+        return RegionPlan.decode(data)
+
+    def call(self, role: str, method: str, *args: Handle) -> Handle:
+        ref = self.actors[role].call.remote(method, *[_wire_out(a) for a in args])
+        if self._tiers[role] == "device" and method == "run":
+            self._watch_device(role, ref)
+        return ref
+
+    def _watch_device(self, name: str, ref: Any) -> None:
+        """Log a device's end and free its CPU reservation (the next waiting device starts)."""
+        import ray
+
+        def watch() -> None:
+            try:
+                ray.get(ref)
+                self.log(f"device {name}: done on node {self._node(name)}")
+            except Exception as exc:
+                self.log(f"device {name}: failed past its retries: {_short(exc)}")
+            actor = self.actors.get(name)
+            if actor is not None:
+                ray.kill(actor, no_restart=True)
+
+        t = threading.Thread(target=watch, name=f"watch-{name}", daemon=True)
+        t.start()
+        self._watchers.append(t)
+
+    def _node(self, name: str) -> str:
+        import ray
+
+        with self._lock:
+            if name not in self._nodes:
+                try:
+                    self._nodes[name] = ray.get(self.actors[name].node.remote(), timeout=60)
+                except Exception:
+                    return "unknown"
+            return self._nodes[name]
+
+    def send(self, sender: str, receiver: str, message: Handle) -> Handle:
+        if isinstance(message, Message):  # a value the driver holds: record it now
+            data = message.encode()
+            self._delivered[(sender, receiver)] = self.transport.carry(sender, receiver, data)
+            return data
+        self._pending.append((sender, receiver, message))
+        return message
+
+    def get(self, handle: Handle) -> Any:
+        import ray
+
+        value = ray.get(handle) if isinstance(handle, ray.ObjectRef) else handle
+        if isinstance(value, list):
+            return [_wire_in(v) for v in value]
+        return _wire_in(value)
+
+    def error(self, handle: Handle) -> str | None:
+        import ray
+
+        try:
+            ray.get(handle)
+        except Exception as exc:
+            return _short(exc)
+        return None
+
+    def flush(self) -> None:
+        import ray
+
+        pending, self._pending = self._pending, []
+        for sender, receiver, ref in pending:
+            try:
+                data = ray.get(ref)
+            except Exception:
+                continue  # a failed role: the pipeline reports it by name
+            self._delivered[(sender, receiver)] = self.transport.carry(sender, receiver, data)
+
+    def delivered(self, sender: str, receiver: str) -> Message | None:
+        return self._delivered.get((sender, receiver))
+
+    def node_ids(self) -> dict[str, str]:
+        for name in self.actors:
+            self._node(name)
+        return dict(self._nodes)
+
+    def cancel_all(self) -> None:
+        import ray
+
+        for actor in self.actors.values():
+            try:
+                ray.kill(actor, no_restart=True)
+            except Exception:
+                pass
+
+    def shutdown(self) -> None:
+        import ray
+
+        self.cancel_all()
+        self.actors = {}
+        if self._started_ray and ray.is_initialized():
+            ray.shutdown()
+
+
+def _short(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[-1] if text else ''}"
+
+
+def unplaceable(setup: RoleSetup, nodes: Sequence[Mapping[str, Any]]) -> list[tuple[str, str]]:
+    """(role, resource) for every role that no alive node offers (``ray.nodes()`` entries)."""
+    offered: set[str] = set()
+    for n in nodes:
+        if n.get("Alive", n.get("alive", True)):
+            offered.update(k for k, v in (n.get("Resources") or {}).items() if v >= 1)
+    return [(role, res) for role, res in role_resources(setup).items() if res not in offered]
