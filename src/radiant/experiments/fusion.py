@@ -157,7 +157,6 @@ def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, cen
     t0 = time.perf_counter()
     ex.train_devices()
     devices_s = time.perf_counter() - t0
-    cache: dict = {}
     metrics: dict[str, dict] = {}
     models: dict[str, Any] = {}
     audits: dict[str, dict] = {}
