@@ -24,15 +24,17 @@ setup: $(STAMP) native
 demo: setup
 	$(BIN)/radiant demo --out $(DEMO_OUT)
 
-# Lint and type-check first (seconds), then the suite; pytest's summary stays the last line.
+# Lint, type-check and check the import layers first (seconds), then the suite; pytest's summary stays the last line.
 test: setup
 	$(BIN)/ruff check src tests
 	$(BIN)/mypy
+	$(BIN)/lint-imports
 	$(BIN)/pytest -q
 
 lint: setup
 	$(BIN)/ruff check src tests
 	$(BIN)/mypy
+	$(BIN)/lint-imports
 
 clean:
 	rm -rf $(VENV) build src/radiant/render/_native/*.so

@@ -27,7 +27,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
-import numpy as np
 import torch
 
 from radiant.data.camera import Camera
@@ -132,14 +131,6 @@ def _render_all(model: GaussianModel, cameras: list[Camera], background, backend
     return [out[c.name] for c in cameras]
 
 
-def cameras_extent(cameras: Sequence[Camera]) -> float:
-    """3DGS's scene extent for a camera set: 1.1 × the largest distance from their mean centre."""
-    if len(cameras) < 2:
-        return 1.0
-    c = np.stack([cam.center for cam in cameras])
-    return float(1.1 * np.max(np.linalg.norm(c - c.mean(0), axis=1)))
-
-
 def retrain_config(config: AggregateConfig, steps: int, sh_degree: int = 3):  # -> radiant.train.TrainConfig
     """The trainer configuration for ``steps`` retraining steps under ``config``."""
     from radiant.train import TrainConfig
@@ -185,7 +176,7 @@ def aggregate_models(
     ``views`` may be passed to reuse synthetic views rendered earlier for the same parts.
     Parts with empty models contribute neither Gaussians nor views.
     """
-    from radiant.train import TrainView, train_gaussians
+    from radiant.train import TrainView, scene_extent_of, train_gaussians
 
     cfg = config or AggregateConfig()
     if not parts:
@@ -205,7 +196,7 @@ def aggregate_models(
     all_cams = [c for p in parts for c in p.cameras]
     t0 = time.perf_counter()
     result = train_gaussians(concat, train_views, retrain_config(cfg, steps, concat.sh_degree),
-                             scene_extent=cameras_extent(all_cams), progress=progress)
+                             scene_extent=scene_extent_of(all_cams), progress=progress)
     model = result.model.detach()
     pruned = 0
     if cfg.prune_opacity > 0:

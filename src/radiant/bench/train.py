@@ -65,15 +65,14 @@ def run_case(
     import torch
 
     from radiant.data import ImageLoader, load_scene
-    from radiant.gaussians import GaussianModel
-    from radiant.train import TrainConfig, TrainView, evaluate, scene_extent_of, set_threads, train_gaussians
+    from radiant.train import TrainConfig, evaluate, set_threads, train_from_images
 
     load_start = os.getloadavg()[0]
     t0 = time.perf_counter()
     scene = load_scene(scene_dir)
     loader = ImageLoader(scene, downscale=downscale)
     train_cams = [loader.camera(c.name) for c in scene.train_cameras]
-    views = [TrainView(c, torch.from_numpy(loader.load(c.name))) for c in train_cams]
+    train_images = [loader.load(c.name) for c in train_cams]
     test_cams = [loader.camera(c.name) for c in scene.test_cameras]
     test_images = [loader.load(c.name) for c in test_cams]
     if len(scene.points) == 0:
@@ -81,7 +80,6 @@ def run_case(
     config = TrainConfig(
         steps_scaler=steps_scaler, num_threads=threads, background=scene.background, **overrides
     )
-    model = GaussianModel.from_points(scene.points, scene.point_colors, sh_degree=config.sh_degree)
     set_threads(threads)
     t_loaded = time.perf_counter()
 
@@ -94,7 +92,11 @@ def run_case(
                 flush=True,
             )
 
-    res = train_gaussians(model, views, config, scene_extent=scene_extent_of(train_cams), progress=report)
+    job = train_from_images(train_cams, train_images, config, init="sparse", points=scene.points,
+                            colors=scene.point_colors, progress=report)
+    if job.result is None:
+        raise ValueError(f"{scene_dir}: nothing to train: {job.message}")
+    res = job.result
     t_trained = time.perf_counter()
     metrics = evaluate(res.model, test_cams, test_images, background=scene.background)
     t_eval = time.perf_counter()
@@ -109,7 +111,7 @@ def run_case(
         "steps_scaler": steps_scaler,
         "steps": res.steps,
         "image_size": [train_cams[0].width, train_cams[0].height],
-        "train_views": len(views),
+        "train_views": len(train_cams),
         "test_views": len(test_cams),
         "threads": threads if threads is not None else torch.get_num_threads(),
         "test_psnr": metrics["psnr"],
@@ -122,7 +124,7 @@ def run_case(
         "load_seconds": t_loaded - t0,
         "eval_seconds": t_eval - t_trained,
         "wall_seconds": t_eval - t0,
-        "initial_gaussians": len(model),
+        "initial_gaussians": job.n_points,
         "final_gaussians": len(res.model),
         "densification": res.stats["densification_totals"],
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,

@@ -21,7 +21,7 @@ import numpy as np
 from radiant._atomic import write_json_atomic  # also used by eval and render
 from radiant.train.config import TrainConfig, field_docs, parse_background
 
-INIT_METHODS = ("sparse", "sfm", "random")
+INIT_METHODS = ("sparse", "sfm", "random")  # radiant.train.job.INIT_KINDS (not imported: it pulls in torch)
 # Options spelled differently from their TrainConfig field, or given by hand below.
 _RENAMED = {"num_threads": "threads"}
 _BY_HAND = {"iters", "steps_scaler"}
@@ -130,42 +130,10 @@ def _resume_config(args: argparse.Namespace, ckpt: dict[str, Any]) -> TrainConfi
     return saved
 
 
-def _initial_points(args: argparse.Namespace, scene: Any, cameras: list[Any], images: list[np.ndarray],
-                    seed: int) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    if args.init == "sparse":
-        if len(scene.points) == 0:
-            raise ValueError(f"{scene.root}: the scene has no sparse points; use --init sfm or --init random")
-        return scene.points, scene.point_colors, {"method": "sparse", "n_points": int(len(scene.points))}
-    if args.init == "sfm":
-        from radiant.sfm import initialize_points
-
-        res = initialize_points(cameras, images, seed=seed, num_threads=args.num_threads)
-        return res.points, res.colors, {"method": res.method, "n_points": int(len(res.points)),
-                                        "message": res.message, "sfm_seconds": res.seconds}
-    from radiant.sfm import estimate_depth_range, sample_frusta
-
-    if args.random_points <= 0:
-        raise ValueError(f"--random-points must be positive, got {args.random_points}")
-    depth, source = estimate_depth_range(cameras, scene.points if len(scene.points) else None)
-    pts, cols = sample_frusta(cameras, images, args.random_points, depth, np.random.default_rng(seed))
-    return pts, cols, {"method": "random", "n_points": int(len(pts)),
-                       "message": f"uniform in the camera frusta at depths {depth[0]:.3g}..{depth[1]:.3g} (from {source})"}
-
-
 def run(args: argparse.Namespace) -> int:
-    import torch
-
     from radiant.data import ImageLoader, load_scene
-    from radiant.gaussians import GaussianModel
     from radiant.gaussians.ply import save_ply
-    from radiant.train import (
-        TrainView,
-        initial_model_from_checkpoint,
-        load_checkpoint,
-        scene_extent_of,
-        set_threads,
-        train_gaussians,
-    )
+    from radiant.train import load_checkpoint, scene_extent_of, set_threads, train_from_images
 
     t_start = time.perf_counter()
     if args.out.suffix.lower() != ".ply":
@@ -180,42 +148,45 @@ def run(args: argparse.Namespace) -> int:
     if len(set(names)) != len(names):
         raise ValueError("--images lists an image more than once")
 
-    ckpt = None
     if args.resume is not None:
-        ckpt = load_checkpoint(args.resume)
-        config = _resume_config(args, ckpt)
+        config = _resume_config(args, load_checkpoint(args.resume))
     else:
         config = _config_from_args(args, scene.background)
+        if args.init == "sparse" and len(scene.points) == 0:
+            raise ValueError(f"{scene.root}: the scene has no sparse points; use --init sfm or --init random")
+        if args.init == "random" and args.random_points <= 0:
+            raise ValueError(f"--random-points must be positive, got {args.random_points}")
     set_threads(config.num_threads)
 
     loader = ImageLoader(scene, downscale=args.downscale)
     cameras = [loader.camera(n) for n in names]
     images = [loader.load(n) for n in names]
-    views = [TrainView(cam, torch.from_numpy(img)) for cam, img in zip(cameras, images, strict=True)]
     t_loaded = time.perf_counter()
 
-    if ckpt is not None:
-        model = initial_model_from_checkpoint(args.resume)
-        init_info: dict[str, Any] = {"method": "checkpoint", "n_points": len(model)}
-    else:
-        pts, cols, init_info = _initial_points(args, scene, cameras, images, config.seed)
-        model = GaussianModel.from_points(pts, cols, sh_degree=config.sh_degree)
-    t_init = time.perf_counter()
-
-    extent = scene_extent_of(cameras)
-    if len(cameras) < 2:
-        extent = scene.extent()
-    result = train_gaussians(model, views, config, scene_extent=extent,
-                             progress=not args.no_progress, resume=args.resume)
+    # one camera has no spread to measure: fall back to the scene's size
+    extent = scene_extent_of(cameras) if len(cameras) >= 2 else scene.extent()
+    job = train_from_images(
+        cameras, images, config, init=args.init, points=scene.points, colors=scene.point_colors,
+        sfm_options={"seed": config.seed, "num_threads": args.num_threads}, random_points=args.random_points,
+        scene_extent=extent, progress=not args.no_progress, resume=args.resume)
     t_trained = time.perf_counter()
+    result = job.result
+    if result is None:
+        raise ValueError(f"{args.scene}: nothing to train: {job.message}")
+    t_init = t_loaded + job.init_s
+    init_info: dict[str, Any] = {"method": job.init_method, "n_points": job.n_points}
+    if job.init_method not in ("sparse", "checkpoint"):
+        init_info["message"] = job.init_message
+    if job.init_result is not None:
+        init_info["sfm_seconds"] = job.init_result.seconds
 
-    out = save_ply(result.model, args.out)
+    out = save_ply(job.model, args.out)
     t_saved = time.perf_counter()
     last = result.history[-50:]
     summary = {
         "model": str(out),
         "scene": str(args.scene),
-        "images": len(views),
+        "images": len(cameras),
         "image_names": names,
         "downscale": args.downscale,
         "image_size": [cameras[0].width, cameras[0].height],
@@ -226,10 +197,10 @@ def run(args: argparse.Namespace) -> int:
         "total_seconds": t_saved - t_start,
         "steps": result.steps,
         "steps_per_s": (result.steps - (result.stats["resumed_from_step"] or 0)) / max(t_trained - t_init, 1e-9),
-        "initial_gaussians": len(model),
-        "final_gaussians": len(result.model),
+        "initial_gaussians": result.stats["initial_gaussians"],
+        "final_gaussians": len(job.model),
         "model_bytes": int(out.stat().st_size),
-        "param_bytes": result.model.nbytes(),
+        "param_bytes": job.model.nbytes(),
         "train_psnr_last50": float(np.mean([h["psnr"] for h in last])) if last else None,
         "train_loss_last50": float(np.mean([h["loss"] for h in last])) if last else None,
         "densification": result.stats["densification_totals"],
@@ -239,6 +210,6 @@ def run(args: argparse.Namespace) -> int:
     }
     json_path = args.out.with_suffix(".json")
     write_json_atomic(json_path, summary)
-    print(f"wrote {out} ({len(result.model):,} Gaussians, {summary['model_bytes']:,} bytes) and {json_path}; "
+    print(f"wrote {out} ({len(job.model):,} Gaussians, {summary['model_bytes']:,} bytes) and {json_path}; "
           f"{result.steps} steps in {result.seconds:.1f} s")
     return 0

@@ -2,9 +2,11 @@
 
 from radiant.train.checkpoint import CheckpointError, initial_model_from_checkpoint, load_checkpoint
 from radiant.train.config import Schedule, TrainConfig, field_docs, parse_background
+from radiant.train.densify import RadiantDefaultStrategy
 from radiant.train.evaluate import evaluate, iter_renders, quantized, render_views, to_uint8
+from radiant.train.job import TrainedModel, train_from_images
+from radiant.train.state import TrainState
 from radiant.train.trainer import (
-    RadiantDefaultStrategy,
     TrainResult,
     TrainView,
     scene_extent_of,
@@ -18,7 +20,9 @@ __all__ = [
     "Schedule",
     "TrainConfig",
     "TrainResult",
+    "TrainState",
     "TrainView",
+    "TrainedModel",
     "evaluate",
     "field_docs",
     "initial_model_from_checkpoint",
@@ -30,5 +34,6 @@ __all__ = [
     "scene_extent_of",
     "set_threads",
     "to_uint8",
+    "train_from_images",
     "train_gaussians",
 ]

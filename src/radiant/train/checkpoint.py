@@ -94,16 +94,31 @@ def initial_model_from_checkpoint(path: Path | str) -> Any:
 
 
 # -------------------------------------------------------------- RNG state <-> JSON-able values
+def _rng_record(torch_state: torch.Tensor, np_state: tuple[Any, ...], py_state: tuple[Any, ...]) -> dict[str, Any]:
+    return {
+        "torch": torch_state,
+        "numpy": [np_state[0], torch.from_numpy(np.asarray(np_state[1]).astype(np.int64)), int(np_state[2]),
+                  int(np_state[3]), float(np_state[4])],
+        "python": [py_state[0], list(py_state[1]), py_state[2]],
+    }
+
+
 def capture_global_rng() -> dict[str, Any]:
+    """The process's torch, numpy and python global RNG states."""
     import random
 
     np_state: tuple[Any, ...] = tuple(np.random.get_state())  # noqa: NPY002 - libraries (gsplat) draw from it
-    return {
-        "torch": torch.get_rng_state(),
-        "numpy": [np_state[0], torch.from_numpy(np.asarray(np_state[1]).astype(np.int64)), int(np_state[2]),
-                  int(np_state[3]), float(np_state[4])],
-        "python": [random.getstate()[0], list(random.getstate()[1]), random.getstate()[2]],
-    }
+    return _rng_record(torch.get_rng_state(), np_state, random.getstate())
+
+
+def seeded_global_rng(seed: int) -> dict[str, Any]:
+    """The states :func:`capture_global_rng` would return right after seeding all three with
+    ``seed`` (computed on private generators: the process's RNGs are not touched)."""
+    import random
+
+    return _rng_record(torch.Generator().manual_seed(seed).get_state(),
+                       tuple(np.random.RandomState(seed).get_state()),  # noqa: NPY002 - the legacy global RNG's kind
+                       random.Random(seed).getstate())
 
 
 def restore_global_rng(state: dict[str, Any]) -> None:

@@ -1,0 +1,61 @@
+"""Adaptive density control: gsplat's :class:`~gsplat.strategy.DefaultStrategy` (clone / split by
+accumulated screen-space gradient, prune by opacity and size) plus the opacity reset that gsplat
+1.5.3 never performs (its test ``step % reset_every == 0 & step > 0`` parses as
+``step % reset_every == (0 & step) > 0``, always false)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from gsplat.strategy import DefaultStrategy
+from gsplat.strategy.ops import reset_opa
+
+from radiant.train.config import TrainConfig
+
+
+class RadiantDefaultStrategy(DefaultStrategy):
+    """gsplat's DefaultStrategy with the opacity reset it means to do, and a log of what it did.
+
+    Reset rule (3DGS / gsplat intent): after step ``s`` with ``0 < s < refine_stop_iter`` and
+    ``s % reset_every == 0``, clamp every opacity to ``2·prune_opa`` and zero its Adam moments.
+    ``events`` records ``(step, kind, count)`` for kind in clone, split, prune, reset.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.events: list[list[Any]] = []
+
+    def step_post_backward(self, params, optimizers, state, step, info, packed=False):  # type: ignore[no-untyped-def]
+        super().step_post_backward(params, optimizers, state, step, info, packed=packed)
+        if step < self.refine_stop_iter and step > 0 and step % self.reset_every == 0:
+            reset_opa(params=params, optimizers=optimizers, state=state, value=self.prune_opa * 2.0)
+            self.events.append([int(step), "reset", int(len(params["opacities"]))])
+
+    def _grow_gs(self, params, optimizers, state, step):  # type: ignore[no-untyped-def]
+        n_dupli, n_split = super()._grow_gs(params, optimizers, state, step)
+        self.events.append([int(step), "clone", int(n_dupli)])
+        self.events.append([int(step), "split", int(n_split)])
+        return n_dupli, n_split
+
+    def _prune_gs(self, params, optimizers, state, step):  # type: ignore[no-untyped-def]
+        n_prune = super()._prune_gs(params, optimizers, state, step)
+        self.events.append([int(step), "prune", int(n_prune)])
+        return n_prune
+
+
+def densification_strategy(config: TrainConfig) -> RadiantDefaultStrategy:
+    """The strategy of ``config``'s densification settings and schedule."""
+    sched = config.schedule()
+    return RadiantDefaultStrategy(
+        prune_opa=config.prune_opa, grow_grad2d=config.grow_grad2d, grow_scale3d=config.grow_scale3d,
+        prune_scale3d=config.prune_scale3d, absgrad=config.absgrad, refine_start_iter=sched.densify_start,
+        refine_stop_iter=sched.densify_stop, reset_every=sched.opacity_reset_every,
+        refine_every=sched.densify_every)
+
+
+def densification_totals(events: list[list[Any]]) -> dict[str, int]:
+    """Gaussians cloned, split and pruned over ``events``, and the number of opacity resets."""
+    counts: dict[str, int] = {"clone": 0, "split": 0, "prune": 0, "reset": 0}
+    for _step, kind, k in events:
+        counts[kind] += k if kind != "reset" else 1
+    return counts
