@@ -48,6 +48,8 @@ def test_local_run_writes_every_output_and_reuses_devices(tiny_scene: Path, tiny
     assert {r["edge"] for r in plan["regions"]} == {"ea", "eb"}
     assigned = [c for r in plan["regions"] for d in r["devices"] for c in d["cameras"]]
     assert sorted(assigned) == sorted(ex.train_names)  # every training camera on exactly one device
+    assert plan["scene"] == str(tiny_scene.resolve())
+    assert {p.name for p in (out / "edge_models").iterdir()} == {"ea.ply", "eb.ply"}  # for `radiant view`
     lat = json.loads((out / "latency.json").read_text())
     assert lat["privacy"]["ok"], lat["privacy"]
     assert set(lat["devices"]) == {"ea-d0", "ea-d1", "eb-d0"}

@@ -205,6 +205,7 @@ class Pipeline:
         self.plan_obj = Plan(rp.planner, rp.edge_xy, list(rp.regions), edge_plans, list(rp.imbalance),
                              rp.cloud_aggregate, rp.bounds, rp.step, rp.iterations, rp.converged, rp.start_times)
         self.plan_json = self.plan_obj.to_json(self.train_names)
+        self.plan_json["scene"] = str(Path(self.cfg.scene).resolve())  # where `radiant view RUNDIR` finds the cameras
         self.timings["plan_s"] = time.perf_counter() - t0
         self.log(f"plan ({rp.planner}): {len(rp.regions)} regions, {len(self.tasks)} devices, "
                  f"imbalance {rp.imbalance[-1] if rp.imbalance else float('nan'):.3f} after {rp.iterations} "
@@ -407,6 +408,9 @@ class Pipeline:
                 self.notes.append(r.message)
         model = outcome.model
         save_ply(model, out / "global.ply")
+        for name, er in outcome.edge_results.items():  # each edge's model, for `radiant view RUNDIR`
+            if len(er.model):
+                save_ply(er.model, out / "edge_models" / f"{name}.ply")
         t0 = time.perf_counter()
         metrics = self.evaluate(model)
         self.timings["evaluate_s"] = time.perf_counter() - t0
