@@ -13,16 +13,21 @@ from typing import Any
 SPLITS = ("test", "train", "all")
 
 
+def add_model_view_options(p: argparse.ArgumentParser, *, out_help: str, verb: str) -> None:
+    """The options ``eval`` and ``render`` share: scene, model, output, which views, size, backend."""
+    p.add_argument("--scene", required=True, type=Path, help="scene folder")
+    p.add_argument("--model", required=True, type=Path, help="model .ply (3DGS layout)")
+    p.add_argument("--out", required=True, type=Path, help=out_help)
+    p.add_argument("--split", choices=SPLITS, default="test", help="which views (default: test)")
+    p.add_argument("--downscale", type=float, default=1.0, metavar="F", help=f"{verb} at 1/F image size (default 1)")
+    p.add_argument("--backend", default="auto", help="rasterizer backend: auto, native, torch, gsplat")
+
+
 def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("eval", help="image metrics of a model on a scene's views",
                               description="PSNR, SSIM and LPIPS of a model rendered at a scene's cameras, on the "
                                           "background the scene's images were made with.")
-    p.add_argument("--scene", required=True, type=Path, help="scene folder")
-    p.add_argument("--model", required=True, type=Path, help="model .ply (3DGS layout)")
-    p.add_argument("--out", required=True, type=Path, help="metrics JSON to write")
-    p.add_argument("--split", choices=SPLITS, default="test", help="which views (default: test)")
-    p.add_argument("--downscale", type=float, default=1.0, metavar="F", help="evaluate at 1/F image size (default 1)")
-    p.add_argument("--backend", default="auto", help="rasterizer backend: auto, native, torch, gsplat")
+    add_model_view_options(p, out_help="metrics JSON to write", verb="evaluate")
     p.add_argument("--no-lpips", action="store_true", help="skip LPIPS (reported as null)")
     p.add_argument("--threads", type=int, default=None, metavar="N", help="CPU threads")
     p.set_defaults(func=run)

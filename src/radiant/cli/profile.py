@@ -42,7 +42,8 @@ def _parse_counts(text: str) -> list[int]:
 
 
 def run_derive(args: argparse.Namespace) -> int:
-    from radiant.plan import derive_entry, write_json_atomic
+    from radiant._atomic import write_json_atomic
+    from radiant.plan import derive_entry
     from radiant.plan.profiles import parse_profiles
 
     if args.speed is None:
@@ -62,7 +63,8 @@ def run_derive(args: argparse.Namespace) -> int:
 
 
 def run_measure(args: argparse.Namespace) -> int:
-    from radiant.plan import fit_profile, write_json_atomic
+    from radiant._atomic import write_json_atomic
+    from radiant.plan import fit_profile
 
     try:
         from radiant.experiments.profiling import measure_points

@@ -12,18 +12,13 @@ from pathlib import Path
 from typing import Any
 
 from radiant._atomic import atomic_path
-from radiant.cli.eval import SPLITS
+from radiant.cli.eval import add_model_view_options
 
 
 def add_parser(subparsers: Any) -> None:
     p = subparsers.add_parser("render", help="render a model at a scene's cameras (PNG per view)",
                               description="Render a model at a scene's cameras and write one PNG per view.")
-    p.add_argument("--scene", required=True, type=Path, help="scene folder")
-    p.add_argument("--model", required=True, type=Path, help="model .ply (3DGS layout)")
-    p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument("--split", choices=SPLITS, default="test", help="which views (default: test)")
-    p.add_argument("--downscale", type=float, default=1.0, metavar="F", help="render at 1/F image size (default 1)")
-    p.add_argument("--backend", default="auto", help="rasterizer backend: auto, native, torch, gsplat")
+    add_model_view_options(p, out_help="output folder", verb="render")
     p.add_argument("--background", default="0,0,0", metavar="R,G,B",
                    help="background colour in [0,1] (default 0,0,0, black; 'scene' = the scene's background)")
     p.add_argument("--threads", type=int, default=None, metavar="N", help="CPU threads")
