@@ -10,14 +10,9 @@ import pytest
 from PIL import Image
 
 from radiant.data import Camera, load_scene
-from radiant.data.synth import (
-    SKY,
-    SyntheticWorld,
-    held_out_views,
-    make_synthetic_scene,
-    pixel_rays,
-    plan_survey,
-)
+from radiant.data.synth import SyntheticWorld, held_out_views, make_synthetic_scene, plan_survey
+from radiant.data.synth.raycast import pixel_rays, render, trace
+from radiant.data.synth.world import SKY
 
 SEED = 3
 EXTENT = 20.0  # a small area keeps pixels (~0.8 units at 64x48) close to the default scene's scale
@@ -102,7 +97,7 @@ def test_points_land_on_pixels_of_their_colour(scene_dir: Path, world: Synthetic
         idx = np.nonzero(inside)[0]
         # occlusion: the ray caster's first hit along the ray to the point must be the point
         o, d = pixel_rays(cam, uv[idx])
-        hits = world.trace(o, d)
+        hits = trace(world, o, d)
         dist = np.linalg.norm(pts[idx] - cam.center, axis=1)
         visible = (hits["kind"] != SKY) & (np.abs(hits["t"] - dist) < 1e-3 * dist + 1e-3)
         vi = idx[visible]
@@ -132,13 +127,13 @@ def test_points_are_on_visible_surfaces_with_true_colours(world: SyntheticWorld)
     cam = plan_survey(8, 64, 48, ground_z=world.h_max, seed=1).cameras[5]
     uv = np.array([[10.5, 7.5], [32.5, 24.5], [60.5, 40.5]])
     o, d = pixel_rays(cam, uv)
-    hits = world.trace(o, d)
+    hits = trace(world, o, d)
     # the hit is on the surface: terrain hits sit at terrain height, building hits on a face
     terrain = hits["kind"] == 1
     h = world.terrain_height(hits["point"][terrain, 0], hits["point"][terrain, 1])
     assert np.allclose(hits["point"][terrain, 2], h, atol=1e-6)
     # re-casting through the hit point from another direction reaches the same colour
-    again = world.trace(hits["point"] + np.array([0.0, 0.0, 30.0]), np.tile([0.0, 0.0, -1.0], (3, 1)))
+    again = trace(world, hits["point"] + np.array([0.0, 0.0, 30.0]), np.tile([0.0, 0.0, -1.0], (3, 1)))
     same = np.abs(again["t"] - 30.0) < 1e-4
     assert np.allclose(again["rgb"][same], hits["rgb"][same], atol=1e-6)
 
@@ -160,7 +155,7 @@ def test_neighbouring_views_overlap_by_more_than_half(world50: SyntheticWorld) -
 
     def overlap(a: Camera, b: Camera) -> float:
         o, d = pixel_rays(a, grid)
-        pts = world.trace(o, d)["point"]
+        pts = trace(world, o, d)["point"]
         uv, z = project(b, pts)
         return float(
             np.mean((z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < 160) & (uv[:, 1] >= 0) & (uv[:, 1] < 120))
@@ -221,8 +216,8 @@ def test_deterministic_and_parallel_identical(tmp_path: Path) -> None:
 
 def test_bounded_memory_bands_give_the_same_image(world: SyntheticWorld) -> None:
     cam = plan_survey(8, 48, 32, ground_z=world.h_max, seed=2).cameras[3]
-    whole, depth = world.render(cam)
-    banded, depth_b = world.render(cam, max_rays=200)  # two sub-rows per band
+    whole, depth = render(world, cam)
+    banded, depth_b = render(world, cam, max_rays=200)  # two sub-rows per band
     assert np.array_equal(whole, banded) and np.array_equal(depth, depth_b)
     assert np.all(depth > 0)
 

@@ -1,0 +1,286 @@
+"""``make_synthetic_scene``: render the survey of a synthetic world and write it as a COLMAP scene.
+
+Images are rendered (in worker processes when asked) and written as they come; sparse points are
+first hits of pixel-centre rays of the written images, coloured with the exact shaded colour at
+that point. Each point's track lists its source image and pixel plus every other view that sees it
+unoccluded (checked with the ray caster), at its exact projection.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from radiant._atomic import write_json_atomic
+from radiant.data.camera import Camera
+from radiant.data.synth.raycast import covisible_observations, pixel_rays, render, trace
+from radiant.data.synth.shading import AMBIENT, SKY_HORIZON, SKY_ZENITH, SUN_DIRECTION
+from radiant.data.synth.survey import TEST_EVERY, held_out_views, plan_survey
+from radiant.data.synth.world import SKY, SyntheticWorld
+
+GENERATOR_VERSION = 2  # 2: split.json (line starts are not held out)
+
+ProgressFn = Callable[[int, int, float], None]
+
+
+def _write_png_atomic(path: Path, img_u8: np.ndarray) -> None:
+    from PIL import Image
+
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    Image.fromarray(img_u8).save(tmp, format="PNG")
+    os.replace(tmp, path)
+
+
+def _write_model(
+    model_dir: Path,
+    cameras: list[Camera],
+    points: np.ndarray,  # [P, 3]
+    colors: np.ndarray,  # [P, 3] u8
+    observations: list[
+        tuple[int, np.ndarray, np.ndarray]
+    ],  # per image: (image index, xy [k,2], point ids [k])
+    *,
+    binary: bool,
+) -> None:
+    """A COLMAP model with one shared PINHOLE camera per distinct intrinsics, the images'
+    2-D observations and each point's track, written into a temp folder then moved in place."""
+    import pycolmap
+
+    rec = pycolmap.Reconstruction()
+    cam_ids: dict[tuple[float, ...], int] = {}
+    img_cam: list[int] = []
+    for cam in cameras:
+        key = (cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2], float(cam.width), float(cam.height))
+        if key not in cam_ids:
+            cam_ids[key] = len(cam_ids) + 1
+            rec.add_camera_with_trivial_rig(
+                pycolmap.Camera(
+                    model="PINHOLE",
+                    width=cam.width,
+                    height=cam.height,
+                    params=list(key[:4]),
+                    camera_id=cam_ids[key],
+                )
+            )
+        img_cam.append(cam_ids[key])
+    obs_by_image = {i: (xy, ids) for i, xy, ids in observations}
+    for i, cam in enumerate(cameras):
+        xy, _ = obs_by_image.get(i, (np.zeros((0, 2)), np.zeros(0, np.int64)))
+        image = pycolmap.Image(
+            name=cam.name,
+            keypoints=np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2),
+            camera_id=img_cam[i],
+            image_id=i + 1,
+        )
+        rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(cam.viewmat[:3, :4]))
+    tracks: dict[int, list[tuple[int, int]]] = {}
+    for i, _, ids in observations:
+        for j, pid in enumerate(ids):
+            tracks.setdefault(int(pid), []).append((i + 1, j))
+    for pid in range(len(points)):
+        track = pycolmap.Track()
+        for image_id, p2d in tracks.get(pid, []):
+            track.add_element(image_id, p2d)
+        rec.add_point3D(np.asarray(points[pid], np.float64), track, np.asarray(colors[pid], np.uint8))
+    model_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{model_dir.name}.", dir=model_dir.parent))
+    try:
+        (rec.write_binary if binary else rec.write_text)(str(tmp))
+        if model_dir.exists():
+            shutil.rmtree(model_dir)
+        os.replace(tmp, model_dir)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _print_progress(done: int, total: int, elapsed: float) -> None:
+    step = max(1, total // 20)
+    if done == total or done % step == 0:
+        print(f"synth: rendered {done}/{total} images ({elapsed:.1f} s)", file=sys.stderr, flush=True)
+
+
+_WORKER_STATE: list[tuple[SyntheticWorld, Path, int, int]] = []  # per process: world, image dir, ss, seed
+
+
+def _worker_init(world: SyntheticWorld, image_dir: Path, supersample: int, seed: int) -> None:
+    _WORKER_STATE[:] = [(world, image_dir, supersample, seed)]
+
+
+def _render_job(job: tuple[int, Camera, int]) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """Render and write image ``i``; sample its points: (i, uv [k, 2], points [k, 3], colours [k, 3] u8)."""
+    i, cam, k = job
+    world, image_dir, supersample, seed = _WORKER_STATE[0]
+    img, _ = render(world, cam, supersample=supersample)
+    _write_png_atomic(image_dir / cam.name, np.round(img * 255.0).astype(np.uint8))
+    if k == 0:
+        return i, np.zeros((0, 2)), np.zeros((0, 3)), np.zeros((0, 3), np.uint8)
+    rng = np.random.default_rng([seed, 0x9017, i])
+    pix = rng.choice(cam.width * cam.height, size=min(k, cam.width * cam.height), replace=False)
+    uv = np.stack([pix % cam.width + 0.5, pix // cam.width + 0.5], axis=-1).astype(np.float64)
+    o, d = pixel_rays(cam, uv)
+    hits = trace(world, o, d)
+    ok = hits["kind"] != SKY
+    return i, uv[ok], hits["point"][ok], np.round(hits["rgb"][ok] * 255.0).astype(np.uint8)
+
+
+def _covis_job(
+    job: tuple[list[tuple[int, Camera]], np.ndarray, np.ndarray],
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    cams, pts, source = job
+    world = _WORKER_STATE[0][0]
+    return covisible_observations(world, [c for _, c in cams], pts, source, [i for i, _ in cams])
+
+
+def make_synthetic_scene(
+    out_dir: str | Path,
+    *,
+    seed: int = 0,
+    cameras: int = 200,
+    width: int = 160,
+    height: int = 120,
+    binary: bool = False,
+    extent: float = 50.0,
+    points: int = 10000,
+    tilt_deg: float = 30.0,
+    hfov_deg: float = 60.0,
+    min_altitude: float = 40.0,
+    supersample: int = 2,
+    workers: int = 1,
+    progress: bool | ProgressFn = False,
+) -> Path:
+    """Generate the synthetic aerial scene into ``out_dir`` (created) and return it.
+
+    Writes ``images/img_NNNNN.png``, ``sparse/0/{cameras,images,points3D}.txt`` (``.bin``
+    with ``binary=True``), ``split.json`` (the test views, :func:`held_out_views`) and
+    ``scene.json``. Deterministic for a given set of arguments.
+    ``points`` sparse points are split evenly over the images. ``workers`` > 1 renders in
+    that many processes (same output). ``progress``: True prints to stderr, or a callable
+    ``(done, total, seconds)``.
+    """
+    if points < 0:
+        raise ValueError(f"synthetic scene: points must be >= 0, got {points}")
+    if supersample < 1:
+        raise ValueError(f"synthetic scene: supersample must be >= 1, got {supersample}")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: output path exists and is not a folder")
+    report: ProgressFn | None = _print_progress if progress is True else (progress or None)
+    t0 = time.perf_counter()
+    world = SyntheticWorld.generate(seed, extent)
+    survey = plan_survey(
+        cameras,
+        width,
+        height,
+        extent=extent,
+        ground_z=world.h_max,
+        tilt_deg=tilt_deg,
+        hfov_deg=hfov_deg,
+        min_altitude=min_altitude,
+        seed=seed,
+    )
+    image_dir = out / "images"
+    image_dir.mkdir(parents=True, exist_ok=True)
+    per_image = [points // cameras + (1 if i < points % cameras else 0) for i in range(cameras)]
+    jobs = [(i, cam, per_image[i]) for i, cam in enumerate(survey.cameras)]
+    results: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+    n_workers = max(1, min(int(workers), cameras))
+    pool = None
+    if n_workers == 1:
+        _worker_init(world, image_dir, supersample, seed)
+    else:
+        import multiprocessing as mp
+
+        # spawn, not fork: the parent may hold OpenMP/torch threads that a fork would break
+        pool = mp.get_context("spawn").Pool(
+            n_workers, initializer=_worker_init, initargs=(world, image_dir, supersample, seed)
+        )
+    try:
+        rendered = (
+            map(_render_job, jobs) if pool is None else pool.imap_unordered(_render_job, jobs, chunksize=4)
+        )
+        for k, res in enumerate(rendered):
+            results.append(res)
+            if report is not None:
+                report(k + 1, cameras, time.perf_counter() - t0)
+        results.sort(key=lambda r: r[0])
+        names = {c.name for c in survey.cameras}
+        for stale in image_dir.glob("img_*.png"):  # left over from an earlier, larger run
+            if stale.name not in names:
+                stale.unlink()
+        all_pts: list[np.ndarray] = []
+        all_cols: list[np.ndarray] = []
+        observations: list[tuple[int, np.ndarray, np.ndarray]] = []
+        next_id = 0
+        for i, uv, pts_i, cols_i in results:
+            ids = np.arange(next_id, next_id + len(pts_i))
+            next_id += len(ids)
+            all_pts.append(pts_i)
+            all_cols.append(cols_i)
+            observations.append((i, uv, ids))
+        pts = np.concatenate(all_pts) if all_pts else np.zeros((0, 3))
+        cols = np.concatenate(all_cols) if all_cols else np.zeros((0, 3), np.uint8)
+        source = np.concatenate([np.full(len(ids), i) for i, _, ids in observations])
+        # the other views that see each point, in chunks of cameras
+        chunk = max(1, math.ceil(cameras / (4 * n_workers)))
+        covis_jobs = [
+            ([(i, survey.cameras[i]) for i in range(c0, min(cameras, c0 + chunk))], pts, source)
+            for c0 in range(0, cameras, chunk)
+        ]
+        covis_parts = map(_covis_job, covis_jobs) if pool is None else pool.imap(_covis_job, covis_jobs)
+        covis = [entry for part in covis_parts for entry in part]
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+    observations = [
+        (i, np.concatenate([uv, uv_more]), np.concatenate([ids, ids_more]))
+        for (i, uv, ids), (uv_more, ids_more) in zip(observations, covis, strict=True)
+    ]
+    _write_model(out / "sparse" / "0", survey.cameras, pts, cols, observations, binary=binary)
+    meta = {
+        "generator": "radiant.data.synth",
+        "generator_version": GENERATOR_VERSION,
+        "seed": seed,
+        "extent": extent,
+        "bounds": {
+            "min": [-extent, -extent, round(world.h_min, 4)],
+            "max": [
+                extent,
+                extent,
+                round(max([world.h_max] + [b.z_top + b.ridge for b in world.buildings]), 4),
+            ],
+        },
+        "up": [0.0, 0.0, 1.0],
+        "background": [0.0, 0.0, 0.0],
+        "sky": "none visible (all rays hit the ground); a ray that escaped would get a gradient from "
+        f"{SKY_HORIZON.tolist()} (horizon) to {SKY_ZENITH.tolist()} (zenith)",
+        "test_split": f"split.json: every {TEST_EVERY}th camera in capture order, a flight line's first camera "
+        "replaced by its second (radiant.data.synth.held_out_views)",
+        "cameras": cameras,
+        "width": width,
+        "height": height,
+        "supersample": supersample,
+        "survey": {
+            "strips": survey.strips,
+            "per_strip": survey.per_strip,
+            "altitude_above_terrain_max": survey.altitude,
+            "tilt_deg": survey.tilt_deg,
+            "hfov_deg": survey.hfov_deg,
+        },
+        "buildings": len(world.buildings),
+        "points": int(len(pts)),
+        "sun_direction": SUN_DIRECTION.tolist(),
+        "ambient": AMBIENT,
+        "format": "bin" if binary else "txt",
+    }
+    write_json_atomic(out / "split.json", {"test": held_out_views(survey)})
+    write_json_atomic(out / "scene.json", meta)
+    return out
