@@ -6,10 +6,12 @@ taken as they are: ``viewmat = [R | t]`` of ``image.cam_from_world()``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from radiant._atomic import atomic_directory
 from radiant.data._common import make_camera
 from radiant.data.camera import Camera
 from radiant.data.errors import SceneError
@@ -101,50 +103,68 @@ def read_colmap_model(model_dir: Path) -> tuple[list[Camera], np.ndarray, np.nda
 
 def write_colmap_model(
     model_dir: Path,
-    cameras: list[Camera],
+    cameras: Sequence[Camera],
     points: np.ndarray | None = None,  # [P, 3]
     colors: np.ndarray | None = None,  # [P, 3] u8
     *,
+    observations: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
     binary: bool = False,
-) -> None:
-    """Write cameras (one PINHOLE COLMAP camera per distinct intrinsics) and points as a COLMAP model.
+) -> Path:
+    """Write cameras and points as a COLMAP model (``.txt``, or ``.bin`` with ``binary=True``) and
+    return ``model_dir``.
 
-    Files are written into a temporary sibling folder and moved into place, so a reader never
-    sees half a model.
+    Images get ids 1, 2, ... in name order, with one PINHOLE COLMAP camera per distinct
+    intrinsics (numbered in the same order). ``observations``, when given, holds per entry of
+    ``cameras`` its 2-D keypoints and the point each one sees: ``(xy [k, 2], point index [k])``
+    with pixel centres at +0.5 as in COLMAP; a point's track is every keypoint that sees it.
+    Without them points have empty tracks. The model is written into a temporary folder that
+    replaces ``model_dir`` only once complete (``radiant._atomic.atomic_directory``).
     """
-    import os
-    import shutil
-    import tempfile
-
     import pycolmap
+
+    pts = np.zeros((0, 3)) if points is None else np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if colors is None:
+        cols = np.zeros((len(pts), 3), np.uint8)
+    else:
+        cols = np.asarray(colors, np.uint8).reshape(-1, 3)
+        if len(cols) != len(pts):
+            raise ValueError(f"write_colmap_model: {len(pts)} points but {len(cols)} colours")
+    if observations is not None and len(observations) != len(cameras):
+        raise ValueError(f"write_colmap_model: {len(cameras)} cameras but {len(observations)} observation lists")
 
     rec = pycolmap.Reconstruction()
     cam_ids: dict[tuple[float, float, float, float, int, int], int] = {}
-    for i, cam in enumerate(sorted(cameras, key=lambda c: c.name), start=1):
+    order = sorted(range(len(cameras)), key=lambda i: cameras[i].name)
+    tracks: dict[int, list[tuple[int, int]]] = {}  # point index -> (image id, keypoint index)
+    for image_id, i in enumerate(order, start=1):
+        cam = cameras[i]
         key = (cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2], cam.width, cam.height)
         if key not in cam_ids:
             cam_ids[key] = len(cam_ids) + 1
             rec.add_camera_with_trivial_rig(
                 pycolmap.Camera(model="PINHOLE", width=cam.width, height=cam.height,
                                 params=list(key[:4]), camera_id=cam_ids[key]))
-        pose = pycolmap.Rigid3d(cam.viewmat[:3, :4])
-        rec.add_image_with_trivial_frame(pycolmap.Image(name=cam.name, camera_id=cam_ids[key], image_id=i), pose)
-    if points is not None:
-        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        cols = np.zeros((len(pts), 3), np.uint8) if colors is None else np.asarray(colors, np.uint8).reshape(-1, 3)
-        for p, c in zip(pts, cols, strict=True):
-            rec.add_point3D(p, pycolmap.Track(), c)
-    model_dir = Path(model_dir)
-    model_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{model_dir.name}.", dir=model_dir.parent))
-    try:
-        (rec.write_binary if binary else rec.write_text)(str(tmp))
-        if model_dir.exists():
-            old = model_dir.with_name(f".{model_dir.name}.old-{os.getpid()}")
-            os.replace(model_dir, old)
-            os.replace(tmp, model_dir)
-            shutil.rmtree(old, ignore_errors=True)
+        if observations is None:
+            image = pycolmap.Image(name=cam.name, camera_id=cam_ids[key], image_id=image_id)
         else:
-            os.replace(tmp, model_dir)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+            xy, point_ids = (np.asarray(a) for a in observations[i])
+            if xy.reshape(-1, 2).shape[0] != point_ids.reshape(-1).shape[0]:
+                raise ValueError(f"write_colmap_model: image {cam.name!r} has {len(xy)} keypoints "
+                                 f"but {len(point_ids)} point indices")
+            if point_ids.size and (point_ids.min() < 0 or point_ids.max() >= len(pts)):
+                raise ValueError(f"write_colmap_model: image {cam.name!r} observes a point index outside "
+                                 f"[0, {len(pts)})")
+            image = pycolmap.Image(name=cam.name, camera_id=cam_ids[key], image_id=image_id,
+                                   keypoints=np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2))
+            for j, pid in enumerate(point_ids.reshape(-1)):
+                tracks.setdefault(int(pid), []).append((image_id, j))
+        rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(cam.viewmat[:3, :4]))
+    for pid in range(len(pts)):
+        track = pycolmap.Track()
+        for image_id, keypoint in tracks.get(pid, []):
+            track.add_element(image_id, keypoint)
+        rec.add_point3D(pts[pid], track, cols[pid])
+    model_dir = Path(model_dir)
+    with atomic_directory(model_dir) as tmp:
+        (rec.write_binary if binary else rec.write_text)(str(tmp))
+    return model_dir

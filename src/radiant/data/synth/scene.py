@@ -9,18 +9,16 @@ unoccluded (checked with the ray caster), at its exact projection.
 from __future__ import annotations
 
 import math
-import os
-import shutil
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from radiant._atomic import write_json_atomic
+from radiant._atomic import atomic_path, write_json_atomic
 from radiant.data.camera import Camera
+from radiant.data.colmap import write_colmap_model
 from radiant.data.synth.raycast import covisible_observations, pixel_rays, render, trace
 from radiant.data.synth.shading import AMBIENT, SKY_HORIZON, SKY_ZENITH, SUN_DIRECTION
 from radiant.data.synth.survey import TEST_EVERY, held_out_views, plan_survey
@@ -29,76 +27,6 @@ from radiant.data.synth.world import SKY, SyntheticWorld
 GENERATOR_VERSION = 2  # 2: split.json (line starts are not held out)
 
 ProgressFn = Callable[[int, int, float], None]
-
-
-def _write_png_atomic(path: Path, img_u8: np.ndarray) -> None:
-    from PIL import Image
-
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    Image.fromarray(img_u8).save(tmp, format="PNG")
-    os.replace(tmp, path)
-
-
-def _write_model(
-    model_dir: Path,
-    cameras: list[Camera],
-    points: np.ndarray,  # [P, 3]
-    colors: np.ndarray,  # [P, 3] u8
-    observations: list[
-        tuple[int, np.ndarray, np.ndarray]
-    ],  # per image: (image index, xy [k,2], point ids [k])
-    *,
-    binary: bool,
-) -> None:
-    """A COLMAP model with one shared PINHOLE camera per distinct intrinsics, the images'
-    2-D observations and each point's track, written into a temp folder then moved in place."""
-    import pycolmap
-
-    rec = pycolmap.Reconstruction()
-    cam_ids: dict[tuple[float, ...], int] = {}
-    img_cam: list[int] = []
-    for cam in cameras:
-        key = (cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2], float(cam.width), float(cam.height))
-        if key not in cam_ids:
-            cam_ids[key] = len(cam_ids) + 1
-            rec.add_camera_with_trivial_rig(
-                pycolmap.Camera(
-                    model="PINHOLE",
-                    width=cam.width,
-                    height=cam.height,
-                    params=list(key[:4]),
-                    camera_id=cam_ids[key],
-                )
-            )
-        img_cam.append(cam_ids[key])
-    obs_by_image = {i: (xy, ids) for i, xy, ids in observations}
-    for i, cam in enumerate(cameras):
-        xy, _ = obs_by_image.get(i, (np.zeros((0, 2)), np.zeros(0, np.int64)))
-        image = pycolmap.Image(
-            name=cam.name,
-            keypoints=np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2),
-            camera_id=img_cam[i],
-            image_id=i + 1,
-        )
-        rec.add_image_with_trivial_frame(image, pycolmap.Rigid3d(cam.viewmat[:3, :4]))
-    tracks: dict[int, list[tuple[int, int]]] = {}
-    for i, _, ids in observations:
-        for j, pid in enumerate(ids):
-            tracks.setdefault(int(pid), []).append((i + 1, j))
-    for pid in range(len(points)):
-        track = pycolmap.Track()
-        for image_id, p2d in tracks.get(pid, []):
-            track.add_element(image_id, p2d)
-        rec.add_point3D(np.asarray(points[pid], np.float64), track, np.asarray(colors[pid], np.uint8))
-    model_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{model_dir.name}.", dir=model_dir.parent))
-    try:
-        (rec.write_binary if binary else rec.write_text)(str(tmp))
-        if model_dir.exists():
-            shutil.rmtree(model_dir)
-        os.replace(tmp, model_dir)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _print_progress(done: int, total: int, elapsed: float) -> None:
@@ -119,7 +47,10 @@ def _render_job(job: tuple[int, Camera, int]) -> tuple[int, np.ndarray, np.ndarr
     i, cam, k = job
     world, image_dir, supersample, seed = _WORKER_STATE[0]
     img, _ = render(world, cam, supersample=supersample)
-    _write_png_atomic(image_dir / cam.name, np.round(img * 255.0).astype(np.uint8))
+    from PIL import Image
+
+    with atomic_path(image_dir / cam.name) as tmp:
+        Image.fromarray(np.round(img * 255.0).astype(np.uint8)).save(tmp, format="PNG")
     if k == 0:
         return i, np.zeros((0, 2)), np.zeros((0, 3)), np.zeros((0, 3), np.uint8)
     rng = np.random.default_rng([seed, 0x9017, i])
@@ -240,11 +171,12 @@ def make_synthetic_scene(
         if pool is not None:
             pool.terminate()
             pool.join()
-    observations = [
-        (i, np.concatenate([uv, uv_more]), np.concatenate([ids, ids_more]))
-        for (i, uv, ids), (uv_more, ids_more) in zip(observations, covis, strict=True)
+    # per camera (results are in camera order): its own samples, then the other points it sees
+    tracks = [
+        (np.concatenate([uv, uv_more]), np.concatenate([ids, ids_more]))
+        for (_, uv, ids), (uv_more, ids_more) in zip(observations, covis, strict=True)
     ]
-    _write_model(out / "sparse" / "0", survey.cameras, pts, cols, observations, binary=binary)
+    write_colmap_model(out / "sparse" / "0", survey.cameras, pts, cols, observations=tracks, binary=binary)
     meta = {
         "generator": "radiant.data.synth",
         "generator_version": GENERATOR_VERSION,
