@@ -4,15 +4,36 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 DEMO_OUT ?= out/demo
+# Every package at the exact version (and file hash) in the lock: two machines installing a
+# month apart get the same environment. `make lock` updates it (see README, "Install").
+LOCK := requirements.lock
+UV_VERSION := 0.13.15
+LOCK_CMD = $(BIN)/uv pip compile pyproject.toml --extra dev --python-version 3.11 --universal --generate-hashes --quiet \
+	-o $(LOCK)
 
-.PHONY: setup demo test lint native clean
+.PHONY: setup demo test lint native clean lock lock-upgrade
 
-# Reinstall only when the dependency list changes; a second `make test` skips this.
-$(STAMP): pyproject.toml
+# Reinstall only when the lock or the project changes; a second `make test` skips this.
+# sync makes the venv exactly the lock (it removes anything else); radiant itself goes on top,
+# editable, with --no-deps so nothing outside the lock can come in through it.
+$(STAMP): $(LOCK) pyproject.toml
 	$(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade uv
-	$(BIN)/uv pip install --compile-bytecode --python $(BIN)/python -e '.[dev]'
+	$(BIN)/python -m pip install -q uv==$(UV_VERSION)
+	$(BIN)/uv pip sync --compile-bytecode --python $(BIN)/python $(LOCK)
+	$(BIN)/uv pip install --compile-bytecode --python $(BIN)/python --no-deps -e .
 	touch $@
+
+$(BIN)/uv:
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q uv==$(UV_VERSION)
+
+# After editing pyproject.toml's dependencies: re-resolve, keeping every pin that still fits.
+lock: $(BIN)/uv
+	$(LOCK_CMD)
+
+# Move every package to the newest version pyproject.toml allows (then `make test`, and commit the lock).
+lock-upgrade: $(BIN)/uv
+	$(LOCK_CMD) --upgrade
 
 include native.mk
 
