@@ -22,7 +22,15 @@ def test_every_subcommand_is_registered() -> None:
     sub = _subparsers(build_parser())
     assert set(sub.choices) == set(SUBCOMMANDS)
     for name, parser in sub.choices.items():
-        assert parser.get_default("func") is not None, f"radiant {name} sets no func"
+        assert _runs(parser), f"radiant {name} (or one of its subcommands) sets no func"
+
+
+def _runs(parser: argparse.ArgumentParser) -> bool:
+    """The parser sets ``func``, or every one of its own subcommands does."""
+    if parser.get_default("func") is not None:
+        return True
+    nested = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return bool(nested) and all(_runs(p) for a in nested for p in a.choices.values())
 
 
 def test_listed_help_is_the_modules_own() -> None:

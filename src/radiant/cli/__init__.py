@@ -38,6 +38,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "eval": Subcommand("image metrics of a model on a scene's views", "radiant.cli.eval"),
     "render": Subcommand("render a model at a scene's cameras (PNG per view)", "radiant.cli.render"),
     "experiment": Subcommand("the paper's experiments (fusion)", "radiant.cli.experiment"),
+    "view": Subcommand("look at a model or a run in the browser (viser)", "radiant.cli.view"),
 }
 
 

@@ -1,0 +1,65 @@
+"""``radiant view``: look at a model, or a whole run, in the browser.
+
+``radiant view MODEL.ply`` shows the Gaussians; ``radiant view RUNDIR`` adds the cameras as
+frustums coloured by region (shaded by device), the regions on the ground and a switch between
+the global model and each edge's. The page is served on loopback unless ``--host`` says otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import sys
+import time
+from pathlib import Path
+
+from radiant.cli import CLIError
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def run(args: argparse.Namespace) -> int:
+    from radiant.view import ViewerError, load_view_content, start_viewer
+
+    def log(msg: str) -> None:
+        print(f"[radiant view] {msg}", file=sys.stderr, flush=True)
+
+    if not is_loopback(args.host):
+        log(f"warning: serving on {args.host}, not loopback: anyone who can reach this machine on port "
+            f"{args.port} can see the model and the camera poses")
+    try:
+        content = load_view_content(args.target, args.scene)
+        for note in content.notes:
+            log(note)
+        viewer = start_viewer(content, host=args.host, port=args.port, log=log)
+    except ViewerError as exc:
+        raise CLIError(str(exc)) from None
+    log(f"{len(content.cameras)} cameras, {len(content.regions)} regions, models: {', '.join(content.models)}")
+    print(f"open {viewer.url} in a browser (Ctrl-C stops the viewer)", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.stop()
+    return 0
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = subparsers.add_parser("view", help="look at a model or a run in the browser (viser)", description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("target", type=Path, metavar="MODEL.ply|RUNDIR", help="a 3DGS .ply, or a folder radiant run wrote")
+    p.add_argument("--scene", type=Path, default=None,
+                   help="scene whose cameras to draw (default: the one the run records, or RUNDIR/scene)")
+    p.add_argument("--port", type=int, default=8080, help="port to serve on (default 8080; 0 = any free port)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to serve on (default 127.0.0.1, this machine only; 0.0.0.0 = every interface)")
+    p.set_defaults(func=run)
