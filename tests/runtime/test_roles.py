@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 
 import numpy as np
@@ -17,7 +18,8 @@ from radiant.aggregate.retrain import (
 )
 from radiant.data.camera import Camera
 from radiant.gaussians import GaussianModel
-from radiant.runtime.roles import Cloud, DeviceResult, Edge, OwnImages, RegionAssignment
+from radiant.runtime.messages import DeviceResult, DeviceTask, RegionAssignment
+from radiant.runtime.roles import Cloud, CloudConfig, Device, DeviceConfig, Edge, EdgeConfig, RoleFailure
 
 
 def nadir(name: str, x: float, y: float, h: float = 10.0, w: int = 24, hh: int = 18) -> Camera:
@@ -71,45 +73,72 @@ def test_aggregation_retrains_the_concatenation_and_prunes() -> None:
 
 
 def test_edge_and_cloud_have_no_image_access_at_all() -> None:
+    for cfg in (EdgeConfig, CloudConfig):
+        assert not any("image" in f.name or "loader" in f.name for f in dataclasses.fields(cfg)), cfg
     for cls in (Edge, Cloud):
-        params = inspect.signature(cls.__init__).parameters
-        assert not any("image" in p or "loader" in p for p in params), cls
+        assert not any("image" in p for p in inspect.signature(cls.__init__).parameters), cls
 
 
-def test_own_images_refuses_other_cameras() -> None:
-    class Loader:
-        def camera(self, name: str) -> Camera:
-            return nadir(name, 0, 0)
+def test_no_role_assigns_another_roles_attributes() -> None:
+    """Roles meet only through constructors and messages: no code outside a role sets its state."""
+    import ast
+    from pathlib import Path
 
-        def load(self, name: str) -> np.ndarray:
-            return np.zeros((18, 24, 3), np.float32)
+    import radiant.runtime as rt
 
-    own = OwnImages(Loader(), ["a.png"])
-    assert own.load("a.png").shape == (18, 24, 3)
-    with pytest.raises(PermissionError):
-        own.load("b.png")
+    private_state = {"_results", "_assignment", "_plan", "assignment", "results", "region_plan", "edge_plan"}
+    for path in Path(rt.__file__).parent.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Assign | ast.AnnAssign | ast.AugAssign):
+                targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+                for t in targets:
+                    if isinstance(t, ast.Attribute) and t.attr in private_state:
+                        owner = t.value
+                        assert isinstance(owner, ast.Name) and owner.id == "self", f"{path.name}:{node.lineno}"
 
 
-def test_edge_fusion_with_an_empty_device_model(tmp_path, tiny_system) -> None:
+def test_a_device_opens_only_its_own_images_and_names_what_is_missing(tmp_path) -> None:
+    from radiant.runtime.roles import RoleFailure
+    from radiant.train import TrainConfig
+
+    (tmp_path / "a.png").write_bytes(b"")
+    dev = Device(DeviceConfig("d0", "e0", tmp_path, TrainConfig(iters=10)))
+    with pytest.raises(RoleFailure, match=r"device d0 .*missing under .*b\.png"):
+        dev.run(DeviceTask("d0", "e0", (nadir("a.png", 0, 0), nadir("b.png", 1, 0))))
+    with pytest.raises(RoleFailure, match="task of device d1"):
+        dev.run(DeviceTask("d1", "e0", (nadir("a.png", 0, 0),)))
+
+
+def assignment(names: tuple[str, ...]) -> RegionAssignment:
+    cams = tuple(nadir(n, -5 + 10 * i, 0) for i, n in enumerate(names))
+    return RegionAssignment("ea", shapely.box(-20, -20, 20, 20), cams, np.array([[c.center[0], 0.0] for c in cams]))
+
+
+def test_edge_fusion_with_an_empty_device_model_and_after_a_restart(tmp_path, tiny_system) -> None:
     from radiant.plan import load_system
 
     system = load_system(tiny_system)
     spec = system.edges[0]
-    up = np.array([0.0, 0.0, 1.0])
-    edge = Edge(spec, up, mode="aggregate", aggregation=AggregateConfig(epochs=1))
+    up = (0.0, 0.0, 1.0)
+    cfg = EdgeConfig(spec, up, fusion="aggregate", aggregation=AggregateConfig(epochs=1), workdir=tmp_path / "ea")
+    edge = Edge(cfg)
+    split = edge.assign(assignment(("a0", "a1")))
+    assert {t.device for t in split.tasks} == {"ea-d0", "ea-d1"}
     red = blob(-5, (1.0, 0.0, 0.0))
     edge.receive(DeviceResult("ea-d0", "ea", red, (nadir("a0", -5, 0),), 1.0, 2.0))
     edge.receive(DeviceResult("ea-d1", "ea", GaussianModel.empty(1), (nadir("a1", 5, 0),), 1.0, 0.0,
                               message="device ea-d1: empty model: no points"))
-    out = edge.aggregate()
-    assert len(out.model) > 0 and "ea-d1" in out.message
+    out = edge.fuse()
+    assert len(out.model) > 0 and "ea-d1" in out.message and out.parts == 2
     assert [c.name for c in out.cameras] == ["a0"]  # the empty device's cameras teach nothing
+    # a restarted edge (a fresh object with the same config) fuses again from what it kept
+    again = Edge(cfg).fuse()
+    assert again.parts == 2 and len(again.model) == len(out.model)
     # merge too
-    edge_m = Edge(spec, up, mode="merge")
-    edge_m.assignment = RegionAssignment("ea", shapely.box(-20, -20, 20, 20), ("a0", "a1"),
-                                         np.array([[-5.0, 0.0], [5.0, 0.0]]))
-    edge_m.results = dict(edge.results)
-    merged = edge_m.aggregate()
-    assert 0 < len(merged.model) <= len(red)
-    with pytest.raises(ValueError, match="ea"):
+    merged = Edge(dataclasses.replace(cfg, fusion="merge")).fuse()
+    assert 0 < len(merged.model) <= len(red) and merged.mode == "merge"
+    with pytest.raises(RoleFailure, match="ea"):
         edge.receive(DeviceResult("x", "eb", red, (), 0.0, 0.0))
+    with pytest.raises(RoleFailure, match="no device results"):
+        Edge(dataclasses.replace(cfg, workdir=None)).fuse()

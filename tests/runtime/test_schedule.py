@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from radiant.runtime.executor import short_schedule
+from radiant.runtime.config import short_schedule
 
 
 @pytest.mark.parametrize("scaler", [0.015, 0.05, 0.35])

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import ClassVar
+
 import numpy as np
 import pytest
 import torch
@@ -9,8 +12,8 @@ import torch
 from radiant.data.camera import Camera
 from radiant.gaussians import GaussianModel
 from radiant.runtime.clock import LatencyClock
-from radiant.runtime.roles import DeviceResult, EdgeResult
-from radiant.runtime.transport import Link, Transport, payload_nbytes
+from radiant.runtime.messages import DeviceResult, DeviceTask, EdgeResult, Message, PlanAnswer, PlanQuery
+from radiant.runtime.transport import Link, Transport
 
 
 def tiny_model(n: int) -> GaussianModel:
@@ -28,41 +31,71 @@ def transport() -> Transport:
     return Transport(nodes, links)
 
 
-def test_model_bytes_and_emulated_transfer_time(transport: Transport) -> None:
+def test_transport_counts_the_encoded_bytes_and_emulates_the_link(transport: Transport) -> None:
     m = tiny_model(10)
-    assert m.nbytes() == 10 * (3 + 3 + 4 + 1 + 3 + 45) * 4
     res = DeviceResult("d0", "e0", m, (cam("a.png"),), 1.0, 2.0)
-    transport.send("device_model", "d0", "e0", res)
-    msg = transport.log[-1]
-    cam_bytes = 9 * 8 + 16 * 8 + len("a.png") + 8 + 8
-    expect = m.nbytes() + cam_bytes + len("d0") + len("e0") + 8 * 2 + 8 + len("") + 8 + len("")
-    assert msg.nbytes == expect == payload_nbytes(res)
-    assert msg.transfer_s == pytest.approx(expect / 1000.0 + 0.5)
+    got = transport.send("d0", "e0", res)
+    sent = transport.log[-1]
+    assert sent.kind == "device_result" and sent.nbytes == len(res.encode())
+    assert sent.nbytes > m.nbytes()  # the model's tensors travel whole, plus the header
+    assert sent.transfer_s == pytest.approx(sent.nbytes / 1000.0 + 0.5)
+    # the receiver gets a decoded copy, never the sender's object
+    assert got is not res and got.model is not res.model
+    assert torch.equal(got.model.means, res.model.means) and got.cameras[0].name == "a.png"
     # the reverse direction uses the same link when no downlink is given
-    transport.send("device_task", "e0", "d0", ("a.png",))
-    assert transport.log[-1].transfer_s == pytest.approx(5 / 1000.0 + 0.5)
-    assert transport.bytes_sent(sender="d0") == expect
+    task = DeviceTask("d0", "e0", (cam("a.png"),))
+    transport.send("e0", "d0", task)
+    assert transport.log[-1].transfer_s == pytest.approx(len(task.encode()) / 1000.0 + 0.5)
+    assert transport.bytes_sent(sender="d0") == sent.nbytes
 
 
 def test_unknown_link_or_node_is_refused(transport: Transport) -> None:
+    q = PlanQuery("e0", 3)
     with pytest.raises(ValueError, match="no link"):
-        transport.send("x", "d0", "cloud", 1)
+        transport.send("d0", "cloud", q)
     with pytest.raises(ValueError, match="unknown node"):
-        transport.send("x", "d9", "e0", 1)
+        transport.send("d9", "e0", q)
 
 
-def test_privacy_audit_flags_images_and_device_assignments(transport: Transport) -> None:
+@dataclass(frozen=True)
+class Telemetry(Message):
+    """A message type that declares no pixels, and an innocent name."""
+
+    KIND: ClassVar[str] = "telemetry_for_test"
+    edge: str
+    snapshot: np.ndarray
+
+    def pack(self):
+        return {"edge": self.edge}, {"snapshot": self.snapshot}
+
+    @classmethod
+    def unpack(cls, p):
+        return cls(p.fields["edge"], np.array(p.arrays["snapshot"]))
+
+
+def test_privacy_audit_reads_declared_and_inspected_properties(transport: Transport) -> None:
     er = EdgeResult("e0", tiny_model(3), (cam("a.png"),), 1.0)
-    transport.send("edge_model", "e0", "cloud", er)
-    transport.send("plan_answer", "e0", "cloud", 12.5)
+    transport.send("e0", "cloud", er)
+    transport.send("e0", "cloud", PlanAnswer("e0", 12.5))
     assert transport.audit().ok
-    transport.send("image", "d0", "e0", np.zeros((8, 8, 3), np.float32))
-    transport.send("region_report", "e0", "cloud", {"devices": [{"device": "d0", "cameras": ["a.png"]}]})
-    transport.send("misc", "e0", "cloud", {"pixels": torch.zeros(16, 16, 3)})
+    # pixels under any name are found in the decoded payload
+    transport.send("d0", "e0", Telemetry("e0", np.zeros((8, 8, 3), np.uint8)))
+    # a device-level message reaching the cloud (declared by its type)
+    transport.links[("d0", "cloud")] = Link(1.0)
+    transport.send("d0", "cloud", DeviceResult("d0", "e0", tiny_model(2), (cam("a.png"),), 0.0, 0.0))
     audit = transport.audit()
-    assert not audit.ok and len(audit.violations) == 3
-    assert "carries images" in audit.violations[0]
+    assert not audit.ok and len(audit.violations) == 2
+    assert "carries images" in audit.violations[0] and "telemetry_for_test" in audit.violations[0]
     assert "device-level" in audit.violations[1]
+
+
+def test_pixel_inspection_does_not_flag_models_or_camera_arrays() -> None:
+    from radiant.runtime.transport import find_pixels
+
+    assert not find_pixels(EdgeResult("e0", tiny_model(40), (cam("a.png"),) * 20, 1.0))
+    assert find_pixels({"x": torch.zeros(16, 16, 3)})
+    assert find_pixels([np.zeros((32, 32), np.uint8)])
+    assert not find_pixels(np.zeros((100, 2)))
 
 
 def test_latency_graph_follows_the_dependency_graph() -> None:
@@ -104,3 +137,11 @@ def test_predicted_totals_take_precedence() -> None:
     assert clock.total("cloud", "predicted_s") == 42.0
     with pytest.raises(ValueError, match="speed"):
         clock.add_node("x", "device", "cloud", speed=0.0)
+
+
+def test_emulated_compute_follows_cpu_time_when_given() -> None:
+    clock = LatencyClock()
+    clock.add_node("cloud", "cloud", None)
+    clock.add_node("d0", "device", "cloud", speed=0.5)
+    st = clock.compute("d0", "train", 10.0, cpu_s=6.0)  # shared cores: 10 s wall, 6 s of its own CPU
+    assert st.emulated_s == pytest.approx(12.0) and st.as_dict()["cpu_s"] == 6.0

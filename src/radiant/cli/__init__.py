@@ -37,6 +37,8 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "run": Subcommand("run the whole hierarchy (Ray actors, or --executor local in this process)", "radiant.cli.run"),
     "eval": Subcommand("image metrics of a model on a scene's views", "radiant.cli.eval"),
     "render": Subcommand("render a model at a scene's cameras (PNG per view)", "radiant.cli.render"),
+    "cluster": Subcommand("Ray cluster for a system: the ray start line of each machine; which roles have a node",
+                          "radiant.cli.cluster"),
     "experiment": Subcommand("the paper's experiments (fusion)", "radiant.cli.experiment"),
     "view": Subcommand("look at a model or a run in the browser (viser)", "radiant.cli.view"),
 }

@@ -64,7 +64,12 @@ def run_config_from_args(args: argparse.Namespace, out: Path | None = None) -> A
 
 
 def run_main(args: argparse.Namespace) -> int:
+    import os
+
     from radiant.runtime.executor import make_executor
+
+    if args.executor == "ray" and args.address is None:  # a local instance listens on loopback only
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
     if args.resume is not None and args.out is not None and Path(args.resume) != Path(args.out):
         raise ValueError("give either --out RUNDIR or --resume RUNDIR (the same folder), not two folders")

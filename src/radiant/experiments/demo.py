@@ -8,7 +8,7 @@ from pathlib import Path
 
 from radiant.experiments.fusion import boundary_crops, figures, fusion_seconds
 from radiant.plan.system import resolve_system_path
-from radiant.runtime.executor import LocalExecutor, RunConfig, print_log
+from radiant.runtime.executor import Pipeline, RunConfig, make_executor, print_log
 from radiant.runtime.report import fmt, metrics_table, write_run_report
 from radiant.runtime.store import write_json
 
@@ -21,7 +21,7 @@ DEMO_DOWNSCALE = 2.0  # the 160×120 synthetic images trained and evaluated at 8
 
 def run_demo(out: Path, *, cameras: int = DEMO_CAMERAS, steps_scaler: float = DEMO_STEPS_SCALER,
              epochs: int = DEMO_EPOCHS, downscale: float = DEMO_DOWNSCALE, system: str = "system2", seed: int = 0, num_threads: int | None = None,
-             progress: bool = True, log=print_log) -> dict:
+             progress: bool = True, log=print_log, executor: str = "ray") -> dict:
     from radiant.data.synth import make_synthetic_scene
 
     t_all = time.perf_counter()
@@ -34,8 +34,17 @@ def run_demo(out: Path, *, cameras: int = DEMO_CAMERAS, steps_scaler: float = DE
         log(f"making the synthetic aerial scene ({cameras} cameras) in {scene_dir}")
         make_synthetic_scene(scene_dir, seed=seed, cameras=cameras, progress=progress)
     cfg = RunConfig(scene=scene_dir, system=resolve_system_path(system), out=out, steps_scaler=steps_scaler,
-                    epochs=epochs, downscale=downscale, seed=seed, num_threads=num_threads, progress=progress, schedule="short")
-    ex = LocalExecutor(cfg, log)
+                    epochs=epochs, downscale=downscale, seed=seed, num_threads=num_threads,
+                    progress=progress and executor == "local", schedule="short",
+                    executor=executor)  # type: ignore[arg-type]
+    ex = make_executor(cfg, log)
+    try:
+        return _demo(ex, out, epochs, t_all, log)
+    finally:
+        ex.runner.shutdown()
+
+
+def _demo(ex: Pipeline, out: Path, epochs: int, t_all: float, log) -> dict:
     res = ex.run()
     metrics, latency = res["metrics"], res["latency"]
     log("demo: the same device models fused by merge, for comparison")

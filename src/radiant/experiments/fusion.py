@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from radiant.figures import save_figure
-from radiant.runtime.executor import FusionOutcome, LocalExecutor, RunConfig, print_log
+from radiant.runtime.executor import FusionOutcome, LocalExecutor, Pipeline, RunConfig, print_log
 from radiant.runtime.report import fmt, plot_crops
 from radiant.runtime.store import write_json, write_text
 
@@ -50,7 +50,7 @@ def fusion_seconds(outcome: FusionOutcome) -> float:
     return float(sum(e.aggregate_s for e in outcome.edge_results.values()) + outcome.cloud.aggregate_s)
 
 
-def train_centralized(ex: LocalExecutor) -> tuple[Any, float, dict]:
+def train_centralized(ex: Pipeline) -> tuple[Any, float, dict]:
     """A single model from every training image (the privacy-violating upper reference)."""
     from radiant.train import train_from_images
 
@@ -66,7 +66,7 @@ def train_centralized(ex: LocalExecutor) -> tuple[Any, float, dict]:
                                                  "init_method": job.init_method}
 
 
-def boundary_crops(ex: LocalExecutor, models: dict[str, Any], metrics: dict[str, dict], path: Path) -> dict:
+def boundary_crops(ex: Pipeline, models: dict[str, Any], metrics: dict[str, dict], path: Path) -> dict:
     """Fig. 12: ground truth, merge and aggregate at one boundary test view.
 
     The view shown is the boundary view with the *median* aggregate-minus-merge PSNR gain (a

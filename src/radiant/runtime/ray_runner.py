@@ -20,11 +20,12 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from radiant.runtime.cluster import placements, resource_name, system_roles
 from radiant.runtime.codec import MAGIC
 from radiant.runtime.config import RunConfig
 from radiant.runtime.messages import Message, PlanAnswer, RegionAssignment, RegionPlan, decode_message
@@ -34,19 +35,10 @@ from radiant.runtime.runner import Handle, RoleSetup
 from radiant.runtime.transport import Link, Sent, Transport
 
 LOOPBACK = "127.0.0.1"
-
-
-def resource_name(tier: str, name: str) -> str:
-    """The custom resource a role asks for: ``radiant:cloud``, ``radiant:edge:E``, ``radiant:device:D``."""
-    return "radiant:cloud" if tier == "cloud" else f"radiant:{tier}:{name}"
-
-
-def role_resources(setup: RoleSetup) -> dict[str, str]:
-    """Role name -> the resource it needs."""
-    out = {d: resource_name("device", d) for d in setup.devices}
-    out.update({e: resource_name("edge", e) for e in setup.edges})
-    out["cloud"] = resource_name("cloud", "cloud")
-    return out
+# A local Ray instance must listen on loopback only. ray.init() resolves a node IP of 127.0.0.1 to
+# the machine's outward address unless Ray treats the host as a local-only (OSX/Windows-style)
+# one; this is the switch, read when ray is first imported (workers inherit it).
+LOCAL_ONLY_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 
 
 def _wire_in(value: Any) -> Any:
@@ -136,21 +128,26 @@ class RayRunner:
             return
         if self.cfg.address:
             ray.init(address=self.cfg.address, include_dashboard=False, log_to_driver=False)
-        else:
-            needed = {r: 1.0 for r in role_resources(setup).values()}
-            ray.init(num_cpus=os.cpu_count() or 1, resources=needed, _node_ip_address=LOOPBACK,
-                     include_dashboard=False, log_to_driver=False)
-            self._started_ray = True
+            return
+        needed = {r: 1.0 for _, r in system_roles(setup.cloud.system).values()}
+        ray.init(num_cpus=os.cpu_count() or 1, resources=needed, _node_ip_address=LOOPBACK,
+                 include_dashboard=False, log_to_driver=False)
+        self._started_ray = True
+        ip = ray.util.get_node_ip_address()
+        if ip != LOOPBACK:
+            ray.shutdown()
+            raise RuntimeError(f"the local Ray instance would listen on {ip}, not {LOOPBACK} only: ray was imported "
+                               f"before {LOCAL_ONLY_ENV}=0 was set (set it in the environment)")
 
     def start(self, setup: RoleSetup, transport: Transport) -> None:
         import ray
 
         self.transport = transport
         self._init_ray(setup)
-        missing = unplaceable(setup, ray.nodes())
+        missing = [p for p in placements(setup.cloud.system, ray.nodes()) if not p.nodes]
         if missing:
             raise PlacementError("no node of the Ray cluster offers the resource of: "
-                                 + ", ".join(f"{role} ({res})" for role, res in missing)
+                                 + ", ".join(f"{p.role} ({p.resource})" for p in missing)
                                  + "; start those nodes with `ray start --resources ...` (radiant cluster commands)")
         for name, cfg in setup.devices.items():
             threads = int(cfg.train.num_threads or 1)
@@ -300,12 +297,3 @@ class RayRunner:
 def _short(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {text[-1] if text else ''}"
-
-
-def unplaceable(setup: RoleSetup, nodes: Sequence[Mapping[str, Any]]) -> list[tuple[str, str]]:
-    """(role, resource) for every role that no alive node offers (``ray.nodes()`` entries)."""
-    offered: set[str] = set()
-    for n in nodes:
-        if n.get("Alive", n.get("alive", True)):
-            offered.update(k for k, v in (n.get("Resources") or {}).items() if v >= 1)
-    return [(role, res) for role, res in role_resources(setup).items() if res not in offered]

@@ -174,9 +174,18 @@ class Device:
             train_cfg = replace(train_cfg, checkpoint_every=cfg.checkpoint_every, checkpoint_dir=str(ckpt_dir))
             if (ckpt_dir / CKPT).is_file():
                 resume = ckpt_dir / CKPT
+        resumed_step = 0
+        if resume is not None:
+            from radiant.train.checkpoint import load_checkpoint
+
+            resumed_step = int(load_checkpoint(resume)["step"])
         initializer = store.cached_initializer(wd / f"init-{key}.npz", self._initializer) if wd is not None \
             else self._initializer
         fault = _fault("device", self.name, wd, cfg.fault_step)
+        if wd is not None:  # the device's own record of every training attempt (what was redone)
+            wd.mkdir(parents=True, exist_ok=True)
+            with open(wd / "attempts.log", "a") as fh:
+                fh.write(f"train from step {resumed_step} on node {self.node_id} (pid {os.getpid()})\n")
 
         def progress(rec: dict) -> None:
             if fault is not None:
@@ -185,11 +194,7 @@ class Device:
         job = train_from_images(cameras, images, train_cfg, init="sfm", sfm_options=dict(cfg.sfm),
                                 initializer=initializer, progress=progress, resume=resume)
         init_s, init_method, n_points = job.init_s, job.init_method, job.n_points
-        resumed_step = 0
         if resume is not None:  # the initial points were made before the crash: report them as they were
-            from radiant.train.checkpoint import load_checkpoint
-
-            resumed_step = int(load_checkpoint(resume)["step"])
             kept = store.kept_init(wd / f"init-{key}.npz") if wd is not None else None
             if kept is not None:
                 init_s, init_method, n_points = kept

@@ -1,0 +1,175 @@
+"""The hierarchy on Ray: placement by custom resources on a multi-node cluster, the same result as
+the local executor, failures survived, a role without a node refused, a stopped run resumed."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+import pytest
+
+from radiant.runtime.config import Fault, RunConfig
+from radiant.runtime.executor import LocalExecutor, make_executor
+from radiant.runtime.messages import Message
+
+pytestmark = pytest.mark.slow
+
+
+@dataclass(frozen=True)
+class DeviceSnapshot(Message):
+    """A message type with an innocent name and no declared pixels, carrying an image."""
+
+    KIND: ClassVar[str] = "snapshot_for_test"
+    device: str
+    frame: np.ndarray
+
+    def pack(self):
+        return {"device": self.device}, {"frame": self.frame}
+
+    @classmethod
+    def unpack(cls, p):
+        return cls(p.fields["device"], np.array(p.arrays["frame"]))
+
+STEPS = dict(iters=30, steps_scaler=1.0, train_overrides={"densify_start": 10, "densify_every": 10,
+                                                          "densify_stop": 20, "sh_increase_every": 10})
+
+
+def config(scene: Path, system: Path, out: Path, **kw) -> RunConfig:
+    base = dict(scene=scene, system=system, out=out, with_lpips=False, progress=False, num_threads=1, epochs=1,
+                checkpoint_every=10, sfm_overrides={"fallback_points": 400, "max_features": 512}, **STEPS)
+    base.update(kw)
+    return RunConfig(**base)  # type: ignore[arg-type]
+
+
+def run(cfg: RunConfig, logs: list[str] | None = None):
+    ex = make_executor(cfg, log=(logs.append if logs is not None else lambda m: None))
+    try:
+        res = ex.run()
+    finally:
+        ex.runner.shutdown()
+    return ex, res
+
+
+@pytest.fixture(scope="module")
+def fault_free(ray_cluster, tiny_scene: Path, tiny_system: Path, tmp_path_factory: pytest.TempPathFactory):
+    out = tmp_path_factory.mktemp("ray") / "run"
+    return run(config(tiny_scene, tiny_system, out, executor="ray"))
+
+
+def test_every_role_runs_on_the_node_offering_its_resource_and_matches_local(
+        fault_free, tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    import ray
+
+    ex, res = fault_free
+    lat = json.loads((Path(ex.cfg.out) / "latency.json").read_text())
+    assert lat["executor"] == "ray" and lat["privacy"]["ok"]
+    offered = {n["NodeID"]: n["Resources"] for n in ray.nodes() if n["Alive"]}
+    wanted = {"cloud": "radiant:cloud", **{e: f"radiant:edge:{e}" for e in lat["edges"]},
+              **{d: f"radiant:device:{d}" for d in lat["devices"]}}
+    assert set(lat["nodes"]) == set(wanted)
+    for role, node in lat["nodes"].items():
+        assert wanted[role] in offered[node], (role, node)
+    for name, d in lat["devices"].items():
+        assert d["node_id"] == lat["nodes"][name]
+        assert d["stages"]["train"]["cpu_s"] <= d["stages"]["train"]["host_s"] * 1.0001
+    # the device nodes are distinct machines in this cluster
+    assert lat["nodes"]["ea-d0"] != lat["nodes"]["eb-d0"] != lat["nodes"]["cloud"]
+    # the same inputs through the local executor give the same global model quality
+    _, local = run(config(tiny_scene, tiny_system, tmp_path / "local", executor="local"))
+    assert res["metrics"]["overall"]["psnr"] == pytest.approx(local["metrics"]["overall"]["psnr"], abs=0.1)
+    assert local["latency"]["nodes"]["cloud"] == "local"
+
+
+def test_a_crafted_violation_on_the_ray_path_fails_the_audit(fault_free) -> None:
+    import ray
+
+    ex, _ = fault_free
+    runner = ex.runner
+    assert runner.transport.audit().ok
+    # a device sending pixels upward, through the same path its model takes (an object reference)
+    ref = ray.put(DeviceSnapshot("ea-d0", np.full((12, 16, 3), 128, np.uint8)).encode())
+    runner.send("ea-d0", "ea", ref)
+    runner.flush()
+    audit = runner.transport.audit()
+    assert not audit.ok and "carries images" in audit.violations[-1]
+
+
+def test_a_killed_device_resumes_and_a_killed_edge_refuses_without_retraining(
+        fault_free, tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    out = tmp_path / "faulty"
+    logs: list[str] = []
+    cfg = config(tiny_scene, tiny_system, out, executor="ray",
+                 faults=(Fault("device", "ea-d0", 15), Fault("edge", "eb", 2)))
+    _, res = run(cfg, logs)
+    lat = res["latency"]
+    assert (out / "devices" / "ea-d0" / "fault-injected-device").exists()
+    assert (out / "edges" / "eb" / "fault-injected-edge").exists()
+    d = lat["devices"]["ea-d0"]
+    assert d["resumed_from_step"] == 10  # the last checkpoint before step 15: at most one interval redone
+    assert any("ea-d0: resumed from its checkpoint at step 10" in line for line in logs)
+    attempts = {n: (out / "devices" / n / "attempts.log").read_text().splitlines() for n in lat["devices"]}
+    assert len(attempts["ea-d0"]) == 2 and attempts["ea-d0"][1].startswith("train from step 10")
+    assert len(attempts["ea-d1"]) == 1 and len(attempts["eb-d0"]) == 1  # the edge's crash retrained no device
+    ref = fault_free[1]["metrics"]["overall"]["psnr"]
+    assert res["metrics"]["overall"]["psnr"] == pytest.approx(ref, abs=0.1)
+    assert lat["privacy"]["ok"]
+
+
+def test_a_role_that_no_node_can_host_is_refused_before_any_training(ray_cluster, tiny_scene: Path,
+                                                                     tiny_system: Path, tmp_path: Path) -> None:
+    from radiant.runtime.ray_runner import PlacementError
+
+    system = tmp_path / "ghost.yaml"
+    system.write_text(tiny_system.read_text().replace(
+        "      - {name: eb-d0, class: fast, uplink: 5.0e5}",
+        "      - {name: eb-d0, class: fast, uplink: 5.0e5}\n      - {name: ghost, class: fast, uplink: 5.0e5}"))
+    t0 = time.perf_counter()
+    with pytest.raises(PlacementError, match=r"ghost \(radiant:device:ghost\)"):
+        run(config(tiny_scene, system, tmp_path / "run", executor="ray"))
+    assert time.perf_counter() - t0 < 120
+    assert not (tmp_path / "run" / "devices").exists()
+
+
+def test_a_run_stopped_by_sigint_resumes_without_retraining_finished_devices(tiny_scene: Path, tiny_system: Path,
+                                                                            tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    cmd = ["python", "-m", "radiant.cli", "run", "--scene", str(tiny_scene), "--system", str(tiny_system),
+           "--out", str(out), "--executor", "local", "--iters", "400", "--epochs", "1", "--no-lpips", "--no-progress",
+           "--threads", "1", "--checkpoint-every", "50"]
+    cmd[:3] = [str(Path(sys.executable).parent / "radiant")]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env, text=True)
+    deadline = time.time() + 400
+    while time.time() < deadline and not list(out.glob("devices/*/result.rdnt")):
+        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+        time.sleep(0.2)
+    finished = sorted(p.parent.name for p in out.glob("devices/*/result.rdnt"))
+    assert finished, "no device finished in time"
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=120)
+    assert proc.returncode != 0
+    assert not (out / "metrics.json").exists()
+    again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)  # the same command again
+    assert again.returncode == 0, again.stderr[-3000:]
+    for name in finished:
+        assert f"device {name}: reused its finished result" in again.stderr
+        assert len((out / "devices" / name / "attempts.log").read_text().splitlines()) == 1
+    assert np.isfinite(json.loads((out / "metrics.json").read_text())["overall"]["psnr"])
+
+
+def test_fault_injection_needs_the_ray_executor(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="executor ray"):
+        config(tiny_scene, tiny_system, tmp_path, faults=(Fault("device", "ea-d0", 3),))
+    with pytest.raises(ValueError, match="device:NAME:step=K"):
+        Fault.parse("device:ea-d0:7")
+    ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path, image_roots={"nobody": tmp_path}))
+    with pytest.raises(ValueError, match="unknown device"):
+        ex.setup()
