@@ -83,7 +83,7 @@ class ViewContent:
 def device_colours(base: tuple[int, int, int], n: int) -> list[tuple[int, int, int]]:
     """``n`` shades of a region's colour, darker to lighter, one per device."""
     out = []
-    for f in np.linspace(-0.45, 0.45, n) if n > 1 else [0.0]:
+    for f in np.linspace(-0.45, 0.3, n) if n > 1 else [0.0]:  # not so light that they pass for grey
         c = np.asarray(base, dtype=np.float64)
         c = c * (1 + f) if f < 0 else c + (255 - c) * f
         out.append(tuple(int(round(v)) for v in np.clip(c, 0, 255)))

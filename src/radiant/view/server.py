@@ -131,8 +131,8 @@ class Viewer:
             return
         centres = np.stack([cam.position for cam in cams])
         span = float(np.linalg.norm(centres.max(0) - centres.min(0))) if len(cams) > 1 else 1.0
-        # about a third of the typical spacing between cameras: neighbours do not overlap
-        scale = max(span / (3.0 * max(1.0, np.sqrt(len(cams)))), 1e-3)
+        # about a fifth of the typical spacing between cameras: neighbours stay apart
+        scale = max(span / (5.0 * max(1.0, np.sqrt(len(cams)))), 1e-3)
         for k, cam in enumerate(cams):
             group = cam.edge or "unplanned"
             self.frustums.append(self.server.scene.add_camera_frustum(
@@ -153,7 +153,7 @@ class Viewer:
         side = np.cross(up, np.eye(3)[int(np.argmin(np.abs(up)))])
         side /= np.linalg.norm(side)
         self.server.initial_camera.look_at = look_at
-        self.server.initial_camera.position = look_at + up * 0.75 * size - side * 0.55 * size
+        self.server.initial_camera.position = look_at + up * 1.0 * size - side * 0.7 * size
         self.server.initial_camera.up = up
 
     def _draw_panel(self) -> None:
