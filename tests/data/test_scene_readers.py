@@ -356,7 +356,8 @@ def test_colmap_image_with_missing_camera(tmp_path: Path) -> None:
     lines = (model / "images.txt").read_text().splitlines()
     fixed = [" ".join(ln.split()[:8] + ["7"] + ln.split()[9:]) if ln.endswith(cams[1].name) else ln for ln in lines]
     (model / "images.txt").write_text("\n".join(fixed) + "\n")
-    with pytest.raises(SceneError, match=r"sparse/0: unreadable or inconsistent COLMAP txt model"):
+    with pytest.raises(SceneError, match=r"sparse/0/images\.txt:7: image 'img_001\.png': refers to camera 7, "
+                                         r"which is not in cameras\.txt$"):
         load_scene(tmp_path)
 
 
@@ -364,7 +365,8 @@ def test_colmap_point_track_with_bad_image_id(tmp_path: Path) -> None:
     write_colmap_scene(tmp_path, aerial_cameras(2))
     with open(tmp_path / "sparse/0/points3D.txt", "a") as f:
         f.write("999 0 0 0 10 20 30 0.5 77 0\n")
-    with pytest.raises(SceneError, match="inconsistent COLMAP txt model.*77"):
+    with pytest.raises(SceneError, match=r"points3D\.txt:54: point 999: track element 0 names image 77, which is "
+                                         r"not in images\.txt$"):
         load_scene(tmp_path)
 
 
@@ -372,14 +374,15 @@ def test_colmap_truncated_binary(tmp_path: Path) -> None:
     write_colmap_scene(tmp_path, aerial_cameras(4), binary=True)
     f = tmp_path / "sparse/0/images.bin"
     f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
-    with pytest.raises(SceneError, match="unreadable or inconsistent COLMAP bin model"):
+    with pytest.raises(SceneError, match=r"images\.bin: the file ends \(at byte 172\) inside the number of keypoints of image "
+                                         r"'img_001\.png' \(2 of 4\): truncated\?$"):
         load_scene(tmp_path)
 
 
 def test_colmap_garbage_text(tmp_path: Path) -> None:
     write_colmap_scene(tmp_path, aerial_cameras(2))
     (tmp_path / "sparse/0/cameras.txt").write_text("1 PINHOLE forty 30 30 30 20 15\n")
-    with pytest.raises(SceneError, match="unreadable or inconsistent"):
+    with pytest.raises(SceneError, match=r"cameras\.txt:1: camera 1: width is not an integer \('forty'\)$"):
         load_scene(tmp_path)
 
 
@@ -396,16 +399,16 @@ def test_colmap_non_finite_pose(tmp_path: Path) -> None:
 
 
 def test_colmap_non_finite_text_is_rejected(tmp_path: Path) -> None:
-    # COLMAP's text parser itself refuses "nan": reported as an unreadable model
+    # COLMAP's text parser itself refuses "nan"; the line check says where
     write_colmap_scene(tmp_path, aerial_cameras(3))
     p = tmp_path / "sparse/0/frames.txt"  # COLMAP >= 3.12 keeps poses in frames (rig_from_world)
     lines = p.read_text().splitlines()
     row = next(i for i, ln in enumerate(lines) if ln and not ln.startswith("#"))
     parts = lines[row].split()
-    parts[7] = "nan"  # TX
+    parts[6] = "nan"  # TX
     lines[row] = " ".join(parts)
     p.write_text("\n".join(lines) + "\n")
-    with pytest.raises(SceneError, match="unreadable or inconsistent COLMAP txt model"):
+    with pytest.raises(SceneError, match=rf"frames\.txt:{row + 1}: frame 1: tx is not finite \('nan'\)$"):
         load_scene(tmp_path)
 
 

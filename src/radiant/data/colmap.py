@@ -14,6 +14,8 @@ import numpy as np
 from radiant._atomic import atomic_directory
 from radiant.data._common import make_camera
 from radiant.data.camera import Camera
+from radiant.data.colmap_binary import check_binary_model
+from radiant.data.colmap_text import check_text_model
 from radiant.data.errors import SceneError
 
 PINHOLE_MODELS = ("SIMPLE_PINHOLE", "PINHOLE")
@@ -41,18 +43,27 @@ def model_format(model_dir: Path) -> str:
 def read_colmap_model(model_dir: Path) -> tuple[list[Camera], np.ndarray, np.ndarray]:
     """Cameras (registered images only), points [P, 3] f32 and colours [P, 3] u8 of a COLMAP model.
 
-    Raises :class:`SceneError` for an unreadable or inconsistent model (pycolmap's own checks:
-    an image whose camera does not exist, a track naming a missing image, malformed lines,
-    truncated binaries), a camera model we cannot render, non-finite poses or points.
+    Raises :class:`SceneError` for an unreadable or inconsistent model, a camera model we cannot
+    render, non-finite poses or points. A text model is checked line by line first
+    (:mod:`radiant.data.colmap_text`: the error names the file, line and image), a binary one
+    record by record (:mod:`radiant.data.colmap_binary`: a truncated file names what was being
+    read); what pycolmap still refuses (an inconsistency between files) is explained by line where
+    the text checks can, else reported with pycolmap's message.
     """
     import pycolmap
 
     ext = model_format(model_dir)
     if not (model_dir / f"points3D.{ext}").is_file():
         raise SceneError(model_dir / f"points3D.{ext}", "COLMAP points file is missing")
+    if ext == "txt":
+        check_text_model(model_dir)
+    else:
+        check_binary_model(model_dir)
     try:
         rec = pycolmap.Reconstruction(str(model_dir))
     except Exception as e:  # pycolmap turns its C++ check failures into ValueError/IndexError/MemoryError
+        if ext == "txt":
+            check_text_model(model_dir, tracks=True)  # raises with the line when a track is the cause
         raise SceneError(model_dir, f"unreadable or inconsistent COLMAP {ext} model ({type(e).__name__}: {e})") from None
 
     cam_file = model_dir / f"cameras.{ext}"

@@ -9,10 +9,12 @@ class SceneError(ValueError):
     """A scene on disk cannot be used: missing or unreadable files, an inconsistent model,
     non-finite poses, images that disagree with their cameras, or no cameras at all.
 
-    The message always starts with the offending file or folder.
+    The message always starts with the offending file or folder, and for a line of a text file
+    with its 1-based line number (``path:line: problem``, as compilers write it).
     """
 
-    def __init__(self, path: str | Path, problem: str) -> None:
+    def __init__(self, path: str | Path, problem: str, *, line: int | None = None) -> None:
         self.path = Path(path)
         self.problem = problem
-        super().__init__(f"{path}: {problem}")
+        self.line = line
+        super().__init__(f"{path}: {problem}" if line is None else f"{path}:{line}: {problem}")
