@@ -102,7 +102,7 @@ def test_a_crafted_violation_on_the_ray_path_fails_the_audit(fault_free) -> None
     assert not audit.ok and "carries images" in audit.violations[-1]
 
 
-def test_a_killed_device_resumes_and_a_killed_edge_refuses_without_retraining(
+def test_a_killed_device_resumes_and_a_killed_edge_fuses_again_without_retraining(
         fault_free, tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
     out = tmp_path / "faulty"
     logs: list[str] = []
@@ -157,7 +157,8 @@ def test_a_run_stopped_by_sigint_resumes_without_retraining_finished_devices(tin
     proc.communicate(timeout=120)
     assert proc.returncode != 0
     assert not (out / "metrics.json").exists()
-    again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)  # the same command again
+    resume = [("--resume" if a == "--out" else a) for a in cmd]  # radiant run --resume RUNDIR
+    again = subprocess.run(resume, capture_output=True, text=True, env=env, timeout=600)
     assert again.returncode == 0, again.stderr[-3000:]
     for name in finished:
         assert f"device {name}: reused its finished result" in again.stderr

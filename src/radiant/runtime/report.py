@@ -104,9 +104,12 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
         f"- device training: {tc.schedule().total} steps (iters {tc.iters} × steps_scaler {tc.steps_scaler:g})",
         f"- fusion: edges {outcome.edge_results[next(iter(outcome.edge_results))].mode} "
         f"({ex.edge_epochs()} epochs), cloud {outcome.cloud.mode} ({ex.cloud_epochs()} epochs)",
-        f"- host wall time of this local run: {fmt(ex.timings.get('total_s'), 1)} s "
-        f"(devices {fmt(ex.timings.get('devices_s'), 1)} s, fusion {fmt(ex.timings.get('fusion_s'), 1)} s, "
-        f"evaluation {fmt(ex.timings.get('evaluate_s'), 1)} s)",
+        f"- executor: {cfg.executor}"
+        + (" (every role a Ray actor; devices in parallel, each edge fusing as soon as its devices are done)"
+           if cfg.executor == "ray" else " (every role in one process, one after another)"),
+        f"- host wall time of this run: {fmt(ex.timings.get('total_s'), 1)} s (setup "
+        f"{fmt(ex.timings.get('setup_s'), 1)} s, planning {fmt(ex.timings.get('plan_s'), 1)} s, devices and "
+        f"fusion {fmt(ex.timings.get('devices_and_fusion_s'), 1)} s, evaluation {fmt(ex.timings.get('evaluate_s'), 1)} s)",
         "",
         "## Plan",
         "",
@@ -123,8 +126,9 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
               f"({pj.get('arp', {}).get('iterations', 0)} iterations); predicted end-to-end latency "
               f"{fmt(pj['predicted_latency'], 1)} s.", ""]
     L += ["## Latency", "",
-          "Host = measured on this machine; emulated = on the modelled hardware (compute: host time / class "
-          "speed; transfers: bytes / bandwidth); predicted = the plan's cost model.", "",
+          "Host = measured wall time on this machine; emulated = on the modelled hardware (compute: CPU time per "
+          "thread, capped at the wall time, / class speed; transfers: bytes / bandwidth); predicted = the plan's "
+          "cost model.", "",
           "![latency](latency.png)", "",
           "| node | class | cameras | Gaussians | init host / emul. (s) | train host / emul. (s) | upload emul. (s) "
           "| total emul. (s) | predicted (s) |",
@@ -146,6 +150,17 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
     L.append(f"| cloud ({c.get('mode')}) | | | {c.get('gaussians')} | | aggregate "
              f"{fmt(c['stages']['aggregate']['host_s'], 1)} / {fmt(c['stages']['aggregate']['emulated_s'], 1)} | | "
              f"{fmt(c['total']['emulated_s'], 1)} | {fmt(c['total']['predicted_s'], 1)} |")
+    nodes = latency.get("nodes", {})
+    if nodes:
+        by_node: dict[str, list[str]] = {}
+        for role, node in nodes.items():
+            by_node.setdefault(node, []).append(role)
+        L += ["", "Where each role ran (Ray node id, or `local`): "
+              + "; ".join(f"`{n[:12]}`: {', '.join(sorted(r))}" for n, r in by_node.items()) + "."]
+    resumed = {n: d["resumed_from_step"] for n, d in latency["devices"].items() if d.get("resumed_from_step")}
+    if resumed:
+        L += ["", "Resumed from a checkpoint after a crash: "
+              + ", ".join(f"{n} (step {s})" for n, s in resumed.items()) + "."]
     e2e = latency["end_to_end"]
     L += ["", f"End to end: **{fmt(e2e['emulated_s'], 1)} s emulated**, {fmt(e2e['host_s'], 1)} s host "
               f"(as if every node had this host), {fmt(e2e['predicted_s'], 1)} s predicted; critical path "
