@@ -107,3 +107,23 @@ def test_a_device_with_an_empty_model_still_gives_a_global_model(tiny_scene: Pat
     assert "empty model" in (out / "report.md").read_text()
     m = json.loads((out / "metrics.json").read_text())
     assert m["gaussians"] > 0 and any(first in n for n in m["notes"])
+
+
+@pytest.mark.slow
+def test_a_device_that_keeps_failing_stops_the_run_or_is_skipped(tiny_scene: Path, tiny_system: Path,
+                                                                 tmp_path: Path) -> None:
+    empty = tmp_path / "no-images"
+    empty.mkdir()
+    with pytest.raises(RuntimeError, match=r"device eb-d0 failed.*missing under"):
+        LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "fail", epochs=0,
+                             image_roots={"eb-d0": empty}), log=lambda m: None).run()
+    assert not (tmp_path / "fail" / "metrics.json").exists()
+    logs: list[str] = []
+    ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "skip", epochs=0, image_roots={"eb-d0": empty},
+                              on_device_failure="skip"), log=logs.append)
+    res = ex.run()
+    assert set(res["latency"]["failed"]) == {"eb-d0", "eb"}  # eb had no other device to fuse
+    assert set(res["latency"]["devices"]) == {"ea-d0", "ea-d1"}
+    assert any("eb-d0 failed and is missing from the global model" in n for n in res["metrics"]["notes"])
+    assert "missing from the global model" in (tmp_path / "skip" / "report.md").read_text()
+    assert res["metrics"]["gaussians"] > 0
