@@ -200,7 +200,8 @@ def test_port_in_use_is_an_error(run_dir: Path) -> None:
     check_port("127.0.0.1", _free_port())
 
 
-@pytest.mark.parametrize("case", ["missing", "not_3dgs", "not_ply", "no_global", "bad_plan", "wrong_scene"])
+@pytest.mark.parametrize("case", ["missing", "not_3dgs", "unknown_model", "not_ply", "no_global", "bad_plan",
+                                  "wrong_scene"])
 def test_bad_input_errors(run_dir: Path, tmp_path: Path, case: str, capsys: pytest.CaptureFixture[str]) -> None:
     argv = ["view", "--port", "0"]
     if case == "missing":
@@ -213,6 +214,9 @@ def test_bad_input_errors(run_dir: Path, tmp_path: Path, case: str, capsys: pyte
         PlyData([PlyElement.describe(pts, "vertex")]).write(str(tmp_path / "cloud.ply"))
         argv.append(str(tmp_path / "cloud.ply"))
         expect = "cloud.ply: not a 3DGS model"
+    elif case == "unknown_model":
+        argv += [str(run_dir), "--model", "ez"]
+        expect = "--model ez: .* has the models global, ea, eb"
     elif case == "not_ply":
         (tmp_path / "model.txt").write_text("hello")
         argv.append(str(tmp_path / "model.txt"))
@@ -245,9 +249,10 @@ def test_bad_input_errors(run_dir: Path, tmp_path: Path, case: str, capsys: pyte
     assert err.startswith("radiant view: error: ")
 
 
-def test_view_command_serves_until_interrupted(run_dir: Path) -> None:
-    """The command as a user runs it: it prints the address, serves the page, stops on Ctrl-C."""
-    proc = subprocess.Popen([sys.executable, "-m", "radiant", "view", str(run_dir), "--port", "0"],
+@pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
+def test_view_command_serves_until_stopped(run_dir: Path, stop: signal.Signals) -> None:
+    """The command as a user runs it: it prints the address, serves the page, stops on Ctrl-C or kill."""
+    proc = subprocess.Popen([sys.executable, "-m", "radiant", "view", str(run_dir), "--port", "0", "--model", "eb"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None
@@ -262,7 +267,9 @@ def test_view_command_serves_until_interrupted(run_dir: Path) -> None:
         assert url, f"no address printed; stderr: {proc.stderr.read() if proc.stderr else ''}"
         with urllib.request.urlopen(url, timeout=30) as resp:
             assert resp.status == 200
-        proc.send_signal(signal.SIGINT)
+        served = fetch_scene(int(url.rsplit(":", 1)[1].strip("/")))
+        assert len(_splat_centres(served)) == MODEL_SIZES["eb"]  # --model: the edge's model first
+        proc.send_signal(stop)
         assert proc.wait(timeout=60) == 0
     finally:
         if proc.poll() is None:

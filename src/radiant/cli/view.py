@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import ipaddress
+import signal
 import sys
 import time
 from pathlib import Path
@@ -38,15 +39,20 @@ def run(args: argparse.Namespace) -> int:
         content = load_view_content(args.target, args.scene)
         for note in content.notes:
             log(note)
-        viewer = start_viewer(content, host=args.host, port=args.port, log=log)
+        if args.model is not None and args.model not in content.models:
+            raise ViewerError(f"--model {args.model}: {args.target} has the models {', '.join(content.models)}")
+        viewer = start_viewer(content, host=args.host, port=args.port, log=log, model=args.model)
     except ViewerError as exc:
         raise CLIError(str(exc)) from None
+    # `kill` (SIGTERM) stops the viewer as Ctrl-C does; a job started in the background of a
+    # script ignores SIGINT, so this is how such a viewer is ended.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     log(f"{len(content.cameras)} cameras, {len(content.regions)} regions, models: {', '.join(content.models)}")
-    print(f"open {viewer.url} in a browser (Ctrl-C stops the viewer)", flush=True)
+    print(f"open {viewer.url} in a browser (Ctrl-C or kill stops the viewer)", flush=True)
     try:
         while True:
             time.sleep(3600)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemExit):
         pass
     finally:
         viewer.stop()
@@ -59,6 +65,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("target", type=Path, metavar="MODEL.ply|RUNDIR", help="a 3DGS .ply, or a folder radiant run wrote")
     p.add_argument("--scene", type=Path, default=None,
                    help="scene whose cameras to draw (default: the one the run records, or RUNDIR/scene)")
+    p.add_argument("--model", default=None, metavar="LABEL",
+                   help="model shown first: global (default) or an edge's name (RUNDIR/edge_models/EDGE.ply)")
     p.add_argument("--port", type=int, default=8080, help="port to serve on (default 8080; 0 = any free port)")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to serve on (default 127.0.0.1, this machine only; 0.0.0.0 = every interface)")

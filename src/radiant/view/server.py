@@ -70,7 +70,8 @@ def _legend(content: ViewContent) -> str:
 class Viewer:
     """A running viewer of one :class:`ViewContent`; :meth:`stop` ends it."""
 
-    def __init__(self, server: viser.ViserServer, content: ViewContent, splats: dict[str, SplatArrays]) -> None:
+    def __init__(self, server: viser.ViserServer, content: ViewContent, splats: dict[str, SplatArrays],
+                 first: str | None = None) -> None:
         self.server = server
         self.content = content
         self.splats = splats
@@ -79,7 +80,7 @@ class Viewer:
         self.shown: str | None = None
         self.frustums: list[viser.CameraFrustumHandle] = []
         self.region_nodes: list[viser.SceneNodeHandle] = []
-        self._draw()
+        self._draw(first or next(iter(content.models)))
 
     @property
     def port(self) -> int:
@@ -109,11 +110,11 @@ class Viewer:
         self.server.stop()
 
     # ------------------------------------------------------------------ drawing
-    def _draw(self) -> None:
+    def _draw(self, first: str) -> None:
         c = self.content
         scene = self.server.scene
         scene.set_up_direction(np.asarray(c.up, dtype=np.float64))
-        self.show_model(next(iter(c.models)))
+        self.show_model(first)
         self._draw_cameras()
         for r in c.regions:
             if r.rings:
@@ -123,7 +124,7 @@ class Viewer:
                 self.region_nodes.append(scene.add_label(f"{REGIONS_NODE}/{r.edge}-label", r.edge, position=centre,
                                                          anchor="center-center"))
         self._place_initial_camera()
-        self._draw_panel()
+        self._draw_panel(first)
 
     def _draw_cameras(self) -> None:
         cams = self.content.cameras
@@ -156,10 +157,10 @@ class Viewer:
         self.server.initial_camera.position = look_at + up * 1.0 * size - side * 0.7 * size
         self.server.initial_camera.up = up
 
-    def _draw_panel(self) -> None:
+    def _draw_panel(self, first: str) -> None:
         gui = self.server.gui
         labels = list(self.content.models)
-        pick = gui.add_dropdown("Model", labels, initial_value=labels[0],
+        pick = gui.add_dropdown("Model", labels, initial_value=first,
                                 hint="the run's global model, or one edge's model")
         pick.on_update(lambda _: self.show_model(str(pick.value)))
         if self.content.cameras:
@@ -176,17 +177,21 @@ class Viewer:
             h.visible = bool(visible)
 
 
-def start_viewer(content: ViewContent, host: str = "127.0.0.1", port: int = 8080, log: Log = print) -> Viewer:
+def start_viewer(content: ViewContent, host: str = "127.0.0.1", port: int = 8080, log: Log = print,
+                 model: str | None = None) -> Viewer:
     """Load every model of ``content``, start the server on ``host:port`` (0: any free port) and
-    draw the scene. ViewerError for an unreadable model or a port that cannot be used."""
+    draw the scene, showing ``model`` (a label of ``content.models``; default the first).
+    ViewerError for an unreadable model, an unknown label or a port that cannot be used."""
+    if model is not None and model not in content.models:
+        raise ViewerError(f"no model {model!r} in {content.source} (models: {', '.join(content.models)})")
     splats: dict[str, SplatArrays] = {}
     for label, path in content.models.items():
         try:
-            model = load_ply(path)
+            gaussians = load_ply(path)
         except PlyFormatError as exc:
             raise ViewerError(str(exc)) from None
-        splats[label], dropped = drawable(splat_arrays(model))
-        log(f"{label}: {len(model)} Gaussians from {path}"
+        splats[label], dropped = drawable(splat_arrays(gaussians))
+        log(f"{label}: {len(gaussians)} Gaussians from {path}"
             + (f"; {dropped} left out, too large to draw (a variance above float16's range)" if dropped else ""))
     check_port(host, port)
     server = viser.ViserServer(host=host, port=port, label="Radiant", verbose=False)
@@ -194,7 +199,7 @@ def start_viewer(content: ViewContent, host: str = "127.0.0.1", port: int = 8080
         server.stop()
         raise ViewerError(f"port {port} on {host} was taken while the viewer started; pick another with --port")
     try:
-        return Viewer(server, content, splats)
+        return Viewer(server, content, splats, first=model)
     except BaseException:
         server.stop()
         raise
