@@ -1,13 +1,14 @@
 """Device initialisation: coloured points from a device's own images and known poses (SfM), or a fallback."""
 
 from radiant.sfm.fallback import estimate_depth_range, sample_frusta
-from radiant.sfm.initialize import (
+from radiant.sfm.initialize import initialize_points
+from radiant.sfm.options import (
     EXHAUSTIVE_MAX_IMAGES,
     MATCHERS,
     MATCHINGS,
     SfMInputError,
+    SfMOptions,
     choose_matcher,
-    initialize_points,
 )
 from radiant.sfm.result import InitResult
 
@@ -17,6 +18,7 @@ __all__ = [
     "MATCHINGS",
     "InitResult",
     "SfMInputError",
+    "SfMOptions",
     "choose_matcher",
     "estimate_depth_range",
     "initialize_points",

@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 
 from radiant._atomic import write_text_atomic
 from radiant.data import Camera
-from radiant.sfm.initialize import MATCHERS, MATCHINGS, initialize_points
+from radiant.sfm import MATCHERS, MATCHINGS, initialize_points
 
 
 def _read_colmap(scene: Path) -> tuple[list[Camera], list[Path], np.ndarray]:
