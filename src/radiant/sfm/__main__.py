@@ -20,30 +20,16 @@ from PIL import Image
 from scipy.spatial import cKDTree
 
 from radiant._atomic import write_text_atomic
-from radiant.data import Camera
+from radiant.data import Camera, load_scene
 from radiant.sfm import MATCHERS, MATCHINGS, initialize_points
 
 
 def _read_colmap(scene: Path) -> tuple[list[Camera], list[Path], np.ndarray]:
-    import pycolmap
-
-    sparse = scene / "sparse" / "0"
-    if not sparse.is_dir():
-        raise ValueError(f"{scene}: no sparse/0 folder (expected a COLMAP scene)")
-    reconstruction = pycolmap.Reconstruction(str(sparse))
-    cameras: list[Camera] = []
-    paths: list[Path] = []
-    for image in sorted(reconstruction.images.values(), key=lambda im: im.name):
-        colmap_camera = reconstruction.cameras[image.camera_id]
-        if colmap_camera.model_name not in ("PINHOLE", "SIMPLE_PINHOLE"):
-            raise ValueError(f"{sparse}: camera model {colmap_camera.model_name} is not a pinhole model")
-        K = colmap_camera.calibration_matrix()
-        viewmat = np.eye(4)
-        viewmat[:3, :4] = image.cam_from_world().matrix()
-        cameras.append(Camera(image.name, K, viewmat, colmap_camera.width, colmap_camera.height))
-        paths.append(scene / "images" / image.name)
-    reference = np.array([p.xyz for p in reconstruction.points3D.values()], dtype=np.float64).reshape(-1, 3)
-    return cameras, paths, reference
+    """The scene's cameras (by name), their image files and its sparse points, through the one
+    COLMAP reader (``radiant.data.load_scene``: checked model, pinhole cameras, images present)."""
+    loaded = load_scene(scene, layout="colmap")
+    paths = [loaded.image_dir / cam.name for cam in loaded.cameras]
+    return loaded.cameras, paths, loaded.points.astype(np.float64)
 
 
 def main(argv: list[str] | None = None) -> int:
