@@ -138,6 +138,30 @@ def read_scene_ground(scene: str | Path, up: str = "0,0,1") -> tuple[list[str], 
     return names, to_ground(centres, up_vec)
 
 
+def calibrated_system(args: argparse.Namespace):  # -> radiant.plan.System
+    """The system on the profile a ``radiant run`` with these options would plan with
+    (``--calibrate``: measured on this host for the configuration, or its cached profile)."""
+    from radiant.cli.run import parse_counts
+    from radiant.plan.system import resolve_system_path
+    from radiant.runtime.config import RunConfig
+    from radiant.runtime.executor import LocalExecutor
+
+    if args.calibrate and args.profile is not None:
+        raise ValueError("give --calibrate or --profile PATH, not both")
+    cfg = RunConfig(scene=Path(args.scene), system=resolve_system_path(args.system), out=Path(args.out).parent,
+                    planner=args.planner, steps_scaler=args.steps_scaler, iters=args.iters, epochs=args.epochs,
+                    downscale=args.downscale, schedule=args.schedule, backend=args.backend, num_threads=args.threads,
+                    step_rule=args.step_rule, steps_per_image=args.steps_per_image,
+                    profile="calibrate" if args.calibrate else args.profile,
+                    profile_cache=None if args.profile_cache is None else Path(args.profile_cache),
+                    profile_counts=parse_counts(args.profile_counts), progress=False, seed=args.seed)
+    ex = LocalExecutor(cfg)
+    ex.prepare()
+    print(f"cost profile: {ex.profile_choice.source} ({ex.profile_choice.path}), measured in "
+          f"{ex.profile_choice.host_s:.1f} s")
+    return ex.system
+
+
 def run(args: argparse.Namespace) -> int:
     from radiant.plan import load_system, make_plan, write_json_atomic
     from radiant.plan.figures import plot_convergence, plot_plan
@@ -145,6 +169,8 @@ def run(args: argparse.Namespace) -> int:
 
     names, xy = read_scene_ground(args.scene, args.up)
     system = load_system(resolve_system_path(args.system))
+    if args.calibrate or args.profile is not None:
+        system = calibrated_system(args)
     plan = make_plan(xy, system, args.planner, seed=args.seed, step=args.step, threshold=args.threshold,
                      max_iterations=args.max_iterations)
     out = Path(args.out)
@@ -186,4 +212,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--threshold", type=float, default=None, help="ARP threshold (default: the system file's)")
     p.add_argument("--max-iterations", type=int, default=None, help="ARP iteration cap (default: the system file's)")
     p.add_argument("--no-figures", action="store_true", help="do not write plan.png and convergence.png")
+    g = p.add_argument_group("calibration", "plan on this host's measured costs for a run's configuration "
+                             "(the options of radiant run; needs a scene with images)")
+    g.add_argument("--calibrate", action="store_true",
+                   help="measure (or reuse the cached) profile of this configuration on this host")
+    g.add_argument("--profile", default=None, metavar="PATH", help="plan on this profiles.json instead")
+    g.add_argument("--downscale", type=float, default=1.0, help="image downscale of the run (default 1)")
+    g.add_argument("--iters", type=int, default=20_000, help="device steps under --step-rule fixed (default 20000)")
+    g.add_argument("--steps-scaler", type=float, default=1.0, help="multiplies every device step count (default 1)")
+    g.add_argument("--schedule", choices=("paper", "short"), default="paper", help="training schedule (default paper)")
+    g.add_argument("--epochs", type=int, default=None, help="aggregation epochs (default: 10 at edges, the system's at the cloud)")
+    g.add_argument("--threads", type=int, default=None, help="CPU threads per role (default: all cores)")
+    g.add_argument("--backend", default="auto", help="rasterizer backend (default auto)")
+    from radiant.cli.run import add_profile_options
+
+    add_profile_options(g)
     p.set_defaults(func=run)

@@ -60,7 +60,32 @@ def run_config_from_args(args: argparse.Namespace, out: Path | None = None) -> A
         with_lpips=not args.no_lpips, progress=not args.no_progress, executor=args.executor, address=args.address,
         checkpoint_every=args.checkpoint_every, retries=args.retries, on_device_failure=args.on_device_failure,
         faults=tuple(Fault.parse(f) for f in args.inject_fault or ()),
-        image_roots=parse_image_roots(args.images_root))
+        image_roots=parse_image_roots(args.images_root), step_rule=args.step_rule,
+        steps_per_image=args.steps_per_image, profile=args.profile,
+        profile_cache=None if args.profile_cache is None else Path(args.profile_cache),
+        profile_counts=parse_counts(args.profile_counts))
+
+
+def parse_counts(text: str | None) -> tuple[int, ...]:
+    """``--profile-counts 4,8,16`` -> (4, 8, 16)."""
+    if not text:
+        return ()
+    try:
+        counts = tuple(sorted({int(t) for t in text.split(",") if t.strip()}))
+    except ValueError:
+        raise ValueError(f"--profile-counts must be comma-separated integers (got {text!r})") from None
+    if not counts or counts[0] < 1:
+        raise ValueError(f"--profile-counts must be positive integers (got {text!r})")
+    return counts
+
+
+def add_profile_options(p: argparse._ActionsContainer) -> None:
+    """The step rule and the cost profile (shared by ``radiant run`` and ``radiant plan --calibrate``)."""
+    p.add_argument("--step-rule", choices=("fixed", "per_image"), default="per_image",
+                   help=_doc("step_rule", "per_image"))
+    p.add_argument("--steps-per-image", type=int, default=100, help=_doc("steps_per_image", 100))
+    p.add_argument("--profile-cache", default=None, metavar="DIR", help=_doc("profile_cache"))
+    p.add_argument("--profile-counts", default=None, metavar="K,K,K", help=_doc("profile_counts"))
 
 
 def run_main(args: argparse.Namespace) -> int:
@@ -111,5 +136,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--inject-fault", action="append", default=None, metavar="ROLE:NAME:step=K",
                    help=_doc("faults"))
     p.add_argument("--images-root", action="append", default=None, metavar="DEVICE=DIR", help=_doc("image_roots"))
+    p.add_argument("--profile", default="calibrate", metavar="calibrate|assumed|PATH", help=_doc("profile", "calibrate"))
+    add_profile_options(p)
     add_run_options(p)
     p.set_defaults(func=run_main)

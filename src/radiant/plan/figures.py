@@ -7,6 +7,7 @@ matplotlib (Agg backend) is imported inside the functions so that importing
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -17,8 +18,10 @@ from radiant.figures import save_figure
 from radiant.plan.planner import Plan
 
 
-def plot_plan(plan: Plan, camera_xy: npt.NDArray[np.float64], path: str | Path) -> None:
-    """Cameras coloured by edge, region polygons, edge positions, predicted T^m per region."""
+def plot_plan(plan: Plan, camera_xy: npt.NDArray[np.float64], path: str | Path,
+              emulated: Mapping[str, float] | None = None, emulated_latency: float | None = None) -> None:
+    """Cameras coloured by edge, region polygons, edge positions, predicted T^m per region; after a
+    run, ``emulated`` (edge -> emulated T^m) is shown beside each prediction."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -41,15 +44,24 @@ def plot_plan(plan: Plan, camera_xy: npt.NDArray[np.float64], path: str | Path) 
         px, py = plan.edge_xy[m]
         ax.plot(px, py, marker="o", markersize=9, markerfacecolor=colour, markeredgecolor="black")
         t = e.times.total
-        ax.annotate(f"{e.edge}\n{len(e.cameras)} cams\n{t:.0f} s" if math.isfinite(t) else f"{e.edge}\ninfeasible",
+        label = f"{e.edge}\n{len(e.cameras)} cams\n{t:.0f} s" if math.isfinite(t) else f"{e.edge}\ninfeasible"
+        if emulated is not None and e.edge in emulated:
+            label = (f"{e.edge}\n{len(e.cameras)} cams\npredicted {t:.0f} s\nemulated {emulated[e.edge]:.0f} s"
+                     if math.isfinite(t) else f"{label}\nemulated {emulated[e.edge]:.0f} s")
+        ax.annotate(label,
                     (px, py), textcoords="offset points", xytext=(8, 8), fontsize=8,
                     bbox={"boxstyle": "round", "fc": "white", "alpha": 0.7})
     minx, miny, maxx, maxy = plan.bounds
     ax.set_xlim(minx, maxx)
     ax.set_ylim(miny, maxy)
     ax.set_aspect("equal")
-    ax.set_title(f"{plan.planner}: predicted latency {plan.predicted_latency:.0f} s, "
-                 f"imbalance {plan.final_imbalance:.1%}")
+    title = f"{plan.planner}: predicted latency {plan.predicted_latency:.0f} s, imbalance {plan.final_imbalance:.1%}"
+    if emulated:
+        times = np.array(list(emulated.values()), dtype=np.float64)
+        em_imb = float(np.max(np.abs(times - times.mean())) / times.mean()) if times.mean() > 0 else 0.0
+        title += (f"\nemulated{'' if emulated_latency is None else f' latency {emulated_latency:.0f} s,'} "
+                  f"region imbalance {em_imb:.1%}")
+    ax.set_title(title, fontsize=10)
     ax.set_xlabel("ground x")
     ax.set_ylabel("ground y")
     save_figure(fig, path, dpi=120)

@@ -45,12 +45,13 @@ class Profiles:
 
 
 def fit_profile(points: Mapping[str, Sequence[float]], max_images: int | None = None,
-                max_gaussians: float | None = None) -> dict[str, Any]:
+                max_gaussians: float | None = None, degrees: Mapping[str, int] | None = None) -> dict[str, Any]:
     """Fit every cost function to measured points; return one ``classes`` entry.
 
     ``points`` holds equally long lists ``k`` (image counts) and ``train_s``, ``init_s``,
     ``model_bytes`` and optionally ``aggregate_s`` (the edge aggregation time for k images),
-    as returned by ``radiant.experiments.profiling.measure_points``.
+    as returned by ``radiant.experiments.profiling.measure_points``. ``degrees``: the polynomial
+    degree per cost (default :data:`FIT_DEGREES`).
     """
     for key in _REQUIRED_POINTS:
         if key not in points:
@@ -61,7 +62,7 @@ def fit_profile(points: Mapping[str, Sequence[float]], max_images: int | None = 
     entry: dict[str, Any] = {}
     errors: dict[str, dict[str, float]] = {}
     kept: dict[str, list[float]] = {"k": [float(v) for v in k]}
-    for key, degree in FIT_DEGREES.items():
+    for key, degree in (FIT_DEGREES if degrees is None else degrees).items():
         if key not in points:
             continue
         y = np.asarray(points[key], dtype=np.float64)

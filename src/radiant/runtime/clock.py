@@ -23,6 +23,13 @@ from dataclasses import dataclass, field
 FIGURES = ("host_s", "emulated_s", "predicted_s")
 
 
+def ratio(emulated: float | None, predicted: float | None) -> float | None:
+    """emulated / predicted (how far the outcome departed from the plan), None where undefined."""
+    if emulated is None or predicted is None or not predicted > 0 or predicted == float("inf"):
+        return None
+    return float(emulated) / float(predicted)
+
+
 @dataclass
 class Stage:
     host_s: float
@@ -32,7 +39,8 @@ class Stage:
     cpu_s: float | None = None
 
     def as_dict(self) -> dict:
-        d: dict = {"host_s": self.host_s, "emulated_s": self.emulated_s, "predicted_s": self.predicted_s}
+        d: dict = {"host_s": self.host_s, "emulated_s": self.emulated_s, "predicted_s": self.predicted_s,
+                   "ratio": ratio(self.emulated_s, self.predicted_s)}
         if self.cpu_s is not None:
             d["cpu_s"] = self.cpu_s
         if self.bytes is not None:
@@ -119,26 +127,29 @@ class LatencyClock:
 
     def as_dict(self) -> dict:
         def node_dict(n: Node) -> dict:
+            total = {f: self.total(n.name, f) for f in FIGURES}
             d = {
                 "tier": n.tier, "parent": n.parent, "speed": n.speed,
                 "stages": {k: v.as_dict() for k, v in n.stages.items()},
-                "total": {f: self.total(n.name, f) for f in FIGURES},
+                "total": {**total, "ratio": ratio(total["emulated_s"], total["predicted_s"])},
             }
             d.update(n.info)
             return d
 
         root = self.root()
+        e2e = {f: self.total(root, f) for f in FIGURES}
         return {
             "figures": {
                 "host_s": "measured on this host (each node as if it had the host to itself)",
                 "emulated_s": "modelled hardware: compute (CPU time per thread, else host_s) / class speed, "
                               "transfers bytes / bandwidth + latency",
                 "predicted_s": "the plan's prediction (plan.json)",
+                "ratio": "emulated_s / predicted_s",
             },
             "devices": {n.name: node_dict(n) for n in self.nodes.values() if n.tier == "device"},
             "edges": {n.name: node_dict(n) for n in self.nodes.values() if n.tier == "edge"},
             "cloud": node_dict(self.nodes[root]),
-            "end_to_end": {**{f: self.total(root, f) for f in FIGURES},
+            "end_to_end": {**e2e, "ratio": ratio(e2e["emulated_s"], e2e["predicted_s"]),
                            "critical_path": self.critical_path(root)},
             **self.extra,
         }

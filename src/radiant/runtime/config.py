@@ -14,6 +14,7 @@ from radiant.aggregate.strategy import FusionMode
 
 Executor = Literal["ray", "local"]
 OnDeviceFailure = Literal["fail", "skip"]
+StepRuleKind = Literal["fixed", "per_image"]
 
 
 def short_schedule(iters: int, steps_scaler: float) -> dict[str, int]:
@@ -23,6 +24,43 @@ def short_schedule(iters: int, steps_scaler: float) -> dict[str, int]:
     return {"densify_start": int(round(0.1 * iters)), "densify_every": max(1, int(round(100 / steps_scaler))),
             "densify_stop": int(round(0.7 * iters)), "opacity_reset_every": 10 * iters,
             "sh_increase_every": max(1, int(round(0.05 * iters)))}
+
+
+@dataclass(frozen=True)
+class StepRule:
+    """How many steps a device trains for its number of images (issue 12; figures in docs/decisions.md).
+
+    ``fixed``: ``iters`` steps whatever the count (the paper's 20,000). ``per_image``:
+    ``steps_per_image * k`` steps for ``k`` images, so every image gets the same share of the
+    optimisation and a device's time grows with what it is given. Both are before
+    ``steps_scaler``; with the short schedule the densification points follow the device's own
+    step count. ``overrides`` (the run's ``train_overrides``) are applied last."""
+
+    kind: StepRuleKind = "fixed"
+    iters: int = 20_000
+    steps_per_image: int = 100
+    schedule: Literal["paper", "short"] = "paper"
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("fixed", "per_image"):
+            raise ValueError(f"unknown step rule {self.kind!r} (fixed or per_image)")
+        if self.iters < 0 or self.steps_per_image < 1:
+            raise ValueError(f"step rule needs iters >= 0 and steps_per_image >= 1 (got {self.iters}, "
+                             f"{self.steps_per_image})")
+
+    def iters_for(self, k: int) -> int:
+        """Steps (before scaling) of a device given ``k`` images."""
+        return self.iters if self.kind == "fixed" else self.steps_per_image * max(int(k), 1)
+
+    def schedule_fields(self, k: int, steps_scaler: float) -> dict[str, Any]:
+        """The TrainConfig fields this rule sets for ``k`` images."""
+        n = self.iters_for(k)
+        fields: dict[str, Any] = {"iters": n}
+        if self.schedule == "short":
+            fields.update(short_schedule(n, steps_scaler))
+        fields.update(dict(self.overrides))
+        return fields
 
 
 @dataclass(frozen=True)
@@ -62,7 +100,17 @@ class RunConfig:
     steps_scaler: float = 1.0
     """Multiplies every device training step count (20,000 steps at 1.0)."""
     iters: int = 20_000
-    """Device training steps before scaling."""
+    """Device training steps before scaling, under --step-rule fixed."""
+    step_rule: StepRuleKind = "per_image"
+    """fixed: every device trains --iters steps; per_image: --steps-per-image steps per image it is given."""
+    steps_per_image: int = 100
+    """Device training steps per image before scaling, under --step-rule per_image."""
+    profile: str = "calibrate"
+    """Cost profile the plan uses: calibrate (measured on this host for this run's configuration, cached), assumed (the system file's classes), or a profiles.json path."""
+    profile_cache: Path | None = None
+    """Folder of cached calibrated profiles (default $RADIANT_PROFILE_CACHE, else ~/.cache/radiant/profiles)."""
+    profile_counts: tuple[int, ...] = ()
+    """Image counts the calibration measures (default: 1/8, 1/4 and 1/2 of the mean device share, at least 2 apart)."""
     epochs: int | None = None
     """Aggregation epochs at edges and cloud (default: 10 at edges, the system file's at the cloud)."""
     downscale: float = 1.0
@@ -104,6 +152,11 @@ class RunConfig:
     progress: bool = True
     """Per-step progress bars."""
 
+    def step_rule_of(self) -> StepRule:
+        """The device step rule of this run."""
+        return StepRule(self.step_rule, self.iters, self.steps_per_image, self.schedule,
+                        tuple(sorted(self.train_overrides.items())))
+
     def __post_init__(self) -> None:
         if not self.steps_scaler > 0:
             raise ValueError(f"steps_scaler must be positive, got {self.steps_scaler}")
@@ -115,6 +168,12 @@ class RunConfig:
             raise ValueError(f"on_device_failure must be fail or skip, got {self.on_device_failure!r}")
         if self.retries < 0:
             raise ValueError(f"retries must be >= 0, got {self.retries}")
+        if self.step_rule not in ("fixed", "per_image"):
+            raise ValueError(f"unknown step rule {self.step_rule!r} (fixed or per_image)")
+        if self.steps_per_image < 1:
+            raise ValueError(f"steps_per_image must be >= 1, got {self.steps_per_image}")
+        if any(int(k) < 1 for k in self.profile_counts):
+            raise ValueError(f"profile counts must be positive, got {list(self.profile_counts)}")
         if self.faults and self.executor != "ray":
             raise ValueError("fault injection kills a role's process: it needs --executor ray")
 

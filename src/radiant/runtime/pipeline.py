@@ -20,7 +20,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +28,8 @@ import numpy as np
 
 from radiant.aggregate.retrain import AggregateConfig
 from radiant.aggregate.strategy import FusionMode
+from radiant.plan.system import System
+from radiant.runtime.calibration import ProfileChoice
 from radiant.runtime.clock import LatencyClock
 from radiant.runtime.config import RunConfig, short_schedule
 from radiant.runtime.evaluation import Evaluator
@@ -75,12 +77,18 @@ class Pipeline:
 
     # ------------------------------------------------------------------ setup
     def setup(self) -> None:
+        t0 = time.perf_counter()
+        self.prepare()
+        self.start_roles()
+        self.timings["setup_s"] = time.perf_counter() - t0
+
+    def prepare(self) -> None:
+        """Scene, system, and the cost profile the plan will use (calibrated here unless told otherwise)."""
         from radiant.data import load_scene
         from radiant.data.images import ImageLoader
         from radiant.plan import load_system
 
         cfg = self.cfg
-        t0 = time.perf_counter()
         self.scene = load_scene(cfg.scene)
         self.system = load_system(cfg.system)
         self.loader = ImageLoader(self.scene, cfg.downscale)  # the experimenter's: test views only
@@ -89,6 +97,9 @@ class Pipeline:
         if not self.train_names:
             raise ValueError(f"{cfg.scene}: the scene has no training views")
         self.train_xy = self.scene.ground_xy(self.scene.train_cameras)
+        t_cal = time.perf_counter()
+        self.system, self.profile_choice = self.calibrate(self.system)
+        self.timings["calibrate_s"] = time.perf_counter() - t_cal
         self.device_specs = {d.name: (e.name, d) for e in self.system.edges for d in e.devices}
         unknown = sorted(set(cfg.image_roots) - set(self.device_specs))
         if unknown:
@@ -97,6 +108,10 @@ class Pipeline:
             names = self.device_specs if f.role == "device" else {e.name for e in self.system.edges}
             if f.name not in names:
                 raise ValueError(f"--inject-fault: no {f.role} named {f.name!r} in {self.system.source}")
+
+    def start_roles(self) -> None:
+        """Build every role on the runner, with the transport between them."""
+        cfg = self.cfg
         nodes = {"cloud": "cloud", **{e.name: "edge" for e in self.system.edges},
                  **{d: "device" for d in self.device_specs}}
         links = {(e.name, "cloud"): Link(e.uplink) for e in self.system.edges}
@@ -105,19 +120,47 @@ class Pipeline:
         self.runner.start(self.role_setup(cfg.edge_mode, self.cloud_mode, self.edge_epochs(), self.cloud_epochs()),
                           Transport(nodes, links))
         self.transport = self.runner.transport
-        self.timings["setup_s"] = time.perf_counter() - t0
+
+    def calibrate(self, system: System) -> tuple[System, ProfileChoice]:
+        """The system on the cost profile ``cfg.profile`` names (``runtime.calibration``)."""
+        from radiant.runtime.calibration import CalibrationJob, resolve_profile
+        from radiant.train.config import RUNTIME_ONLY_FIELDS
+
+        cfg = self.cfg
+        cams = [self.loader.camera(n) for n in self.train_names]
+        # the seed changes which random choices are made, not what the work costs: not part of the key
+        train = {k: v for k, v in self.train_config().to_dict().items() if k not in RUNTIME_ONLY_FIELDS | {"seed"}}
+        configuration = {
+            "calibration": 1, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
+            "image_size": [cams[0].width, cams[0].height], "downscale": cfg.downscale,
+            "step_rule": asdict(cfg.step_rule_of()), "train": train, "threads": self.threads(),
+            "backend": cfg.backend, "sfm": {k: v for k, v in self.sfm_options().items() if k not in ("num_threads", "seed")},
+            "edge_mode": cfg.edge_mode, "edge_epochs": self.edge_epochs(), "cloud_mode": self.cloud_mode_of(system),
+            "cloud_epochs": self.cloud_epochs_of(system), "optimise": cfg.optimise, "counts": list(cfg.profile_counts)}
+        job = CalibrationJob(cams, self.loader.load, self.train_xy, self.train_config, self.sfm_options(),
+                             self.aggregation(self.edge_epochs()), cfg.edge_mode, self.cloud_mode_of(system),
+                             self.cloud_epochs_of(system), configuration, getattr(self.runner, "initializer", None))
+        n_devices = sum(len(e.devices) for e in system.edges)
+        return resolve_profile(cfg.profile, system, job, cache=cfg.profile_cache, counts=cfg.profile_counts,
+                               n_devices=n_devices, log=self.log)
+
+    def cloud_mode_of(self, system: System) -> FusionMode:
+        if self.cfg.cloud_mode is not None:
+            return self.cfg.cloud_mode
+        return "merge" if system.cloud.fusion == "merge" else "aggregate"
+
+    def cloud_epochs_of(self, system: System) -> int:
+        return system.cloud.epochs if self.cfg.epochs is None else self.cfg.epochs
 
     @property
     def cloud_mode(self) -> FusionMode:
-        if self.cfg.cloud_mode is not None:
-            return self.cfg.cloud_mode
-        return "merge" if self.system.cloud.fusion == "merge" else "aggregate"
+        return self.cloud_mode_of(self.system)
 
     def edge_epochs(self) -> int:
         return 10 if self.cfg.epochs is None else self.cfg.epochs
 
     def cloud_epochs(self) -> int:
-        return self.system.cloud.epochs if self.cfg.epochs is None else self.cfg.epochs
+        return self.cloud_epochs_of(self.system)
 
     def threads(self) -> int | None:
         """Threads per role: as asked; under Ray one per device by default (devices share the cores)."""
@@ -130,7 +173,8 @@ class Pipeline:
         return AggregateConfig(epochs=epochs, optimise=self.cfg.optimise, background=bg,  # type: ignore[arg-type]
                                backend=self.cfg.backend, seed=self.cfg.seed, num_threads=self.threads())
 
-    def train_config(self):
+    def train_config(self, k: int | None = None):
+        """The devices' TrainConfig; with ``k``, that of a device given k images (the step rule)."""
         from radiant.train import TrainConfig
 
         kw: dict[str, Any] = dict(iters=self.cfg.iters, steps_scaler=self.cfg.steps_scaler, seed=self.cfg.seed,
@@ -141,6 +185,8 @@ class Pipeline:
         elif self.cfg.schedule != "paper":
             raise ValueError(f"unknown training schedule {self.cfg.schedule!r} (paper or short)")
         kw.update(self.cfg.train_overrides)
+        if k is not None:
+            kw.update(self.cfg.step_rule_of().schedule_fields(k, self.cfg.steps_scaler))
         return TrainConfig(**kw)
 
     def sfm_options(self) -> dict:
@@ -150,7 +196,8 @@ class Pipeline:
     def checkpoint_every(self) -> int:
         if self.cfg.checkpoint_every is not None:
             return self.cfg.checkpoint_every
-        return max(1, self.train_config().schedule().total // 10)
+        share = max(1, round(len(self.train_names) / max(len(self.device_specs), 1)))  # a mean device's steps
+        return max(1, self.train_config(share).schedule().total // 10)
 
     def role_setup(self, edge_mode: FusionMode, cloud_mode: FusionMode, edge_epochs: int, cloud_epochs: int,
                    workdirs: bool = True) -> RoleSetup:
@@ -167,7 +214,7 @@ class Pipeline:
             devices[name] = DeviceConfig(
                 name, edge, root, tc, cfg.downscale, tuple(float(x) for x in self.scene.background),  # type: ignore[arg-type]
                 self.sfm_options(), out / "devices" / name if workdirs else None, self.checkpoint_every(),
-                identity, faults.get(("device", name)))
+                identity, faults.get(("device", name)), cfg.step_rule_of())
         allocator = "rtp" if cfg.planner == "radiant" else "even"
         edges = {e.name: EdgeConfig(e, up, allocator, edge_mode, self.aggregation(edge_epochs),  # type: ignore[arg-type]
                                     out / "edges" / e.name if workdirs else None, faults.get(("edge", e.name)))
@@ -222,6 +269,16 @@ class Pipeline:
                 plot_convergence(self.plan_obj, out / "convergence.png", self.system.arp.threshold)
         except Exception as exc:  # a figure must never lose a run
             self.log(f"plan figures not written: {exc}")
+
+    def write_plan_figure(self, out: Path, latency: dict) -> None:
+        """plan.png again, with each region's emulated time beside its predicted one."""
+        try:
+            from radiant.plan.figures import plot_plan
+
+            plot_plan(self.plan_obj, self.train_xy, out / "plan.png", latency["regions"]["emulated_s"],
+                      latency["end_to_end"]["emulated_s"])
+        except Exception as exc:  # a figure must never lose a run
+            self.log(f"plan figure not written: {exc}")
 
     # --------------------------------------------------------- devices, fusion
     def train_devices(self) -> dict[str, Handle]:
@@ -330,7 +387,8 @@ class Pipeline:
             clock.add_node(name, "device", edge_name, spec.cls.speed, predicted_total=task.predicted.get("total"),
                            device_class=spec.cls.name, cameras=len(task.cameras), gaussians=len(r.model),
                            reused=r.reused, resumed_from_step=r.resumed_from_step, node_id=r.node_id,
-                           init_method=r.init_method, points=r.n_points, threads=r.threads)
+                           init_method=r.init_method, points=r.n_points, threads=r.threads, steps=r.steps,
+                           departures=self.departures(len(task.cameras), r.init_method, len(r.model)))
             wall = r.init_s + r.train_s
             # CPU time per thread, not wall time: devices sharing this host's cores do not look slower
             cpu_share = min(1.0, r.cpu_s / max(r.threads, 1) / wall) if wall > 0 and r.cpu_s > 0 else 1.0
@@ -374,7 +432,31 @@ class Pipeline:
                             "bytes": {"device_to_edge": sum(m.nbytes for m in tr.messages("device_result")),
                                       "edge_to_cloud": sum(m.nbytes for m in tr.messages("edge_result"))}}
         doc["host_wall_s"] = dict(self.timings)
+        doc["profile"] = self.profile_report()
+        doc["regions"] = region_balance(doc, self.plan_obj)
+        departures = {n: d["departures"] for n, d in doc["devices"].items() if d.get("departures")}
+        if departures:
+            doc["departures"] = departures
         return doc
+
+    def profile_report(self) -> dict:
+        """Which cost profile the plan used, and the share of the run spent measuring it."""
+        info = self.profile_choice.as_dict()
+        total = self.timings.get("total_s")
+        info["share_of_run"] = info["host_s"] / total if total else None
+        return info
+
+    def departures(self, k: int, init_method: str, gaussians: int) -> list[str]:
+        """What the cost model could not foresee for a device (issue 12, item 4): reported, not corrected."""
+        out = []
+        if init_method not in ("sfm", "checkpoint"):
+            out.append(f"initialisation fell back to {init_method} points (SfM found none)")
+        gpi = self.profile_choice.gaussians_per_image
+        if gpi and k > 0:
+            growth = gaussians / (gpi * k)
+            if not UNUSUAL_GROWTH[0] <= growth <= UNUSUAL_GROWTH[1]:
+                out.append(f"{gaussians} Gaussians, {growth:.2f}x the profile's {gpi:.0f} per image")
+        return out
 
     # -------------------------------------------------------------------- run
     def run(self) -> dict:
@@ -420,6 +502,7 @@ class Pipeline:
         self.timings["total_s"] = time.perf_counter() - t_start
         latency = self.latency(outcome)
         write_json(out / "latency.json", latency)
+        self.write_plan_figure(out, latency)
         self.outcome = outcome
         write_run_report(out, self, outcome, metrics, latency)
         for role, node in sorted(latency["nodes"].items()):
@@ -429,6 +512,25 @@ class Pipeline:
                  f"on {metrics['boundary']['n_views']} boundary views; emulated end-to-end "
                  f"{latency['end_to_end']['emulated_s']:.1f} s; wrote {out}")
         return {"metrics": metrics, "latency": latency, "plan": self.plan_json}
+
+
+#: A device model outside this range of the profile's Gaussians per image has grown unusually.
+UNUSUAL_GROWTH = (0.5, 2.0)
+
+
+def region_balance(latency: dict, plan: Any) -> dict:
+    """Each region's predicted and emulated T^m and the imbalance max|T^m - mean| / mean of both."""
+    pred = {e.edge: float(e.times.total) for e in plan.edges}
+    emul = {n: e["total"]["emulated_s"] for n, e in latency["edges"].items()}
+
+    def imbalance(times: dict) -> float | None:
+        vals = np.array([v for v in times.values() if v is not None and np.isfinite(v)], dtype=np.float64)
+        if vals.size == 0 or vals.mean() <= 0:
+            return None
+        return float(np.max(np.abs(vals - vals.mean())) / vals.mean())
+
+    return {"predicted_s": pred, "emulated_s": emul, "imbalance_predicted": imbalance(pred),
+            "imbalance_emulated": imbalance(emul)}
 
 
 def replace_config(cfg: RunConfig, **changes: Any) -> RunConfig:

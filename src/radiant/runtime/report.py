@@ -91,6 +91,46 @@ def metrics_table(rows: Sequence[tuple[str, dict]]) -> list[str]:
     return out
 
 
+def profile_line(profile: dict | None) -> str:
+    if not profile:
+        return "- cost profile: n/a"
+    what = {"calibrated": "calibrated on this host for this run's configuration",
+            "cached": "calibrated earlier on this host for this configuration (cache reused)",
+            "file": "given with --profile", "assumed": "the system file's assumed classes"}[profile["source"]]
+    line = f"- cost profile: {what} (`{profile.get('path')}`)"
+    if profile["source"] == "calibrated":
+        share = profile.get("share_of_run")
+        line += (f"; measuring {profile.get('counts')} images took {fmt(profile['host_s'], 1)} s"
+                 + (f", {share:.1%} of the run's host wall time" if share is not None else ""))
+    return line
+
+
+def prediction_lines(latency: dict) -> list[str]:
+    """Every device, edge and the cloud: emulated beside predicted, stage by stage, and their ratio."""
+    def pair(st: dict | None) -> str:
+        if st is None:
+            return ""
+        r = st.get("ratio")
+        return f"{fmt(st['emulated_s'], 1)} / {fmt(st['predicted_s'], 1)}" + (f" ({r:.2f})" if r is not None else "")
+
+    L = ["Prediction against outcome (emulated / predicted seconds, ratio in brackets):", "",
+         "| node | init | train | aggregate | upload | total |", "|---|---|---|---|---|---|"]
+    rows = [*latency["devices"].items(), *latency["edges"].items(), ("cloud", latency["cloud"])]
+    for name, d in rows:
+        st = d["stages"]
+        L.append(f"| {name} | {pair(st.get('init'))} | {pair(st.get('train'))} | {pair(st.get('aggregate'))} | "
+                 f"{pair(st.get('upload'))} | {pair(d['total'])} |")
+    e2e = latency["end_to_end"]
+    L.append(f"| **end to end** | | | | | {pair(e2e)} |")
+    reg = latency.get("regions")
+    if reg:
+        L += ["", f"Region imbalance max|T^m − mean| / mean: {fmt(reg['imbalance_emulated'], 3)} emulated, "
+                  f"{fmt(reg['imbalance_predicted'], 3)} predicted."]
+    for name, why in latency.get("departures", {}).items():
+        L.append(f"- {name} departed from the cost model: {'; '.join(why)} (reported, not corrected)")
+    return L
+
+
 def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> list[str]:
     cfg = ex.cfg
     pj = ex.plan_json
@@ -101,7 +141,11 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
         f"- scene: `{cfg.scene}` ({len(ex.scene.cameras)} images, {len(ex.train_names)} train, "
         f"{len(ex.scene.test_cameras)} test, downscale {cfg.downscale:g})",
         f"- system: `{cfg.system}`; planner: {cfg.planner}",
-        f"- device training: {tc.schedule().total} steps (iters {tc.iters} × steps_scaler {tc.steps_scaler:g})",
+        (f"- device training: {tc.schedule().total} steps (iters {tc.iters} × steps_scaler {tc.steps_scaler:g})"
+         if cfg.step_rule == "fixed" else
+         f"- device training: {cfg.steps_per_image} steps per image × steps_scaler {cfg.steps_scaler:g} "
+         f"(step rule per_image), {cfg.schedule} schedule"),
+        profile_line(latency.get("profile")),
         f"- fusion: edges {outcome.edge_results[next(iter(outcome.edge_results))].mode} "
         f"({ex.edge_epochs()} epochs), cloud {outcome.cloud.mode} ({ex.cloud_epochs()} epochs)",
         f"- executor: {cfg.executor}"
@@ -162,6 +206,7 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
         L += ["", "Resumed from a checkpoint after a crash: "
               + ", ".join(f"{n} (step {s})" for n, s in resumed.items()) + "."]
     e2e = latency["end_to_end"]
+    L += [""] + prediction_lines(latency)
     L += ["", f"End to end: **{fmt(e2e['emulated_s'], 1)} s emulated**, {fmt(e2e['host_s'], 1)} s host "
               f"(as if every node had this host), {fmt(e2e['predicted_s'], 1)} s predicted; critical path "
               f"{' -> '.join(e2e['critical_path'])}.", ""]

@@ -36,6 +36,7 @@ from radiant.plan.planner import Planner, plan_regions
 from radiant.plan.system import Edge as EdgeSpec
 from radiant.plan.system import System
 from radiant.runtime import store
+from radiant.runtime.config import StepRule
 from radiant.runtime.messages import (
     CloudResult,
     DeviceResult,
@@ -103,6 +104,14 @@ class DeviceConfig:
     """What else a saved result must match to be reused (e.g. the scene's path)."""
     fault_step: int | None = None
     """Kill the device's process once at this training step (fault injection)."""
+    step_rule: StepRule | None = None
+    """The step count for the task's image count (None: ``train`` as given)."""
+
+    def train_for(self, k: int) -> Any:
+        """The TrainConfig of a task of ``k`` images."""
+        if self.step_rule is None:
+            return self.train
+        return replace(self.train, **self.step_rule.schedule_fields(k, self.train.steps_scaler))
 
 
 class Device:
@@ -119,7 +128,7 @@ class Device:
         cfg = self.config
         from radiant.train.config import RUNTIME_ONLY_FIELDS
 
-        train = {k: v for k, v in cfg.train.to_dict().items() if k not in RUNTIME_ONLY_FIELDS}
+        train = {k: v for k, v in cfg.train_for(len(task.cameras)).to_dict().items() if k not in RUNTIME_ONLY_FIELDS}
         sfm = {k: v for k, v in cfg.sfm.items() if k != "num_threads"}
         cams = [[c.name, c.width, c.height, c.K.tolist(), c.viewmat.tolist()] for c in task.cameras]
         return store.fingerprint({"cameras": cams, "downscale": cfg.downscale, "train": train, "sfm": sfm,
@@ -167,7 +176,7 @@ class Device:
         cfg = self.config
         cpu0 = time.process_time()
         cameras, images = self._images(task)
-        train_cfg = cfg.train
+        train_cfg = cfg.train_for(len(task.cameras))
         resume = None
         if wd is not None and cfg.checkpoint_every > 0:
             ckpt_dir = wd / "checkpoint" / key

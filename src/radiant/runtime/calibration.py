@@ -1,0 +1,258 @@
+"""Calibrated planning (issue 12): the cost profile of *this* run, measured on this host.
+
+Before planning, :func:`resolve_profile` gives the plan the cost functions of the run it is about
+to make: the device init (SfM), training and model size and the aggregation time, for the run's
+own configuration (image size, step rule, schedule, threads, backend, fusion). It measures them
+on a few image counts drawn from the scene (nested compact patches, as a device's run of cameras
+is), fits them as ``radiant profile`` does (:func:`radiant.plan.fit_profile`) and derives every
+device class of the system file from the host profile by the class's relative speed
+(:mod:`radiant.plan.calibrated`). The measured profile is cached, keyed by configuration and
+host, and reused by the next run with the same key.
+
+``RunConfig.profile``: ``calibrate`` (default: cached profile, else measure), ``assumed`` (the
+system file's classes as written), or a profiles.json path. The choice, the file and the seconds
+spent measuring are reported (``latency.json`` ``profile``, report.md).
+
+The cache: ``$RADIANT_PROFILE_CACHE``, else ``~/.cache/radiant/profiles/``, one
+``KEY.json`` per key (a profiles.json document with the key's configuration and host beside the
+fit), written atomically. Measuring reads the scene's images in the experimenter's process, like
+``radiant profile``; nothing crosses a tier.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from radiant._atomic import write_json_atomic
+from radiant.aggregate.retrain import AggregateConfig
+from radiant.aggregate.strategy import FusionMode
+from radiant.data.camera import Camera
+from radiant.plan import fit_profile, load_profiles
+from radiant.plan.calibrated import system_with_profile
+from radiant.plan.costs import ZERO, DeviceClass, Polynomial
+from radiant.plan.system import System
+from radiant.runtime.store import fingerprint
+
+ProfileSource = Literal["calibrated", "cached", "file", "assumed"]
+Log = Callable[[str], None]
+#: Fit degrees of a calibration (aggregation may grow faster than linearly: more views *and* more
+#: Gaussians per view).
+CALIBRATION_DEGREES = {"train_s": 2, "init_s": 2, "model_bytes": 1, "aggregate_s": 2}
+
+
+@dataclass(frozen=True)
+class ProfileChoice:
+    """Which cost profile the plan used, and what it cost to get."""
+
+    source: ProfileSource
+    path: str | None = None
+    host_s: float = 0.0
+    """Seconds spent measuring in this run (0 when reused or assumed)."""
+    key: str | None = None
+    counts: tuple[int, ...] = ()
+    gaussians_per_image: float | None = None
+    """The measured Gaussians per image of the host profile (for spotting unusual growth)."""
+    fit_error: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"source": self.source, "path": self.path, "host_s": self.host_s, "key": self.key,
+                "counts": list(self.counts), "gaussians_per_image": self.gaussians_per_image,
+                "fit_error": {k: dict(v) for k, v in self.fit_error.items()}}
+
+
+@dataclass(frozen=True)
+class CalibrationJob:
+    """What a calibration measures: the run's own device training and fusion on the scene."""
+
+    cameras: Sequence[Camera]
+    """The scene's training cameras at the training size."""
+    load_image: Callable[[str], np.ndarray]
+    ground_xy: npt.NDArray[np.float64]
+    """(N, 2) ground positions of ``cameras``."""
+    train_for: Callable[[int], Any]
+    """k -> the radiant.train.TrainConfig a device of k images trains with."""
+    sfm_options: Mapping[str, Any]
+    aggregation: AggregateConfig
+    """The edges' aggregation (its epochs are the measured ones)."""
+    edge_mode: FusionMode
+    cloud_mode: FusionMode
+    cloud_epochs: int
+    configuration: Mapping[str, Any]
+    """Everything of the run the costs depend on (part of the cache key)."""
+    initializer: Callable[..., Any] | None = None
+
+
+def host_identity() -> dict[str, Any]:
+    """What identifies this host's speed for the cache key."""
+    import torch
+
+    return {"node": platform.node(), "machine": platform.machine(), "processor": platform.processor(),
+            "system": platform.system(), "cpus": os.cpu_count(), "python": platform.python_version(),
+            "torch": torch.__version__, "torch_threads": torch.get_num_threads()}
+
+
+def cache_dir(configured: Path | None) -> Path:
+    if configured is not None:
+        return Path(configured)
+    env = os.environ.get("RADIANT_PROFILE_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "radiant" / "profiles"
+
+
+def default_counts(n_train: int, n_devices: int) -> tuple[int, ...]:
+    """1/8, 1/4 and 1/2 of the mean device share (each at least one more than the last), within the scene:
+    small enough to keep measuring at about a tenth of the run, the largest near a device's size."""
+    share = n_train / max(n_devices, 1)
+    counts: list[int] = []
+    for frac in (1 / 8, 1 / 4, 1 / 2):
+        c = max(int(round(share * frac)), counts[-1] + 1 if counts else 1)
+        if c <= n_train:
+            counts.append(c)
+    return tuple(counts)
+
+
+def nested_patches(xy: npt.NDArray[np.float64], counts: Sequence[int]) -> list[npt.NDArray[np.int64]]:
+    """For each count k, the k cameras nearest the median camera position (compact, nested)."""
+    centre = np.median(xy, axis=0)
+    order = np.argsort(np.linalg.norm(xy - centre, axis=1), kind="stable").astype(np.int64)
+    return [order[:k] for k in counts]
+
+
+def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = None) -> dict[str, list[float]]:
+    """Init, train, model bytes, Gaussians and aggregation time of a device job per image count."""
+    from radiant.aggregate.retrain import AggregationPart, aggregate_models
+    from radiant.train import train_from_images
+
+    ks = [int(k) for k in counts]
+    if not ks or min(ks) < 1:
+        raise ValueError(f"calibration counts must be positive integers (got {list(counts)})")
+    if max(ks) > len(job.cameras):
+        raise ValueError(f"a calibration count of {max(ks)} images exceeds the scene's {len(job.cameras)} "
+                         "training images")
+    agg_epochs = job.aggregation.epochs if job.edge_mode == "aggregate" else job.cloud_epochs
+    out: dict[str, list[float]] = {"k": [], "train_s": [], "init_s": [], "model_bytes": [], "gaussians": [],
+                                   "aggregate_s": []}
+    patches = nested_patches(job.ground_xy, ks)
+    # Warm-up, not measured: the first job of a process pays one-time costs (kernel loading, allocator
+    # growth, SfM set-up) that would otherwise be fitted as the cost of the smallest count.
+    warm = [job.cameras[int(i)] for i in patches[0]]
+    train_from_images(warm, [job.load_image(c.name) for c in warm], replace(job.train_for(ks[0]), iters=10),
+                      init="sfm", sfm_options=dict(job.sfm_options), initializer=job.initializer)
+    for k, ids in zip(ks, patches, strict=True):
+        cams = [job.cameras[int(i)] for i in ids]
+        images = [job.load_image(c.name) for c in cams]
+        train_cfg = job.train_for(k)
+        cpu0 = time.process_time()
+        res = train_from_images(cams, images, train_cfg, init="sfm", sfm_options=dict(job.sfm_options),
+                                initializer=job.initializer)
+        # CPU time per thread (capped at the wall time), split over init and train as the latency clock does
+        wall = res.init_s + res.train_s
+        cpu = (time.process_time() - cpu0) / max(_threads(train_cfg.num_threads), 1)
+        share = min(1.0, cpu / wall) if wall > 0 and cpu > 0 else 1.0
+        model = res.model
+        agg_s = 0.0
+        if len(model) and agg_epochs > 0:
+            cfg = replace(job.aggregation, epochs=agg_epochs)
+            t0 = time.process_time()
+            aggregate_models([AggregationPart("calibration", model, tuple(cams))], cfg)
+            # CPU time per thread, as the latency clock emulates a stage
+            agg_s = (time.process_time() - t0) / max(_threads(cfg.num_threads), 1)
+        for key, v in (("k", k), ("train_s", res.train_s * share), ("init_s", res.init_s * share),
+                       ("model_bytes", float(model.nbytes())), ("gaussians", float(len(model))),
+                       ("aggregate_s", agg_s)):
+            out[key].append(float(v))
+        if log is not None:
+            log(f"calibration k={k}: init {res.init_s * share:.1f} s ({res.init_method}), train "
+                f"{res.train_s * share:.1f} s CPU per thread "
+                f"({res.steps} steps), {len(model)} Gaussians, aggregate {agg_s:.1f} s ({agg_epochs} epochs)")
+    out["aggregate_epochs"] = [float(agg_epochs)] * len(ks)
+    return out
+
+
+def _threads(asked: int | None) -> int:
+    if asked:
+        return int(asked)
+    import torch
+
+    return int(torch.get_num_threads())
+
+
+def profile_document(points: Mapping[str, Sequence[float]], key: str, configuration: Mapping[str, Any],
+                     host: Mapping[str, Any], seconds: float) -> dict[str, Any]:
+    """A profiles.json document (``radiant.plan.load_profiles`` reads it) of one measured class."""
+    fit_points = {k: v for k, v in points.items() if k in ("k", "train_s", "init_s", "model_bytes", "aggregate_s")}
+    entry = fit_profile(fit_points, degrees=CALIBRATION_DEGREES)
+    entry["points"]["gaussians"] = [float(v) for v in points["gaussians"]]
+    epochs = points.get("aggregate_epochs") or [0.0]
+    return {"host": "host", "machine": platform.platform(), "key": key, "configuration": dict(configuration),
+            "host_identity": dict(host), "calibration_s": seconds, "aggregate_epochs": float(epochs[0]),
+            "classes": {"host": entry}}
+
+
+def _aggregate(host: DeviceClass, measured_epochs: float, epochs: int, mode: FusionMode) -> Polynomial:
+    """The aggregation time for ``epochs`` epochs (it is proportional to them; merge costs ~nothing)."""
+    if mode == "merge" or epochs <= 0 or host.aggregate_s is None or measured_epochs <= 0:
+        return ZERO
+    return host.aggregate_s.scaled(epochs / measured_epochs)
+
+
+def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[System, DeviceClass, dict[str, Any]]:
+    """``system`` on the host class of the profiles file ``doc_path``."""
+    profiles = load_profiles(doc_path)
+    host = profiles.classes[profiles.host]
+    measured = float(profiles.document.get("aggregate_epochs", job.aggregation.epochs))
+    edge = _aggregate(host, measured, job.aggregation.epochs, job.edge_mode)
+    cloud = _aggregate(host, measured, job.cloud_epochs, job.cloud_mode)
+    return system_with_profile(system, host, edge, cloud), host, dict(profiles.document)
+
+
+def _choice(source: ProfileSource, path: Path, doc: Mapping[str, Any], seconds: float) -> ProfileChoice:
+    entry = doc.get("classes", {}).get(doc.get("host", "host"), {})
+    pts = entry.get("points", {})
+    gpi = None
+    if pts.get("gaussians") and pts.get("k"):
+        gpi = float(np.sum(pts["gaussians"]) / np.sum(pts["k"]))
+    return ProfileChoice(source, str(path), seconds, doc.get("key"), tuple(int(k) for k in pts.get("k", [])), gpi,
+                         entry.get("fit_error", {}))
+
+
+def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache: Path | None = None,
+                    counts: Sequence[int] = (), n_devices: int = 1, log: Log | None = None) -> tuple[System, ProfileChoice]:
+    """The system the plan uses and which profile it is on (see the module docstring)."""
+    if profile == "assumed":
+        return system, ProfileChoice("assumed", system.source)
+    if profile != "calibrate":
+        path = Path(profile)
+        if not path.is_file():
+            raise FileNotFoundError(f"--profile {path}: profiles file not found")
+        sys2, _host, doc = apply_profile(system, path, job)
+        return sys2, _choice("file", path, doc, 0.0)
+    host = host_identity()
+    key = fingerprint({"configuration": dict(job.configuration), "host": host})
+    path = cache_dir(cache) / f"{key}.json"
+    if path.is_file():
+        try:
+            sys2, _host, doc = apply_profile(system, path, job)
+            if log is not None:
+                log(f"profile: reusing the calibrated profile {path}")
+            return sys2, _choice("cached", path, doc, 0.0)
+        except ValueError as exc:  # a damaged cache entry is measured again, not trusted
+            if log is not None:
+                log(f"profile: cached {path} unusable ({exc}); measuring again")
+    ks = tuple(counts) or default_counts(len(job.cameras), n_devices)
+    if log is not None:
+        log(f"profile: calibrating this host for this run's configuration on {list(ks)} images")
+    t0 = time.perf_counter()
+    points = measure_costs(job, ks, log)
+    seconds = time.perf_counter() - t0
+    write_json_atomic(path, profile_document(points, key, job.configuration, host, seconds))
+    sys2, _host, doc = apply_profile(system, path, job)
+    return sys2, _choice("calibrated", path, doc, seconds)

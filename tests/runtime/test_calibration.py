@@ -1,0 +1,162 @@
+"""Calibrated planning (issue 12): the step rule, profiles measured for the run's own configuration,
+their cache, and prediction beside outcome in latency.json."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from radiant.runtime import calibration
+from radiant.runtime.config import RunConfig, StepRule
+from radiant.runtime.executor import LocalExecutor
+
+SFM = {"fallback_points": 400, "max_features": 512}
+
+
+def config(scene: Path, system: Path, out: Path, cache: Path, **kw) -> RunConfig:
+    base = dict(scene=scene, system=system, out=out, with_lpips=False, progress=False, num_threads=2, epochs=1,
+                schedule="short", step_rule="per_image", steps_per_image=8, sfm_overrides=SFM, profile_cache=cache)
+    return RunConfig(**{**base, **kw})  # type: ignore[arg-type]
+
+
+def test_step_rule_gives_more_steps_to_more_images() -> None:
+    from radiant.runtime.roles import DeviceConfig
+    from radiant.train import TrainConfig
+
+    rule = StepRule("per_image", steps_per_image=40, schedule="short")
+    dc = DeviceConfig("d", "e", Path("."), TrainConfig(steps_scaler=0.5), step_rule=rule)
+    totals = [dc.train_for(k).schedule().total for k in (1, 5, 10, 20)]
+    assert totals == [20, 100, 200, 400]  # 40 steps per image x steps_scaler 0.5
+    short = dc.train_for(20)
+    assert short.densify_start == 80 and short.densify_stop == 560  # the short schedule follows the device's steps
+    fixed = DeviceConfig("d", "e", Path("."), TrainConfig(iters=300), step_rule=StepRule("fixed", iters=300))
+    assert {fixed.train_for(k).schedule().total for k in (1, 50)} == {300}
+    with pytest.raises(ValueError, match="step rule"):
+        StepRule("per_epoch")  # type: ignore[arg-type]
+
+
+def test_default_counts_stay_small_and_increasing() -> None:
+    assert calibration.default_counts(175, 7) == (3, 6, 12)
+    assert calibration.default_counts(16, 7) == (1, 2, 3)
+    assert calibration.default_counts(2, 9) == (1, 2)
+    for n, d in ((200, 3), (40, 9), (1000, 64)):
+        c = calibration.default_counts(n, d)
+        assert list(c) == sorted(set(c)) and c[-1] <= n
+
+
+@pytest.mark.slow
+def test_profile_predicts_a_held_out_count(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    """Fitted on 2, 4 and 8 images, the profile predicts 6 images' init + train time within 40 %
+    (CPU time per thread, so the shared machine's load matters less than wall time would)."""
+    from radiant.plan import fit_profile
+    from radiant.plan.costs import Polynomial
+
+    ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", profile="assumed",
+                              steps_per_image=25))
+    ex.prepare()
+    job = calibration.CalibrationJob(
+        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.train_config, ex.sfm_options(),
+        ex.aggregation(1), "aggregate", "aggregate", 1, {})
+    pts = calibration.measure_costs(job, [2, 4, 8])
+    entry = fit_profile({k: v for k, v in pts.items() if k not in ("gaussians", "aggregate_epochs")},
+                        degrees=calibration.CALIBRATION_DEGREES)
+    k = np.linspace(0, 50, 101)
+    for key in ("train_s", "init_s", "model_bytes", "aggregate_s"):
+        assert np.all(np.diff(Polynomial.of(entry[key])(k)) >= 0), key  # monotone in k
+    held = calibration.measure_costs(job, [6])
+    predicted = Polynomial.of(entry["train_s"]).at(6) + Polynomial.of(entry["init_s"]).at(6)
+    measured = held["train_s"][0] + held["init_s"][0]
+    assert predicted == pytest.approx(measured, rel=0.4), (pts, held)
+    assert pts["train_s"][2] > pts["train_s"][0]  # 8 images train 4x the steps of 2
+
+
+def _fake_points(calls: list[tuple[int, ...]]):
+    def measure(job, counts, log=None):
+        calls.append(tuple(counts))
+        ks = [float(k) for k in counts]
+        return {"k": ks, "train_s": [2.0 * k for k in ks], "init_s": [0.1 * k for k in ks],
+                "model_bytes": [1e4 * k for k in ks], "gaussians": [40.0 * k for k in ks],
+                "aggregate_s": [0.5 * k for k in ks], "aggregate_epochs": [1.0] * len(ks)}
+    return measure
+
+
+def test_profile_cache_is_reused_and_invalidated(tiny_scene: Path, tiny_system: Path, tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[tuple[int, ...]] = []
+    monkeypatch.setattr(calibration, "measure_costs", _fake_points(calls))
+    cache = tmp_path / "cache"
+
+    def prepare(**kw) -> LocalExecutor:
+        ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", cache, **kw), log=lambda _m: None)
+        ex.prepare()
+        return ex
+
+    first = prepare()
+    assert first.profile_choice.source == "calibrated" and len(calls) == 1
+    files = list(cache.glob("*.json"))
+    assert len(files) == 1 and first.profile_choice.path == str(files[0])
+    doc = json.loads(files[0].read_text())
+    assert doc["configuration"]["step_rule"]["steps_per_image"] == 8 and doc["host_identity"]["cpus"]
+    # every class is the host profile over its speed; caps kept; edges and cloud on the measured aggregation
+    fast = first.system.classes["fast"]
+    slow = first.system.classes["slow"]
+    assert fast.train_s.at(10) == pytest.approx(20.0) and slow.train_s.at(10) == pytest.approx(40.0)
+    assert slow.model_bytes.at(10) == pytest.approx(1e5) and slow.speed == 0.5
+    assert first.system.edges[0].aggregate_s.at(10) == pytest.approx(5.0)  # 1 epoch measured, 1 epoch run
+    assert first.system.cloud.aggregate_s.at(10) == pytest.approx(5.0)
+
+    again = prepare(seed=3)  # the seed does not change what the work costs: the cache is reused
+    assert again.profile_choice.source == "cached" and len(calls) == 1
+    assert again.profile_choice.host_s == 0.0
+
+    changed = prepare(steps_per_image=16)  # another configuration: measured again, under another key
+    assert changed.profile_choice.source == "calibrated" and len(calls) == 2
+    assert len(list(cache.glob("*.json"))) == 2
+    prepare(downscale=2.0)
+    assert len(calls) == 3
+
+    files[0].write_text("{not json")  # a damaged cache entry is measured again, not trusted
+    assert prepare().profile_choice.source == "calibrated" and len(calls) == 4
+
+    assumed = prepare(profile="assumed")
+    assert assumed.profile_choice.source == "assumed" and len(calls) == 4
+    assert assumed.system.classes["fast"].train_s.as_list() == [5.0, 1.0]
+    given = prepare(profile=str(files[0]))
+    assert given.profile_choice.source == "file" and given.system.classes["fast"].train_s.at(10) == pytest.approx(20.0)
+    with pytest.raises(FileNotFoundError, match="nope.json"):
+        prepare(profile=str(tmp_path / "nope.json"))
+
+
+@pytest.mark.slow
+def test_run_reports_prediction_beside_outcome(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    cfg = config(tiny_scene, tiny_system, out, tmp_path / "cache", profile_counts=(2, 4))
+    result = LocalExecutor(cfg, log=lambda _m: None).run()
+    lat = json.loads((out / "latency.json").read_text())
+    assert lat["profile"]["source"] == "calibrated" and lat["profile"]["counts"] == [2, 4]
+    assert 0 < lat["profile"]["share_of_run"] < 1
+    plan = json.loads((out / "plan.json").read_text())
+    for d in lat["devices"].values():
+        for st in ("init", "train", "upload"):
+            s = d["stages"][st]
+            assert s["ratio"] == pytest.approx(s["emulated_s"] / s["predicted_s"])
+        assert d["total"]["ratio"] == pytest.approx(d["total"]["emulated_s"] / d["total"]["predicted_s"])
+    for e in lat["edges"].values():
+        assert e["total"]["ratio"] == pytest.approx(e["total"]["emulated_s"] / e["total"]["predicted_s"])
+    e2e = lat["end_to_end"]
+    assert e2e["predicted_s"] == pytest.approx(plan["predicted_latency"])
+    assert e2e["ratio"] == pytest.approx(e2e["emulated_s"] / e2e["predicted_s"])
+    reg = lat["regions"]
+    assert set(reg["emulated_s"]) == {"ea", "eb"} and reg["imbalance_emulated"] is not None
+    # devices train 8 steps per image they were given
+    cameras = {d["device"]: len(d["cameras"]) for r in plan["regions"] for d in r["devices"]}
+    for name, res in result["latency"]["devices"].items():
+        assert res["cameras"] == cameras[name] and res["steps"] == 8 * cameras[name]
+    report = (out / "report.md").read_text()
+    assert "Prediction against outcome" in report and "calibrated on this host" in report
+    # the second run with the same configuration reuses the profile
+    lat2 = LocalExecutor(cfg, log=lambda _m: None).run()["latency"]
+    assert lat2["profile"]["source"] == "cached" and lat2["profile"]["host_s"] == 0.0
