@@ -45,6 +45,20 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
         default=min(2, os.cpu_count() or 1),
         help="rendering processes (default: min(2, CPU count))",
     )
+    s.add_argument(
+        "--extend-of",
+        type=Path,
+        default=None,
+        metavar="BASE",
+        help="copy the synthetic scene BASE unchanged and add a new survey east of it (issue 14); "
+        "seed, size and renderer come from BASE",
+    )
+    s.add_argument(
+        "--fraction",
+        type=float,
+        default=0.5,
+        help="with --extend-of: new area and cameras as a fraction of BASE's (default 0.5)",
+    )
     s.add_argument("--quiet", action="store_true", help="no progress output")
     s.set_defaults(func=_run_synth)
     p.set_defaults(func=lambda args: (p.print_help(), 1)[1])
@@ -54,6 +68,14 @@ def _run_synth(args: argparse.Namespace) -> int:
     from radiant.data.synth import make_synthetic_scene
 
     t0 = time.perf_counter()
+    if args.extend_of is not None:
+        from radiant.data.synth.extend import extend_synthetic_scene
+
+        out = extend_synthetic_scene(
+            args.extend_of, args.out, fraction=args.fraction, workers=args.workers, progress=not args.quiet
+        )
+        print(f"wrote extended synthetic scene to {out} (BASE {args.extend_of}, {time.perf_counter() - t0:.1f} s)")
+        return 0
     out = make_synthetic_scene(
         args.out,
         seed=args.seed,

@@ -179,8 +179,12 @@ class SyntheticWorld:
         self.h_min = float(self.grid.min()) - 0.05
         self.h_max = float(self.grid.max()) + 0.05
 
-    def _place_buildings(self, rng: np.random.Generator) -> list[Building]:
+    def _place_buildings(
+        self, rng: np.random.Generator, area: tuple[float, float, float, float] | None = None
+    ) -> list[Building]:
+        """Buildings in the town blocks inside ``area`` (x0, x1, y0, y1; default the ground area)."""
         E = self.extent
+        ax0, ax1, ay0, ay1 = (-E, E, -E, E) if area is None else area
         palette_walls = np.array(
             [
                 [0.85, 0.80, 0.70],
@@ -205,10 +209,10 @@ class SyntheticWorld:
             for j in range(len(ys) - 1):
                 x0, x1 = xs[i] + margin, xs[i + 1] - margin
                 y0, y1 = ys[j] + margin, ys[j + 1] - margin
-                if x1 <= -E or x0 >= E or y1 <= -E or y0 >= E:
+                if x1 <= ax0 or x0 >= ax1 or y1 <= ay0 or y0 >= ay1:
                     continue
-                x0, x1 = max(x0, -E + 1.0), min(x1, E - 1.0)
-                y0, y1 = max(y0, -E + 1.0), min(y1, E - 1.0)
+                x0, x1 = max(x0, ax0 + 1.0), min(x1, ax1 - 1.0)
+                y0, y1 = max(y0, ay0 + 1.0), min(y1, ay1 - 1.0)
                 if x1 - x0 < 6.0 or y1 - y0 < 6.0:
                     continue
                 if self.block_kind(np.array(i + 1), np.array(j + 1)).item() != TOWN:
@@ -222,7 +226,8 @@ class SyntheticWorld:
                     return np.concatenate([[0.0], inner, [1.0]])
 
                 ex, ey = cuts(nlx), cuts(nly)
-                dist_c = math.hypot((x0 + x1) / 2, (y0 + y1) / 2) / E
+                # taller towards the area's centre
+                dist_c = math.hypot((x0 + x1) / 2 - (ax0 + ax1) / 2, (y0 + y1) / 2 - (ay0 + ay1) / 2) / E
                 lots = [
                     (
                         x0 + ex[a] * (x1 - x0),

@@ -1,0 +1,73 @@
+"""The synthetic scene extended by a new survey east of it (issue 14)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from radiant.data import load_scene
+from radiant.data.synth import SyntheticWorld, make_synthetic_scene
+from radiant.data.synth.extend import extend_synthetic_scene, extend_world
+from radiant.data.synth.raycast import render
+from radiant.plan.geometry import scene_bounds
+
+
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("ext")
+    base = make_synthetic_scene(root / "base", seed=1, cameras=24, width=48, height=36, points=1500, supersample=1)
+    return base, extend_synthetic_scene(base, root / "extended", fraction=0.5)
+
+
+def test_base_cameras_images_and_test_views_unchanged(pair: tuple[Path, Path]) -> None:
+    base, ext = pair
+    sb, se = load_scene(base), load_scene(ext)
+    assert len(se.cameras) == len(sb.cameras) + 12
+    for cam in sb.cameras:
+        new = se.camera(cam.name)
+        np.testing.assert_array_equal(new.K, cam.K)
+        np.testing.assert_allclose(new.viewmat, cam.viewmat, atol=1e-9)
+        assert (ext / "images" / cam.name).read_bytes() == (base / "images" / cam.name).read_bytes()
+    assert sb.test_names < se.test_names
+    new_names = {c.name for c in se.cameras} - {c.name for c in sb.cameras}
+    assert se.test_names & new_names, "the new part has held-out views too"
+
+
+def test_new_cameras_stand_east_outside_the_old_bounds(pair: tuple[Path, Path]) -> None:
+    base, ext = pair
+    sb, se = load_scene(base), load_scene(ext)
+    old_xy = sb.ground_xy(sb.train_cameras)
+    minx, miny, maxx, maxy = scene_bounds(old_xy)
+    new = [c for c in se.cameras if c.name not in set(sb.names)]
+    new_xy = se.ground_xy(new)
+    assert new_xy[:, 0].min() > maxx
+    meta = json.loads((ext / "scene.json").read_text())
+    assert meta["extension"]["fraction"] == 0.5 and len(meta["extension"]["new_cameras"]) == 12
+
+
+def test_extended_world_keeps_what_old_views_see_and_adds_town(pair: tuple[Path, Path]) -> None:
+    base, ext = pair
+    sb, se = load_scene(base), load_scene(ext)
+    world0 = SyntheticWorld.generate(1, 50.0)
+    world = extend_world(world0, sb.cameras, [c for c in se.cameras if c.name not in set(sb.names)])
+    assert len(world.buildings) > len(world0.buildings), "the town extends over the new ground"
+    assert all(b.center[0] > world.town_x0 for b in world.buildings[len(world0.buildings):])
+    cam = sb.cameras[-1]
+    img, _ = render(world, cam, supersample=1)
+    old = np.asarray(Image.open(base / "images" / cam.name).convert("RGB"))
+    np.testing.assert_array_equal(np.round(img * 255.0).astype(np.uint8), old)
+
+
+def test_bad_extension_inputs_are_clear_errors(pair: tuple[Path, Path], tmp_path: Path) -> None:
+    base, ext = pair
+    with pytest.raises(ValueError, match="fraction"):
+        extend_synthetic_scene(base, tmp_path / "x", fraction=0.0)
+    with pytest.raises(ValueError, match="not an extension"):
+        extend_synthetic_scene(ext, tmp_path / "y")
+    with pytest.raises(ValueError, match="scene.json"):
+        extend_synthetic_scene(tmp_path, tmp_path / "z")
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
