@@ -12,11 +12,17 @@ split, so the gradient reaches ``means2d`` (and ``info["means2d"].grad``):
 
 A missing, stale or unloadable library is a ``RuntimeError`` that says to run
 ``make native``; there is no fall-back.
+
+The tile kernels exist for AVX-512, AVX2 and plain scalar code; the library runs the best one
+this CPU supports.  ``RADIANT_RASTER_ISA`` (``avx512``, ``avx2`` or ``scalar``), read when the
+library is loaded, or ``set_isa`` forces one (a ``RuntimeError`` / ``ValueError`` if the CPU
+cannot run it).
 """
 
 from __future__ import annotations
 
 import ctypes
+import os
 import threading
 from pathlib import Path
 from typing import Any
@@ -26,7 +32,9 @@ from torch import Tensor
 
 NATIVE_DIR = Path(__file__).resolve().parent / "_native"
 LIB_PATH = NATIVE_DIR / "libradiant_raster.so"
-ABI_VERSION = 2
+ABI_VERSION = 3
+ISAS = ("avx512", "avx2", "scalar")
+ISA_ENV = "RADIANT_RASTER_ISA"
 
 _lib: ctypes.CDLL | None = None
 _lib_lock = threading.Lock()
@@ -48,7 +56,8 @@ def _load() -> ctypes.CDLL:
                 f"native rasterizer library {LIB_PATH} is missing: build it with `make native` "
                 "in the repository root (needs g++ with OpenMP)"
             )
-        newest_src = max((p.stat().st_mtime for p in NATIVE_DIR.glob("*.cpp")), default=0.0)
+        sources = [*NATIVE_DIR.glob("*.cpp"), *NATIVE_DIR.glob("*.h")]
+        newest_src = max((p.stat().st_mtime for p in sources), default=0.0)
         if newest_src > LIB_PATH.stat().st_mtime:
             raise RuntimeError(
                 f"native rasterizer library {LIB_PATH} is older than its sources: rebuild it with "
@@ -64,6 +73,11 @@ def _load() -> ctypes.CDLL:
             raise RuntimeError(f"native rasterizer {LIB_PATH} has the wrong ABI; rebuild with `make native`")
         lib.rd_set_num_threads.argtypes = [_i]
         lib.rd_get_num_threads.restype = _i
+        lib.rd_set_isa.argtypes = [ctypes.c_char_p]
+        lib.rd_set_isa.restype = _i
+        lib.rd_get_isa.restype = ctypes.c_char_p
+        lib.rd_isa_supported.argtypes = [ctypes.c_char_p]
+        lib.rd_isa_supported.restype = _i
         lib.rd_project_fwd.argtypes = [_i, _i] + [_p] * 6 + [_i, _i, _f, _f, _f, _f] + [_p] * 4
         lib.rd_project_bwd.argtypes = [_i, _i] + [_p] * 5 + [_i, _i, _f] + [_p] * 7
         lib.rd_raster_fwd.argtypes = [_i, _i, _i, _i, _i] + [_p] * 9
@@ -80,8 +94,23 @@ def _load() -> ctypes.CDLL:
         lib.rd_ctx_n_isect.restype = ctypes.c_int64
         lib.rd_ctx_n_blends.argtypes = [_p]
         lib.rd_ctx_n_blends.restype = ctypes.c_int64
+        forced = os.environ.get(ISA_ENV)
+        if forced:
+            try:
+                _select_isa(lib, forced)
+            except ValueError as err:
+                raise RuntimeError(f"{ISA_ENV}={forced!r}: {err}") from err
         _lib = lib
         return lib
+
+
+def _select_isa(lib: ctypes.CDLL, name: str) -> None:
+    rc = lib.rd_set_isa(name.encode())
+    if rc == 1:
+        raise ValueError(f"unknown instruction set {name!r}; choose one of {', '.join(ISAS)}")
+    if rc == 2:
+        have = [isa for isa in ISAS if lib.rd_isa_supported(isa.encode()) == 1]
+        raise ValueError(f"this CPU cannot run the {name} kernels (it runs: {', '.join(have)})")
 
 
 def is_available() -> bool:
@@ -103,6 +132,22 @@ def set_num_threads(n: int) -> None:
 def get_num_threads() -> int:
     """Number of OpenMP threads the native kernel uses."""
     return int(_load().rd_get_num_threads())
+
+
+def available_isas() -> list[str]:
+    """The instruction sets of the tile kernels this CPU runs, best first."""
+    lib = _load()
+    return [name for name in ISAS if lib.rd_isa_supported(name.encode()) == 1]
+
+
+def get_isa() -> str:
+    """The instruction set the tile kernels run on: ``avx512``, ``avx2`` or ``scalar``."""
+    return str(_load().rd_get_isa().decode())
+
+
+def set_isa(name: str) -> None:
+    """Run the tile kernels on instruction set ``name`` (results differ between sets by rounding only)."""
+    _select_isa(_load(), name)
 
 
 def _ptr(t: Tensor | None) -> int | None:
