@@ -335,7 +335,7 @@ class Pipeline:
             self.log(msg)
             if msg not in self.notes:
                 self.notes.append(msg)
-        return FusionOutcome(edges, cloud_result, self.transport, devices, failed)  # type: ignore[arg-type]
+        return FusionOutcome(edges, cloud_result, r.transport, devices, failed)  # type: ignore[arg-type]
 
     def fuse(self, edge_mode: FusionMode, cloud_mode: FusionMode, edge_epochs: int, cloud_epochs: int) -> FusionOutcome:
         """The trained devices' models fused again another way, by fresh edge and cloud roles."""
