@@ -7,20 +7,24 @@ DEMO_OUT ?= out/demo
 # Every package at the exact version (and file hash) in the lock: two machines installing a
 # month apart get the same environment. `make lock` updates it (see README, "Install").
 LOCK := requirements.lock
+# What builds radiant itself (pyproject's build-system.requires), pinned the same way.
+BUILD_LOCK := build-constraints.txt
 UV_VERSION := 0.13.15
-LOCK_CMD = $(BIN)/uv pip compile pyproject.toml --extra dev --python-version 3.11 --universal --generate-hashes --quiet \
-	-o $(LOCK)
+COMPILE = $(BIN)/uv pip compile --python-version 3.11 --universal --generate-hashes --quiet
+LOCK_CMD = $(COMPILE) pyproject.toml --extra dev -o $(LOCK) && \
+	$(BIN)/python -c "import tomllib; print(*tomllib.load(open('pyproject.toml', 'rb'))['build-system']['requires'], sep='\n')" \
+	| $(COMPILE) - -o $(BUILD_LOCK)
 
 .PHONY: setup demo test lint native clean lock lock-upgrade
 
 # Reinstall only when the lock or the project changes; a second `make test` skips this.
 # sync makes the venv exactly the lock (it removes anything else); radiant itself goes on top,
 # editable, with --no-deps so nothing outside the lock can come in through it.
-$(STAMP): $(LOCK) pyproject.toml
+$(STAMP): $(LOCK) $(BUILD_LOCK) pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q uv==$(UV_VERSION)
 	$(BIN)/uv pip sync --compile-bytecode --python $(BIN)/python $(LOCK)
-	$(BIN)/uv pip install --compile-bytecode --python $(BIN)/python --no-deps -e .
+	$(BIN)/uv pip install --compile-bytecode --python $(BIN)/python --no-deps --build-constraints $(BUILD_LOCK) -e .
 	touch $@
 
 $(BIN)/uv:
