@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -10,6 +11,8 @@ import pytest
 
 # Every Ray instance the tests start listens on loopback only (read when ray is first imported).
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+# Runs calibrate their cost profile by default: the tests keep theirs out of the user's cache.
+os.environ.setdefault("RADIANT_PROFILE_CACHE", tempfile.mkdtemp(prefix="radiant-test-profiles-"))
 
 TINY_SYSTEM = """
 arp: {step: auto, threshold: 0.05, max_iterations: 50}

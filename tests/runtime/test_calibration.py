@@ -160,3 +160,27 @@ def test_run_reports_prediction_beside_outcome(tiny_scene: Path, tiny_system: Pa
     # the second run with the same configuration reuses the profile
     lat2 = LocalExecutor(cfg, log=lambda _m: None).run()["latency"]
     assert lat2["profile"]["source"] == "cached" and lat2["profile"]["host_s"] == 0.0
+
+
+def test_plan_calibrate_plans_on_the_run_profile(tiny_scene: Path, tiny_system: Path, tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    from radiant.cli import main
+
+    calls: list[tuple[int, ...]] = []
+    monkeypatch.setattr(calibration, "measure_costs", _fake_points(calls))
+    common = ["plan", "--scene", str(tiny_scene), "--system", str(tiny_system), "--no-figures",
+              "--profile-cache", str(tmp_path / "cache"), "--schedule", "short", "--steps-per-image", "8"]
+    assert main([*common, "--out", str(tmp_path / "assumed.json")]) == 0
+    assert main([*common, "--out", str(tmp_path / "cal.json"), "--calibrate"]) == 0
+    assert len(calls) == 1 and "cost profile: calibrated" in capsys.readouterr().out
+    assumed = json.loads((tmp_path / "assumed.json").read_text())
+    cal = json.loads((tmp_path / "cal.json").read_text())
+    # the fake host: train 2 s per image at speed 1, 4 s on the slow class; the assumed file: 5 + k s
+    dev = {d["device"]: d for r in cal["regions"] for d in r["devices"]}
+    k = len(dev["ea-d1"]["cameras"])
+    assert dev["ea-d1"]["predicted"]["train"] == pytest.approx(4.0 * k)
+    assert cal["predicted_latency"] != pytest.approx(assumed["predicted_latency"])
+    assert main([*common, "--out", str(tmp_path / "again.json"), "--calibrate"]) == 0
+    assert len(calls) == 1 and "cost profile: cached" in capsys.readouterr().out
+    assert main([*common, "--out", str(tmp_path / "x.json"), "--calibrate", "--profile", "p.json"]) == 2

@@ -139,7 +139,7 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
                          "training images")
     agg_epochs = job.aggregation.epochs if job.edge_mode == "aggregate" else job.cloud_epochs
     out: dict[str, list[float]] = {"k": [], "train_s": [], "init_s": [], "model_bytes": [], "gaussians": [],
-                                   "aggregate_s": []}
+                                   "aggregate_s": [], "sfm": []}
     patches = nested_patches(job.ground_xy, ks)
     # Warm-up, not measured: the first job of a process pays one-time costs (kernel loading, allocator
     # growth, SfM set-up) that would otherwise be fitted as the cost of the smallest count.
@@ -167,7 +167,7 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
             agg_s = (time.process_time() - t0) / max(_threads(cfg.num_threads), 1)
         for key, v in (("k", k), ("train_s", res.train_s * share), ("init_s", res.init_s * share),
                        ("model_bytes", float(model.nbytes())), ("gaussians", float(len(model))),
-                       ("aggregate_s", agg_s)):
+                       ("aggregate_s", agg_s), ("sfm", 1.0 if res.init_method == "sfm" else 0.0)):
             out[key].append(float(v))
         if log is not None:
             log(f"calibration k={k}: init {res.init_s * share:.1f} s ({res.init_method}), train "
@@ -188,9 +188,18 @@ def _threads(asked: int | None) -> int:
 def profile_document(points: Mapping[str, Sequence[float]], key: str, configuration: Mapping[str, Any],
                      host: Mapping[str, Any], seconds: float) -> dict[str, Any]:
     """A profiles.json document (``radiant.plan.load_profiles`` reads it) of one measured class."""
-    fit_points = {k: v for k, v in points.items() if k in ("k", "train_s", "init_s", "model_bytes", "aggregate_s")}
+    keep = np.ones(len(points["k"]), dtype=bool)
+    sfm = np.asarray(points.get("sfm", keep), dtype=bool)
+    if 2 <= sfm.sum() < sfm.size:
+        # a count whose SfM fell back trained a different model (random points): a departure, not the cost
+        # of its image count; fitted only where no more than one SfM point would be left
+        keep = sfm
+    fit_points = {k: [v for v, kept in zip(points[k], keep, strict=True) if kept]
+                  for k in ("k", "train_s", "init_s", "model_bytes", "aggregate_s")}
     entry = fit_profile(fit_points, degrees=CALIBRATION_DEGREES)
-    entry["points"]["gaussians"] = [float(v) for v in points["gaussians"]]
+    entry["points"]["gaussians"] = [float(v) for v, kept in zip(points["gaussians"], keep, strict=True) if kept]
+    entry["excluded_fallback"] = {k: [float(v) for v, kept in zip(points[k], keep, strict=True) if not kept]
+                                  for k in ("k", "train_s", "init_s", "gaussians")}
     epochs = points.get("aggregate_epochs") or [0.0]
     return {"host": "host", "machine": platform.platform(), "key": key, "configuration": dict(configuration),
             "host_identity": dict(host), "calibration_s": seconds, "aggregate_epochs": float(epochs[0]),

@@ -101,8 +101,8 @@ class RunConfig:
     """Multiplies every device training step count (20,000 steps at 1.0)."""
     iters: int = 20_000
     """Device training steps before scaling, under --step-rule fixed."""
-    step_rule: StepRuleKind = "per_image"
-    """fixed: every device trains --iters steps; per_image: --steps-per-image steps per image it is given."""
+    step_rule: StepRuleKind = "fixed"
+    """fixed: every device trains --iters steps; per_image: --steps-per-image steps per image it is given (radiant run's default; docs/decisions.md)."""
     steps_per_image: int = 100
     """Device training steps per image before scaling, under --step-rule per_image."""
     profile: str = "calibrate"

@@ -131,7 +131,7 @@ class Pipeline:
         # the seed changes which random choices are made, not what the work costs: not part of the key
         train = {k: v for k, v in self.train_config().to_dict().items() if k not in RUNTIME_ONLY_FIELDS | {"seed"}}
         configuration = {
-            "calibration": 1, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
+            "calibration": 2, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
             "image_size": [cams[0].width, cams[0].height], "downscale": cfg.downscale,
             "step_rule": asdict(cfg.step_rule_of()), "train": train, "threads": self.threads(),
             "backend": cfg.backend, "sfm": {k: v for k, v in self.sfm_options().items() if k not in ("num_threads", "seed")},
@@ -139,7 +139,7 @@ class Pipeline:
             "cloud_epochs": self.cloud_epochs_of(system), "optimise": cfg.optimise, "counts": list(cfg.profile_counts)}
         job = CalibrationJob(cams, self.loader.load, self.train_xy, self.train_config, self.sfm_options(),
                              self.aggregation(self.edge_epochs()), cfg.edge_mode, self.cloud_mode_of(system),
-                             self.cloud_epochs_of(system), configuration, getattr(self.runner, "initializer", None))
+                             self.cloud_epochs_of(system), configuration)  # the real SfM, not a test's initializer
         n_devices = sum(len(e.devices) for e in system.edges)
         return resolve_profile(cfg.profile, system, job, cache=cfg.profile_cache, counts=cfg.profile_counts,
                                n_devices=n_devices, log=self.log)
