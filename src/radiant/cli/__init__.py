@@ -39,6 +39,8 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "render": Subcommand("render a model at a scene's cameras (PNG per view)", "radiant.cli.render"),
     "cluster": Subcommand("Ray cluster for a system: the ray start line of each machine; which roles have a node",
                           "radiant.cli.cluster"),
+    "extend": Subcommand("add a newly surveyed area to a finished run: new edges, seam-only cloud fusion",
+                         "radiant.cli.extend"),
     "experiment": Subcommand("the paper's experiments (fusion)", "radiant.cli.experiment"),
     "view": Subcommand("look at a model or a run in the browser (viser)", "radiant.cli.view"),
 }

@@ -1,0 +1,83 @@
+"""Seam-limited fusion: add new edge models to a finished global model, retraining only near the seam.
+
+When a survey grows (issue 14), the old global model ``G_old`` covers the old regions and the new
+edges bring models of the new regions. Only Gaussians that views on both sides can see need to
+change. With the new regions' union ``U_new`` and a margin ``m``:
+
+* the **seam zone** is ``Z = U_new ⊕ m`` (the new regions grown by ``m`` on the ground plane);
+* the old Gaussians whose ground position is in ``Z`` are fused with the new models by the
+  ordinary aggregation (:func:`~radiant.aggregate.retrain.aggregate_models`: concatenation, then
+  retraining on synthetic views); the old part's views are the old model's seam Gaussians
+  rendered alone at the old cameras whose footprint meets ``Z``, each new model's are its own
+  renderings at its cameras; no image is read;
+* every other old Gaussian is kept as it is, bit for bit, and concatenated back first.
+
+The margin (:func:`seam_margin`) is how far the new cameras' ground footprints reach past the
+new regions into the old area: any old Gaussian a new view can show on the ground lies within it,
+so everything the new views' targets constrain is trainable, and nothing beyond it can be
+disturbed by the retraining.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+import torch
+from shapely.geometry.base import BaseGeometry
+
+from radiant.aggregate.merge import region_mask
+from radiant.aggregate.regions import view_footprint
+from radiant.aggregate.retrain import AggregateConfig, AggregationPart, aggregate_models
+from radiant.data.camera import Camera
+from radiant.gaussians import GaussianModel
+
+
+def seam_margin(new_cameras: Sequence[Camera], new_union: BaseGeometry, up: np.ndarray, height: float,
+                max_distance: float) -> float:
+    """The farthest any new camera's ground footprint (at ``height``) reaches outside ``new_union``."""
+    reach = 0.0
+    for cam in new_cameras:
+        fp = view_footprint(cam, up, height, max_distance)
+        outside = fp.difference(new_union)
+        if outside.is_empty:
+            continue
+        coords = np.concatenate([np.asarray(g.exterior.coords) for g in shapely.get_parts(outside)
+                                 if g.geom_type == "Polygon"] or [np.zeros((0, 2))])
+        if len(coords):
+            reach = max(reach, float(shapely.distance(new_union, shapely.points(coords)).max()))
+    return reach
+
+
+@dataclass
+class SeamFusion:
+    """The fused global model and what the seam retraining did."""
+
+    model: GaussianModel
+    kept: int  # old Gaussians outside the zone, first in ``model``, bit-identical
+    retrained_old: int  # old Gaussians inside the zone
+    new_in: int  # Gaussians of the new models
+    pruned: int
+    old_views: int  # old cameras whose synthetic views were used
+    new_views: int
+    render_s: float
+    retrain_s: float
+
+
+def fuse_at_seam(old_model: GaussianModel, old_cameras: Sequence[Camera], new_parts: Sequence[AggregationPart],
+                 zone: BaseGeometry, up: np.ndarray, height: float, max_distance: float,
+                 config: AggregateConfig) -> SeamFusion:
+    """``G_old`` outside ``zone`` untouched, then the aggregation of its seam Gaussians with the new parts."""
+    if not new_parts:
+        raise ValueError("seam fusion: no new edge models")
+    inside = torch.as_tensor(region_mask(old_model, zone, up))
+    kept = old_model.select(~inside)
+    seam_old = old_model.select(inside)
+    seam_cams = tuple(c for c in old_cameras if view_footprint(c, up, height, max_distance).intersects(zone))
+    parts = [AggregationPart("old-seam", seam_old, seam_cams), *new_parts]
+    res = aggregate_models(parts, config)
+    fused = GaussianModel.concatenate([kept, res.model]) if len(kept) else res.model
+    return SeamFusion(fused.detach(), len(kept), len(seam_old), sum(len(p.model) for p in new_parts), res.pruned,
+                      len(seam_cams), sum(len(p.cameras) for p in new_parts), res.render_s, res.retrain_s)

@@ -1,0 +1,274 @@
+"""``radiant extend``: add a newly surveyed area to a finished run without retraining its regions (issue 14).
+
+From a finished run (its ``plan.json`` and ``global.ply``), a scene holding the run's cameras plus
+new ones, and a system file that adds edges: the new training cameras (in the scene, in no old
+region) are planned with ARP + RTP among the *new* edges only; the new regions are that tiling
+minus the old regions' union (the old regions keep their polygons and owners); the new devices
+train and the new edges aggregate as in any run (the :class:`Pipeline` stages on a
+:class:`LocalRunner`); the cloud then fuses the new edge models with the old global model by
+:func:`radiant.aggregate.seam.fuse_at_seam`, which keeps the old Gaussians away from the seam
+bit-identical. The cloud's step reads no image. The new run folder holds ``plan.json`` (old and
+new regions, ``new`` flags), ``latency.json`` (the extension only), ``metrics.json`` (the whole
+extended scene, with ``old_area``, ``new_area`` and ``seam`` beside ``overall``, and the old model's
+``old_area`` score before the extension), ``global.ply`` and ``report.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry.base import BaseGeometry
+
+from radiant.aggregate.regions import ground_height, polygon_from_ring
+from radiant.aggregate.retrain import AggregationPart
+from radiant.aggregate.seam import fuse_at_seam, seam_margin
+from radiant.gaussians import GaussianModel
+from radiant.runtime.config import RunConfig
+from radiant.runtime.evaluation import summarize
+from radiant.runtime.messages import CloudResult
+from radiant.runtime.pipeline import FusionOutcome, Log, Pipeline, print_log
+from radiant.runtime.runner import LocalRunner
+from radiant.runtime.store import write_json
+
+
+class ExtensionError(ValueError):
+    """The run, scene or system cannot be extended; the message names the file and the problem."""
+
+
+def read_old_plan(run_dir: Path) -> tuple[dict[str, Any], dict[str, BaseGeometry]]:
+    """The finished run's plan.json and its regions by edge name."""
+    path = run_dir / "plan.json"
+    try:
+        plan = json.loads(path.read_text())
+        regions = {r["edge"]: shapely.union_all([polygon_from_ring(p[0]) for p in r["parts"]])
+                   for r in plan["regions"]}
+    except FileNotFoundError:
+        raise ExtensionError(f"{path}: no such file (--run must be a finished run folder)") from None
+    except (OSError, ValueError, KeyError, TypeError, IndexError) as e:
+        raise ExtensionError(f"{path}: not a readable plan ({type(e).__name__}: {e})") from None
+    return plan, regions
+
+
+class ExtensionPipeline(Pipeline):
+    """The pipeline over the new training cameras and the new edges only."""
+
+    def __init__(self, config: RunConfig, run_dir: Path, log: Log = print_log) -> None:
+        super().__init__(config, LocalRunner(), log)
+        self.run_dir = Path(run_dir)
+        self.old_plan, self.old_regions = read_old_plan(self.run_dir)
+
+    def prepare(self) -> None:
+        from radiant.data import load_scene
+        from radiant.data.images import ImageLoader
+        from radiant.plan import load_system
+
+        cfg = self.cfg
+        self.scene = load_scene(cfg.scene)
+        full = load_system(cfg.system)
+        old_cams = {c for r in self.old_plan["regions"] for c in r["cameras"]}
+        missing = sorted(old_cams - set(self.scene.names))
+        if missing:
+            raise ExtensionError(f"{cfg.scene}: lacks cameras of the old run ({missing[:3]}...): not its extension")
+        new_edges = tuple(e for e in full.edges if e.name not in self.old_regions)
+        if not new_edges:
+            raise ExtensionError(f"{full.source}: adds no edge to the old plan's ({sorted(self.old_regions)}); "
+                                 "an extension needs new edges for the new area")
+        self.full_system = full
+        self.system = replace(full, edges=new_edges)
+        self.loader = ImageLoader(self.scene, cfg.downscale)  # the experimenter's: test views only
+        self.up = np.asarray(self.scene.up, dtype=np.float64)
+        self.old_train_names = sorted(old_cams)
+        self.train_names = [c.name for c in self.scene.train_cameras if c.name not in old_cams]
+        if not self.train_names:
+            raise ExtensionError(f"{cfg.scene}: no new training cameras beyond those of {self.run_dir / 'plan.json'}")
+        self.train_xy = self.scene.ground_xy(self.scene.select(self.train_names))
+        old_union = shapely.union_all(list(self.old_regions.values()))
+        inside = shapely.contains_xy(old_union, self.train_xy[:, 0], self.train_xy[:, 1])
+        if inside.any():
+            raise ExtensionError(f"{cfg.scene}: {int(inside.sum())} new camera(s) stand inside the old regions "
+                                 f"(e.g. {self.train_names[int(np.argmax(inside))]}); survey new ground")
+        self.old_union = old_union
+        t_cal = time.perf_counter()
+        self.system, self.profile_choice = self.calibrate(self.system)
+        self.timings["calibrate_s"] = time.perf_counter() - t_cal
+        self.device_specs = {d.name: (e.name, d) for e in self.system.edges for d in e.devices}
+
+    def clip_new_regions(self) -> None:
+        """New regions = the new tiling minus the old union (every new camera stays covered)."""
+        rp = self.region_plan
+        clipped = tuple(shapely.difference(g, self.old_union) for g in rp.regions)
+        for m, g in enumerate(clipped):
+            ids = np.flatnonzero(rp.labels == m)
+            if len(ids) and not shapely.intersects_xy(g, self.train_xy[ids, 0], self.train_xy[ids, 1]).all():
+                raise ExtensionError(f"region of {rp.edge_names[m]}: a new camera fell outside it after clipping")
+        self.region_plan = replace(rp, regions=clipped)
+        self.plan_obj.regions = list(clipped)
+        self.plan_json = self.plan_obj.to_json(self.train_names)
+
+    def fuse_new_edges(self) -> FusionOutcome:
+        """Devices -> new edges -> the cloud's inbox (the usual transport), then the seam fusion."""
+        r = self.runner
+        dev = self.train_devices()
+        edge_handles = {}
+        for e in self.system.edges:
+            for d in e.devices:
+                r.call(e.name, "receive", r.send(d.name, e.name, dev[d.name]))
+            edge_handles[e.name] = r.call(e.name, "fuse")
+            r.call("cloud", "receive", r.send(e.name, "cloud", edge_handles[e.name]))
+        for name, h in {**dev, **edge_handles}.items():
+            if (err := r.error(h)) is not None:
+                raise RuntimeError(f"{name} failed: {err}")
+        r.flush()
+        devices = {n: r.delivered(n, self.device_specs[n][0]) for n in dev}
+        edges = {e.name: r.delivered(e.name, "cloud") for e in self.system.edges}
+        cloud = self.seam_fusion([edges[e.name] for e in self.system.edges])  # type: ignore[misc]
+        return FusionOutcome(edges, cloud, self.transport, devices)  # type: ignore[arg-type]
+
+    def seam_fusion(self, edge_results: list) -> CloudResult:
+        """The cloud's step: the old global model, the new edge models, cameras only (no image)."""
+        from radiant.gaussians.ply import load_ply
+
+        t0, cpu0 = time.perf_counter(), time.process_time()
+        self.old_model = load_ply(self.run_dir / "global.ply")
+        new_union = shapely.union_all(list(self.region_plan.regions))
+        height = ground_height(self.scene.points, self.up)
+        self.reach = self.footprint_reach()
+        new_cams = [c for res in edge_results for c in res.cameras]
+        self.margin = seam_margin(new_cams, new_union, self.up, height, self.reach)
+        self.zone = new_union.buffer(self.margin)
+        old_cams = self.scene.select(self.old_train_names)
+        parts = [AggregationPart(res.edge, res.model, res.cameras) for res in edge_results]
+        self.fusion = fuse_at_seam(self.old_model, old_cams, parts, self.zone, self.up, height, self.reach,
+                                   self.aggregation(self.cloud_epochs()))
+        f = self.fusion
+        self.log(f"cloud seam fusion: margin {self.margin:.1f}, {f.kept} old Gaussians kept as they are, "
+                 f"{f.retrained_old} old + {f.new_in} new retrained on {f.old_views} old and {f.new_views} new "
+                 f"synthetic views, {f.pruned} pruned")
+        return CloudResult(f.model, time.perf_counter() - t0, "seam", cpu_s=time.process_time() - cpu0,
+                           gaussians_in=f.kept + f.retrained_old + f.new_in, pruned=f.pruned,
+                           parts=len(edge_results))
+
+    def footprint_reach(self) -> float:
+        c = self.scene.centers()
+        h = ground_height(self.scene.points, self.up)
+        return float(4.0 * max(np.max(np.abs((c @ self.up) - h)), 1.0))
+
+    def area_metrics(self, model: GaussianModel, with_groups: dict[str, list[str]] | None = None) -> dict:
+        """The evaluator's metrics plus ``old_area``, ``new_area`` and ``seam`` (see :meth:`view_groups`)."""
+        metrics = self.evaluate(model)
+        groups = with_groups or self.view_groups()
+        by_name = {v["name"]: v for v in metrics["views"]}
+        for key, names in groups.items():
+            metrics[key] = summarize([by_name[n] for n in names], metrics.get("lpips_reason"))
+        return metrics
+
+    def view_groups(self) -> dict[str, list[str]]:
+        """Test views by area: ``seam`` when the footprint meets both an old and a new region,
+        else ``old_area`` / ``new_area`` by the region holding the footprint centre."""
+        ev = self.evaluator()
+        old = set(self.old_regions)
+        groups: dict[str, list[str]] = {"old_area": [], "new_area": [], "seam": []}
+        for name, cls in ev.classes.items():
+            touches = set(cls["touches"])
+            if touches & old and touches - old:
+                groups["seam"].append(name)
+            else:
+                groups["old_area" if cls["region"] in old else "new_area"].append(name)
+        return groups
+
+    def evaluator(self):  # over old and new regions
+        if not hasattr(self, "_evaluator"):
+            from radiant.runtime.evaluation import Evaluator
+
+            test = self.scene.test_cameras
+            if not test:
+                raise ExtensionError(f"{self.cfg.scene}: the scene has no test views to evaluate on")
+            names = [c.name for c in test]
+            regions = {**self.old_regions, **dict(zip(self.region_plan.edge_names, self.region_plan.regions,
+                                                      strict=True))}
+            self._evaluator = Evaluator([self.loader.camera(n) for n in names], [self.loader.load(n) for n in names],
+                                        regions, self.up, self.scene.points,
+                                        background=tuple(float(x) for x in self.scene.background),  # type: ignore[arg-type]
+                                        backend=self.cfg.backend, with_lpips=self.cfg.with_lpips)
+        return self._evaluator
+
+    def combined_plan(self) -> dict:
+        old = [{**r, "new": False} for r in self.old_plan["regions"]]
+        new = [{**r, "new": True} for r in self.plan_json["regions"]]
+        return {**self.plan_json, "regions": old + new, "scene": str(Path(self.cfg.scene).resolve()),
+                "extension": {"base_run": str(self.run_dir.resolve()), "base_plan_planner": self.old_plan.get("planner"),
+                              "new_edges": [e.name for e in self.system.edges],
+                              "unused_edges": [e.name for e in self.full_system.edges
+                                               if e.name not in self.old_regions and e not in self.system.edges],
+                              "seam_margin": self.margin, "seam_zone_area": float(self.zone.area),
+                              "kept_gaussians": self.fusion.kept, "retrained_old_gaussians": self.fusion.retrained_old}}
+
+    def run(self) -> dict:
+        from radiant.gaussians.ply import save_ply
+
+        out = Path(self.cfg.out)
+        t_start = time.perf_counter()
+        try:
+            self.setup()  # checks the run, scene and system before anything is written
+            out.mkdir(parents=True, exist_ok=True)
+            self.plan()
+            self.clip_new_regions()
+            t0 = time.perf_counter()
+            outcome = self.fuse_new_edges()
+            self.timings["devices_and_fusion_s"] = time.perf_counter() - t0
+        except BaseException:
+            self.runner.cancel_all()
+            raise
+        write_json(out / "plan.json", self.combined_plan())
+        save_ply(outcome.model, out / "global.ply")
+        t0 = time.perf_counter()
+        groups = self.view_groups()
+        metrics = self.area_metrics(outcome.model, groups)
+        before = self.area_metrics(self.old_model, groups)
+        metrics["before_extension"] = {k: before[k] for k in ("overall", "old_area", "new_area", "seam")}
+        metrics["area_definition"] = ("seam: a test view whose ground footprint meets an old and a new region; "
+                                      "old_area / new_area: the others, by the region holding the footprint centre")
+        self.timings["evaluate_s"] = time.perf_counter() - t0
+        write_json(out / "metrics.json", metrics)
+        self.timings["total_s"] = time.perf_counter() - t_start
+        latency = self.latency(outcome)
+        latency["cloud"]["seam"] = {"margin": self.margin, "kept": self.fusion.kept,
+                                    "retrained_old": self.fusion.retrained_old, "new": self.fusion.new_in,
+                                    "old_views": self.fusion.old_views, "new_views": self.fusion.new_views,
+                                    "render_s": self.fusion.render_s, "retrain_s": self.fusion.retrain_s}
+        write_json(out / "latency.json", latency)
+        write_extension_report(out, self, metrics, latency)
+        self.log(f"extension: old area {fmt(before['old_area']['psnr'])} -> {fmt(metrics['old_area']['psnr'])} dB, "
+                 f"new area {fmt(metrics['new_area']['psnr'])} dB, seam {fmt(metrics['seam']['psnr'])} dB; "
+                 f"emulated end-to-end {latency['end_to_end']['emulated_s']:.1f} s; wrote {out}")
+        return {"metrics": metrics, "latency": latency}
+
+
+def fmt(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.2f}"
+
+
+def write_extension_report(out: Path, p: ExtensionPipeline, metrics: dict, latency: dict) -> None:
+    from radiant._atomic import write_text_atomic
+
+    b = metrics["before_extension"]
+    rows = [f"| {k} | {fmt(b[k]['psnr'])} | {fmt(metrics[k]['psnr'])} | {metrics[k]['n_views']} |"
+            for k in ("overall", "old_area", "new_area", "seam")]
+    lines = [
+        "# Radiant extension", "",
+        f"Base run `{p.run_dir}`, scene `{p.cfg.scene}`, system `{p.full_system.source}`.", "",
+        f"Old regions: {', '.join(sorted(p.old_regions))} (kept). New regions: "
+        f"{', '.join(p.region_plan.edge_names)} over {len(p.train_names)} new training cameras.", "",
+        f"Seam margin {p.margin:.2f} (how far the new views' footprints reach past the new regions); "
+        f"{p.fusion.kept} old Gaussians kept bit-identical, {p.fusion.retrained_old} old and {p.fusion.new_in} new "
+        f"retrained on {p.fusion.old_views} old and {p.fusion.new_views} new synthetic views.", "",
+        "| test views | PSNR before | PSNR after | views |", "|---|---|---|---|", *rows, "",
+        f"Emulated end-to-end latency of the extension: {latency['end_to_end']['emulated_s']:.1f} s.", "",
+    ]
+    write_text_atomic(out / "report.md", "\n".join(lines))

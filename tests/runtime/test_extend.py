@@ -1,0 +1,133 @@
+"""radiant extend on a tiny scene: a finished run grown by a new area east of it (issue 14)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+import torch
+
+from radiant.runtime.config import RunConfig
+
+FEW_STEPS = dict(iters=30, steps_scaler=1.0, train_overrides={"densify_start": 10, "densify_every": 10,
+                                                              "densify_stop": 20, "sh_increase_every": 10})
+
+NEW_EDGES = """
+  - name: ec
+    position_frac: [0.5, 0.3]
+    uplink: 1.0e6
+    aggregate_s: [1.0, 0.2]
+    devices:
+      - {name: ec-d0, class: fast, uplink: 5.0e5}
+  - name: ed
+    position_frac: [0.5, 0.7]
+    uplink: 1.0e6
+    aggregate_s: [1.0, 0.2]
+    devices:
+      - {name: ed-d0, class: fast, uplink: 5.0e5}
+"""
+
+
+def config(scene: Path, system: Path, out: Path) -> RunConfig:
+    return RunConfig(scene=scene, system=system, out=out, with_lpips=False, progress=False, num_threads=2,
+                     profile="assumed", epochs=1, sfm_overrides={"fallback_points": 400, "max_features": 512},
+                     **FEW_STEPS)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def extension(tiny_scene: Path, tiny_system: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    from radiant.data.images import ImageLoader
+    from radiant.data.synth.extend import extend_synthetic_scene
+    from radiant.runtime.executor import LocalExecutor
+    from radiant.runtime.extend import ExtensionPipeline
+
+    root = tmp_path_factory.mktemp("extend")
+    scene = extend_synthetic_scene(tiny_scene, root / "scene", fraction=0.5)
+    system = root / "system.yaml"
+    system.write_text(tiny_system.read_text() + NEW_EDGES)
+    base_run = root / "base_run"
+    LocalExecutor(config(tiny_scene, tiny_system, base_run), log=lambda m: None).run()
+    pipe = ExtensionPipeline(config(scene, system, root / "new_run"), base_run, log=lambda m: None)
+    real = pipe.seam_fusion
+    reads: list[str] = []
+
+    def seam_fusion_without_images(*a, **k):
+        def refuse(self, name):
+            reads.append(name)
+            raise AssertionError(f"the cloud read an image ({name})")
+
+        with pytest.MonkeyPatch.context() as m:
+            m.setattr(ImageLoader, "load", refuse)
+            m.setattr(ImageLoader, "load_uint8", refuse)
+            return real(*a, **k)
+
+    pipe.seam_fusion = seam_fusion_without_images  # type: ignore[method-assign]
+    pipe.run()
+    return {"scene": scene, "system": system, "base_run": base_run, "run": root / "new_run", "pipe": pipe,
+            "reads": reads}
+
+
+@pytest.mark.slow
+def test_old_gaussians_outside_the_margin_are_bit_identical(extension: dict) -> None:
+    from radiant.aggregate.merge import region_mask
+    from radiant.gaussians.ply import load_ply
+
+    pipe = extension["pipe"]
+    old = load_ply(extension["base_run"] / "global.ply")
+    new = load_ply(extension["run"] / "global.ply")
+    outside = ~region_mask(old, pipe.zone, pipe.up)
+    assert 0 < outside.sum() < len(old), "the test needs Gaussians on both sides of the margin"
+    kept = old.select(torch.as_tensor(outside))
+    head = new.select(torch.arange(len(kept)))
+    for name, t in kept.tensors().items():
+        assert torch.equal(t, head.tensors()[name]), name
+    assert pipe.margin > 0 and extension["reads"] == []
+
+
+@pytest.mark.slow
+def test_new_regions_do_not_overlap_old_ones_and_cover_every_new_camera(extension: dict) -> None:
+    from radiant.aggregate.regions import polygon_from_ring
+    from radiant.data import load_scene
+
+    plan = json.loads((extension["run"] / "plan.json").read_text())
+    old_plan = json.loads((extension["base_run"] / "plan.json").read_text())
+    regions = {r["edge"]: (r["new"], shapely.union_all([polygon_from_ring(p[0]) for p in r["parts"]]))
+               for r in plan["regions"]}
+    assert {e for e, (new, _) in regions.items() if not new} == {"ea", "eb"}
+    assert {e for e, (new, _) in regions.items() if new} == {"ec", "ed"}
+    for r_old in old_plan["regions"]:  # old regions keep their polygons and owners
+        r = next(r for r in plan["regions"] if r["edge"] == r_old["edge"])
+        assert r["polygon"] == r_old["polygon"] and r["cameras"] == r_old["cameras"]
+    old_union = shapely.union_all([g for new, g in regions.values() if not new])
+    new_union = shapely.union_all([g for new, g in regions.values() if new])
+    assert old_union.intersection(new_union).area <= 1e-9 * new_union.area
+    scene = load_scene(extension["scene"])
+    old_names = {c for r in old_plan["regions"] for c in r["cameras"]}
+    new_train = [c for c in scene.train_cameras if c.name not in old_names]
+    xy = scene.ground_xy(new_train)
+    assert len(new_train) > 0 and shapely.intersects_xy(new_union, xy[:, 0], xy[:, 1]).all()
+    metrics = json.loads((extension["run"] / "metrics.json").read_text())
+    for key in ("overall", "old_area", "new_area", "seam"):
+        assert set(metrics[key]) >= {"psnr", "ssim", "lpips", "n_views"}
+    assert metrics["old_area"]["n_views"] + metrics["new_area"]["n_views"] + metrics["seam"]["n_views"] \
+        == metrics["overall"]["n_views"]
+    lat = json.loads((extension["run"] / "latency.json").read_text())
+    assert set(lat["devices"]) == {"ec-d0", "ed-d0"} and lat["privacy"]["ok"]
+    assert np.isfinite(lat["end_to_end"]["emulated_s"])
+
+
+@pytest.mark.slow
+def test_no_new_edge_or_no_new_camera_is_a_clear_error(extension: dict, tiny_scene: Path, tiny_system: Path,
+                                                      tmp_path: Path) -> None:
+    from radiant.runtime.extend import ExtensionError, ExtensionPipeline
+
+    with pytest.raises(ExtensionError, match="adds no edge"):
+        ExtensionPipeline(config(extension["scene"], tiny_system, tmp_path / "a"), extension["base_run"]).run()
+    with pytest.raises(ExtensionError, match="no new training cameras"):
+        ExtensionPipeline(config(tiny_scene, extension["system"], tmp_path / "b"), extension["base_run"]).run()
+    with pytest.raises(ExtensionError, match="plan.json"):
+        ExtensionPipeline(config(extension["scene"], extension["system"], tmp_path / "c"), tmp_path)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
