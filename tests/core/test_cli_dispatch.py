@@ -82,5 +82,14 @@ def test_help_imports_no_subcommand_module() -> None:
     assert _modules_after(["--help"]) == []
 
 
-def test_plan_help_imports_only_plan() -> None:
-    assert _modules_after(["plan", "-h"]) == ["radiant.cli.plan"]
+def test_plan_help_imports_no_torch() -> None:
+    # radiant plan shares radiant run's calibration options (radiant.cli.run, a light module)
+    assert _modules_after(["plan", "-h"]) == ["radiant.cli.plan", "radiant.cli.run"]
+
+
+def test_run_option_help_read_without_the_runtime() -> None:
+    """The run options' help, read from runtime/config.py's text, is RunConfig's field docs."""
+    from radiant.cli.run import run_config_docs
+    from radiant.runtime.config import field_docs
+
+    assert run_config_docs() == field_docs() and run_config_docs()

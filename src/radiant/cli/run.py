@@ -7,16 +7,34 @@ attribute docstrings.
 from __future__ import annotations
 
 import argparse
+import ast
+import functools
 from pathlib import Path
 from typing import Any
 
 HELP = "run the whole hierarchy (Ray actors, or --executor local in this process)"
 
 
-def _doc(name: str, default: Any = None) -> str:
-    from radiant.runtime.config import field_docs
+@functools.cache
+def run_config_docs() -> dict[str, str]:
+    """``{field: docstring}`` of ``RunConfig``, read from ``radiant/runtime/config.py`` as text.
 
-    text = field_docs().get(name, "")
+    Importing :mod:`radiant.runtime` loads torch (seconds), and ``radiant plan -h``, which shares
+    these options, must start at once; the text is what ``runtime.config.field_docs`` reads too
+    (a test checks that both agree)."""
+    source = Path(__file__).resolve().parents[1] / "runtime" / "config.py"
+    tree = ast.parse(source.read_text())
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "RunConfig")
+    docs: dict[str, str] = {}
+    for a, b in zip(cls.body, cls.body[1:], strict=False):
+        if isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name) and isinstance(b, ast.Expr) \
+                and isinstance(b.value, ast.Constant) and isinstance(b.value.value, str):
+            docs[a.target.id] = " ".join(b.value.value.split())
+    return docs
+
+
+def _doc(name: str, default: Any = None) -> str:
+    text = run_config_docs().get(name, "")
     return f"{text} (default {default})" if default is not None else text
 
 
