@@ -211,7 +211,8 @@ def load_view_content(target: str | Path, scene: str | Path | None = None) -> Vi
             raise ViewerError(f"{target}: not a run folder (no global.ply); give a .ply model or a RUNDIR "
                               "that radiant run wrote")
         models = {GLOBAL_MODEL: target / "global.ply"}
-        models.update({p.stem: p for p in sorted((target / "edge_models").glob("*.ply"))})
+        for p in sorted((target / "edge_models").glob("*.ply")):
+            models[p.stem if p.stem != GLOBAL_MODEL else f"edge {p.stem}"] = p  # an edge may be called "global"
         if len(models) == 1:
             notes.append("no edge models in this run folder (edge_models/*.ply); only the global model")
         content = ViewContent(models, target)
