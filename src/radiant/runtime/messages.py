@@ -104,6 +104,25 @@ def _scalars(obj: Any, skip: Sequence[str]) -> dict[str, Any]:
     return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.name not in skip}
 
 
+class _ModelMessage(Message):
+    """A message of JSON-able fields, a ``model`` and (when it has one) a ``cameras`` tuple."""
+
+    def pack(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        fields = _scalars(self, ("model", "cameras"))
+        arrays: dict[str, np.ndarray] = {}
+        if hasattr(self, "cameras"):
+            _pack_cameras("cameras", self.cameras, fields, arrays)
+        _pack_model("model", self.model, arrays)  # type: ignore[attr-defined]
+        return fields, arrays
+
+    @classmethod
+    def unpack(cls, p: codec.Packet) -> Self:
+        f = {k: v for k, v in p.fields.items() if k != "cameras"}
+        if "cameras" in p.fields:
+            f["cameras"] = _unpack_cameras("cameras", p)
+        return cls(model=_unpack_model("model", p), **f)  # type: ignore[call-arg]
+
+
 # ---------------------------------------------------------------------------- planning
 @dataclass(frozen=True)
 class PlanQuery(Message):
@@ -196,7 +215,7 @@ class DeviceTask(Message):
 
 
 @dataclass(frozen=True)
-class DeviceResult(Message):
+class DeviceResult(_ModelMessage):
     """Device -> edge: the trained model, its cameras (poses and intrinsics, no pixels), timings."""
 
     KIND: ClassVar[str] = "device_result"
@@ -220,18 +239,6 @@ class DeviceResult(Message):
     """The checkpoint step training resumed from (0: trained from the start)."""
     reused: bool = False
     """True when a finished result of the same inputs was reused (nothing trained)."""
-
-    def pack(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        fields = _scalars(self, ("model", "cameras"))
-        arrays: dict[str, np.ndarray] = {}
-        _pack_cameras("cameras", self.cameras, fields, arrays)
-        _pack_model("model", self.model, arrays)
-        return fields, arrays
-
-    @classmethod
-    def unpack(cls, p: codec.Packet) -> Self:
-        f = {k: v for k, v in p.fields.items() if k != "cameras"}
-        return cls(model=_unpack_model("model", p), cameras=_unpack_cameras("cameras", p), **f)
 
 
 @dataclass(frozen=True)
@@ -267,7 +274,7 @@ class EdgeSplit(Message):
 
 # ---------------------------------------------------------------------------- fusion
 @dataclass(frozen=True)
-class EdgeResult(Message):
+class EdgeResult(_ModelMessage):
     """Edge -> cloud: the edge model and all its cameras, without saying which device had which."""
 
     KIND: ClassVar[str] = "edge_result"
@@ -287,21 +294,9 @@ class EdgeResult(Message):
     message: str = ""
     node_id: str = "local"
 
-    def pack(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        fields = _scalars(self, ("model", "cameras"))
-        arrays: dict[str, np.ndarray] = {}
-        _pack_cameras("cameras", self.cameras, fields, arrays)
-        _pack_model("model", self.model, arrays)
-        return fields, arrays
-
-    @classmethod
-    def unpack(cls, p: codec.Packet) -> Self:
-        f = {k: v for k, v in p.fields.items() if k != "cameras"}
-        return cls(model=_unpack_model("model", p), cameras=_unpack_cameras("cameras", p), **f)
-
 
 @dataclass(frozen=True)
-class CloudResult(Message):
+class CloudResult(_ModelMessage):
     """Cloud -> its caller: the global model."""
 
     KIND: ClassVar[str] = "cloud_result"
@@ -315,15 +310,6 @@ class CloudResult(Message):
     parts: int = 0
     message: str = ""
     node_id: str = "local"
-
-    def pack(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        arrays: dict[str, np.ndarray] = {}
-        _pack_model("model", self.model, arrays)
-        return _scalars(self, ("model",)), arrays
-
-    @classmethod
-    def unpack(cls, p: codec.Packet) -> Self:
-        return cls(model=_unpack_model("model", p), **p.fields)
 
 
 @dataclass(frozen=True)
