@@ -15,8 +15,11 @@ FEW_STEPS = dict(iters=30, steps_scaler=1.0, train_overrides={"densify_start": 1
 
 
 def config(scene: Path, system: Path, out: Path, **kw) -> RunConfig:
+    # the system file's (assumed) profile: these tests check the runtime, not the calibration, and the
+    # assumed profile gives every device cameras on this tiny scene
     return RunConfig(scene=scene, system=system, out=out, with_lpips=False, progress=False, num_threads=2,
-                     sfm_overrides={"fallback_points": 400, "max_features": 512}, **{"epochs": 1, **FEW_STEPS, **kw})
+                     sfm_overrides={"fallback_points": 400, "max_features": 512},
+                     **{"epochs": 1, "profile": "assumed", **FEW_STEPS, **kw})
 
 
 @pytest.mark.slow
@@ -55,6 +58,7 @@ def test_local_run_writes_every_output_and_reuses_devices(tiny_scene: Path, tiny
     assert set(lat["devices"]) == {"ea-d0", "ea-d1", "eb-d0"}
     d = lat["devices"]["ea-d1"]  # class speed 0.5: emulated compute = 2 x CPU time per thread (<= host time)
     train = d["stages"]["train"]
+    assert d["cameras"] > 0, "the plan gave the slow device no camera: the speed check below needs one"
     assert train["emulated_s"] == pytest.approx(2 * train["cpu_s"])
     assert 0 < train["cpu_s"] <= train["host_s"] * 1.0001
     assert d["node_id"] == "local" and lat["executor"] == "local"

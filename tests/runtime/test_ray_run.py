@@ -43,7 +43,9 @@ STEPS = dict(iters=30, steps_scaler=1.0, train_overrides={"densify_start": 10, "
 
 
 def config(scene: Path, system: Path, out: Path, **kw) -> RunConfig:
+    # the system file's (assumed) profile: these tests check the runtime, tests/runtime/test_calibration.py the calibration
     base = dict(scene=scene, system=system, out=out, with_lpips=False, progress=False, num_threads=1, epochs=1,
+                profile="assumed",
                 checkpoint_every=10, sfm_overrides={"fallback_points": 400, "max_features": 512}, **STEPS)
     base.update(kw)
     return RunConfig(**base)  # type: ignore[arg-type]
@@ -143,7 +145,7 @@ def test_a_run_stopped_by_sigint_resumes_without_retraining_finished_devices(tin
     out = tmp_path / "run"
     cmd = ["python", "-m", "radiant.cli", "run", "--scene", str(tiny_scene), "--system", str(tiny_system),
            "--out", str(out), "--executor", "local", "--iters", "400", "--epochs", "1", "--no-lpips", "--no-progress",
-           "--threads", "1", "--checkpoint-every", "50"]
+           "--threads", "1", "--checkpoint-every", "50", "--profile", "assumed"]
     cmd[:3] = [str(Path(sys.executable).parent / "radiant")]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env, text=True)

@@ -242,7 +242,7 @@ class Edge:
         self._oracle = LocalEdge(config.spec, config.allocator)
         self._views_cache = views_cache
         self._assignment: RegionAssignment | None = None
-        self._results: dict[str, DeviceResult] = {}
+        self._inbox = store.Inbox(self._path("received"), DeviceResult, [d.name for d in config.spec.devices])
         self.node_id = "local"
 
     def _path(self, *parts: str) -> Path | None:
@@ -259,6 +259,7 @@ class Edge:
         if assignment.edge != self.name:
             raise RoleFailure(f"edge {self.name}: got the region of edge {assignment.edge}")
         self._assignment = assignment
+        self._inbox.clear()  # a new assignment starts a new round: no device model of an earlier run is fused
         if (p := self._path("assignment.rdnt")) is not None:
             store.save_message(p, assignment)
         ids = np.arange(len(assignment.cameras), dtype=np.int64)
@@ -274,23 +275,11 @@ class Edge:
         devices = {d.name for d in self.config.spec.devices}
         if result.edge != self.name or result.device not in devices:
             raise RoleFailure(f"edge {self.name}: received the model of device {result.device} of edge {result.edge}")
-        self._results[result.device] = result
-        if (p := self._path("received", f"{result.device}.rdnt")) is not None:
-            store.save_message(p, result)
-
-    def _received(self) -> list[DeviceResult]:
-        """The device models received, in the system file's order (reloaded after a restart)."""
-        for d in self.config.spec.devices:
-            if d.name not in self._results and (p := self._path("received", f"{d.name}.rdnt")) is not None \
-                    and p.is_file():
-                r = store.load_message(p, DeviceResult)
-                if r is not None:
-                    self._results[d.name] = r
-        return [self._results[d.name] for d in self.config.spec.devices if d.name in self._results]
+        self._inbox.put(result.device, result)
 
     def fuse(self) -> EdgeResult:
         """Fuse the received device models into the edge model (the strategy of the configured mode)."""
-        res = self._received()
+        res = self._inbox.all()
         if not res:
             raise RoleFailure(f"edge {self.name}: no device results to fuse")
         if self._assignment is None and (p := self._path("assignment.rdnt")) is not None and p.is_file():
@@ -354,7 +343,7 @@ class Cloud:
         self.up = np.asarray(config.up, dtype=np.float64)
         self._views_cache = views_cache
         self._plan: RegionPlan | None = None
-        self._results: dict[str, EdgeResult] = {}
+        self._inbox = store.Inbox(self._path("received"), EdgeResult, [e.name for e in config.system.edges])
         self.node_id = "local"
 
     def _path(self, *parts: str) -> Path | None:
@@ -365,6 +354,7 @@ class Cloud:
         t0 = time.perf_counter()
         sysm = self.config.system
         rt = plan_regions(camera_xy, sysm, oracles, self.config.planner, seed=self.config.seed)
+        self._inbox.clear()  # a new plan starts a new round
         self._plan = RegionPlan(rt.planner, tuple(e.name for e in sysm.edges), rt.edge_xy, tuple(rt.regions),
                                 rt.labels, rt.times, tuple(rt.imbalance), rt.bounds, rt.step, rt.iterations,
                                 rt.converged, rt.start_times, rt.cloud_aggregate, time.perf_counter() - t0)
@@ -396,21 +386,10 @@ class Cloud:
     def receive(self, result: EdgeResult) -> None:
         if result.edge not in {e.name for e in self.config.system.edges}:
             raise RoleFailure(f"cloud: received the model of unknown edge {result.edge}")
-        self._results[result.edge] = result
-        if (p := self._path("received", f"{result.edge}.rdnt")) is not None:
-            store.save_message(p, result)
-
-    def _received(self) -> list[EdgeResult]:
-        for e in self.config.system.edges:
-            if e.name not in self._results and (p := self._path("received", f"{e.name}.rdnt")) is not None \
-                    and p.is_file():
-                r = store.load_message(p, EdgeResult)
-                if r is not None:
-                    self._results[e.name] = r
-        return [self._results[e.name] for e in self.config.system.edges if e.name in self._results]
+        self._inbox.put(result.edge, result)
 
     def fuse(self) -> CloudResult:
-        res = self._received()
+        res = self._inbox.all()
         if not res:
             raise RoleFailure("cloud: no edge models to fuse")
         rp = self._region_plan()

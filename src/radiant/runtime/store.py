@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 
@@ -97,3 +97,34 @@ def kept_init(path: Path) -> tuple[float, str, int] | None:
     with np.load(path, allow_pickle=False) as z:
         meta = json.loads(str(z["meta"]))
         return float(meta.get("seconds", 0.0)), str(meta.get("method", "")), int(z["points"].shape[0])
+
+
+class Inbox(Generic[M]):
+    """The messages a role received, by sender, kept in memory and (with a folder) on disk, so that
+    a restarted role finds what it had received. ``all()`` lists them in ``order``."""
+
+    def __init__(self, folder: Path | None, cls: type[M], order: Sequence[str]) -> None:
+        self.folder = folder
+        self.cls = cls
+        self.order = list(order)
+        self._got: dict[str, M] = {}
+
+    def clear(self) -> None:
+        """Forget everything received (a new round: nothing of an earlier run may be fused)."""
+        self._got.clear()
+        if self.folder is not None:
+            for name in self.order:
+                (self.folder / f"{name}.rdnt").unlink(missing_ok=True)
+
+    def put(self, sender: str, message: M) -> None:
+        self._got[sender] = message
+        if self.folder is not None:
+            save_message(self.folder / f"{sender}.rdnt", message)
+
+    def all(self) -> list[M]:
+        for name in self.order:
+            if name not in self._got and self.folder is not None:
+                kept = load_message(self.folder / f"{name}.rdnt", self.cls)
+                if kept is not None:
+                    self._got[name] = kept
+        return [self._got[n] for n in self.order if n in self._got]
