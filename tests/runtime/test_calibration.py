@@ -39,7 +39,7 @@ def test_step_rule_gives_more_steps_to_more_images() -> None:
 
 
 def test_default_counts_stay_small_and_increasing() -> None:
-    assert calibration.default_counts(175, 7) == (3, 6, 12)
+    assert calibration.default_counts(175, 7) == (6, 12, 25)
     assert calibration.default_counts(16, 7) == (1, 2, 3)
     assert calibration.default_counts(2, 9) == (1, 2)
     for n, d in ((200, 3), (40, 9), (1000, 64)):

@@ -108,11 +108,12 @@ def cache_dir(configured: Path | None) -> Path:
 
 
 def default_counts(n_train: int, n_devices: int) -> tuple[int, ...]:
-    """1/8, 1/4 and 1/2 of the mean device share (each at least one more than the last), within the scene:
-    small enough to keep measuring at about a tenth of the run, the largest near a device's size."""
+    """1/4, 1/2 and 1 times the mean device share (each at least one more than the last), within the scene.
+    The largest is a device's size: model sizes (SfM points, densification) grow faster than the image
+    count, and smaller counts fitted them too low (issue 12: 1/8-1/2 predicted half the emulated time)."""
     share = n_train / max(n_devices, 1)
     counts: list[int] = []
-    for frac in (1 / 8, 1 / 4, 1 / 2):
+    for frac in (1 / 4, 1 / 2, 1.0):
         c = max(int(round(share * frac)), counts[-1] + 1 if counts else 1)
         if c <= n_train:
             counts.append(c)

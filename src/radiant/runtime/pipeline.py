@@ -131,7 +131,7 @@ class Pipeline:
         # the seed changes which random choices are made, not what the work costs: not part of the key
         train = {k: v for k, v in self.train_config().to_dict().items() if k not in RUNTIME_ONLY_FIELDS | {"seed"}}
         configuration = {
-            "calibration": 2, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
+            "calibration": 3, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
             "image_size": [cams[0].width, cams[0].height], "downscale": cfg.downscale,
             "step_rule": asdict(cfg.step_rule_of()), "train": train, "threads": self.threads(),
             "backend": cfg.backend, "sfm": {k: v for k, v in self.sfm_options().items() if k not in ("num_threads", "seed")},
