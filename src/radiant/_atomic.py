@@ -18,10 +18,22 @@ from pathlib import Path
 from typing import Any
 
 
+def _umask_mode(mode: int) -> int:
+    """``mode`` as the process umask leaves it (what ``open()`` would have given the file)."""
+    try:  # Linux: read it without changing it (os.umask would, for a moment, for every thread)
+        with open("/proc/self/status", encoding="ascii") as fh:
+            umask = next(int(line.split()[1], 8) for line in fh if line.startswith("Umask:"))
+    except (OSError, StopIteration, ValueError, IndexError):
+        umask = os.umask(0)
+        os.umask(umask)
+    return mode & ~umask
+
+
 def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    os.chmod(tmp, _umask_mode(0o666))  # mkstemp makes 0600; the file should read as one written in place
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
@@ -74,6 +86,7 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
                                     dir=p.parent)
     os.close(fd)
     tmp = Path(tmp_name)
+    os.chmod(tmp, _umask_mode(0o666))
     try:
         yield tmp
         os.replace(tmp, p)
@@ -90,6 +103,7 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent))
+    os.chmod(tmp, _umask_mode(0o777))
     try:
         yield tmp
     except BaseException:

@@ -53,3 +53,22 @@ def test_atomic_directory_swaps_whole_folder(tmp_path):
         (tmp / "b.txt").write_text("new")
     assert sorted(f.name for f in d.iterdir()) == ["b.txt"]
     assert [f.name for f in tmp_path.iterdir()] == ["model"]
+
+
+def test_atomic_files_get_the_permissions_of_a_plain_write(tmp_path):
+    import os
+
+    from radiant._atomic import atomic_directory, atomic_path, write_text_atomic
+
+    umask = os.umask(0o022)
+    try:
+        with atomic_path(tmp_path / "a.png") as tmp:
+            tmp.write_bytes(b"x")
+        write_text_atomic(tmp_path / "b.json", "{}")
+        with atomic_directory(tmp_path / "d") as d:
+            (d / "f").write_text("x")
+    finally:
+        os.umask(umask)
+    assert (tmp_path / "a.png").stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "b.json").stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "d").stat().st_mode & 0o777 == 0o755

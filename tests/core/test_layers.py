@@ -14,4 +14,7 @@ def test_import_contracts_are_kept() -> None:
     proc = subprocess.run([sys.executable, "-c", RUN_LINT_IMPORTS, "--no-cache"], cwd=ROOT, capture_output=True,
                           text=True, check=False)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
-    assert "2 kept, 0 broken" in proc.stdout
+    import re
+
+    m = re.search(r"(\d+) kept, (\d+) broken", proc.stdout)
+    assert m is not None and int(m.group(1)) >= 2 and m.group(2) == "0", proc.stdout[-2000:]
