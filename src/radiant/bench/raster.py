@@ -3,16 +3,20 @@
 Cases (each measured in its own subprocess so its peak memory is its own):
 
 * ``random-50k`` / ``random-500k``: a fixed random scene (SH degree 3) at 320x240 / 640x480,
-  native backend: forward ms, forward+backward ms, pixel-Gaussian evaluations per second
-  of the forward pass, peak resident memory of the process;
+  native backend, on one and on two threads (alternating repetitions): forward ms,
+  forward+backward ms, pixel-Gaussian evaluations per second of the forward pass, the two-thread
+  speed-up, peak resident memory of the process;
 * ``torch-ratio``: a small scene rendered by both the native kernel and the dense torch
   reference, both on one thread (the reference is O(pixels x Gaussians), so the ratio
   is taken there);
 * ``memory-1m``: 1M Gaussians at 640x480, forward+backward, peak memory;
-* ``train-synth48-1t`` / ``-2t`` / ``-2t-kernel``: one training step on ``bench-synth48`` (render one view at
-  256x192, 0.8 L1 + 0.2 (1 - SSIM), backward, Adam step) on one and on two threads, from
-  the scene's 5,000 initial points — the step OpenSplat ``--cpu`` takes ~0.26 s for;
-  ``-2t-kernel`` runs the kernel on two threads and torch's small ops on one.
+* ``train-synth48-1t`` / ``-2t`` / ``-2t-kernel``: one training step of ``radiant.train`` on
+  ``bench-synth48`` (render one view at 256x192 with the split SH bands, the trainer's loss
+  ``photometric_loss`` (0.8 L1 + 0.2 (1 - SSIM), fused), backward, the trainer's per-parameter
+  Adam through its native step) on one and on two threads, from the scene's 5,000 initial
+  points; ``-2t-kernel`` runs the kernel on two threads and torch's small ops on one.  Beside it
+  the ratio to OpenSplat 1.1.5 ``--cpu``'s step on the same scene and machine kind, a fixed
+  reference figure (OPENSPLAT_CPU_STEP_MS, measured once beside Radiant, not here).
 
 Figures are medians over repetitions after a warm-up (training cases also report the minimum
 step, wall and CPU: the least-disturbed step on a loaded machine).  ``peak_mib`` is the maximum
@@ -38,9 +42,29 @@ from torch import Tensor
 
 DEFAULT_SCENE = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "bench-synth48"
 
+#: OpenSplat 1.1.5 ``--cpu`` on bench-synth48, one thread, this project's machine kind (2-core Xeon with
+#: AVX-512): the range of its median step over several alternating runs (minima 137-149 ms).  A
+#: reference figure measured once (issue 16), not by this benchmark.
+OPENSPLAT_CPU_STEP_MS = (174.0, 192.0)
+TARGET_STEP_MS = 9.0
+
 CASES: dict[str, dict[str, Any]] = {
-    "random-50k": {"kind": "random", "n": 50_000, "width": 320, "height": 240, "repeats": 7},
-    "random-500k": {"kind": "random", "n": 500_000, "width": 640, "height": 480, "repeats": 3},
+    "random-50k": {
+        "kind": "random",
+        "n": 50_000,
+        "width": 320,
+        "height": 240,
+        "repeats": 7,
+        "thread_counts": (1, 2),
+    },
+    "random-500k": {
+        "kind": "random",
+        "n": 500_000,
+        "width": 640,
+        "height": 480,
+        "repeats": 3,
+        "thread_counts": (1, 2),
+    },
     "torch-ratio": {
         "kind": "random",
         "n": 1_500,
@@ -52,14 +76,15 @@ CASES: dict[str, dict[str, Any]] = {
     },  # fmt: skip
     "memory-1m": {"kind": "random", "n": 1_000_000, "width": 640, "height": 480, "repeats": 1},
     "train-synth48-1t": {"kind": "train", "threads": 1, "steps": 60},
-    "train-synth48-2t": {"kind": "train", "threads": 2, "steps": 60},
+    # alternates one- and two-thread steps: the speed-up from the same minutes of the machine
+    "train-synth48-2t": {"kind": "train", "threads": 2, "thread_counts": (1, 2), "steps": 60},
     # two kernel threads, torch's own ops (loss, Adam) on one: they are too small to split
     "train-synth48-2t-kernel": {"kind": "train", "threads": 2, "torch_threads": 1, "steps": 60},
 }
 QUICK = {
     "random-500k": {"repeats": 1},
     "train-synth48-1t": {"steps": 15},
-    "train-synth48-2t": {"steps": 15},
+    "train-synth48-2t": {"steps": 30},
     "train-synth48-2t-kernel": {"steps": 15},
 }
 
@@ -91,17 +116,16 @@ def random_scene(n: int, width: int, height: int, seed: int = 0) -> dict[str, Te
 
 
 def run_random(spec: dict[str, Any]) -> dict[str, Any]:
-    from radiant.render import rasterize
+    from radiant.render import rasterize, set_num_threads
 
     W, H = spec["width"], spec["height"]
     s = random_scene(spec["n"], W, H)
     names = ["means", "quats", "scales", "opacities", "sh"]
 
-    cpu: list[float] = []
-
     def step(
-        backend: Literal["native", "torch"], backward: bool, stats: dict[str, int] | None = None
-    ) -> float:
+        backend: Literal["native", "torch"], backward: bool, cpu: list[float] | None = None,
+        stats: dict[str, int] | None = None,
+    ) -> float:  # fmt: skip
         means, quats, scales, opacities, sh = (s[k].clone().requires_grad_(backward) for k in names)
         c0 = time.process_time()
         t0 = time.perf_counter()
@@ -111,22 +135,41 @@ def run_random(spec: dict[str, Any]) -> dict[str, Any]:
         )  # fmt: skip
         if backward:
             (render.sum() + alpha.sum()).backward()
-        cpu.append((time.process_time() - c0) * 1000.0)
+        if cpu is not None:
+            cpu.append((time.process_time() - c0) * 1000.0)
         return (time.perf_counter() - t0) * 1000.0
 
     out: dict[str, Any] = {"case": spec["name"], "gaussians": spec["n"], "width": W, "height": H}
     reps = spec["repeats"]
-    step("native", True)  # warm-up
+    counts: tuple[int, ...] = spec.get("thread_counts", (spec.get("threads", torch.get_num_threads()),))
     stats: dict[str, int] = {}
-    fwd = [step("native", False, stats if i == 0 else None) for i in range(reps)]
-    cpu.clear()
-    fb = [step("native", True) for _ in range(reps)]
-    out["fwd_bwd_cpu_ms"] = median(cpu)
-    out["forward_ms"] = median(fwd)
-    out["fwd_bwd_ms"] = median(fb)
-    out["blends_per_s"] = stats["blends"] / (out["forward_ms"] / 1000.0)
+    step("native", True, stats=stats)  # warm-up (and the blend count, the same for any thread count)
+    fwd: dict[int, list[float]] = {t: [] for t in counts}
+    fb: dict[int, list[float]] = {t: [] for t in counts}
+    cpu: dict[int, list[float]] = {t: [] for t in counts}
+    for _ in range(reps):  # thread counts alternate, so a slow phase of the machine hits both
+        for t in counts:
+            torch.set_num_threads(t)
+            set_num_threads(t)
+            fwd[t].append(step("native", False))
+            fb[t].append(step("native", True, cpu[t]))
+    by_threads = {}
+    for t in counts:
+        by_threads[str(t)] = {
+            "forward_ms": median(fwd[t]), "forward_min_ms": min(fwd[t]), "fwd_bwd_ms": median(fb[t]),
+            "fwd_bwd_min_ms": min(fb[t]), "fwd_bwd_cpu_ms": median(cpu[t]),
+            "blends_per_s": stats["blends"] / (median(fwd[t]) / 1000.0),
+        }  # fmt: skip
+    top = by_threads[str(counts[-1])]
+    out.update(top)
+    out["threads"] = counts[-1]
+    out["by_threads"] = by_threads
+    if len(counts) > 1:
+        one, many = by_threads[str(counts[0])], top
+        out["speedup_forward"] = one["forward_ms"] / many["forward_ms"]
+        out["speedup_fwd_bwd"] = one["fwd_bwd_ms"] / many["fwd_bwd_ms"]
+    out["blends"] = stats["blends"]
     out["tile_intersections"] = stats["intersections"]
-    out["threads"] = torch.get_num_threads()
     if spec.get("torch"):
         step("torch", True)
         tb = [step("torch", True) for _ in range(reps)]
@@ -188,27 +231,18 @@ def read_colmap_text(scene: Path) -> dict[str, Any]:
     return {"views": views, "xyz": torch.tensor(xyz), "rgb": torch.tensor(rgb)}
 
 
-def ssim(img: Tensor, ref: Tensor) -> Tensor:
-    """Mean SSIM of [H,W,3] images, 11x11 Gaussian window (sigma 1.5, zero padding), as in 3DGS.
-
-    Computed by the native fused SSIM (blurs, map and mean in one pass forward, one pass
-    backward); torch's grouped CPU convolution plus the elementwise ops cost ~20 ms per
-    256x192 step forward+backward on one thread, the fused kernel ~4 ms."""
-    from radiant.render.native import fused_ssim
-
-    coords = torch.arange(11, dtype=torch.float32) - 5
-    g = torch.exp(-(coords**2) / (2 * 1.5**2))
-    g = g / g.sum()
-    return fused_ssim(img, ref, g, 0.01**2, 0.03**2, crop=0)
-
-
 def run_train(spec: dict[str, Any], scene_dir: Path) -> dict[str, Any]:
+    """The loop body of ``radiant.train``'s trainer on one view per step, timed part by part."""
     import numpy as np
     from PIL import Image
     from scipy.spatial import cKDTree
 
-    from radiant.render import rasterize
+    from radiant._malloc import retain_freed_memory
+    from radiant.render import rasterize, set_num_threads
+    from radiant.train.adam import step_and_zero_grad
+    from radiant.train.losses import photometric_loss
 
+    retain_freed_memory()  # as the trainer: each step reallocates its gradients from the heap
     sc = read_colmap_text(scene_dir)
     images = []
     for name, _, _ in sc["views"]:
@@ -232,45 +266,54 @@ def run_train(spec: dict[str, Any], scene_dir: Path) -> dict[str, Any]:
     extent = float((cam_centres - cam_centres.mean(0)).norm(dim=1).max()) * 1.1
     lrs = {"means": 1.6e-4 * extent, "scales": 5e-3, "quats": 1e-3, "opacities": 5e-2, "sh0": 2.5e-3,
            "shN": 2.5e-3 / 20}  # fmt: skip
-    # fused Adam, as radiant.train uses
-    opt = torch.optim.Adam(
-        [{"params": [p], "lr": lrs[k], "name": k} for k, p in params.items()], eps=1e-15, fused=True
-    )
-    parts: dict[str, list[float]] = {
-        "render": [],
-        "loss": [],
-        "backward": [],
-        "adam": [],
-        "step": [],
-    }
-    cpu_parts: dict[str, list[float]] = {k: [] for k in parts}
+    # one fused Adam per parameter, stepped by the trainer's native step (radiant.train.adam)
+    opts = {k: torch.optim.Adam([{"params": [p], "lr": lrs[k], "name": k}], eps=1e-15, fused=True)
+            for k, p in params.items()}  # fmt: skip
+    counts: tuple[int, ...] = spec.get("thread_counts", (spec["threads"],))
+    keys = ("render", "loss", "backward", "adam", "step")
+    parts: dict[int, dict[str, list[float]]] = {t: {k: [] for k in keys} for t in counts}
+    cpu_parts: dict[int, dict[str, list[float]]] = {t: {k: [] for k in keys} for t in counts}
     steps, warm = spec["steps"], 5
     for it in range(warm + steps):
+        threads = counts[it % len(counts)]
+        if len(counts) > 1:
+            torch.set_num_threads(spec.get("torch_threads", threads))
+            set_num_threads(threads)
         name, vm, (w, h, K) = sc["views"][it % len(sc["views"])]
         gt = images[it % len(images)]
         c0 = time.process_time()
         t0 = time.perf_counter()
         render, _, _ = rasterize(
             params["means"], params["quats"], params["scales"].exp(), torch.sigmoid(params["opacities"]),
-            torch.cat([params["sh0"], params["shN"]], dim=1), vm[None], K[None], w, h, sh_degree=3,
-            backend="native",
+            params["sh0"], vm[None], K[None], w, h, sh_degree=3, sh_rest=params["shN"], backend="native",
         )  # fmt: skip
         t1, c1 = time.perf_counter(), time.process_time()
-        img = render[0]
-        loss = 0.8 * (img - gt).abs().mean() + 0.2 * (1.0 - ssim(img, gt))
+        loss, _, _ = photometric_loss(render[0], gt, 0.2)
         t2, c2 = time.perf_counter(), time.process_time()
         loss.backward()
         t3, c3 = time.perf_counter(), time.process_time()
-        opt.step()
-        opt.zero_grad(set_to_none=True)
+        step_and_zero_grad(opts.values())
         t4 = time.perf_counter()
         c4 = time.process_time()
         if it >= warm:
-            for k, v in zip(parts, [t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0], strict=True):
-                parts[k].append(v * 1000.0)
-            for k, v in zip(cpu_parts, [c1 - c0, c2 - c1, c3 - c2, c4 - c3, c4 - c0], strict=True):
-                cpu_parts[k].append(v * 1000.0)
+            for k, v in zip(keys, [t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0], strict=True):
+                parts[threads][k].append(v * 1000.0)
+            for k, v in zip(keys, [c1 - c0, c2 - c1, c3 - c2, c4 - c3, c4 - c0], strict=True):
+                cpu_parts[threads][k].append(v * 1000.0)
+    by_threads = {
+        str(t): {"step_ms": median(parts[t]["step"]), "step_min_ms": min(parts[t]["step"]),
+                 "step_cpu_ms": median(cpu_parts[t]["step"])}
+        for t in counts
+    }  # fmt: skip
+    main = spec["threads"]
     w, h = sc["views"][0][2][0], sc["views"][0][2][1]
+    step_ms = median(parts[main]["step"])
+    extra: dict[str, Any] = {}
+    if len(counts) > 1:
+        extra["by_threads"] = by_threads
+        extra["speedup_threads"] = (
+            by_threads[str(counts[0])]["step_ms"] / by_threads[str(counts[-1])]["step_ms"]
+        )
     return {
         "case": spec["name"],
         "gaussians": n,
@@ -280,20 +323,22 @@ def run_train(spec: dict[str, Any], scene_dir: Path) -> dict[str, Any]:
         "threads": spec["threads"],
         "torch_threads": torch.get_num_threads(),
         "sh_degree": 3,
-        "step_ms": median(parts["step"]),
-        "step_cpu_ms": median(cpu_parts["step"]),
+        "step_ms": step_ms,
+        "step_cpu_ms": median(cpu_parts[main]["step"]),
         # minima: the least-disturbed steps, the better guide on a loaded machine
-        "step_min_ms": min(parts["step"]),
-        "step_cpu_min_ms": min(cpu_parts["step"]),
-        "cpu_ms_parts": {k: median(v) for k, v in cpu_parts.items() if k != "step"},
-        "render_ms": median(parts["render"]),
-        "loss_ms": median(parts["loss"]),
-        "backward_ms": median(parts["backward"]),
-        "adam_ms": median(parts["adam"]),
+        "step_min_ms": min(parts[main]["step"]),
+        "step_cpu_min_ms": min(cpu_parts[main]["step"]),
+        "cpu_ms_parts": {k: median(v) for k, v in cpu_parts[main].items() if k != "step"},
+        "render_ms": median(parts[main]["render"]),
+        "loss_ms": median(parts[main]["loss"]),
+        "backward_ms": median(parts[main]["backward"]),
+        "adam_ms": median(parts[main]["adam"]),
         "final_loss": float(loss.detach()),
-        "opensplat_cpu_step_ms": 260.0,
-        "target_step_ms": 26.0,
+        "opensplat_cpu_step_ms_reference": list(OPENSPLAT_CPU_STEP_MS),
+        "speedup_vs_opensplat": [OPENSPLAT_CPU_STEP_MS[0] / step_ms, OPENSPLAT_CPU_STEP_MS[1] / step_ms],
+        "target_step_ms": TARGET_STEP_MS,
         "peak_mib": peak_mib(),
+        **extra,
     }
 
 
@@ -337,9 +382,13 @@ def main(argv: list[str] | None = None) -> int:
         if proc.returncode != 0:
             raise RuntimeError(f"benchmark case {name} failed:\n{proc.stderr[-4000:]}")
         res = json.loads(proc.stdout.strip().splitlines()[-1])
+        res["load_avg_after"] = list(os.getloadavg())
         results.append(res)
         if not args.json:
-            print(format_case(res), flush=True)
+            print(
+                format_case(res) + " (load average {:.2f} {:.2f} {:.2f})".format(*res["load_avg_after"]),
+                flush=True,
+            )
     if args.json:
         print(
             json.dumps({"cases": results, "host_cpus": os.cpu_count(), "load_avg": os.getloadavg()}, indent=2)
@@ -349,6 +398,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def format_case(r: dict[str, Any]) -> str:
     if "step_ms" in r:
+        lo, hi = r["speedup_vs_opensplat"]
+        ref_lo, ref_hi = r["opensplat_cpu_step_ms_reference"]
         return (
             f"{r['case']:18s} {r['gaussians']:>8d} G {r['width']}x{r['height']} threads={r['threads']} "
             f"(torch {r['torch_threads']}): "
@@ -356,13 +407,27 @@ def format_case(r: dict[str, Any]) -> str:
             f"{r['step_cpu_min_ms']:.1f} CPU) (render {r['render_ms']:.1f}, loss {r['loss_ms']:.1f}, "
             f"backward {r['backward_ms']:.1f}, adam {r['adam_ms']:.1f}; CPU "
             + ", ".join(f"{k} {v:.1f}" for k, v in r["cpu_ms_parts"].items())
-            + "); OpenSplat --cpu ~260 ms, "
-            f"target <= 26 ms; peak {r['peak_mib']:.0f} MiB"
+            + ")"
+            + (
+                f"; 1 thread {r['by_threads']['1']['step_ms']:.1f} ms (min {r['by_threads']['1']['step_min_ms']:.1f}) in "
+                f"alternating steps: {r['speedup_threads']:.2f}x"
+                if "speedup_threads" in r
+                else ""
+            )
+            + f"; {lo:.1f}-{hi:.1f}x OpenSplat --cpu's step ({ref_lo:.0f}-{ref_hi:.0f} ms, a reference "
+            f"figure of this machine kind, not measured here); target <= {r['target_step_ms']:.0f} ms; "
+            f"peak {r['peak_mib']:.0f} MiB"
         )
-    s = (
-        f"{r['case']:18s} {r['gaussians']:>8d} G {r['width']}x{r['height']}: fwd {r['forward_ms']:.1f} ms, "
-        f"fwd+bwd {r['fwd_bwd_ms']:.1f} ms ({r['fwd_bwd_cpu_ms']:.1f} ms CPU), {r['blends_per_s'] / 1e6:.0f} M evals/s, peak {r['peak_mib']:.0f} MiB"
-    )
+    s = f"{r['case']:18s} {r['gaussians']:>8d} G {r['width']}x{r['height']}:"
+    for t, b in r.get("by_threads", {str(r["threads"]): r}).items():
+        s += (
+            f" [{t} thr] fwd {b['forward_ms']:.1f} ms (min {b.get('forward_min_ms', b['forward_ms']):.1f}), "
+            f"fwd+bwd {b['fwd_bwd_ms']:.1f} ms (min {b.get('fwd_bwd_min_ms', b['fwd_bwd_ms']):.1f}, "
+            f"{b['fwd_bwd_cpu_ms']:.1f} CPU), {b['blends_per_s'] / 1e6:.0f} M blends/s;"
+        )
+    if "speedup_fwd_bwd" in r:
+        s += f" 2 threads: {r['speedup_forward']:.2f}x fwd, {r['speedup_fwd_bwd']:.2f}x fwd+bwd;"
+    s += f" peak {r['peak_mib']:.0f} MiB"
     if r.get("torch_fwd_bwd_ms"):
         s += f"; torch ref fwd+bwd {r['torch_fwd_bwd_ms']:.0f} ms -> {r['speedup_vs_torch']:.0f}x"
     return s

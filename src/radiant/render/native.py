@@ -87,8 +87,9 @@ def _load() -> ctypes.CDLL:
         lib.rd_sh_fwd.argtypes = [_i] * 5 + [_p] * 6
         lib.rd_sh_bwd.argtypes = [_i] * 5 + [_p] * 9
         lib.rd_blur_sep.argtypes = [_i, _i, _i, _i] + [_p] * 3
-        lib.rd_ssim_fwd.argtypes = [_i] * 5 + [_p] * 3 + [_f, _f, _i, _p, _p]
-        lib.rd_ssim_bwd.argtypes = [_i] * 5 + [_p] * 3 + [_f, _f, _i] + [_p] * 3
+        lib.rd_l1_ssim_fwd.argtypes = [_i] * 5 + [_p] * 3 + [_f, _f, _i] + [_p] * 3
+        lib.rd_l1_ssim_fwd.restype = _i
+        lib.rd_l1_ssim_bwd.argtypes = [_i] * 4 + [_p] * 6
         lib.rd_ctx_free.argtypes = [_p]
         lib.rd_ctx_n_isect.argtypes = [_p]
         lib.rd_ctx_n_isect.restype = ctypes.c_int64
@@ -111,6 +112,12 @@ def _select_isa(lib: ctypes.CDLL, name: str) -> None:
     if rc == 2:
         have = [isa for isa in ISAS if lib.rd_isa_supported(isa.encode()) == 1]
         raise ValueError(f"this CPU cannot run the {name} kernels (it runs: {', '.join(have)})")
+
+
+def library() -> ctypes.CDLL:
+    """The loaded native library (``RuntimeError`` if it is missing or stale), for modules that
+    bind more of its functions (``radiant.train.adam``)."""
+    return _load()
 
 
 def is_available() -> bool:
@@ -151,14 +158,28 @@ def set_isa(name: str) -> None:
 
 
 def _ptr(t: Tensor | None) -> int | None:
-    if t is None:
-        return None
-    assert t.is_contiguous() and t.device.type == "cpu", "native buffers must be contiguous CPU tensors"
-    return t.data_ptr()
+    """The buffer of a tensor made by _f32/_i32 or allocated here (contiguous, CPU)."""
+    return None if t is None else t.data_ptr()
+
+
+def _cpu_only(t: Tensor) -> None:
+    if t.device.type != "cpu":
+        raise ValueError(f"the native kernel needs CPU tensors, got one on {t.device}")
 
 
 def _f32(t: Tensor) -> Tensor:
+    """``t`` as a contiguous float32 CPU tensor, itself when it already is one (most calls: no op)."""
+    if t.dtype is torch.float32 and t.is_contiguous() and t.device.type == "cpu":
+        return t
+    _cpu_only(t)
     return t.detach().to(torch.float32).contiguous()
+
+
+def _i32(t: Tensor) -> Tensor:
+    if t.dtype is torch.int32 and t.is_contiguous() and t.device.type == "cpu":
+        return t
+    _cpu_only(t)
+    return t.detach().to(torch.int32).contiguous()
 
 
 class _Context:
@@ -256,7 +277,7 @@ class _RasterizeToPixels(torch.autograd.Function):
         C, N, D = colors.shape
         m2, cn, col, op = _f32(means2d), _f32(conics), _f32(colors), _f32(opacities)
         bg = None if backgrounds is None else _f32(backgrounds)
-        rd = radii.to(torch.int32).contiguous()
+        rd = _i32(radii)
         dep = _f32(depths)
         render = torch.empty((C, height, width, D), dtype=torch.float32)
         alpha = torch.empty((C, height, width, 1), dtype=torch.float32)
@@ -314,16 +335,16 @@ class _SphericalHarmonics(torch.autograd.Function):
         means: Tensor,  # [N, 3]
         coeffs: Tensor,  # [N, K0, 3] (bands 0..K0-1)
         rest: Tensor | None,  # [N, K1, 3] (bands K0..K0+K1-1) or None
-        campos: Tensor,  # [C, 3]
+        viewmats: Tensor,  # [C, 4, 4]: the kernel takes the camera centres from them
         radii: Tensor | None,  # [C, N, 2] int32 (0 = culled: colour 0, no gradient) or None
     ) -> Tensor:
         lib = _load()
         N, K0 = coeffs.shape[0], coeffs.shape[1]
         K1 = 0 if rest is None else rest.shape[1]
-        C = campos.shape[0]
-        m, cf, cp = _f32(means), _f32(coeffs), _f32(campos)
+        C = viewmats.shape[0]
+        m, cf, cp = _f32(means), _f32(coeffs), _f32(viewmats)
         rs = None if rest is None else _f32(rest)
-        rd = None if radii is None else radii.to(torch.int32).contiguous()
+        rd = None if radii is None else _i32(radii)
         colors = torch.empty((C, N, 3), dtype=torch.float32)
         lib.rd_sh_fwd(C, N, K0, K1, degree, _ptr(m), _ptr(cp), _ptr(cf), _ptr(rs), _ptr(rd), _ptr(colors))
         ctx.degree = degree
@@ -379,34 +400,55 @@ def separable_blur(x: Tensor, taps: Tensor) -> Tensor:
     return out  # type: ignore[no-any-return]
 
 
-class _FusedSSIM(torch.autograd.Function):
+class _FusedL1SSIM(torch.autograd.Function):
     @staticmethod
     def forward(  # type: ignore[override]
         ctx: Any, x: Tensor, y: Tensor, taps: Tensor, c1: float, c2: float, crop: int
-    ) -> Tensor:
+    ) -> tuple[Tensor, Tensor]:
         xs, ys, tp = _f32(x), _f32(y), _f32(taps)
         B, (H, W, C) = xs.numel() // max(xs.shape[-3:].numel(), 1), xs.shape[-3:]
-        out = torch.empty(B, dtype=torch.float32)
-        saved = torch.empty((B * C, 5, H, W), dtype=torch.float32) if x.requires_grad else None
-        _load().rd_ssim_fwd(
-            B, H, W, C, (tp.numel() - 1) // 2, _ptr(tp), _ptr(xs), _ptr(ys), c1, c2, crop, _ptr(out), _ptr(saved)
+        l1 = torch.empty(B, dtype=torch.float32)
+        ssim = torch.empty(B, dtype=torch.float32)
+        grad = torch.empty_like(xs) if x.requires_grad else None  # dssim/dx, formed with the values
+        rc = _load().rd_l1_ssim_fwd(
+            B, H, W, C, (tp.numel() - 1) // 2, _ptr(tp), _ptr(xs), _ptr(ys), c1, c2, crop, _ptr(l1), _ptr(ssim),
+            _ptr(grad),
         )  # fmt: skip
-        ctx.consts = (B, H, W, C, c1, c2, crop)
-        if saved is not None:
-            ctx.save_for_backward(xs, ys, tp, saved)
-        return out.reshape(x.shape[:-3])
+        if rc != 0:
+            raise ValueError(f"fused SSIM: window of {tp.numel()} taps is longer than the kernel's 31")
+        ctx.consts = (B, H, W, C)
+        if grad is not None:
+            ctx.save_for_backward(xs, ys, grad)
+        lead = x.shape[:-3]
+        return l1.reshape(lead), ssim.reshape(lead)
 
     @staticmethod
-    def backward(ctx: Any, v_out: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
-        xs, ys, tp, saved = ctx.saved_tensors
-        B, H, W, C, c1, c2, crop = ctx.consts
+    def backward(  # type: ignore[override]
+        ctx: Any, v_l1: Tensor | None, v_ssim: Tensor | None
+    ) -> tuple[Tensor | None, ...]:
+        xs, ys, grad = ctx.saved_tensors
+        B, H, W, C = ctx.consts
         v_x = torch.empty_like(xs)
-        vo = _f32(v_out)  # held: a temporary's buffer would be freed before the call
-        _load().rd_ssim_bwd(
-            B, H, W, C, (tp.numel() - 1) // 2, _ptr(tp), _ptr(xs), _ptr(ys), c1, c2, crop, _ptr(saved),
-            _ptr(vo), _ptr(v_x),
-        )  # fmt: skip
+        vl = None if v_l1 is None else _f32(v_l1)  # held: a temporary's buffer would be freed before the call
+        vs = None if v_ssim is None else _f32(v_ssim)
+        _load().rd_l1_ssim_bwd(B, H, W, C, _ptr(xs), _ptr(ys), _ptr(grad), _ptr(vl), _ptr(vs), _ptr(v_x))
         return v_x, None, None, None, None, None
+
+
+def _check_ssim_args(name: str, x: Tensor, y: Tensor, taps: Tensor, crop: int) -> None:
+    if x.shape != y.shape or x.dim() < 3:
+        raise ValueError(
+            f"{name}: x and y must be equal [..., H, W, C] shapes, got {tuple(x.shape)}, {tuple(y.shape)}"
+        )
+    if y.requires_grad:
+        raise ValueError(f"{name}: the reference image y must not require a gradient")
+    if taps.dim() != 1 or taps.numel() % 2 != 1 or not torch.equal(taps, taps.flip(0)):
+        raise ValueError(f"{name}: taps must be a 1-D symmetric odd-length tensor")
+    if taps.numel() > 31:
+        raise ValueError(f"{name}: at most 31 taps, got {taps.numel()}")
+    H, W = x.shape[-3], x.shape[-2]
+    if not 0 <= 2 * crop < min(H, W):
+        raise ValueError(f"{name}: crop {crop} leaves no pixel of a {H}x{W} image")
 
 
 def fused_ssim(x: Tensor, y: Tensor, taps: Tensor, c1: float, c2: float, crop: int) -> Tensor:
@@ -420,18 +462,22 @@ def fused_ssim(x: Tensor, y: Tensor, taps: Tensor, c1: float, c2: float, crop: i
     channels.  Float32 CPU; differentiable with respect to ``x`` only (``y`` is the
     reference image and must not require a gradient).
     """
-    if x.shape != y.shape or x.dim() < 3:
-        raise ValueError(
-            f"fused_ssim: x and y must be equal [..., H, W, C] shapes, got {tuple(x.shape)}, {tuple(y.shape)}"
-        )
-    if y.requires_grad:
-        raise ValueError("fused_ssim: the reference image y must not require a gradient")
-    if taps.dim() != 1 or taps.numel() % 2 != 1 or not torch.equal(taps, taps.flip(0)):
-        raise ValueError("fused_ssim: taps must be a 1-D symmetric odd-length tensor")
-    H, W = x.shape[-3], x.shape[-2]
-    if not 0 <= 2 * crop < min(H, W):
-        raise ValueError(f"fused_ssim: crop {crop} leaves no pixel of a {H}x{W} image")
-    out = _FusedSSIM.apply(x, y, taps, float(c1), float(c2), int(crop))
+    _check_ssim_args("fused_ssim", x, y, taps, crop)
+    out = _FusedL1SSIM.apply(x, y, taps, float(c1), float(c2), int(crop))
+    return out[1]  # type: ignore[no-any-return]
+
+
+def fused_l1_ssim(
+    x: Tensor, y: Tensor, taps: Tensor, c1: float, c2: float, crop: int
+) -> tuple[Tensor, Tensor]:
+    """``(mean |x - y|, fused_ssim(x, y, ...))`` per image [...], both from one native pass.
+
+    With ``x.requires_grad`` the pass also forms dSSIM/dx (SSIM is one number per image), so the
+    backward of either output only scales a saved image: the loss of a training step
+    (``(1 - lambda) L1 + lambda (1 - SSIM)``) costs one streaming pass forward and one backward.
+    """
+    _check_ssim_args("fused_l1_ssim", x, y, taps, crop)
+    out = _FusedL1SSIM.apply(x, y, taps, float(c1), float(c2), int(crop))
     return out  # type: ignore[no-any-return]
 
 
@@ -439,17 +485,18 @@ def sh_colors(
     degree: int,
     means: Tensor,  # [N, 3]
     coeffs: Tensor,  # [N, K0, 3]
-    campos: Tensor,  # [C, 3]
+    viewmats: Tensor,  # [C, 4, 4] world-to-camera
     rest: Tensor | None = None,  # [N, K1, 3]
     radii: Tensor | None = None,  # [C, N, 2]
 ) -> Tensor:  # [C, N, 3]
-    """``clamp_min(SH_degree(normalise(means - campos)) . cat([coeffs, rest], 1) + 0.5, 0)`` (native).
+    """``clamp_min(SH_degree(normalise(means - campos)) . cat([coeffs, rest], 1) + 0.5, 0)`` (native),
+    ``campos = inverse(viewmats)[:, :3, 3]`` the camera centres (computed in the kernel).
 
     ``rest`` holds the bands after ``coeffs`` (the trainer's ``shN`` after ``sh0``) and saves the
     concatenation. With ``radii`` only Gaussians visible in a camera are evaluated; the others get
     colour 0 and no gradient (exact for the compositor, which never reads culled Gaussians).
     """
-    out = _SphericalHarmonics.apply(degree, means, coeffs, rest, campos, radii)
+    out = _SphericalHarmonics.apply(degree, means, coeffs, rest, viewmats.detach(), radii)
     return out  # type: ignore[no-any-return]
 
 

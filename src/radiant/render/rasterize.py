@@ -156,10 +156,10 @@ def rasterize(
     if sh_degree is None:
         cols = colors[None].expand(C, N, colors.shape[-1])
     else:
-        campos = torch.linalg.inv(viewmats.detach())[:, :3, 3]  # [C, 3] camera centres
-        if which == "native":
-            cols = native.sh_colors(sh_degree, means, colors, campos, rest=sh_rest, radii=radii)
+        if which == "native":  # (the kernel takes the camera centres from viewmats)
+            cols = native.sh_colors(sh_degree, means, colors, viewmats, rest=sh_rest, radii=radii)
         else:
+            campos = torch.linalg.inv(viewmats.detach())[:, :3, 3]  # [C, 3] camera centres
             dirs = means[None, :, :] - campos[:, None, :]  # [C, N, 3]
             cols = sh_to_color(sh_degree, dirs, colors[None].expand(C, *colors.shape))
             cols = torch.clamp_min(cols + 0.5, 0.0)

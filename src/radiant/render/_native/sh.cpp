@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <vector>
 
 #include "common.h"
 
@@ -77,6 +78,25 @@ inline void sh_bases(int degree, float x, float y, float z, float *Y, float (*dY
 
 // The first nb SH bands of one Gaussian, [nb, 3], from its two arrays: band b is dc[b] for
 // b < K0 and rest[b - K0] otherwise.
+// Camera centres from world-to-camera matrices [C, 16] (row-major, affine): -R^-1 t, which is
+// inverse(viewmat)[:3, 3] (the reference computes it with torch.linalg.inv).  In double.
+std::vector<float> camera_centres(int C, const float *viewmats) {
+    std::vector<float> out(3 * size_t(C));
+    for (int ci = 0; ci < C; ++ci) {
+        const float *m = viewmats + 16 * ci;
+        const double a = m[0], b = m[1], c = m[2], d = m[4], e = m[5], f = m[6], g = m[8], h = m[9], k = m[10];
+        const double A = e * k - f * h, B = -(d * k - f * g), Cc = d * h - e * g;
+        const double det = a * A + b * B + c * Cc;
+        // rows of R^-1 = adj(R) / det
+        const double inv[9] = {A / det, -(b * k - c * h) / det, (b * f - c * e) / det,
+                               B / det, (a * k - c * g) / det, -(a * f - c * d) / det,
+                               Cc / det, -(a * h - b * g) / det, (a * e - b * d) / det};
+        for (int i = 0; i < 3; ++i)
+            out[3 * ci + i] = float(-(inv[3 * i] * m[3] + inv[3 * i + 1] * m[7] + inv[3 * i + 2] * m[11]));
+    }
+    return out;
+}
+
 inline void gather_bands(int nb, int K0, const float *dc, const float *rest, float *cf) {
     for (int b = 0; b < nb; ++b)
         for (int k = 0; k < 3; ++k) cf[3 * b + k] = b < K0 ? dc[3 * b + k] : rest[3 * (b - K0) + k];
@@ -91,10 +111,13 @@ extern "C" {
 // rest[g, b - K0] otherwise (rest may be null when K1 = 0).  Only Gaussians visible in a
 // camera (radii[c, g] != 0; radii may be null = all) are evaluated; the others get colour 0,
 // which the compositor never reads (it skips culled Gaussians).
-// colors [C,N,3] = clamp_min(sum_b Y_b(normalise(mean - campos)) coeff_b + 0.5, 0)
-void rd_sh_fwd(int C, int N, int K0, int K1, int degree, const float *means, const float *campos,
+// colors [C,N,3] = clamp_min(sum_b Y_b(normalise(mean - campos)) coeff_b + 0.5, 0), campos the
+// centres of the cameras viewmats [C, 16]
+void rd_sh_fwd(int C, int N, int K0, int K1, int degree, const float *means, const float *viewmats,
                const float *dc, const float *rest, const int32_t *radii, float *colors) {
     const int nb = (degree + 1) * (degree + 1);
+    const std::vector<float> cams = camera_centres(C, viewmats);
+    const float *campos = cams.data();
 #pragma omp parallel for num_threads(threads_for(N)) schedule(static)
     for (int g = 0; g < N; ++g) {
         const float *c0 = dc + size_t(g) * K0 * 3;
@@ -124,10 +147,12 @@ void rd_sh_fwd(int C, int N, int K0, int K1, int degree, const float *means, con
 
 // v_colors [C,N,3] -> v_dc [N,K0,3], v_rest [N,K1,3] (if rest), v_means [N,3]; all
 // overwritten (zero where not visible or above the degree); cameras summed in order.
-void rd_sh_bwd(int C, int N, int K0, int K1, int degree, const float *means, const float *campos,
+void rd_sh_bwd(int C, int N, int K0, int K1, int degree, const float *means, const float *viewmats,
                const float *dc, const float *rest, const int32_t *radii, const float *v_colors, float *v_dc,
                float *v_rest, float *v_means) {
     const int nb = (degree + 1) * (degree + 1);
+    const std::vector<float> cams = camera_centres(C, viewmats);
+    const float *campos = cams.data();
 #pragma omp parallel for num_threads(threads_for(N)) schedule(static)
     for (int g = 0; g < N; ++g) {
         const float *c0 = dc + size_t(g) * K0 * 3;

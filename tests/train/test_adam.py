@@ -1,0 +1,77 @@
+"""The native Adam step (radiant.train.adam) against torch.optim.Adam."""
+
+import pytest
+import torch
+
+from radiant.render import native
+from radiant.train.adam import step_and_zero_grad
+
+pytestmark = pytest.mark.skipif(not native.is_available(), reason="native library not built")
+
+SHAPES = {"means": (700, 3), "quats": (700, 4), "opacities": (700,), "shN": (700, 15, 3)}
+
+
+def make(fused: bool) -> tuple[dict[str, torch.nn.Parameter], dict[str, torch.optim.Adam]]:
+    g = torch.Generator().manual_seed(0)
+    params = {k: torch.nn.Parameter(torch.randn(s, generator=g)) for k, s in SHAPES.items()}
+    lrs = {"means": 1e-3, "quats": 1e-2, "opacities": 5e-2, "shN": 1.25e-4}
+    opts = {k: torch.optim.Adam([{"params": [p], "lr": lrs[k], "name": k}], eps=1e-15, fused=fused)
+            for k, p in params.items()}  # fmt: skip
+    return params, opts
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_native_step_matches_torch_adam(fused: bool) -> None:
+    ours, ours_opt = make(fused)
+    ref, ref_opt = make(fused)
+    g = torch.Generator().manual_seed(1)
+    for step in range(12):
+        grads = {k: torch.randn(s, generator=g) * (10.0 ** (step % 3 - 1)) for k, s in SHAPES.items()}
+        grads["shN"][:300] = 0  # Gaussians out of view: zero gradients, moments still decay
+        for k in SHAPES:
+            ours[k].grad = grads[k].clone()
+            ref[k].grad = grads[k].clone()
+        if step == 6:  # the trainer's schedule changes the position learning rate every step
+            ours_opt["means"].param_groups[0]["lr"] = ref_opt["means"].param_groups[0]["lr"] = 3e-4
+        step_and_zero_grad(ours_opt.values())
+        for opt in ref_opt.values():
+            opt.step()
+            opt.zero_grad(set_to_none=True)
+    for k in SHAPES:
+        assert ours[k].grad is None
+        torch.testing.assert_close(ours[k].detach(), ref[k].detach(), rtol=1e-5, atol=1e-6)
+        a, b = ours_opt[k].state_dict(), ref_opt[k].state_dict()
+        assert a["param_groups"] == b["param_groups"]
+        sa, sb = a["state"][0], b["state"][0]
+        assert sa["step"].dtype == sb["step"].dtype and float(sa["step"]) == float(sb["step"]) == 12
+        torch.testing.assert_close(sa["exp_avg"], sb["exp_avg"], rtol=1e-5, atol=1e-7)
+        torch.testing.assert_close(sa["exp_avg_sq"], sb["exp_avg_sq"], rtol=1e-5, atol=1e-9)
+
+
+def test_uncovered_optimiser_takes_torch_step() -> None:
+    p = torch.nn.Parameter(torch.ones(5))
+    q = torch.nn.Parameter(torch.ones(5))
+    opt = torch.optim.Adam([p], lr=0.1, weight_decay=0.5)
+    ref = torch.optim.Adam([q], lr=0.1, weight_decay=0.5)
+    p.grad = torch.full((5,), 2.0)
+    q.grad = torch.full((5,), 2.0)
+    step_and_zero_grad([opt])
+    ref.step()
+    assert p.grad is None and torch.equal(p.detach(), q.detach())
+
+
+def test_same_result_for_any_thread_count() -> None:
+    before = native.get_num_threads()
+    outs = []
+    try:
+        for n in (1, 2, 4):
+            native.set_num_threads(n)
+            params, opts = make(True)
+            for k in SHAPES:
+                params[k].grad = torch.ones(SHAPES[k]) * 0.3
+            step_and_zero_grad(opts.values())
+            outs.append([params[k].detach().clone() for k in SHAPES])
+    finally:
+        native.set_num_threads(before)
+    for o in outs[1:]:
+        assert all(torch.equal(a, b) for a, b in zip(o, outs[0], strict=True))
