@@ -34,7 +34,7 @@ def fusion_main(args: argparse.Namespace) -> int:
         raise ValueError(f"--steps-scaler must be positive, got {scaler}")
     cfg = RunConfig(scene=Path(args.scene), system=resolve_system_path(args.system), out=Path(args.out),
                     planner=args.planner, steps_scaler=scaler, iters=args.iters, downscale=args.downscale,
-                    schedule=args.schedule, optimise=args.optimise, seed=args.seed, backend=args.backend, num_threads=args.threads,
+                    sfm_max_size=args.sfm_max_size, schedule=args.schedule, optimise=args.optimise, seed=args.seed, backend=args.backend, num_threads=args.threads,
                     with_lpips=not args.no_lpips, progress=not args.no_progress)
     run_fusion(cfg, eps, centralized=not args.no_centralized)
     return 0

@@ -91,6 +91,10 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--resume", type=Path, default=None, metavar="CKPT",
                    help="continue the run saved in this checkpoint (file or folder); options are taken from it")
     p.add_argument("--downscale", type=float, default=1.0, metavar="F", help="load images at 1/F size (default 1)")
+    # radiant.sfm.DEFAULT_MAX_IMAGE_SIZE (not imported: radiant.sfm pulls in pycolmap)
+    p.add_argument("--sfm-max-size", type=int, default=1600, metavar="PX",
+                   help="--init sfm: match features on the images at up to PX pixels on the long side, never above "
+                        "the original, whatever --downscale trains at (default 1600)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_config_options(p)
     p.set_defaults(func=run)
@@ -133,6 +137,7 @@ def _resume_config(args: argparse.Namespace, ckpt: dict[str, Any]) -> TrainConfi
 def run(args: argparse.Namespace) -> int:
     from radiant.data import ImageLoader, load_scene
     from radiant.gaussians.ply import save_ply
+    from radiant.sfm import sfm_downscale
     from radiant.train import load_checkpoint, scene_extent_of, set_threads, train_from_images
 
     t_start = time.perf_counter()
@@ -161,13 +166,21 @@ def run(args: argparse.Namespace) -> int:
     loader = ImageLoader(scene, downscale=args.downscale)
     cameras = [loader.camera(n) for n in names]
     images = [loader.load(n) for n in names]
+    sfm_cameras = sfm_images = None
+    if args.init == "sfm" and args.resume is None:  # SfM at the resolution it needs, not the training one
+        sfm_ds = sfm_downscale([scene.camera(n) for n in names], args.sfm_max_size)
+        if abs(sfm_ds - args.downscale) > 1e-9:
+            sfm_loader = ImageLoader(scene, downscale=sfm_ds, memory_cache_bytes=0)
+            sfm_cameras = [sfm_loader.camera(n) for n in names]
+            sfm_images = [sfm_loader.load_uint8(n) for n in names]
     t_loaded = time.perf_counter()
 
     # one camera has no spread to measure: fall back to the scene's size
     extent = scene_extent_of(cameras) if len(cameras) >= 2 else scene.extent()
     job = train_from_images(
         cameras, images, config, init=args.init, points=scene.points, colors=scene.point_colors,
-        sfm_options={"seed": config.seed, "num_threads": args.num_threads}, random_points=args.random_points,
+        sfm_options={"seed": config.seed, "num_threads": args.num_threads, "max_image_size": args.sfm_max_size},
+        init_cameras=sfm_cameras, init_images=sfm_images, random_points=args.random_points,
         scene_extent=extent, progress=not args.no_progress, resume=args.resume)
     t_trained = time.perf_counter()
     result = job.result
@@ -179,6 +192,9 @@ def run(args: argparse.Namespace) -> int:
         init_info["message"] = job.init_message
     if job.init_result is not None:
         init_info["sfm_seconds"] = job.init_result.seconds
+        init_info["verified_pairs"] = job.init_result.n_verified_pairs
+        sfm_view = (sfm_cameras or cameras)[0]
+        init_info["sfm_image_size"] = [sfm_view.width, sfm_view.height]
 
     out = save_ply(job.model, args.out)
     t_saved = time.perf_counter()

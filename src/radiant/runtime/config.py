@@ -127,6 +127,8 @@ class RunConfig:
     """Rasterizer backend: auto, native, torch, gsplat."""
     matcher: str = "auto"
     """Device SfM pair selection: auto, exhaustive, spatial, sequential."""
+    sfm_max_size: int = 1600
+    """Device SfM loads its images at up to this many pixels on the long side (never above the original), whatever --downscale training uses."""
     num_threads: int | None = None
     """CPU threads per role (torch and the rasterizer); default: 1 per device under Ray, all cores locally."""
     with_lpips: bool = True
@@ -166,6 +168,8 @@ class RunConfig:
             raise ValueError(f"unknown executor {self.executor!r} (ray or local)")
         if self.on_device_failure not in ("fail", "skip"):
             raise ValueError(f"on_device_failure must be fail or skip, got {self.on_device_failure!r}")
+        if self.sfm_max_size < 1:
+            raise ValueError(f"sfm_max_size must be a positive pixel count, got {self.sfm_max_size}")
         if self.retries < 0:
             raise ValueError(f"retries must be >= 0, got {self.retries}")
         if self.step_rule not in ("fixed", "per_image"):

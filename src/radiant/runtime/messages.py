@@ -232,6 +232,10 @@ class DeviceResult(_ModelMessage):
     steps: int = 0
     init_method: str = ""
     n_points: int = 0
+    n_verified_pairs: int | None = None
+    """Image pairs SfM verified (None: not known, e.g. a resumed run's kept points)."""
+    sfm_long_side: int = 0
+    """Long side, in pixels, of the images the device's SfM saw (0: no SfM ran)."""
     message: str = ""
     """Non-empty when something is worth saying (e.g. the model is empty)."""
     node_id: str = "local"

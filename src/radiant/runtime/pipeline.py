@@ -191,7 +191,7 @@ class Pipeline:
 
     def sfm_options(self) -> dict:
         return {"matcher": self.cfg.matcher, "seed": self.cfg.seed, "num_threads": self.threads(),
-                **self.cfg.sfm_overrides}
+                "max_image_size": self.cfg.sfm_max_size, **self.cfg.sfm_overrides}
 
     def checkpoint_every(self) -> int:
         if self.cfg.checkpoint_every is not None:
@@ -387,7 +387,8 @@ class Pipeline:
             clock.add_node(name, "device", edge_name, spec.cls.speed, predicted_total=task.predicted.get("total"),
                            device_class=spec.cls.name, cameras=len(task.cameras), gaussians=len(r.model),
                            reused=r.reused, resumed_from_step=r.resumed_from_step, node_id=r.node_id,
-                           init_method=r.init_method, points=r.n_points, threads=r.threads, steps=r.steps,
+                           init_method=r.init_method, points=r.n_points, verified_pairs=r.n_verified_pairs,
+                           sfm_long_side=r.sfm_long_side, threads=r.threads, steps=r.steps,
                            departures=self.departures(len(task.cameras), r.init_method, len(r.model)))
             wall = r.init_s + r.train_s
             # CPU time per thread, not wall time: devices sharing this host's cores do not look slower

@@ -169,6 +169,15 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
     L += ["", f"ARP imbalance: {fmt(imb[0], 3)} at the start, {fmt(imb[-1], 3)} at the end "
               f"({pj.get('arp', {}).get('iterations', 0)} iterations); predicted end-to-end latency "
               f"{fmt(pj['predicted_latency'], 1)} s.", ""]
+    L += ["## Device initialisation", "",
+          "SfM on each device's own images, at up to --sfm-max-size pixels on the long side (docs/sfm.md).", "",
+          "| device | images | SfM image long side (px) | verified pairs | initial points | method |",
+          "|---|---|---|---|---|---|"]
+    for name, d in latency["devices"].items():
+        pairs = d.get("verified_pairs")
+        L.append(f"| {name} | {d.get('cameras')} | {d.get('sfm_long_side') or '-'} | "
+                 f"{'-' if pairs is None else pairs} | {d.get('points')} | {d.get('init_method')} |")
+    L.append("")
     L += ["## Latency", "",
           "Host = measured wall time on this machine; emulated = on the modelled hardware (compute: CPU time per "
           "thread, capped at the wall time, / class speed; transfers: bytes / bandwidth); predicted = the plan's "

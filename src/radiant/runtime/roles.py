@@ -48,6 +48,7 @@ from radiant.runtime.messages import (
     RegionAssignment,
     RegionPlan,
 )
+from radiant.sfm.resolution import DEFAULT_MAX_IMAGE_SIZE, sfm_downscale
 
 Initializer = Callable[..., Any]  # radiant.sfm.initialize_points-compatible
 
@@ -134,8 +135,10 @@ class Device:
         return store.fingerprint({"cameras": cams, "downscale": cfg.downscale, "train": train, "sfm": sfm,
                                   "background": list(cfg.background), **dict(cfg.identity)})
 
-    def _images(self, task: DeviceTask) -> tuple[list[Camera], list[np.ndarray]]:
-        """The task's cameras at the training size and this device's own images for them."""
+    def _images(self, task: DeviceTask, downscale: float, *, uint8: bool = False
+                ) -> tuple[list[Camera], list[np.ndarray]]:
+        """The task's cameras at 1/``downscale`` size and this device's own images for them
+        (float32 in [0, 1], or uint8: a quarter of the memory, for SfM at full size)."""
         from radiant.data.images import ImageLoader
         from radiant.data.scene import Scene
 
@@ -145,9 +148,10 @@ class Device:
             raise RoleFailure(f"device {self.name} (node {self.node_id}): {len(missing)} of its images are missing "
                               f"under {root}: {', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}")
         scene = Scene(root=root, cameras=list(task.cameras), image_dir=root, background=self.config.background)
-        loader = ImageLoader(scene, self.config.downscale)
+        loader = ImageLoader(scene, downscale, memory_cache_bytes=0)
         names = [c.name for c in task.cameras]
-        return [loader.camera(n) for n in names], [loader.load(n) for n in names]
+        load = loader.load_uint8 if uint8 else loader.load
+        return [loader.camera(n) for n in names], [load(n) for n in names]
 
     def run(self, task: DeviceTask) -> DeviceResult:
         """Train on the task's cameras; reuse a finished result, or resume from a checkpoint."""
@@ -175,7 +179,7 @@ class Device:
 
         cfg = self.config
         cpu0 = time.process_time()
-        cameras, images = self._images(task)
+        cameras, images = self._images(task, cfg.downscale)
         train_cfg = cfg.train_for(len(task.cameras))
         resume = None
         if wd is not None and cfg.checkpoint_every > 0:
@@ -200,9 +204,20 @@ class Device:
             if fault is not None:
                 fault(int(rec["step"]))
 
+        # SfM sees the device's images at the size SfM needs, not at the training downscale
+        sfm_cameras: list[Camera] | None = None
+        sfm_images: list[np.ndarray] | None = None
+        sfm_ds = sfm_downscale(task.cameras, int(cfg.sfm.get("max_image_size", DEFAULT_MAX_IMAGE_SIZE)))
+        if resume is None and abs(sfm_ds - cfg.downscale) > 1e-9:
+            sfm_cameras, sfm_images = self._images(task, sfm_ds, uint8=True)
         job = train_from_images(cameras, images, train_cfg, init="sfm", sfm_options=dict(cfg.sfm),
-                                initializer=initializer, progress=progress, resume=resume)
+                                initializer=initializer, init_cameras=sfm_cameras, init_images=sfm_images,
+                                progress=progress, resume=resume)
+        del sfm_images
         init_s, init_method, n_points = job.init_s, job.init_method, job.n_points
+        ir = job.init_result
+        pairs = None if ir is None else int(ir.n_verified_pairs)
+        sfm_long_side = 0 if ir is None else max(max(c.width, c.height) for c in (sfm_cameras or cameras))
         if resume is not None:  # the initial points were made before the crash: report them as they were
             kept = store.kept_init(wd / f"init-{key}.npz") if wd is not None else None
             if kept is not None:
@@ -212,7 +227,8 @@ class Device:
         msg = job.message
         return DeviceResult(self.name, cfg.edge, job.model, tuple(cameras), float(init_s), float(job.train_s),
                             cpu_s=time.process_time() - cpu0, threads=threads, steps=int(job.steps),
-                            init_method=str(init_method), n_points=int(n_points),
+                            init_method=str(init_method), n_points=int(n_points), n_verified_pairs=pairs,
+                            sfm_long_side=sfm_long_side,
                             message=msg and f"device {self.name}: {msg}", node_id=self.node_id,
                             resumed_from_step=int(resumed_step))
 

@@ -10,9 +10,11 @@ from radiant.sfm.options import (
     SfMOptions,
     choose_matcher,
 )
+from radiant.sfm.resolution import DEFAULT_MAX_IMAGE_SIZE, sfm_downscale
 from radiant.sfm.result import InitResult
 
 __all__ = [
+    "DEFAULT_MAX_IMAGE_SIZE",
     "EXHAUSTIVE_MAX_IMAGES",
     "MATCHERS",
     "MATCHINGS",
@@ -23,4 +25,5 @@ __all__ = [
     "estimate_depth_range",
     "initialize_points",
     "sample_frusta",
+    "sfm_downscale",
 ]

@@ -7,6 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TypedDict
 
+from radiant.sfm.resolution import DEFAULT_MAX_IMAGE_SIZE
+
 MATCHERS = ("auto", "exhaustive", "spatial", "sequential")
 MATCHINGS = ("auto", "colmap", "guided")
 EXHAUSTIVE_MAX_IMAGES = 50
@@ -43,8 +45,9 @@ class SfMOptions:
     """Seed of COLMAP's RANSAC and of every random choice here."""
     num_threads: int | None = None
     """COLMAP's threads (default: all cores)."""
-    max_image_size: int = 1600
-    """Images are downscaled for SIFT to at most this many pixels on the long side."""
+    max_image_size: int = DEFAULT_MAX_IMAGE_SIZE
+    """Images are downscaled for SIFT to at most this many pixels on the long side; a device loads
+    its SfM images at this size from its originals, whatever it trains at (``radiant.sfm.resolution``)."""
     max_features: int = 8192
     """SIFT keypoints per image at most."""
     min_track_length: int | None = None

@@ -92,6 +92,8 @@ def train_from_images(
     init: InitKind = "sfm",
     sfm_options: Mapping[str, object] | None = None,
     initializer: Callable[..., InitResult] | None = None,
+    init_cameras: Sequence[Camera] | None = None,
+    init_images: Sequence[np.ndarray] | None = None,
     points: np.ndarray | None = None,
     colors: np.ndarray | None = None,
     random_points: int = 10_000,
@@ -103,7 +105,10 @@ def train_from_images(
     in [0, 1] or uint8).
 
     ``init``: ``"sfm"`` calls ``initializer(cameras, images, **sfm_options)`` (default
-    :func:`radiant.sfm.initialize_points`; the options are passed as given); ``"sparse"`` starts
+    :func:`radiant.sfm.initialize_points`; the options are passed as given), or on
+    ``init_cameras``/``init_images`` where given: the same views at the size SfM needs (a device
+    trains at 1/4 size but matches features at up to 1600 px, ``radiant.sfm.resolution``; the
+    points are in world coordinates, so they seed training at any size); ``"sparse"`` starts
     from ``points`` [P, 3] with ``colors`` [P, 3]; ``"random"`` samples ``random_points`` points in
     the camera frusta (seeded by ``config.seed``) at depths estimated from ``points`` if given,
     else from the cameras. ``scene_extent``: default :func:`scene_extent_of` the cameras.
@@ -117,6 +122,13 @@ def train_from_images(
         raise ValueError(f"{len(cameras)} cameras but {len(images)} images")
     if init not in INIT_KINDS:
         raise ValueError(f"unknown initialisation {init!r} (one of {', '.join(INIT_KINDS)})")
+    if (init_cameras is None) != (init_images is None):
+        raise ValueError("init_cameras and init_images go together: give both or neither")
+    if init_cameras is not None and init_images is not None:
+        if len(init_cameras) != len(init_images):
+            raise ValueError(f"{len(init_cameras)} initialisation cameras but {len(init_images)} images")
+        if [c.name for c in init_cameras] != [c.name for c in cameras]:
+            raise ValueError("init_cameras must be the training cameras' views, in the same order")
     extent = scene_extent_of(cameras) if scene_extent is None else float(scene_extent)
     init_result: InitResult | None = None
     init_message = ""
@@ -134,7 +146,9 @@ def train_from_images(
                 from radiant.sfm import initialize_points as init_fn
             else:
                 init_fn = initializer
-            init_result = init_fn(list(cameras), list(images), **dict(sfm_options or {}))
+            sfm_cameras = cameras if init_cameras is None else init_cameras
+            sfm_images = images if init_images is None else init_images
+            init_result = init_fn(list(sfm_cameras), list(sfm_images), **dict(sfm_options or {}))
             pts, cols = init_result.points, init_result.colors
             method, init_message = str(init_result.method), str(init_result.message)
         elif init == "sparse":
