@@ -3,8 +3,9 @@
     python -m radiant.bench runtime [--scene DIR] [--system system2] [--repeats 1] [--json]
 
 On the default synthetic scene (made in a cache folder when no scene is given) with the demo's
-sizes, runs ``radiant run`` once with ``--executor local`` and once with ``--executor ray`` per
-repeat (alternating, in fresh run folders), and prints each one's wall time, global test PSNR and
+sizes (and the system file's assumed profile, so both plan alike and neither pays a calibration),
+runs ``radiant run`` once with ``--executor local`` and once with ``--executor ray`` per repeat
+(alternating, in fresh run folders), and prints each one's wall time, global test PSNR and
 the Ray/local ratio, plus Ray's own overheads measured in the same session: starting the local
 instance, creating an actor, and one actor call carrying a message of a given size (median of
 many). Figures are host wall times on this machine; the load average is printed beside them.
@@ -43,7 +44,7 @@ def _run(scene: Path, system: str, executor: str, out: Path) -> dict[str, Any]:
 
     cfg = RunConfig(scene=scene, system=resolve_system_path(system), out=out, steps_scaler=DEMO_STEPS_SCALER,
                     epochs=DEMO_EPOCHS, downscale=DEMO_DOWNSCALE, schedule="short", progress=False,
-                    with_lpips=False, executor=executor)  # type: ignore[arg-type]
+                    with_lpips=False, executor=executor, profile="assumed")  # type: ignore[arg-type]
     t0 = time.perf_counter()
     ex = make_executor(cfg, log=lambda m: None)
     try:
