@@ -64,6 +64,7 @@ class RoleActor:
         self.role: Device | Edge | Cloud
         if tier == "device":
             self.role = Device(config, initializer=initializer)
+            self.role.prepare()
         elif tier == "edge":
             self.role = Edge(config)
         else:

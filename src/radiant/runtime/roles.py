@@ -125,6 +125,15 @@ class Device:
         self.node_id = "local"
         self.log: list[str] = []
 
+    def prepare(self) -> None:
+        """Load the device's software before a task arrives (torch, SfM, the trainer, the native
+        kernel), as a real device has it loaded: a task's time is then its work, not the start-up
+        of a fresh process."""
+        import radiant.sfm  # noqa: F401  (pycolmap)
+        from radiant.train import set_threads
+
+        set_threads(_threads(self.config.train.num_threads))  # also loads the native kernel
+
     def _key(self, task: DeviceTask) -> str:
         cfg = self.config
         from radiant.train.config import RUNTIME_ONLY_FIELDS

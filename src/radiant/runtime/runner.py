@@ -100,6 +100,8 @@ class LocalRunner:
     def start(self, setup: RoleSetup, transport: Transport) -> None:
         self.transport = transport
         self.roles = {n: Device(c, initializer=self.initializer) for n, c in setup.devices.items()}
+        for device in list(self.roles.values())[:1]:  # once per process: the first device would pay it
+            device.prepare()  # type: ignore[union-attr]
         self._fusion_roles(setup)
 
     def _fusion_roles(self, setup: RoleSetup) -> None:
