@@ -32,7 +32,7 @@ from torch import Tensor
 
 NATIVE_DIR = Path(__file__).resolve().parent / "_native"
 LIB_PATH = NATIVE_DIR / "libradiant_raster.so"
-ABI_VERSION = 3
+ABI_VERSION = 4
 ISAS = ("avx512", "avx2", "scalar")
 ISA_ENV = "RADIANT_RASTER_ISA"
 
@@ -82,7 +82,7 @@ def _load() -> ctypes.CDLL:
         lib.rd_project_bwd.argtypes = [_i, _i] + [_p] * 5 + [_i, _i, _f] + [_p] * 7
         lib.rd_raster_fwd.argtypes = [_i, _i, _i, _i, _i] + [_p] * 9
         lib.rd_raster_fwd.restype = _p
-        lib.rd_raster_bwd.argtypes = [_p] * 14
+        lib.rd_raster_bwd.argtypes = [_p] * 9
         lib.rd_raster_bwd.restype = _i
         lib.rd_sh_fwd.argtypes = [_i] * 5 + [_p] * 6
         lib.rd_sh_bwd.argtypes = [_i] * 5 + [_p] * 9
@@ -235,6 +235,7 @@ class _Project(torch.autograd.Function):
         ctx.save_for_backward(m, q, s, vm, K, radii)
         ctx.width, ctx.height, ctx.eps2d = width, height, eps2d
         ctx.mark_non_differentiable(radii)
+        ctx.set_materialize_grads(False)  # depths get no gradient unless they are rendered (RGB+ED)
         return radii, means2d, depths, conics
 
     @staticmethod
@@ -243,8 +244,7 @@ class _Project(torch.autograd.Function):
     ) -> tuple[Tensor | None, ...]:
         m, q, s, vm, K, radii = ctx.saved_tensors
         C, N = radii.shape[0], radii.shape[1]
-        zeros2 = torch.zeros((C, N, 2), dtype=torch.float32)
-        vmd = zeros2 if v_means2d is None else _f32(v_means2d)
+        vmd = torch.zeros((C, N, 2), dtype=torch.float32) if v_means2d is None else _f32(v_means2d)
         vd = None if v_depths is None else _f32(v_depths)
         vc = torch.zeros((C, N, 3), dtype=torch.float32) if v_conics is None else _f32(v_conics)
         v_means = torch.empty((N, 3), dtype=torch.float32)
@@ -295,18 +295,23 @@ class _RasterizeToPixels(torch.autograd.Function):
         ctx.absgrad = absgrad
         ctx.means2d_ref = means2d  # absgrad is attached to the caller's tensor, as gsplat does
         ctx.has_bg = backgrounds is not None
-        ctx.save_for_backward(m2, cn, col, op, rd, alpha, *([bg] if bg is not None else []))
+        ctx.shape = (C, N, D)
+        ctx.set_materialize_grads(False)  # an unused output (alpha, mostly) costs no zero image
+        ctx.save_for_backward(alpha, *([bg] if bg is not None else []))  # the kernel keeps the rest
         return render, alpha
 
     @staticmethod
     def backward(  # type: ignore[override]
-        ctx: Any, v_render: Tensor, v_alpha: Tensor | None
+        ctx: Any, v_render: Tensor | None, v_alpha: Tensor | None
     ) -> tuple[Tensor | None, ...]:
-        saved = ctx.saved_tensors
-        m2, cn, col, op, rd, alpha = saved[:6]
-        bg = saved[6] if ctx.has_bg else None
-        C, N, D = col.shape
-        vr = _f32(v_render)
+        alpha, *rest = ctx.saved_tensors
+        bg = rest[0] if ctx.has_bg else None
+        C, N, D = ctx.shape
+        vr = (
+            torch.zeros((C, *alpha.shape[1:3], D), dtype=torch.float32)
+            if v_render is None
+            else _f32(v_render)
+        )
         va = None if v_alpha is None else _f32(v_alpha)
         v_means2d = torch.empty((C, N, 2), dtype=torch.float32)
         v_abs = torch.empty((C, N, 2), dtype=torch.float32) if ctx.absgrad else None
@@ -314,8 +319,8 @@ class _RasterizeToPixels(torch.autograd.Function):
         v_colors = torch.empty((C, N, D), dtype=torch.float32)
         v_opac = torch.empty((C, N), dtype=torch.float32)
         rc = _load().rd_raster_bwd(
-            ctx.state.handle, _ptr(m2), _ptr(cn), _ptr(col), _ptr(op), _ptr(rd), _ptr(bg), _ptr(vr),
-            _ptr(va), _ptr(v_means2d), _ptr(v_abs), _ptr(v_conics), _ptr(v_colors), _ptr(v_opac),
+            ctx.state.handle, _ptr(bg), _ptr(vr), _ptr(va), _ptr(v_means2d), _ptr(v_abs), _ptr(v_conics),
+            _ptr(v_colors), _ptr(v_opac),
         )  # fmt: skip
         if rc != 0:
             raise MemoryError("native rasterizer backward failed (out of memory?)")
@@ -415,7 +420,7 @@ class _FusedL1SSIM(torch.autograd.Function):
             _ptr(grad),
         )  # fmt: skip
         if rc != 0:
-            raise ValueError(f"fused SSIM: window of {tp.numel()} taps is longer than the kernel's 31")
+            raise ValueError("fused SSIM: taps must be a 1-D symmetric odd-length tensor (of at most 31)")
         ctx.consts = (B, H, W, C)
         if grad is not None:
             ctx.save_for_backward(xs, ys, grad)
@@ -442,7 +447,8 @@ def _check_ssim_args(name: str, x: Tensor, y: Tensor, taps: Tensor, crop: int) -
         )
     if y.requires_grad:
         raise ValueError(f"{name}: the reference image y must not require a gradient")
-    if taps.dim() != 1 or taps.numel() % 2 != 1 or not torch.equal(taps, taps.flip(0)):
+    # (symmetry is checked by the kernel: a tensor comparison here would cost more than the check)
+    if taps.dim() != 1 or taps.numel() % 2 != 1:
         raise ValueError(f"{name}: taps must be a 1-D symmetric odd-length tensor")
     if taps.numel() > 31:
         raise ValueError(f"{name}: at most 31 taps, got {taps.numel()}")

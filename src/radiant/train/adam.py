@@ -35,81 +35,74 @@ def _library() -> ctypes.CDLL:
 
 
 def _plain_cpu_f32(t: Tensor) -> bool:
-    return t.dtype == torch.float32 and t.device.type == "cpu" and t.is_contiguous()
-
-
-def _native_covers(opt: torch.optim.Optimizer) -> bool:
-    if type(opt) is not torch.optim.Adam:
-        return False
-    for group in opt.param_groups:
-        if group["weight_decay"] != 0 or group["amsgrad"] or group["maximize"] or group["differentiable"]:
-            return False
-        if isinstance(group["lr"], Tensor) or isinstance(group["betas"][0], Tensor):
-            return False
-        for p in group["params"]:
-            if p.grad is None:
-                continue
-            if not (_plain_cpu_f32(p) and _plain_cpu_f32(p.grad)) or p.grad.is_sparse:
-                return False
-            state = opt.state[p]
-            if state and not all(
-                _plain_cpu_f32(state[k]) and state[k].shape == p.shape for k in ("exp_avg", "exp_avg_sq")
-            ):
-                return False
-    return native.is_available()
+    return t.dtype is torch.float32 and t.device.type == "cpu" and t.is_contiguous()
 
 
 class _Batch:
     """The tensors of one (beta1, beta2, eps) setting, for one native call."""
 
     def __init__(self) -> None:
-        self.params: list[Tensor] = []
-        self.grads: list[Tensor] = []
-        self.exp_avgs: list[Tensor] = []
-        self.exp_avg_sqs: list[Tensor] = []
+        self.tensors: list[list[Tensor]] = [[], [], [], [], []]  # params, grads, exp_avgs, exp_avg_sqs, steps
         self.lrs: list[float] = []
-        self.steps: list[float] = []
 
     def run(self, beta1: float, beta2: float, eps: float) -> None:
-        n = len(self.params)
-        arrays = [(ctypes.c_void_p * n)(*[t.data_ptr() for t in ts])
-                  for ts in (self.params, self.grads, self.exp_avgs, self.exp_avg_sqs)]  # fmt: skip
-        sizes = (ctypes.c_int64 * n)(*[t.numel() for t in self.params])
+        n = len(self.lrs)
+        arrays = [(ctypes.c_void_p * n)(*[t.data_ptr() for t in ts]) for ts in self.tensors]
+        sizes = (ctypes.c_int64 * n)(*[t.numel() for t in self.tensors[0]])
         lrs = (ctypes.c_double * n)(*self.lrs)
-        steps = (ctypes.c_double * n)(*self.steps)
-        _library().rd_adam_step(n, *arrays, sizes, lrs, steps, beta1, beta2, eps)
+        _library().rd_adam_step(n, *arrays, sizes, lrs, beta1, beta2, eps)
+        for p in self.tensors[0]:
+            p.grad = None  # zero_grad(set_to_none=True)
+
+
+def _collect(opt: torch.optim.Optimizer, batches: dict[tuple[float, float, float], _Batch]) -> bool:
+    """Adds the optimiser's tensors to the batch of its hyper-parameters; False (nothing added) when
+    the native update does not cover it."""
+    if type(opt) is not torch.optim.Adam:
+        return False
+    found = []
+    for group in opt.param_groups:
+        if group["weight_decay"] != 0 or group["amsgrad"] or group["maximize"] or group["differentiable"]:
+            return False
+        lr, (beta1, beta2) = group["lr"], group["betas"]
+        if isinstance(lr, Tensor) or isinstance(beta1, Tensor) or isinstance(beta2, Tensor):
+            return False
+        for p in group["params"]:
+            grad = p.grad
+            if grad is None:
+                continue
+            if grad.is_sparse or not (_plain_cpu_f32(p) and _plain_cpu_f32(grad) and grad.shape == p.shape):
+                return False
+            state = opt.state[p]
+            if state:
+                m, v, step = state["exp_avg"], state["exp_avg_sq"], state["step"]
+                if not (_plain_cpu_f32(m) and _plain_cpu_f32(v) and m.shape == v.shape == p.shape):
+                    return False
+                if not (_plain_cpu_f32(step) and step.dim() == 0):
+                    return False
+            found.append((group, p, grad, state))
+    for group, p, grad, state in found:
+        if not state:  # as torch.optim.Adam initialises it (a float32 step for fused)
+            state["step"] = torch.zeros((), dtype=torch.float32)
+            state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+            state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+        beta1, beta2 = group["betas"]
+        batch = batches.setdefault((float(beta1), float(beta2), float(group["eps"])), _Batch())
+        for ts, t in zip(
+            batch.tensors, (p, grad, state["exp_avg"], state["exp_avg_sq"], state["step"]), strict=True
+        ):
+            ts.append(t)
+        batch.lrs.append(float(group["lr"]))
+    return True
 
 
 @torch.no_grad()
 def step_and_zero_grad(optimizers: Iterable[torch.optim.Optimizer]) -> None:
     """``opt.step(); opt.zero_grad(set_to_none=True)`` for every optimiser, the Adam ones natively."""
     batches: dict[tuple[float, float, float], _Batch] = {}
-    done: list[torch.optim.Optimizer] = []
     for opt in optimizers:
-        if not _native_covers(opt):
+        if not _collect(opt, batches):
             opt.step()
             opt.zero_grad(set_to_none=True)
-            continue
-        for group in opt.param_groups:
-            beta1, beta2 = (float(b) for b in group["betas"])
-            batch = batches.setdefault((beta1, beta2, float(group["eps"])), _Batch())
-            for p in group["params"]:
-                if p.grad is None:
-                    continue
-                state = opt.state[p]
-                if len(state) == 0:  # as torch.optim.Adam initialises it (a float32 step for fused)
-                    state["step"] = torch.zeros((), dtype=torch.float32)
-                    state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                    state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                state["step"] += 1
-                batch.params.append(p)
-                batch.grads.append(p.grad)
-                batch.exp_avgs.append(state["exp_avg"])
-                batch.exp_avg_sqs.append(state["exp_avg_sq"])
-                batch.lrs.append(float(group["lr"]))
-                batch.steps.append(float(state["step"]))
-        done.append(opt)
     for (beta1, beta2, eps), batch in batches.items():
         batch.run(beta1, beta2, eps)
-    for opt in done:
-        opt.zero_grad(set_to_none=True)

@@ -15,6 +15,15 @@ from radiant.metrics import ssim
 from radiant.metrics.image import SSIM_K1, SSIM_K2, SSIM_RADIUS, SSIM_WIN_SIZE, gaussian_window_1d
 from radiant.render import native
 
+_WINDOW: torch.Tensor | None = None  # the float32 SSIM taps, made once (the loss runs every step)
+
+
+def _window() -> torch.Tensor:
+    global _WINDOW
+    if _WINDOW is None:
+        _WINDOW = gaussian_window_1d()
+    return _WINDOW
+
 
 def _native_applies(x: torch.Tensor, y: torch.Tensor) -> bool:
     if not (x.dtype == y.dtype == torch.float32 and x.device.type == y.device.type == "cpu"):
@@ -27,7 +36,7 @@ def _native_applies(x: torch.Tensor, y: torch.Tensor) -> bool:
 def _l1_ssim_native(x: torch.Tensor, y: torch.Tensor, data_range: float) -> tuple[torch.Tensor, torch.Tensor]:
     c1 = (SSIM_K1 * data_range) ** 2
     c2 = (SSIM_K2 * data_range) ** 2
-    return native.fused_l1_ssim(x, y, gaussian_window_1d(), c1, c2, crop=SSIM_RADIUS)
+    return native.fused_l1_ssim(x, y, _window(), c1, c2, crop=SSIM_RADIUS)
 
 
 def fast_ssim(x: torch.Tensor, y: torch.Tensor, data_range: float = 1.0) -> torch.Tensor:
@@ -49,4 +58,5 @@ def photometric_loss(
     else:
         l1 = (pred - gt).abs().mean()
         ssim_val = ssim(pred, gt).mean()
-    return (1.0 - ssim_lambda) * l1 + ssim_lambda * (1.0 - ssim_val), l1, ssim_val
+    # = (1 - lambda) l1 + lambda (1 - ssim), with tensor-first operators (float - tensor is a Python-level op)
+    return (1.0 - ssim_lambda) * l1 - ssim_lambda * ssim_val + ssim_lambda, l1, ssim_val

@@ -1,6 +1,7 @@
 // One Adam step over several float32 tensors in one call: the update of torch.optim.Adam
 // (its fused CPU kernel; no weight decay, amsgrad or maximize), elementwise, so any thread
-// split gives the same result.  Per tensor t with step count s (already incremented):
+// split gives the same result.  Each tensor's step count (torch's float32 `step` state) is
+// incremented here first; then with s the new count:
 //   m = m + (1 - beta1) (g - m),  v = beta2 v + (1 - beta2) g^2,
 //   p -= lr / (1 - beta1^s) * m / (sqrt(v) / sqrt(1 - beta2^s) + eps).
 
@@ -18,8 +19,13 @@ using namespace rd;
 extern "C" {
 
 void rd_adam_step(int n, float *const *params, const float *const *grads, float *const *exp_avg,
-                  float *const *exp_avg_sq, const int64_t *sizes, const double *lrs, const double *steps,
+                  float *const *exp_avg_sq, float *const *steps, const int64_t *sizes, const double *lrs,
                   double beta1, double beta2, double eps) {
+    std::vector<double> step(n);
+    for (int t = 0; t < n; ++t) {
+        *steps[t] += 1.0f;
+        step[t] = double(*steps[t]);
+    }
     // work items: chunks of 16K elements across all tensors (a thread takes whole chunks)
     constexpr int64_t CHUNK = 16384;
     std::vector<int> chunk_t;
@@ -39,8 +45,8 @@ void rd_adam_step(int n, float *const *params, const float *const *grads, float 
         const int64_t lo = chunk_lo[c], hi = std::min(sizes[t], lo + CHUNK);
         const float b2 = float(beta2), ep = float(eps);
         const float g1 = float(1.0 - beta1), g2 = float(1.0 - beta2);
-        const float step_size = float(lrs[t] / (1.0 - std::pow(beta1, steps[t])));
-        const float bc2_sqrt = float(std::sqrt(1.0 - std::pow(beta2, steps[t])));
+        const float step_size = float(lrs[t] / (1.0 - std::pow(beta1, step[t])));
+        const float bc2_sqrt = float(std::sqrt(1.0 - std::pow(beta2, step[t])));
         float *__restrict p = params[t];
         const float *__restrict g = grads[t];
         float *__restrict m = exp_avg[t];

@@ -156,7 +156,7 @@ void bin_camera(int N, int D, const int32_t *radii, const float *means2d, const 
             q.boa = cb / ca;
             q.slim = std::log(std::max(op, 1e-30f) / ALPHA_THRESHOLD) + 0.05f;
             q.gid = g;
-            q.pad = 0;
+            q.op = op;
             rects[j] = tile_rect(q.mx, q.my, radii[2 * g], radii[2 * g + 1], tiles_x, tiles_y);
             cnt += int64_t(rects[j].x1 - rects[j].x0) * (rects[j].y1 - rects[j].y0);
         }

@@ -18,8 +18,9 @@
 
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
-#include <vector>
+#include <memory>
 
 namespace rd {
 
@@ -49,21 +50,44 @@ struct alignas(64) Rec {
     float hs, toa, boa;  // row cull: (C - B^2/A)/2, 2/A, B/A of the conic (A, B, C)
     float slim;          // ln(opacity * 255) + 0.05: sigma above this is below the alpha cut
     int32_t gid;         // Gaussian index
-    int32_t pad;
+    float op;            // opacity
 };
 static_assert(sizeof(Rec) == 64, "one record per cache line");
 
+// An array left uninitialised (std::vector would zero megabytes per step that are all written
+// before they are read).  Only the base units use it, never the per-instruction-set ones.
+template <class T>
+class Buf {
+  public:
+    void resize(size_t n) {
+        if (n > cap_) {
+            p_.reset(new T[n]);
+            cap_ = n;
+        }
+        n_ = n;
+    }
+    T *data() { return p_.get(); }
+    const T *data() const { return p_.get(); }
+    size_t size() const { return n_; }
+    T &operator[](size_t i) { return p_[i]; }
+    const T &operator[](size_t i) const { return p_[i]; }
+
+  private:
+    std::unique_ptr<T[]> p_;
+    size_t n_ = 0, cap_ = 0;
+};
+
 // One camera's binning and forward state, kept for the backward pass.
 struct CameraState {
-    int n_vis = 0;                        // visible Gaussians (records)
-    int64_t n_isect = 0;                  // (tile, Gaussian) pairs
-    std::vector<Rec> rec;                 // [n_vis] in (depth, index) order
-    std::vector<int32_t> slot_off;        // [n_vis + 1] each record's run of gradient slots
-    std::vector<int32_t> tile_off;        // [n_tiles + 1] each tile's run of list entries
-    std::vector<int32_t> tile_rec;        // [n_isect] record index, ascending within a tile
-    std::vector<int32_t> tile_slot;       // [n_isect] the entry's gradient slot
-    std::vector<int32_t> last;            // [H * W] list entries walked per pixel
-    std::vector<float> t_final;           // [H * W] final transmittance
+    int n_vis = 0;           // visible Gaussians (records)
+    int64_t n_isect = 0;     // (tile, Gaussian) pairs
+    Buf<Rec> rec;            // [n_vis] in (depth, index) order
+    Buf<int32_t> slot_off;   // [n_vis + 1] each record's run of gradient slots
+    Buf<int32_t> tile_off;   // [n_tiles + 1] each tile's run of list entries
+    Buf<int32_t> tile_rec;   // [n_isect] record index, ascending within a tile
+    Buf<int32_t> tile_slot;  // [n_isect] the entry's gradient slot
+    Buf<int32_t> last;       // [H * W] list entries walked per pixel
+    Buf<float> t_final;      // [H * W] final transmittance
 };
 
 // Bins one camera's visible Gaussians (radii != 0) into 16x16 tiles: records sorted by
@@ -88,8 +112,6 @@ struct TileArgs {
     // backward inputs and output
     const float *v_render;   // [H, W, D]
     const float *v_alpha;    // [H, W] or null
-    const float *conics;     // [N, 3] this camera's
-    const float *opac;       // [N]
     float *slots;            // [n_isect, slot_stride(D, abs)]
 };
 

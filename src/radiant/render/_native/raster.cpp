@@ -100,7 +100,7 @@ using namespace rd;
 
 extern "C" {
 
-int rd_abi_version() { return 3; }
+int rd_abi_version() { return 4; }
 
 void rd_set_num_threads(int n) { g_threads = n > 0 ? n : 1; }
 
@@ -183,22 +183,18 @@ int64_t rd_ctx_n_blends(void *ctx) {
     const Context *cx = static_cast<Context *>(ctx);
     int64_t n = 0;
     for (const auto &st : cx->cams)
-        for (int32_t v : st.last) n += v;
+        for (size_t i = 0; i < st.last.size(); ++i) n += st.last[i];
     return n;
 }
 
 void rd_ctx_free(void *ctx) { delete static_cast<Context *>(ctx); }
 
-// Backward rasterization: v_render [C,H,W,D], v_alpha [C,H,W] (may be null)
+// Backward rasterization of the forward `ctx` (its records hold the Gaussians' screen data):
+// bg [C,D] or null (as in the forward), v_render [C,H,W,D], v_alpha [C,H,W] (may be null)
 // -> v_means2d [C,N,2], v_means2d_abs [C,N,2] (may be null: not computed), v_conics [C,N,3],
 // v_colors [C,N,D], v_opac [C,N] (all overwritten).  Returns 0 on success.
-int rd_raster_bwd(void *ctx, const float *means2d, const float *conics, const float *colors,
-                  const float *opac, const int32_t *radii, const float *bg, const float *v_render,
-                  const float *v_alpha, float *v_means2d, float *v_means2d_abs, float *v_conics,
-                  float *v_colors, float *v_opac) {
-    (void)means2d;  // the forward's records hold the screen positions and colours
-    (void)colors;
-    (void)radii;
+int rd_raster_bwd(void *ctx, const float *bg, const float *v_render, const float *v_alpha, float *v_means2d,
+                  float *v_means2d_abs, float *v_conics, float *v_colors, float *v_opac) {
     const Context *cx = static_cast<Context *>(ctx);
     const int C = cx->C, N = cx->N, D = cx->D, W = cx->W, H = cx->H;
     const bool abs = v_means2d_abs != nullptr;
@@ -206,7 +202,7 @@ int rd_raster_bwd(void *ctx, const float *means2d, const float *conics, const fl
     const int n_tiles = cx->tiles_x * cx->tiles_y;
     const TileFn bwd = abs ? cx->kernels->bwd_abs[d_index(D)] : cx->kernels->bwd[d_index(D)];
     try {
-        std::vector<float> slots;
+        Buf<float> slots;  // every slot is written by its tile
         for (int ci = 0; ci < C; ++ci) {
             const CameraState &st = cx->cams[ci];
             const size_t on = size_t(ci) * N;
@@ -216,8 +212,6 @@ int rd_raster_bwd(void *ctx, const float *means2d, const float *conics, const fl
             a.t_final = const_cast<float *>(st.t_final.data());
             a.v_render = v_render + size_t(D) * W * H * ci;
             a.v_alpha = v_alpha ? v_alpha + size_t(W) * H * ci : nullptr;
-            a.conics = conics + 3 * on;
-            a.opac = opac + on;
             a.slots = slots.data();
 #pragma omp parallel num_threads(n_tiles > 1 ? n_threads() : 1)
             {

@@ -69,14 +69,15 @@ struct Image {
 // `pad` rows carry R*C zeros on each side for the blur along the row.
 struct Band {
     int n, np, padw, wn;
-    std::vector<float> ring1, ring2, pad, colw;
+    Buf<float> ring1, ring2;  // every row is written before it is read
+    std::vector<float> pad, colw;
     Band(const Image &im) {
         n = im.W * im.C;
         np = (n + LW - 1) / LW * LW;
         padw = im.R * im.C;
         wn = 2 * im.R + 1;
-        ring1.assign(size_t(2 * wn) * 5 * np, 0.0f);
-        ring2.assign(size_t(2 * wn) * 3 * np, 0.0f);
+        ring1.resize(size_t(2 * wn) * 5 * np);
+        ring2.resize(size_t(2 * wn) * 3 * np);
         pad.assign(size_t(5) * (np + 2 * padw + LW), 0.0f);
         colw.assign(np, 0.0f);  // 1 inside the crop's columns, 0 outside and past the row
         for (int i = im.crop * im.C; i < (im.W - im.crop) * im.C; ++i) colw[i] = 1.0f;
@@ -226,11 +227,13 @@ void ssim_band(const Image &im, const float *x, const float *y, int y0, int y1, 
 
 extern "C" {
 
-// x, y [B,H,W,C] -> l1 [B], ssim [B]; grad [B,H,W,C] = dssim/dx when not null.  R <= 15
-// (returns 1 otherwise, writing nothing), 0 on success.
+// x, y [B,H,W,C] -> l1 [B], ssim [B]; grad [B,H,W,C] = dssim/dx when not null.  Returns 0, or 1
+// (writing nothing) unless 0 <= R <= 15 and the taps are symmetric.
 int rd_l1_ssim_fwd(int B, int H, int W, int C, int R, const float *taps, const float *x, const float *y,
                    float c1, float c2, int crop, float *l1_out, float *ssim_out, float *grad) {
     if (R < 0 || R > 15) return 1;
+    for (int k = 0; k < R; ++k)
+        if (taps[k] != taps[2 * R - k]) return 1;
     const size_t HWC = size_t(H) * W * C;
     const double n_crop = double(H - 2 * crop) * double(W - 2 * crop) * C;
     Image im{H, W, C, R, crop, taps, c1, c2, float(1.0 / n_crop)};

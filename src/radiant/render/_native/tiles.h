@@ -223,8 +223,9 @@ void tile_bwd(int tile, const TileArgs &a) {
             continue;
         }
         for (int r = 0; r < TILE; ++r) dy2r[r] = dyr[r] * dyr[r];
-        const float ca = a.conics[3 * size_t(g.gid)], cb = a.conics[3 * size_t(g.gid) + 1];
-        const float cc = a.conics[3 * size_t(g.gid) + 2], op = a.opac[g.gid];
+        // the conic from the record's exponent coefficients (no gather from the [N, 3] array)
+        const float ca = 2.0f * g.qa * (1.0f / LOG2E), cb = g.qb * (1.0f / LOG2E), cc = 2.0f * g.qc * (1.0f / LOG2E);
+        const float op = g.op;
         const V lop = S::set1(g.lop), qa = S::set1(g.qa), qb = S::set1(g.qb);
         const V cbv = S::set1(cb), ccv = S::set1(cc);
         V dx[CH], base[CH], qbdx[CH], cadx[CH], cbdx[CH], col[D];
@@ -275,11 +276,8 @@ void tile_bwd(int tile, const TileArgs &a) {
         } while (rows);
         // per-lane partial sums (over the CH vectors of a row in a fixed order), then lane sums
         constexpr int NR = 6 + D + (ABS ? 2 : 0);
-        V red[NR];
-        for (int i = 0; i < NR; ++i) red[i] = S::zero();
-        for (int h = 0; h < CH; ++h) {
+        auto parts = [&](int h, V *part) {
             const V sdx = S::mul(Sa[h], dx[h]);
-            V part[NR];
             part[0] = sdx;
             part[1] = S::mul(sdx, dx[h]);
             part[2] = Y[h];
@@ -291,6 +289,12 @@ void tile_bwd(int tile, const TileArgs &a) {
                 part[6 + D] = ax[h];
                 part[NR - 1] = ay[h];
             }
+        };
+        V red[NR];
+        parts(0, red);
+        for (int h = 1; h < CH; ++h) {
+            V part[NR];
+            parts(h, part);
             for (int i = 0; i < NR; ++i) red[i] = S::add(red[i], part[i]);
         }
         float m[NR];
