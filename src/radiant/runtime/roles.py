@@ -75,6 +75,18 @@ def _fault(kind: str, name: str, workdir: Path | None, at_step: int | None) -> C
     return hook
 
 
+class _CpuClock:
+    """CPU time of a role's work: the calling thread's alone when it computes with one thread (a Ray
+    worker's own background threads then do not count), the whole process's otherwise."""
+
+    def __init__(self, threads: int) -> None:
+        self._clock = time.thread_time if threads == 1 else time.process_time
+        self._t0 = self._clock()
+
+    def seconds(self) -> float:
+        return self._clock() - self._t0
+
+
 def _threads(asked: int | None) -> int:
     """The threads a role computes with (torch's count when not asked)."""
     if asked:
@@ -187,7 +199,7 @@ class Device:
         from radiant.train.checkpoint import FILENAME as CKPT
 
         cfg = self.config
-        cpu0 = time.process_time()
+        cpu = _CpuClock(_threads(cfg.train.num_threads))
         cameras, images = self._images(task, cfg.downscale)
         train_cfg = cfg.train_for(len(task.cameras))
         resume = None
@@ -235,7 +247,7 @@ class Device:
         threads = _threads(train_cfg.num_threads)
         msg = job.message
         return DeviceResult(self.name, cfg.edge, job.model, tuple(cameras), float(init_s), float(job.train_s),
-                            cpu_s=time.process_time() - cpu0, threads=threads, steps=int(job.steps),
+                            cpu_s=cpu.seconds(), threads=threads, steps=int(job.steps),
                             init_method=str(init_method), n_points=int(n_points), n_verified_pairs=pairs,
                             sfm_long_side=sfm_long_side,
                             message=msg and f"device {self.name}: {msg}", node_id=self.node_id,
@@ -319,12 +331,12 @@ class Edge:
             fault(cfg.fault_step or 0)
         strategy = make_strategy(cfg.fusion, aggregation=aggregation, up=self.up, views_cache=self._views_cache,
                                  merge_policy=EdgeMergePolicy(self._assignment.region), progress=progress)
-        cpu0 = time.process_time()
+        cpu = _CpuClock(_threads(aggregation.num_threads))
         out = strategy.fuse([AggregationPart(r.device, r.model, r.cameras) for r in res])
         # the edge model stands for the cameras of the devices that produced something
         cameras = tuple(c for r in res if len(r.model) > 0 for c in r.cameras)
         notes = "; ".join(r.message for r in res if r.message)
-        return EdgeResult(self.name, out.model, cameras, out.seconds, cpu_s=time.process_time() - cpu0,
+        return EdgeResult(self.name, out.model, cameras, out.seconds, cpu_s=cpu.seconds(),
                           threads=_threads(aggregation.num_threads), render_s=out.render_s, retrain_s=out.retrain_s,
                           mode=out.mode, gaussians_in=out.gaussians_in, pruned=out.pruned, parts=len(res),
                           message=notes, node_id=self.node_id)
@@ -421,9 +433,9 @@ class Cloud:
         cfg = self.config
         strategy = make_strategy(cfg.fusion, aggregation=cfg.aggregation, up=self.up, views_cache=self._views_cache,
                                  merge_policy=CloudMergePolicy(dict(zip(rp.edge_names, rp.regions, strict=True))))
-        cpu0 = time.process_time()
+        cpu = _CpuClock(_threads(cfg.aggregation.num_threads))
         out = strategy.fuse([AggregationPart(r.edge, r.model, r.cameras) for r in res])
         notes = "; ".join(r.message for r in res if r.message)
-        return CloudResult(out.model, out.seconds, out.mode, cpu_s=time.process_time() - cpu0,
+        return CloudResult(out.model, out.seconds, out.mode, cpu_s=cpu.seconds(),
                            threads=_threads(cfg.aggregation.num_threads), gaussians_in=out.gaussians_in,
                            pruned=out.pruned, parts=len(res), message=notes, node_id=self.node_id)
