@@ -216,9 +216,8 @@ def train_gaussians(
             gt = view.image
             loss, l1, ssim_val = photometric_loss(pred, gt, config.ssim_lambda)
             loss.backward()
-            for opt in optimizers.values():
-                opt.step()
-                opt.zero_grad(set_to_none=True)
+            from radiant.train.adam import step_and_zero_grad  # one native Adam step for all (cached import)
+            step_and_zero_grad(optimizers.values())
             if config.densify:
                 strategy.step_post_backward(params, optimizers, state.strategy_state, step, info, packed=False)
 
