@@ -146,8 +146,10 @@ def test_run_reports_prediction_beside_outcome(tiny_scene: Path, tiny_system: Pa
     for d in lat["devices"].values():
         for st in ("init", "train", "upload"):
             s = d["stages"][st]
-            assert s["ratio"] == pytest.approx(s["emulated_s"] / s["predicted_s"])
-        assert d["total"]["ratio"] == pytest.approx(d["total"]["emulated_s"] / d["total"]["predicted_s"])
+            if s["predicted_s"]:  # a device the plan gave no camera has nothing predicted to compare with
+                assert s["ratio"] == pytest.approx(s["emulated_s"] / s["predicted_s"])
+        if d["total"]["predicted_s"]:
+            assert d["total"]["ratio"] == pytest.approx(d["total"]["emulated_s"] / d["total"]["predicted_s"])
     for e in lat["edges"].values():
         assert e["total"]["ratio"] == pytest.approx(e["total"]["emulated_s"] / e["total"]["predicted_s"])
     e2e = lat["end_to_end"]
