@@ -43,17 +43,18 @@ std::vector<float> camera_centres(int C, const float *viewmats) {
 
 #define LANES for (int l = 0; l < BL; ++l)
 
-// One block of Gaussians [g0, g0 + n) (n <= BL; lanes past n repeat the last Gaussian and are
-// never written back), in lane arrays.
+// One block of n <= BL Gaussians ids[0..n) (lanes past n repeat the last one and are never
+// written back), in lane arrays.
 struct Block {
-    int g0, n;
+    const int32_t *ids;
+    int n;
     alignas(64) float cf[16][3][BL];  // SH coefficients [band][channel][lane]
     alignas(64) float mx[BL], my[BL], mz[BL];
     alignas(64) float x[BL], y[BL], z[BL], inv[BL];  // unit direction from the camera, 1 / distance
     alignas(64) float vis[BL];                       // 1 if visible in the camera, else 0
     alignas(64) float Y[16][BL];
 
-    int lane_g(int l) const { return g0 + std::min(l, n - 1); }
+    int lane_g(int l) const { return ids[std::min(l, n - 1)]; }
 
     template <int NB>
     void load(const float *means, int K0, int K1, const float *dc, const float *rest) {
@@ -166,25 +167,42 @@ void dir_grad(const Block &B, const float (*vb)[BL], float *vx, float *vy, float
     }
 }
 
+// The Gaussians visible in at least one camera (radii == null: all), ascending.
+std::vector<int32_t> visible_ids(int C, int N, const int32_t *radii) {
+    std::vector<int32_t> ids;
+    ids.reserve(size_t(N));
+    for (int g = 0; g < N; ++g) {
+        bool vis = radii == nullptr;
+        for (int ci = 0; ci < C && !vis; ++ci) {
+            const size_t o = size_t(ci) * N + g;
+            vis = radii[2 * o] > 0 || radii[2 * o + 1] > 0;
+        }
+        if (vis) ids.push_back(g);
+    }
+    return ids;
+}
+
 template <int DEG>
 void sh_fwd(int C, int N, int K0, int K1, const float *means, const float *campos, const float *dc,
             const float *rest, const int32_t *radii, float *colors) {
     constexpr int NB = (DEG + 1) * (DEG + 1);
-    const int n_blocks = (N + BL - 1) / BL;
-#pragma omp parallel for num_threads(threads_for(N)) schedule(static)
+    // culled Gaussians get colour 0 (the compositor never reads them)
+    std::fill(colors, colors + size_t(C) * N * 3, 0.0f);
+    const std::vector<int32_t> ids = visible_ids(C, N, radii);
+    const int nv = int(ids.size()), n_blocks = (nv + BL - 1) / BL;
+#pragma omp parallel for num_threads(threads_for(nv)) schedule(static)
     for (int bi = 0; bi < n_blocks; ++bi) {
         Block B;
-        B.g0 = bi * BL;
-        B.n = std::min(BL, N - B.g0);
+        B.ids = ids.data() + bi * BL;
+        B.n = std::min(BL, nv - bi * BL);
         B.load<NB>(means, K0, K1, dc, rest);
         for (int ci = 0; ci < C; ++ci) {
             B.view<DEG>(campos + 3 * ci, radii, N, ci);
             alignas(64) float s[3][BL];
             B.colour<NB>(s);
-            // culled Gaussians get colour 0 (the compositor never reads them)
             for (int k = 0; k < 3; ++k) LANES s[k][l] = B.vis[l] * std::max(s[k][l], 0.0f);
             for (int l = 0; l < B.n; ++l)
-                for (int k = 0; k < 3; ++k) colors[(size_t(ci) * N + B.g0 + l) * 3 + k] = s[k][l];
+                for (int k = 0; k < 3; ++k) colors[(size_t(ci) * N + B.ids[l]) * 3 + k] = s[k][l];
         }
     }
 }
@@ -194,44 +212,56 @@ void sh_bwd(int C, int N, int K0, int K1, const float *means, const float *campo
             const float *rest, const int32_t *radii, const float *v_colors, float *v_dc, float *v_rest,
             float *v_means) {
     constexpr int NB = (DEG + 1) * (DEG + 1);
-    const int n_blocks = (N + BL - 1) / BL;
-#pragma omp parallel for num_threads(threads_for(N)) schedule(static)
-    for (int bi = 0; bi < n_blocks; ++bi) {
-        Block B;
-        B.g0 = bi * BL;
-        B.n = std::min(BL, N - B.g0);
-        B.load<NB>(means, K0, K1, dc, rest);
-        alignas(64) float vcf[16][3][BL] = {};  // dL/dcoeffs, summed over cameras in order
-        alignas(64) float vm[3][BL] = {};
-        for (int ci = 0; ci < C; ++ci) {
-            B.view<DEG>(campos + 3 * ci, radii, N, ci);
-            alignas(64) float s[3][BL], vk[3][BL], vb[16][BL], vu[3][BL];
-            B.colour<NB>(s);
-            for (int k = 0; k < 3; ++k)
-                LANES {
-                    const float vc = v_colors[(size_t(ci) * N + B.lane_g(l)) * 3 + k];
-                    vk[k][l] = (s[k][l] >= 0.0f ? vc : 0.0f) * B.vis[l];  // clamp_min(., 0) passes where >= 0
-                }
-            for (int b = 0; b < NB; ++b) {
-                for (int k = 0; k < 3; ++k) LANES vcf[b][k][l] += B.Y[b][l] * vk[k][l];
-                LANES vb[b][l] = vk[0][l] * B.cf[b][0][l] + vk[1][l] * B.cf[b][1][l] + vk[2][l] * B.cf[b][2][l];
-            }
-            dir_grad<DEG>(B, vb, vu[0], vu[1], vu[2]);
-            LANES {
-                const float dot = vu[0][l] * B.x[l] + vu[1][l] * B.y[l] + vu[2][l] * B.z[l];
-                vm[0][l] += (vu[0][l] - B.x[l] * dot) * B.inv[l];
-                vm[1][l] += (vu[1][l] - B.y[l] * dot) * B.inv[l];
-                vm[2][l] += (vu[2][l] - B.z[l] * dot) * B.inv[l];
-            }
+    const std::vector<int32_t> ids = visible_ids(C, N, radii);
+    const int nv = int(ids.size()), n_blocks = (nv + BL - 1) / BL;
+    // Gaussians culled in every camera get zero gradients: clear everything, then write the rest
+#pragma omp parallel num_threads(threads_for(N))
+    {
+#pragma omp for schedule(static) nowait
+        for (int g = 0; g < N; ++g) {
+            std::fill(v_dc + size_t(g) * K0 * 3, v_dc + size_t(g + 1) * K0 * 3, 0.0f);
+            if (v_rest) std::fill(v_rest + size_t(g) * K1 * 3, v_rest + size_t(g + 1) * K1 * 3, 0.0f);
+            v_means[3 * size_t(g)] = v_means[3 * size_t(g) + 1] = v_means[3 * size_t(g) + 2] = 0.0f;
         }
-        for (int l = 0; l < B.n; ++l) {
-            const size_t g = size_t(B.g0 + l);
-            for (int b = 0; b < K0; ++b)
-                for (int k = 0; k < 3; ++k) v_dc[(g * K0 + b) * 3 + k] = b < NB ? vcf[b][k][l] : 0.0f;
-            if (v_rest)
-                for (int b = 0; b < K1; ++b)
-                    for (int k = 0; k < 3; ++k) v_rest[(g * K1 + b) * 3 + k] = K0 + b < NB ? vcf[K0 + b][k][l] : 0.0f;
-            for (int i = 0; i < 3; ++i) v_means[3 * g + i] = vm[i][l];
+#pragma omp barrier
+#pragma omp for schedule(static)
+        for (int bi = 0; bi < n_blocks; ++bi) {
+            Block B;
+            B.ids = ids.data() + bi * BL;
+            B.n = std::min(BL, nv - bi * BL);
+            B.load<NB>(means, K0, K1, dc, rest);
+            alignas(64) float vcf[16][3][BL] = {};  // dL/dcoeffs, summed over cameras in order
+            alignas(64) float vm[3][BL] = {};
+            for (int ci = 0; ci < C; ++ci) {
+                B.view<DEG>(campos + 3 * ci, radii, N, ci);
+                alignas(64) float s[3][BL], vk[3][BL], vb[16][BL], vu[3][BL];
+                B.colour<NB>(s);
+                for (int k = 0; k < 3; ++k)
+                    LANES {
+                        const float vc = v_colors[(size_t(ci) * N + B.lane_g(l)) * 3 + k];
+                        vk[k][l] = (s[k][l] >= 0.0f ? vc : 0.0f) * B.vis[l];  // clamp_min(., 0) passes where >= 0
+                    }
+                for (int b = 0; b < NB; ++b) {
+                    for (int k = 0; k < 3; ++k) LANES vcf[b][k][l] += B.Y[b][l] * vk[k][l];
+                    LANES vb[b][l] = vk[0][l] * B.cf[b][0][l] + vk[1][l] * B.cf[b][1][l] + vk[2][l] * B.cf[b][2][l];
+                }
+                dir_grad<DEG>(B, vb, vu[0], vu[1], vu[2]);
+                LANES {
+                    const float dot = vu[0][l] * B.x[l] + vu[1][l] * B.y[l] + vu[2][l] * B.z[l];
+                    vm[0][l] += (vu[0][l] - B.x[l] * dot) * B.inv[l];
+                    vm[1][l] += (vu[1][l] - B.y[l] * dot) * B.inv[l];
+                    vm[2][l] += (vu[2][l] - B.z[l] * dot) * B.inv[l];
+                }
+            }
+            for (int l = 0; l < B.n; ++l) {
+                const size_t g = size_t(B.ids[l]);
+                for (int b = 0; b < std::min(K0, NB); ++b)
+                    for (int k = 0; k < 3; ++k) v_dc[(g * K0 + b) * 3 + k] = vcf[b][k][l];
+                if (v_rest)
+                    for (int b = 0; b < std::min(K1, NB - K0); ++b)
+                        for (int k = 0; k < 3; ++k) v_rest[(g * K1 + b) * 3 + k] = vcf[K0 + b][k][l];
+                for (int i = 0; i < 3; ++i) v_means[3 * g + i] = vm[i][l];
+            }
         }
     }
 }
