@@ -203,6 +203,7 @@ int rd_raster_bwd(void *ctx, const float *bg, const float *v_render, const float
     const TileFn bwd = abs ? cx->kernels->bwd_abs[d_index(D)] : cx->kernels->bwd[d_index(D)];
     try {
         Buf<float> slots;  // every slot is written by its tile
+        std::vector<uint8_t> listed;
         for (int ci = 0; ci < C; ++ci) {
             const CameraState &st = cx->cams[ci];
             const size_t on = size_t(ci) * N;
@@ -213,13 +214,16 @@ int rd_raster_bwd(void *ctx, const float *bg, const float *v_render, const float
             a.v_render = v_render + size_t(D) * W * H * ci;
             a.v_alpha = v_alpha ? v_alpha + size_t(W) * H * ci : nullptr;
             a.slots = slots.data();
+            // culled Gaussians get zero gradients (written here), the visible ones theirs below
+            listed.assign(size_t(N), 0);
+            for (int j = 0; j < st.n_vis; ++j) listed[st.rec[j].gid] = 1;
 #pragma omp parallel num_threads(n_tiles > 1 ? n_threads() : 1)
             {
 #pragma omp for schedule(dynamic, 1)
                 for (int t = 0; t < n_tiles; ++t) bwd(t, a);
-                // culled Gaussians get zero gradients; the visible ones are written below
 #pragma omp for schedule(static) nowait
                 for (int g = 0; g < N; ++g) {
+                    if (listed[g]) continue;
                     const size_t o = on + g;
                     v_means2d[2 * o] = v_means2d[2 * o + 1] = 0.0f;
                     v_conics[3 * o] = v_conics[3 * o + 1] = v_conics[3 * o + 2] = 0.0f;
@@ -227,8 +231,7 @@ int rd_raster_bwd(void *ctx, const float *bg, const float *v_render, const float
                     if (abs) v_means2d_abs[2 * o] = v_means2d_abs[2 * o + 1] = 0.0f;
                     for (int c = 0; c < D; ++c) v_colors[o * D + c] = 0.0f;
                 }
-#pragma omp barrier
-#pragma omp for schedule(static)
+#pragma omp for schedule(static)  // (other Gaussians than the loop above: no barrier needed)
                 for (int j = 0; j < st.n_vis; ++j) {
                     float acc[SLOT_BASE + 4 + 2] = {0};
                     for (int s = st.slot_off[j]; s < st.slot_off[j + 1]; ++s) {

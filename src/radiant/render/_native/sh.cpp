@@ -214,16 +214,18 @@ void sh_bwd(int C, int N, int K0, int K1, const float *means, const float *campo
     constexpr int NB = (DEG + 1) * (DEG + 1);
     const std::vector<int32_t> ids = visible_ids(C, N, radii);
     const int nv = int(ids.size()), n_blocks = (nv + BL - 1) / BL;
-    // Gaussians culled in every camera get zero gradients: clear everything, then write the rest
+    // Gaussians culled in every camera get zero gradients (written here), the others theirs below
+    std::vector<uint8_t> listed(static_cast<size_t>(N), 0);
+    for (int32_t g : ids) listed[g] = 1;
 #pragma omp parallel num_threads(threads_for(N))
     {
 #pragma omp for schedule(static) nowait
         for (int g = 0; g < N; ++g) {
+            if (listed[g]) continue;
             std::fill(v_dc + size_t(g) * K0 * 3, v_dc + size_t(g + 1) * K0 * 3, 0.0f);
             if (v_rest) std::fill(v_rest + size_t(g) * K1 * 3, v_rest + size_t(g + 1) * K1 * 3, 0.0f);
             v_means[3 * size_t(g)] = v_means[3 * size_t(g) + 1] = v_means[3 * size_t(g) + 2] = 0.0f;
         }
-#pragma omp barrier
 #pragma omp for schedule(static)
         for (int bi = 0; bi < n_blocks; ++bi) {
             Block B;
@@ -253,13 +255,14 @@ void sh_bwd(int C, int N, int K0, int K1, const float *means, const float *campo
                     vm[2][l] += (vu[2][l] - B.z[l] * dot) * B.inv[l];
                 }
             }
-            for (int l = 0; l < B.n; ++l) {
+            for (int l = 0; l < B.n; ++l) {  // (bands above the degree get 0)
                 const size_t g = size_t(B.ids[l]);
-                for (int b = 0; b < std::min(K0, NB); ++b)
-                    for (int k = 0; k < 3; ++k) v_dc[(g * K0 + b) * 3 + k] = vcf[b][k][l];
+                for (int b = 0; b < K0; ++b)
+                    for (int k = 0; k < 3; ++k) v_dc[(g * K0 + b) * 3 + k] = b < NB ? vcf[b][k][l] : 0.0f;
                 if (v_rest)
-                    for (int b = 0; b < std::min(K1, NB - K0); ++b)
-                        for (int k = 0; k < 3; ++k) v_rest[(g * K1 + b) * 3 + k] = vcf[K0 + b][k][l];
+                    for (int b = 0; b < K1; ++b)
+                        for (int k = 0; k < 3; ++k)
+                            v_rest[(g * K1 + b) * 3 + k] = K0 + b < NB ? vcf[K0 + b][k][l] : 0.0f;
                 for (int i = 0; i < 3; ++i) v_means[3 * g + i] = vm[i][l];
             }
         }
