@@ -64,16 +64,19 @@ struct Image {
     float c1, c2, g;  // g = 1 / (pixels in the crop x channels)
 };
 
-// One band's buffers: rows of n = W*C floats, padded to np.  The rings hold each row twice
-// (slots r mod (2R+1) and that + 2R+1), so a column window is 2R+1 consecutive slots.  The
-// `pad` rows carry R*C zeros on each side for the blur along the row.
+// One band's buffers: rows of n = W*C floats, padded to np (ncv vectors of LW).  The rings are
+// column-major: [quantity][column vector][slot][LW], each row held twice (slots r mod (2R+1)
+// and that + 2R+1), so the column window of a vector is 2R+1 consecutive vectors, loaded
+// from one pointer at fixed offsets.  The `pad` rows carry R*C zeros on each side for the blur
+// along the row.
 struct Band {
-    int n, np, padw, wn;
+    int n, np, ncv, padw, wn;
     Buf<float> ring1, ring2;  // every row is written before it is read
     std::vector<float> pad, colw;
     Band(const Image &im) {
         n = im.W * im.C;
         np = (n + LW - 1) / LW * LW;
+        ncv = np / LW;
         padw = im.R * im.C;
         wn = 2 * im.R + 1;
         ring1.resize(size_t(2 * wn) * 5 * np);
@@ -83,30 +86,33 @@ struct Band {
         for (int i = im.crop * im.C; i < (im.W - im.crop) * im.C; ++i) colw[i] = 1.0f;
     }
     float *pad_row(int q) { return pad.data() + size_t(q) * (np + 2 * padw + LW) + padw; }
-    float *slot1(int row) { return ring1.data() + size_t(row % wn) * 5 * np; }
-    float *slot2(int row) { return ring2.data() + size_t(row % wn) * 3 * np; }
+    // quantity q, column vector 0, the slot of `row` (column vectors are 2 wn LW apart)
+    float *at(Buf<float> &ring, int q, int row) { return ring.data() + (size_t(q) * ncv * 2 * wn + row % wn) * LW; }
 };
 
-// out[i] = sum_k taps[k] in[i + (k - R) C] for i < np; `in` has R*C zeros before and after the
-// row.  RT > 0: R = RT at compile time (the loops unroll, the taps stay in registers).
-template <int RT>
-inline void blur_row(const float *in, int np, int R, int C, const vf *tv, float *out) {
-    if (RT > 0) R = RT;
-    const float *p0 = in - R * C;
-    for (int i = 0; i < np; i += LW) {
-        vf acc = splat(0.0f);
-        for (int k = 0; k <= 2 * R; ++k) acc += tv[k] * ld(p0 + i + k * C);
-        st(out + i, acc);
-    }
+// sum_k t[k] w[k LW] over a column window of NT consecutive ring vectors (NT = 2R+1 known at
+// compile time: the taps stay in registers, the loads are at fixed offsets of one pointer).
+template <int NT>
+inline vf window_sum(const vf *t, const float *w) {
+    vf acc = t[0] * ld(w);
+    for (int k = 1; k < NT; ++k) acc += t[k] * ld(w + k * LW);
+    return acc;
 }
 
-// Writes a ring row (NQ quantities of np floats) into both of its slots.
-template <int NQ>
-inline void ring_put(float *ring, int wn, int row, int np, const float *src) {
-    const size_t sz = size_t(NQ) * np;
-    float *a = ring + size_t(row % wn) * sz;
-    std::memcpy(a + size_t(wn) * sz, src, sz * sizeof(float));
-    if (a != src) std::memcpy(a, src, sz * sizeof(float));
+// out(i) = sum_k taps[k] in[i + (k - R) C] for the vectors i < np, written to both ring slots
+// (out + v * 2 wn LW and that + wn LW for vector v); `in` has R*C zeros before and after the row.
+// RT > 0: R = RT at compile time (the loops unroll, the taps stay in registers).
+template <int RT>
+inline void blur_row(const float *in, int np, int R, int C, const vf *tv, float *out, int wn) {
+    if (RT > 0) R = RT;
+    const float *p0 = in - R * C;
+    const size_t step = size_t(2 * wn) * LW, dup = size_t(wn) * LW;
+    for (int i = 0; i < np; i += LW, out += step) {
+        vf acc = splat(0.0f);
+        for (int k = 0; k <= 2 * R; ++k) acc += tv[k] * ld(p0 + i + k * C);
+        st(out, acc);
+        st(out + dup, acc);
+    }
 }
 
 // Rows [y0, y1) of one image: their part of the SSIM sum (rows inside the crop) and, when
@@ -146,28 +152,31 @@ void ssim_band(const Image &im, const float *x, const float *y, int y0, int y1, 
                 st(p[3] + k, e * e);
                 st(p[4] + k, a * e);
             }
-            float *dst = b.slot1(i);
-            for (int q = 0; q < 5; ++q) blur_row<RT>(p[q], np, R, C, tv, dst + size_t(q) * np);
-            ring_put<5>(b.ring1.data(), wn, i, np, dst);
+            for (int q = 0; q < 5; ++q) blur_row<RT>(p[q], np, R, C, tv, b.at(b.ring1, q, i), wn);
         }
         const int j = i - R;
         if (j >= s2a && j < s2b) {  // stage 2
             const int k0 = std::max(-R, -j), k1 = std::min(R, H - 1 - j), nk = k1 - k0 + 1;
-            const float *win = b.slot1(j + k0);  // 2R+1 consecutive slots from row j + k0
-            const size_t ss = size_t(5) * np;
+            const size_t step = size_t(2 * wn) * LW, qstep = size_t(b.ncv) * step;
+            const float *win = b.at(b.ring1, 0, j + k0);  // nk consecutive slots from row j + k0
             const vf *tk = tv + R + k0;
             float *d0 = b.pad_row(0), *d1 = b.pad_row(1), *d2 = b.pad_row(2);
             const bool own = j >= y0 && j < y1;
             vf rsum = splat(0.0f);
+            const bool full = RT > 0 && nk == 2 * RT + 1;  // (the usual case: no image border in the window)
+            vf tr[2 * (RT > 0 ? RT : 0) + 1];
+            for (int k = 0; k < 2 * (RT > 0 ? RT : 0) + 1; ++k) tr[k] = tv[k];
             for (int c = 0; c < np; c += LW) {
-                vf v[5] = {};
-                const float *w = win + c;
-                if (RT > 0 && nk == 2 * RT + 1) {
-                    for (int k = 0; k < 2 * RT + 1; ++k, w += ss)
-                        for (int q = 0; q < 5; ++q) v[q] += tk[k] * ld(w + size_t(q) * np);
+                vf v[5];
+                const float *w = win + size_t(c / LW) * step;
+                if (full) {
+                    for (int q = 0; q < 5; ++q) v[q] = window_sum<2 * (RT > 0 ? RT : 0) + 1>(tr, w + q * qstep);
                 } else {
-                    for (int k = 0; k < nk; ++k, w += ss)
-                        for (int q = 0; q < 5; ++q) v[q] += tk[k] * ld(w + size_t(q) * np);
+                    for (int q = 0; q < 5; ++q) {
+                        vf acc = splat(0.0f);
+                        for (int k = 0; k < nk; ++k) acc += tk[k] * ld(w + q * qstep + k * LW);
+                        v[q] = acc;
+                    }
                 }
                 const vf m1 = v[0], m2 = v[1];
                 const vf s11 = v[2] - m1 * m1, s22 = v[3] - m2 * m2, s12 = v[4] - m1 * m2;
@@ -185,33 +194,32 @@ void ssim_band(const Image &im, const float *x, const float *y, int y0, int y1, 
                 }
             }
             if (own) row_ssim[j] = double(lane_sum(rsum));
-            if (grad) {
-                float *dst = b.slot2(j);
+            if (grad)
                 for (int q = 0; q < 3; ++q) {
                     float *d = b.pad_row(q);
                     std::fill(d + n, d + np + b.padw + LW, 0.0f);  // lanes past the row stay zero
-                    blur_row<RT>(d, np, R, C, tv, dst + size_t(q) * np);
+                    blur_row<RT>(d, np, R, C, tv, b.at(b.ring2, q, j), wn);
                 }
-                ring_put<3>(b.ring2.data(), wn, j, np, dst);
-            }
         }
         const int m = i - 2 * R;
         if (grad && m >= y0 && m < y1) {  // stage 3
             const int k0 = std::max(-R, s2a - m), k1 = std::min(R, s2b - 1 - m), nk = k1 - k0 + 1;
             const float *xr = x + size_t(m) * n, *yr = y + size_t(m) * n;
             float *gr = grad + size_t(m) * n;
-            const float *win = nk > 0 ? b.slot2(m + k0) : nullptr;
-            const size_t ss = size_t(3) * np;
+            const size_t step = size_t(2 * wn) * LW, qstep = size_t(b.ncv) * step;
+            const float *win = nk > 0 ? b.at(b.ring2, 0, m + k0) : nullptr;
             const vf *tk = tv + R + k0;
+            const bool full = RT > 0 && nk == 2 * RT + 1;
+            vf tr[2 * (RT > 0 ? RT : 0) + 1];
+            for (int k = 0; k < 2 * (RT > 0 ? RT : 0) + 1; ++k) tr[k] = tv[k];
             for (int c = 0; c < n; c += LW) {
                 vf a[3] = {};
-                const float *w = win + c;
-                if (RT > 0 && nk == 2 * RT + 1) {
-                    for (int k = 0; k < 2 * RT + 1; ++k, w += ss)
-                        for (int q = 0; q < 3; ++q) a[q] += tk[k] * ld(w + size_t(q) * np);
+                const float *w = win + size_t(c / LW) * step;
+                if (full) {
+                    for (int q = 0; q < 3; ++q) a[q] = window_sum<2 * (RT > 0 ? RT : 0) + 1>(tr, w + q * qstep);
                 } else {
-                    for (int k = 0; k < nk; ++k, w += ss)
-                        for (int q = 0; q < 3; ++q) a[q] += tk[k] * ld(w + size_t(q) * np);
+                    for (int q = 0; q < 3; ++q)
+                        for (int k = 0; k < nk; ++k) a[q] += tk[k] * ld(w + q * qstep + k * LW);
                 }
                 if (c + LW <= n) {
                     st(gr + c, a[0] + 2.0f * ld(xr + c) * a[1] + ld(yr + c) * a[2]);
