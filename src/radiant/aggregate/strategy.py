@@ -32,8 +32,8 @@ from radiant.aggregate.retrain import (
 from radiant.data.ground import to_ground
 from radiant.gaussians import GaussianModel
 
-FusionMode = Literal["aggregate", "merge"]
-FUSION_MODES: tuple[FusionMode, ...] = ("aggregate", "merge")
+FusionMode = Literal["aggregate", "merge", "merge-footprint"]
+FUSION_MODES: tuple[FusionMode, ...] = ("aggregate", "merge", "merge-footprint")
 
 
 @dataclass(frozen=True)
@@ -115,6 +115,27 @@ class MergeStrategy:
         return FusionOutput(model, dt, 0.0, dt, "merge", sum(len(p.model) for p in parts), 0)
 
 
+class FootprintMergeStrategy:
+    """Keep each Gaussian from the part whose cameras' ground footprints are nearest it, then
+    concatenate (:mod:`radiant.aggregate.ownership`; issue 13's fair merge baseline: unlike
+    ``merge`` it needs no region polygon, only the parts' cameras, and never drops a Gaussian no
+    other part covers)."""
+
+    mode: FusionMode = "merge-footprint"
+
+    def __init__(self, up: np.ndarray) -> None:
+        self.up = np.asarray(up, dtype=np.float64)
+
+    def fuse(self, parts: Sequence[AggregationPart]) -> FusionOutput:
+        from radiant.aggregate.ownership import owned_model, ownership
+
+        t0 = time.perf_counter()
+        own = ownership(parts, self.up)
+        model = owned_model(parts, own)
+        dt = time.perf_counter() - t0
+        return FusionOutput(model, dt, 0.0, dt, "merge-footprint", sum(len(p.model) for p in parts), own.dropped)
+
+
 class AggregateStrategy:
     """Concatenate and retrain on synthetic views (paper §III-D)."""
 
@@ -141,10 +162,12 @@ class AggregateStrategy:
 def make_strategy(mode: FusionMode, *, aggregation: AggregateConfig, merge_policy: EdgeMergePolicy | CloudMergePolicy,
                   up: np.ndarray, views_cache: ViewsCache | None = None,
                   progress: Callable[[dict], None] | None = None) -> FusionStrategy:
-    """The strategy for ``mode`` (``merge_policy`` is used by ``merge`` only; ``progress`` receives
-    each retraining step's record)."""
+    """The strategy for ``mode`` (``merge_policy`` is used by ``merge`` only; ``merge-footprint``
+    needs only the parts' cameras; ``progress`` receives each retraining step's record)."""
     if mode == "merge":
         return MergeStrategy(merge_policy, up)
+    if mode == "merge-footprint":
+        return FootprintMergeStrategy(up)
     if mode == "aggregate":
         return AggregateStrategy(aggregation, views_cache, progress)
     raise ValueError(f"unknown fusion mode {mode!r} (one of {', '.join(FUSION_MODES)})")

@@ -12,6 +12,9 @@ import functools
 from pathlib import Path
 from typing import Any
 
+#: ``radiant.aggregate.strategy.FUSION_MODES``, spelled out: importing it loads torch (a test checks they agree)
+FUSION_CHOICES = ("aggregate", "merge", "merge-footprint")
+
 HELP = "run the whole hierarchy (Ray actors, or --executor local in this process)"
 
 
@@ -143,9 +146,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help=_doc("out"))
     p.add_argument("--resume", default=None, metavar="RUNDIR", help="continue a stopped run in RUNDIR")
     p.add_argument("--epochs", type=int, default=None, help=_doc("epochs"))
-    p.add_argument("--edge-fusion", choices=("aggregate", "merge"), default="aggregate",
+    p.add_argument("--edge-fusion", choices=FUSION_CHOICES, default="aggregate",
                    help=_doc("edge_mode", "aggregate"))
-    p.add_argument("--cloud-fusion", choices=("aggregate", "merge"), default=None, help=_doc("cloud_mode"))
+    p.add_argument("--cloud-fusion", choices=FUSION_CHOICES, default=None, help=_doc("cloud_mode"))
     p.add_argument("--executor", choices=("ray", "local"), default="ray", help=_doc("executor", "ray"))
     p.add_argument("--address", default=None, help=_doc("address"))
     p.add_argument("--checkpoint-every", type=int, default=None, help=_doc("checkpoint_every"))

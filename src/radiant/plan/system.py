@@ -60,7 +60,7 @@ class ArpSettings:
 
 @dataclass(frozen=True)
 class CloudSettings:
-    fusion: str = "aggregate"  # "aggregate" or "merge" (the same words as the code and the CLI)
+    fusion: str = "aggregate"  # "aggregate", "merge" or "merge-footprint" (the same words as the code and the CLI)
     epochs: int = 10
     aggregate_s: Polynomial = ZERO  # cloud aggregation time as a function of all cameras
 
@@ -209,8 +209,8 @@ def parse_system(data: Any, source: str = "<system>", base_dir: Path | None = No
     if unknown:
         raise _err(src, "cloud", f"unknown keys {sorted(unknown)}")
     fusion = str(cloud_raw.get("fusion", "aggregate"))
-    if fusion not in ("aggregate", "merge"):
-        raise _err(src, "cloud.fusion", f"must be 'aggregate' or 'merge' (got {fusion!r})")
+    if fusion not in ("aggregate", "merge", "merge-footprint"):
+        raise _err(src, "cloud.fusion", f"must be 'aggregate', 'merge' or 'merge-footprint' (got {fusion!r})")
     epochs = _number(src, "cloud.epochs", cloud_raw.get("epochs", 10), positive=True)
     if epochs != int(epochs):
         raise _err(src, "cloud.epochs", f"must be an integer (got {epochs})")

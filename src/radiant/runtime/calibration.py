@@ -208,8 +208,8 @@ def profile_document(points: Mapping[str, Sequence[float]], key: str, configurat
 
 
 def _aggregate(host: DeviceClass, measured_epochs: float, epochs: int, mode: FusionMode) -> Polynomial:
-    """The aggregation time for ``epochs`` epochs (it is proportional to them; merge costs ~nothing)."""
-    if mode == "merge" or epochs <= 0 or host.aggregate_s is None or measured_epochs <= 0:
+    """The aggregation time for ``epochs`` epochs (it is proportional to them; the merges cost ~nothing)."""
+    if mode != "aggregate" or epochs <= 0 or host.aggregate_s is None or measured_epochs <= 0:
         return ZERO
     return host.aggregate_s.scaled(epochs / measured_epochs)
 

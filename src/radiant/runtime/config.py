@@ -116,9 +116,9 @@ class RunConfig:
     downscale: float = 1.0
     """Load images downscaled by this factor (>= 1)."""
     edge_mode: FusionMode = "aggregate"
-    """How edges fuse device models: aggregate or merge."""
+    """How edges fuse device models: aggregate, merge (cut to RTP strips) or merge-footprint (each Gaussian from the device whose camera footprints are nearest it)."""
     cloud_mode: FusionMode | None = None
-    """How the cloud fuses edge models (default: the system file's cloud.fusion)."""
+    """How the cloud fuses edge models: aggregate, merge or merge-footprint (default: the system file's cloud.fusion)."""
     optimise: Literal["all", "appearance"] = "all"
     """What aggregation retrains: all parameters, or colours and opacities only."""
     seed: int = 0

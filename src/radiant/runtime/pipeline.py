@@ -146,7 +146,7 @@ class Pipeline:
     def cloud_mode_of(self, system: System) -> FusionMode:
         if self.cfg.cloud_mode is not None:
             return self.cfg.cloud_mode
-        return "merge" if system.cloud.fusion == "merge" else "aggregate"
+        return system.cloud.fusion  # type: ignore[return-value]  # validated by load_system
 
     def cloud_epochs_of(self, system: System) -> int:
         return system.cloud.epochs if self.cfg.epochs is None else self.cfg.epochs

@@ -327,7 +327,7 @@ class Edge:
         fault = _fault("edge", self.name, None if cfg.workdir is None else Path(cfg.workdir), cfg.fault_step)
         aggregation = cfg.aggregation
         progress = None if fault is None else (lambda rec: fault(int(rec["step"])))
-        if fault is not None and (cfg.fusion == "merge" or aggregation.epochs == 0):
+        if fault is not None and (cfg.fusion != "aggregate" or aggregation.epochs == 0):
             fault(cfg.fault_step or 0)
         strategy = make_strategy(cfg.fusion, aggregation=aggregation, up=self.up, views_cache=self._views_cache,
                                  merge_policy=EdgeMergePolicy(self._assignment.region), progress=progress)
