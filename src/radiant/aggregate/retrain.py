@@ -56,12 +56,41 @@ class AggregateConfig:
     lr_scale: float = 1.0
     """Multiplies every retraining learning rate (1.0 = the trainer's late-stage rates)."""
     num_threads: int | None = None
+    # --- issue 17 (radiant.aggregate.owned); aggregate_models, the paper's aggregation, ignores them
+    ownership: Literal["footprint", "none"] = "footprint"
+    """footprint: before retraining, where parts overlap each Gaussian is kept from one part only
+    (radiant.aggregate.ownership); none: plain concatenation, as in the paper."""
+    retrain: Literal["overlap", "all"] = "overlap"
+    """overlap: only the Gaussians on ground two or more parts' cameras see are optimised, on the
+    synthetic views that see that ground (from every side); all: every Gaussian on every view."""
+    stop_rel: float = 0.02
+    """Retraining stops after the first epoch whose mean synthetic-view loss fell by less than this
+    fraction of the previous epoch's (``epochs`` is then the most it runs; 0: always ``epochs``)."""
+    compact_tol: float = 0.005
+    """After retraining, remove the Gaussians whose removal changes no pixel of any synthetic view by
+    more than this (colours in [0, 1]; radiant.aggregate.compact); 0: remove none."""
 
     def __post_init__(self) -> None:
         if self.epochs < 0:
             raise ValueError(f"aggregation epochs must be >= 0, got {self.epochs}")
         if self.optimise not in ("all", "appearance"):
             raise ValueError(f"aggregation optimise must be 'all' or 'appearance', got {self.optimise!r}")
+        if self.ownership not in ("footprint", "none"):
+            raise ValueError(f"aggregation ownership must be 'footprint' or 'none', got {self.ownership!r}")
+        if self.retrain not in ("overlap", "all"):
+            raise ValueError(f"aggregation retrain must be 'overlap' or 'all', got {self.retrain!r}")
+        if not 0.0 <= self.stop_rel < 1.0 or not 0.0 <= self.compact_tol < 1.0:
+            raise ValueError(f"stop_rel and compact_tol must be in [0, 1), got {self.stop_rel}, {self.compact_tol}")
+
+    @property
+    def paper(self) -> bool:
+        """True when every issue-17 refinement is off: the paper's aggregation (aggregate_models)."""
+        return self.ownership == "none" and self.retrain == "all" and self.stop_rel == 0 and self.compact_tol == 0
+
+    @classmethod
+    def paper_defaults(cls, **kw) -> AggregateConfig:
+        """The paper's aggregation: plain concatenation, every Gaussian on every view for ``epochs``."""
+        return cls(ownership="none", retrain="all", stop_rel=0.0, compact_tol=0.0, **kw)
 
 
 @dataclass

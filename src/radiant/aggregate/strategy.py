@@ -15,7 +15,7 @@ from __future__ import annotations
 import hashlib
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
 import numpy as np
@@ -46,6 +46,9 @@ class FusionOutput:
     mode: FusionMode
     gaussians_in: int
     pruned: int
+    details: dict = field(default_factory=dict)
+    """What the fusion did, in counts (issue 17: ownership, retraining views and epochs, stopping
+    rule, compaction); empty for the paper's aggregation and the merges."""
 
 
 class FusionStrategy(Protocol):
@@ -137,18 +140,23 @@ class FootprintMergeStrategy:
 
 
 class AggregateStrategy:
-    """Concatenate and retrain on synthetic views (paper §III-D)."""
+    """Concatenate and retrain on synthetic views (paper §III-D); by default with issue 17's
+    ownership, overlap retraining with a stopping rule, and compaction
+    (:mod:`radiant.aggregate.owned`); ``AggregateConfig.paper_defaults()`` is the paper's."""
 
     mode: FusionMode = "aggregate"
 
     def __init__(self, config: AggregateConfig, views_cache: ViewsCache | None = None,
-                 progress: Callable[[dict], None] | None = None) -> None:
+                 progress: Callable[[dict], None] | None = None, up: np.ndarray | None = None) -> None:
         self.config = config
         self.views_cache = views_cache
         self.progress = progress
+        self.up = np.array([0.0, 0.0, 1.0]) if up is None else np.asarray(up, dtype=np.float64)
 
     def fuse(self, parts: Sequence[AggregationPart]) -> FusionOutput:
         cfg = self.config
+        if not cfg.paper:
+            return self._fuse_owned(parts)
         views = None
         if self.views_cache is not None and cfg.epochs > 0:
             views = self.views_cache.get(parts, cfg.background, cfg.backend)
@@ -157,6 +165,23 @@ class AggregateStrategy:
         # views rendered once and cached still count, so the time is that of a real run
         dt = time.perf_counter() - t0 + (agg.render_s if views is not None else 0.0)
         return FusionOutput(agg.model, dt, agg.render_s, agg.retrain_s, "aggregate", agg.gaussians_in, agg.pruned)
+
+    def _fuse_owned(self, parts: Sequence[AggregationPart]) -> FusionOutput:
+        from radiant.aggregate.owned import fuse_owned
+
+        cfg = self.config
+        cache = self.views_cache
+
+        def views_for(ps: Sequence[AggregationPart]) -> SyntheticViews:
+            if cache is None:
+                return render_synthetic_views(ps, cfg.background, cfg.backend)
+            return cache.get(ps, cfg.background, cfg.backend)
+
+        out = fuse_owned(parts, cfg, self.up, views_for=views_for, progress=self.progress)
+        # views rendered once and cached still count (render_s is their rendering time), so the
+        # time is that of a real run
+        return FusionOutput(out.model, out.seconds, out.render_s, out.retrain_s, "aggregate", out.gaussians_in,
+                            out.removed, out.report())
 
 
 def make_strategy(mode: FusionMode, *, aggregation: AggregateConfig, merge_policy: EdgeMergePolicy | CloudMergePolicy,
@@ -169,6 +194,6 @@ def make_strategy(mode: FusionMode, *, aggregation: AggregateConfig, merge_polic
     if mode == "merge-footprint":
         return FootprintMergeStrategy(up)
     if mode == "aggregate":
-        return AggregateStrategy(aggregation, views_cache, progress)
+        return AggregateStrategy(aggregation, views_cache, progress, up)
     raise ValueError(f"unknown fusion mode {mode!r} (one of {', '.join(FUSION_MODES)})")
 

@@ -52,12 +52,12 @@ def latency_document(p: Pipeline, outcome: FusionOutcome, include_planning: bool
         msg = tr.messages("edge_result", sender=e.name)[-1]
         clock.transfer(e.name, "upload", msg.host_s, msg.transfer_s, msg.nbytes, ep[e.name].times.com)
         clock.nodes[e.name].info.update(mode=er.mode, gaussians=len(er.model), render_s=er.render_s,
-                                        retrain_s=er.retrain_s, parts=er.parts)
+                                        retrain_s=er.retrain_s, parts=er.parts, fusion=er.fusion)
     c = outcome.cloud
     cpu = c.cpu_s / max(c.threads, 1) if c.cpu_s > 0 else None
     clock.compute("cloud", "aggregate", c.aggregate_s, rp.cloud_aggregate,
                   cpu_s=None if cpu is None else min(cpu, c.aggregate_s))
-    clock.nodes["cloud"].info.update(mode=c.mode, gaussians=len(c.model))
+    clock.nodes["cloud"].info.update(mode=c.mode, gaussians=len(c.model), fusion=c.fusion)
     doc = clock.as_dict()
     doc["executor"] = p.cfg.executor
     doc["nodes"] = node_of
@@ -78,6 +78,7 @@ def latency_document(p: Pipeline, outcome: FusionOutcome, include_planning: bool
                                   "edge_to_cloud": sum(m.nbytes for m in tr.messages("edge_result"))}}
     doc["host_wall_s"] = dict(p.timings)
     doc["profile"] = p.profile_report()
+    doc["device_training"] = p.device_settings()
     doc["regions"] = region_balance(doc, p.plan_obj)
     departures = {n: d["departures"] for n, d in doc["devices"].items() if d.get("departures")}
     if departures:

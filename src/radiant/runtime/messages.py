@@ -297,6 +297,8 @@ class EdgeResult(_ModelMessage):
     """How many device models were fused (a count, not which)."""
     message: str = ""
     node_id: str = "local"
+    fusion: dict = field(default_factory=dict)
+    """What the fusion did, in counts (``FusionOutput.details``; names no device)."""
 
 
 @dataclass(frozen=True)
@@ -314,6 +316,8 @@ class CloudResult(_ModelMessage):
     parts: int = 0
     message: str = ""
     node_id: str = "local"
+    fusion: dict = field(default_factory=dict)
+    """What the cloud's fusion did, in counts (``FusionOutput.details``)."""
 
 
 @dataclass(frozen=True)

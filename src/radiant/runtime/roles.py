@@ -339,7 +339,7 @@ class Edge:
         return EdgeResult(self.name, out.model, cameras, out.seconds, cpu_s=cpu.seconds(),
                           threads=_threads(aggregation.num_threads), render_s=out.render_s, retrain_s=out.retrain_s,
                           mode=out.mode, gaussians_in=out.gaussians_in, pruned=out.pruned, parts=len(res),
-                          message=notes, node_id=self.node_id)
+                          message=notes, node_id=self.node_id, fusion=dict(out.details))
 
 
 # ----------------------------------------------------------------------------- cloud
@@ -438,4 +438,5 @@ class Cloud:
         notes = "; ".join(r.message for r in res if r.message)
         return CloudResult(out.model, out.seconds, out.mode, cpu_s=cpu.seconds(),
                            threads=_threads(cfg.aggregation.num_threads), gaussians_in=out.gaussians_in,
-                           pruned=out.pruned, parts=len(res), message=notes, node_id=self.node_id)
+                           pruned=out.pruned, parts=len(res), message=notes, node_id=self.node_id,
+                           fusion=dict(out.details))

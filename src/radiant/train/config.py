@@ -158,6 +158,14 @@ class TrainConfig:
         return json.dumps(self.to_dict(), sort_keys=True)
 
 
+#: Densification of a device's job in the hierarchy (``radiant run``, the experiments and their
+#: centralized baseline; issue 17): AbsGS with a threshold fit for small images. gsplat's default
+#: (plain gradient, 0.0002) grew devices of ~25 images at 160x120 from ~2k SfM points to 80k-215k
+#: Gaussians in 2,000 steps, 8.7x the centralized model per area; with these settings the
+#: centralized 7,000-step model reaches 28.44 dB with 105k Gaussians (docs/train.md). A trainer
+#: called directly keeps gsplat's defaults.
+DEVICE_DENSIFICATION: dict[str, Any] = {"absgrad": True, "grow_grad2d": 0.004}
+
 # Fields that do not change what a run computes; a checkpoint may be resumed with other values.
 RUNTIME_ONLY_FIELDS = frozenset({"checkpoint_every", "checkpoint_dir", "num_threads"})
 

@@ -1,0 +1,100 @@
+"""Retraining where it matters, for as long as it helps (issue 17).
+
+The paper retrains the whole concatenation on every synthetic view for a fixed E epochs. Here
+only the Gaussians a mask marks trainable are optimised (the others keep their values exactly:
+their gradients are zeroed before every Adam step, so their moments stay zero and Adam never moves
+them), on the views given (those that see the trainable ground), and epochs end by a stopping
+rule on the synthetic-view loss: after each epoch (one pass over the views in a fresh random
+order) the epoch's mean loss is compared with the previous epoch's, and retraining stops once it
+fell by less than ``stop_rel`` of it, or at ``max_epochs``. The losses and why it stopped are
+returned, so they can be reported.
+
+Everything else is the paper's retraining (:func:`radiant.aggregate.retrain.retrain_config`):
+the Eqn. 4 loss, a fresh Adam at the trainer's late-stage learning rates, the full SH degree, no
+densification. The targets are renderings of models; no image is read.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from radiant.aggregate.retrain import AggregateConfig, retrain_config
+from radiant.gaussians import GaussianModel
+
+
+@dataclass
+class Refinement:
+    model: GaussianModel
+    epochs: int
+    steps: int
+    epoch_losses: list[float] = field(default_factory=list)
+    """Mean synthetic-view loss of each epoch, in order."""
+    stopped: str = "no views"
+    """``converged`` (the stopping rule), ``max_epochs``, or ``no views`` / ``nothing trainable``."""
+    seconds: float = 0.0
+
+
+def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, config: AggregateConfig, *,
+           scene_extent: float, progress: Callable[[dict], None] | None = None) -> Refinement:
+    """Optimise the ``trainable`` [N] Gaussians of ``model`` on ``views`` (``radiant.train.TrainView``s)."""
+    from radiant.render import rasterize
+    from radiant.train import set_threads
+    from radiant.train.adam import step_and_zero_grad
+    from radiant.train.losses import photometric_loss
+    from radiant.train.state import make_optimizers
+
+    t0 = time.perf_counter()
+    trainable = torch.as_tensor(trainable, dtype=torch.bool)
+    if not views or config.epochs == 0:
+        return Refinement(model.detach(), 0, 0, stopped="no views" if not views else "max_epochs")
+    if not bool(trainable.any()):
+        return Refinement(model.detach(), 0, 0, stopped="nothing trainable")
+    set_threads(config.num_threads)
+    tc = retrain_config(config, 1, model.sh_degree)
+    params = model.detach().as_params()
+    optimizers = make_optimizers(params, tc, scene_extent)
+    frozen = ~trainable
+    any_frozen = bool(frozen.any())
+    bg = torch.tensor(config.background, dtype=torch.float32)[None]
+    cams = [(torch.as_tensor(v.camera.viewmat, dtype=torch.float32)[None],
+             torch.as_tensor(v.camera.K, dtype=torch.float32)[None]) for v in views]
+    rng = np.random.default_rng(config.seed)
+    out = Refinement(model, 0, 0)
+    out.stopped = "max_epochs"
+    step = 0
+    for _epoch in range(config.epochs):
+        total = 0.0
+        for vi in rng.permutation(len(views)):
+            view = views[int(vi)]
+            viewmat, K = cams[int(vi)]
+            render, _alpha, _info = rasterize(
+                params["means"], params["quats"], torch.exp(params["scales"]), torch.sigmoid(params["opacities"]),
+                params["sh0"], viewmat, K, view.camera.width, view.camera.height, sh_degree=model.sh_degree,
+                backgrounds=bg, backend=config.backend,  # type: ignore[arg-type]  # validated by rasterize
+                sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None)
+            loss, _l1, _ssim = photometric_loss(render[0], view.image, config.ssim_lambda)
+            loss.backward()
+            if any_frozen:
+                for p in params.values():
+                    if p.grad is not None:
+                        p.grad[frozen] = 0.0
+            step_and_zero_grad(optimizers.values())
+            total += float(loss.detach())
+            if progress is not None:
+                progress({"step": step, "loss": float(loss.detach())})
+            step += 1
+        out.epoch_losses.append(total / len(views))
+        out.epochs += 1
+        losses = out.epoch_losses
+        if config.stop_rel > 0 and len(losses) >= 2 and losses[-2] - losses[-1] < config.stop_rel * losses[-2]:
+            out.stopped = "converged"
+            break
+    out.model = GaussianModel.from_params(params).detach()
+    out.steps = step
+    out.seconds = time.perf_counter() - t0
+    return out

@@ -1,0 +1,125 @@
+"""Compaction stays within its stated tolerance; overlap retraining leaves frozen Gaussians exactly as
+they were and stops by its rule; aggregation reads no image."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from radiant.aggregate.compact import blend_weight_sums, compact
+from radiant.aggregate.refine import refine
+from radiant.aggregate.retrain import AggregateConfig, AggregationPart
+from radiant.aggregate.strategy import ViewsCache, make_strategy
+from radiant.data.camera import Camera
+from radiant.gaussians import GaussianModel
+from radiant.train import TrainView, render_views
+
+UP = np.array([0.0, 0.0, 1.0])
+W, H = 32, 24
+
+
+def nadir(name: str, x: float, y: float, h: float = 10.0) -> Camera:
+    R = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
+    V = np.eye(4)
+    V[:3, :3] = R
+    V[:3, 3] = -R @ np.array([x, y, h])
+    return Camera(name, np.array([[16.0, 0, W / 2], [0, 16.0, H / 2], [0, 0, 1]]), V, W, H)
+
+
+def ground_model(xy: np.ndarray, seed: int, scale: float = 0.8) -> GaussianModel:
+    rng = np.random.default_rng(seed)
+    pts = np.concatenate([xy, rng.uniform(-0.2, 0.2, (len(xy), 1))], axis=1).astype(np.float32)
+    m = GaussianModel.from_points(pts, rng.uniform(0.05, 0.95, (len(xy), 3)).astype(np.float32), sh_degree=0,
+                                  init_opacity=0.6)
+    m.scales[:] = float(np.log(scale))
+    return m
+
+
+def test_compaction_never_removes_a_gaussian_that_changes_a_view_by_more_than_its_tolerance() -> None:
+    rng = np.random.default_rng(0)
+    cams = [nadir("c0", -2, 0), nadir("c1", 2, 0)]
+    visible = ground_model(rng.uniform(-8, 8, (120, 2)), 1)
+    # some nearly transparent, some far outside every view, some tiny: candidates for removal
+    faint = ground_model(rng.uniform(-8, 8, (20, 2)), 2)
+    faint.opacities[:] = -7.0  # sigmoid ~ 0.0009
+    away = ground_model(rng.uniform(200, 300, (20, 2)), 3)
+    tiny = ground_model(rng.uniform(-8, 8, (20, 2)), 4, scale=1e-3)
+    model = GaussianModel.concatenate([visible, faint, away, tiny])
+    tol = 0.01
+    out = compact(model, cams, tol, backend="native")
+    assert out.transparent + out.unseen >= 40  # the faint and the far ones at least
+    kept = {tuple(p) for p in out.model.means.numpy().round(6).tolist()}
+    removed = [i for i, p in enumerate(model.means.numpy().round(6).tolist()) if tuple(p) not in kept]
+    assert len(removed) == len(model) - len(out.model)
+    full = render_views(model, cams, backend="native")
+    for i in removed:
+        keep = torch.ones(len(model), dtype=torch.bool)
+        keep[i] = False
+        without = render_views(model.select(keep), cams, backend="native")
+        assert float((without - full).abs().max()) <= tol + 1e-5, f"removing Gaussian {i} changed a view too much"
+    # and what it kept includes Gaussians whose removal does change a view
+    assert (blend_weight_sums(out.model, cams, backend="native") > tol).any()
+
+
+def test_compaction_with_zero_tolerance_removes_nothing() -> None:
+    model = ground_model(np.random.default_rng(0).uniform(-8, 8, (30, 2)), 0)
+    assert len(compact(model, [nadir("c", 0, 0)], 0.0).model) == len(model)
+
+
+def _views(model: GaussianModel, cams: list[Camera]) -> list[TrainView]:
+    return [TrainView(camera=c, image=im.contiguous()) for c, im in zip(cams, render_views(model, cams, backend="native"),
+                                                                          strict=True)]
+
+
+def test_refine_keeps_frozen_gaussians_exactly_and_stops_by_its_rule() -> None:
+    rng = np.random.default_rng(0)
+    cams = [nadir(f"c{i}", x, 0) for i, x in enumerate((-3, -1, 1, 3))]
+    target = ground_model(rng.uniform(-6, 6, (80, 2)), 1)
+    start = target.detach()
+    start = GaussianModel(start.means + 0.3, start.scales, start.quats, start.opacities, start.sh0 * 0.5, start.shN)
+    trainable = torch.zeros(len(start), dtype=torch.bool)
+    trainable[::2] = True
+    views = _views(target, cams)
+    cfg = AggregateConfig(epochs=6, stop_rel=0.0, backend="native", num_threads=1)
+    r = refine(start, views, trainable, cfg, scene_extent=5.0)
+    assert r.epochs == 6 and r.stopped == "max_epochs" and len(r.epoch_losses) == 6
+    for k, t in start.tensors().items():
+        assert torch.equal(getattr(r.model, k)[~trainable], t[~trainable]), k
+    assert not torch.equal(r.model.sh0[trainable], start.sh0[trainable])
+    stopped = refine(start, views, trainable, AggregateConfig(epochs=6, stop_rel=0.9, backend="native",
+                                                              num_threads=1), scene_extent=5.0)
+    assert stopped.stopped == "converged" and stopped.epochs == 2
+
+
+@pytest.fixture
+def no_images(monkeypatch: pytest.MonkeyPatch) -> None:
+    from radiant.data.images import ImageLoader
+
+    def refuse(*_a, **_k):
+        raise AssertionError("aggregation read an image")
+
+    for name in ("load", "load_uint8"):
+        monkeypatch.setattr(ImageLoader, name, refuse)
+
+
+def test_aggregation_owns_retrains_the_overlap_and_reads_no_image(no_images: None) -> None:
+    rng = np.random.default_rng(0)
+    a = ground_model(rng.uniform(-12, 4, (150, 2)), 1)
+    b = ground_model(rng.uniform(-4, 12, (150, 2)), 2)
+    parts = [AggregationPart("a", a, (nadir("a0", -6, 0), nadir("a1", -2, 0))),
+             AggregationPart("b", b, (nadir("b0", 2, 0), nadir("b1", 6, 0)))]
+    cache = ViewsCache()
+    cfg = AggregateConfig(epochs=3, backend="native", num_threads=1)
+    out = make_strategy("aggregate", aggregation=cfg, merge_policy=None, up=UP, views_cache=cache).fuse(parts)  # type: ignore[arg-type]
+    d = out.details
+    assert d["dropped_by_ownership"] > 0 and 0 < d["trainable"] < d["gaussians_in"] - d["dropped_by_ownership"]
+    assert 1 <= d["epochs"] <= 3 and len(d["epoch_losses"]) == d["epochs"]
+    assert 0 < d["views"] <= d["views_total"] == 4
+    assert len(out.model) == d["gaussians_out"] == d["gaussians_in"] - out.pruned
+    assert len(cache) == 1
+    again = make_strategy("aggregate", aggregation=cfg, merge_policy=None, up=UP, views_cache=cache).fuse(parts)  # type: ignore[arg-type]
+    assert cache.hits == 1 and torch.equal(again.model.means, out.model.means)
+    paper = make_strategy("aggregate", aggregation=AggregateConfig.paper_defaults(epochs=1, backend="native"),
+                          merge_policy=None, up=UP).fuse(parts)  # type: ignore[arg-type]
+    assert paper.details == {} and paper.gaussians_in == 300
