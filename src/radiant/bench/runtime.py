@@ -1,9 +1,10 @@
 """Benchmark: the same run through the Ray executor and the local one.
 
     python -m radiant.bench runtime [--scene DIR] [--system system2] [--repeats 1] [--json]
+                                    [--steps-scaler S] [--downscale D] [--epochs E]
 
 On the default synthetic scene (made in a cache folder when no scene is given) with the demo's
-sizes (and the system file's assumed profile, so both plan alike and neither pays a calibration),
+sizes unless given (and the system file's assumed profile, so both plan alike and neither pays a calibration),
 runs ``radiant run`` once with ``--executor local`` and once with ``--executor ray`` per repeat
 (alternating, in fresh run folders), and prints each one's wall time, global test PSNR and
 the Ray/local ratio, plus Ray's own overheads measured in the same session: starting the local
@@ -37,13 +38,13 @@ def _scene(path: str | None) -> Path:
     return root
 
 
-def _run(scene: Path, system: str, executor: str, out: Path) -> dict[str, Any]:
+def _run(scene: Path, system: str, executor: str, out: Path, sizes: argparse.Namespace) -> dict[str, Any]:
     from radiant.plan.system import resolve_system_path
     from radiant.runtime.config import RunConfig
     from radiant.runtime.executor import make_executor
 
-    cfg = RunConfig(scene=scene, system=resolve_system_path(system), out=out, steps_scaler=DEMO_STEPS_SCALER,
-                    epochs=DEMO_EPOCHS, downscale=DEMO_DOWNSCALE, schedule="short", progress=False,
+    cfg = RunConfig(scene=scene, system=resolve_system_path(system), out=out, steps_scaler=sizes.steps_scaler,
+                    epochs=sizes.epochs, downscale=sizes.downscale, schedule="short", progress=False,
                     with_lpips=False, executor=executor, profile="assumed")  # type: ignore[arg-type]
     t0 = time.perf_counter()
     ex = make_executor(cfg, log=lambda m: None)
@@ -93,6 +94,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scene", default=None, help="scene folder (default: the demo's synthetic scene, cached)")
     ap.add_argument("--system", default="system2")
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--steps-scaler", type=float, default=DEMO_STEPS_SCALER,
+                    help=f"device steps = 20000 × this (default: the demo's, {DEMO_STEPS_SCALER})")
+    ap.add_argument("--downscale", type=float, default=DEMO_DOWNSCALE,
+                    help=f"image downscale (default: the demo's, {DEMO_DOWNSCALE})")
+    ap.add_argument("--epochs", type=int, default=DEMO_EPOCHS,
+                    help=f"aggregation epochs (default: the demo's, {DEMO_EPOCHS})")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # loopback only
@@ -101,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="radiant-bench-runtime-") as tmp:
         for i in range(args.repeats):
             for executor in ("local", "ray") if i % 2 == 0 else ("ray", "local"):
-                r = _run(scene, args.system, executor, Path(tmp) / f"{executor}-{i}")
+                r = _run(scene, args.system, executor, Path(tmp) / f"{executor}-{i}", args)
                 runs.append(r)
                 print(f"{executor:5s} run {i}: {r['wall_s']:.1f} s wall, PSNR {r['psnr']:.2f} dB, "
                       f"emulated {r['emulated_s']:.1f} s, load {r['load'][0]:.2f}", file=sys.stderr)
@@ -109,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     wall = {e: [r["wall_s"] for r in runs if r["executor"] == e] for e in ("local", "ray")}
     psnr = {e: [r["psnr"] for r in runs if r["executor"] == e] for e in ("local", "ray")}
     doc = {
-        "scene": str(scene), "system": args.system, "runs": runs, "ray_overheads": overheads,
+        "scene": str(scene), "system": args.system, "steps_scaler": args.steps_scaler,
+        "downscale": args.downscale, "epochs": args.epochs, "runs": runs, "ray_overheads": overheads,
         "median_wall_s": {e: statistics.median(v) for e, v in wall.items()},
         "min_wall_s": {e: min(v) for e, v in wall.items()},
         "ray_over_local": statistics.median(wall["ray"]) / statistics.median(wall["local"]),
