@@ -12,11 +12,12 @@ from radiant.runtime.executor import Pipeline, RunConfig, make_executor, print_l
 from radiant.runtime.report import fmt, metrics_table, write_run_report
 from radiant.runtime.store import write_json
 
-#: Demo sizes (chosen so the demo takes about 10-15 minutes on 2 cores; see docs/hierarchy.md).
+#: Demo sizes: devices trained as a reconstruction needs, not a thumbnail (issue 16: at least
+#: 160×120 and 2,000 steps), within minutes on 2 cores (measured figures: docs/hierarchy.md).
 DEMO_CAMERAS = 120
-DEMO_STEPS_SCALER = 0.015  # 20,000 × 0.015 = 300 steps per device
+DEMO_STEPS_SCALER = 0.1  # 20,000 × 0.1 = 2,000 steps per device
 DEMO_EPOCHS = 3
-DEMO_DOWNSCALE = 2.0  # the 160×120 synthetic images trained and evaluated at 80×60
+DEMO_DOWNSCALE = 1.0  # the synthetic images at their own 160×120
 
 
 def run_demo(out: Path, *, cameras: int = DEMO_CAMERAS, steps_scaler: float = DEMO_STEPS_SCALER,
