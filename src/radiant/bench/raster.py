@@ -342,10 +342,12 @@ def run_train(spec: dict[str, Any], scene_dir: Path) -> dict[str, Any]:
     }
 
 
-def run_case(name: str, quick: bool, scene_dir: Path) -> dict[str, Any]:
+def run_case(name: str, quick: bool, scene_dir: Path, train_steps: int | None = None) -> dict[str, Any]:
     spec = dict(CASES[name], name=name)
     if quick:
         spec.update(QUICK.get(name, {}))
+    if train_steps is not None and spec["kind"] == "train":
+        spec["steps"] = train_steps
     if "threads" in spec:  # both torch and the native kernel
         from radiant.render import set_num_threads
 
@@ -362,10 +364,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
     ap.add_argument("--cases", default=",".join(CASES), help="comma-separated subset of: " + ", ".join(CASES))
     ap.add_argument("--scene", type=Path, default=DEFAULT_SCENE, help="bench-synth48 scene directory")
+    ap.add_argument("--train-steps", type=int, default=None,
+                    help="timed steps of the training cases (e.g. 1500 under `perf record`, so set-up is a "
+                         "small share of the profile)")
     ap.add_argument("--case", help=argparse.SUPPRESS)  # internal: run one case in this process
     args = ap.parse_args(argv)
+    if args.train_steps is not None and args.train_steps < 1:
+        raise ValueError(f"--train-steps must be at least 1, got {args.train_steps}")
     if args.case:
-        print(json.dumps(run_case(args.case, args.quick, args.scene)))
+        print(json.dumps(run_case(args.case, args.quick, args.scene, args.train_steps)))
         return 0
     names = [c.strip() for c in args.cases.split(",") if c.strip()]
     unknown = [c for c in names if c not in CASES]
@@ -378,6 +385,8 @@ def main(argv: list[str] | None = None) -> int:
         cmd = [sys.executable, "-m", "radiant.bench", "raster", "--case", name, "--scene", str(args.scene)]
         if args.quick:
             cmd.append("--quick")
+        if args.train_steps is not None:
+            cmd += ["--train-steps", str(args.train_steps)]
         proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
         if proc.returncode != 0:
             raise RuntimeError(f"benchmark case {name} failed:\n{proc.stderr[-4000:]}")
