@@ -16,6 +16,7 @@ from PIL import Image
 from plyfile import PlyData, PlyElement
 
 from radiant.data import Camera, SceneError, detect_layout, load_scene
+from radiant.data.colmap import read_colmap_model
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -81,7 +82,7 @@ def test_colmap_camera_models(tmp_path: Path) -> None:
     np.testing.assert_array_equal(K, [[33, 0, 20], [0, 34, 15], [0, 0, 1]])
     _rewrite_camera_model(model_dir, "SIMPLE_RADIAL", [33.0, 20.0, 15.0, 0.01])
     with pytest.raises(SceneError, match=r"cameras\.txt.*SIMPLE_RADIAL with non-zero distortion"):
-        load_scene(tmp_path)
+        read_colmap_model(model_dir)  # the reader alone refuses; load_scene undistorts (test_undistort.py)
     _rewrite_camera_model(model_dir, "OPENCV_FISHEYE", [33.0, 34.0, 20.0, 15.0, 0.0, 0.0, 0.0, 0.0])
     with pytest.raises(SceneError, match="OPENCV_FISHEYE model"):
         load_scene(tmp_path)

@@ -21,7 +21,8 @@ from radiant.data.errors import SceneError
 PINHOLE_MODELS = ("SIMPLE_PINHOLE", "PINHOLE")
 """Models we render exactly."""
 DISTORTED_PINHOLE_MODELS = ("SIMPLE_RADIAL", "RADIAL", "OPENCV", "FULL_OPENCV")
-"""Pinhole models with a distortion polynomial: accepted only when every distortion term is 0."""
+"""Pinhole models with a distortion polynomial: read here only when every distortion term is 0
+(``load_scene`` first undistorts a model where one is not, :mod:`radiant.data.undistort`)."""
 MODEL_FILES = ("cameras", "images", "points3D")
 
 
@@ -80,13 +81,14 @@ def read_colmap_model(model_dir: Path) -> tuple[list[Camera], np.ndarray, np.nda
                 raise SceneError(
                     cam_file,
                     f"camera {cam_id} is {model} with non-zero distortion {dist.tolist()}; Radiant renders "
-                    "pinhole cameras only: undistort the images first (colmap image_undistorter)",
+                    "pinhole cameras only: load the scene with radiant.data.load_scene, which undistorts "
+                    "it (radiant.data.undistort), or undistort the images first (colmap image_undistorter)",
                 )
         elif model not in PINHOLE_MODELS:
             raise SceneError(
                 cam_file,
                 f"camera {cam_id} uses the {model} model; Radiant renders pinhole cameras only "
-                f"({', '.join(PINHOLE_MODELS + DISTORTED_PINHOLE_MODELS)} with zero distortion)",
+                f"({', '.join(PINHOLE_MODELS)}; {', '.join(DISTORTED_PINHOLE_MODELS)} are undistorted on load)",
             )
         intrinsics[int(cam_id)] = (np.asarray(cam.calibration_matrix(), dtype=np.float64), int(cam.width), int(cam.height))
 

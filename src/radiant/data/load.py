@@ -56,6 +56,7 @@ def load_scene(
     up: UpSpec = None,
     test_every: int = 8,
     layout: str | None = None,
+    cache_dir: str | Path | None = None,
 ) -> Scene:
     """Read the scene at ``path``.
 
@@ -68,6 +69,11 @@ def load_scene(
     the scene root if present, else the layout's own (transforms.json ``test_filenames`` or
     ``val_filenames``; Mega-NeRF ``val/``), else every ``test_every``-th image by name
     (``test_every=0``: no test views).
+
+    A COLMAP model with distorted cameras (``SIMPLE_RADIAL``, ``RADIAL``, ``OPENCV``,
+    ``FULL_OPENCV``) is undistorted once into ``cache_dir`` (default ``$RADIANT_CACHE_DIR``, else
+    ``~/.cache/radiant``) and read from there (:mod:`radiant.data.undistort`): the scene's
+    ``image_dir`` is then the cached copy's.
 
     Every image is checked to exist and to have its camera's size (from its header).
     Raises :class:`SceneError` (a ValueError) naming the file and the problem.
@@ -90,8 +96,12 @@ def load_scene(
         model_dir = find_model_dir(root)
         if model_dir is None:
             raise SceneError(root / "sparse" / "0", "COLMAP model is missing (cameras, images, points3D .bin/.txt)")
-        cameras, points, colors = read_colmap_model(model_dir)
         image_dir = root / "images"
+        from radiant.data.undistort import distorted_cameras, undistorted_scene
+
+        if distorted_cameras(model_dir):
+            model_dir, image_dir = undistorted_scene(root, model_dir, image_dir, cache_dir)
+        cameras, points, colors = read_colmap_model(model_dir)
         default_up = np.array([0.0, 0.0, 1.0])
         source = model_dir
     elif kind == "transforms":
