@@ -41,7 +41,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
                           "radiant.cli.cluster"),
     "extend": Subcommand("add a newly surveyed area to a finished run: new edges, seam-only cloud fusion",
                          "radiant.cli.extend"),
-    "experiment": Subcommand("the paper's experiments (fusion)", "radiant.cli.experiment"),
+    "experiment": Subcommand("the paper's experiments (fusion, quality, latency, convergence, paper)", "radiant.cli.experiment"),
     "view": Subcommand("look at a model or a run in the browser (viser)", "radiant.cli.view"),
 }
 

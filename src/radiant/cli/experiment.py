@@ -1,4 +1,6 @@
-"""``radiant experiment``: the paper's experiments. ``fusion``: merge vs aggregate (Table III, Figs. 11-12)."""
+"""``radiant experiment``: the paper's experiments. ``fusion``: merge vs aggregate (Table III, Figs. 11-12);
+``quality`` (Table II), ``latency`` (Figs. 9-10), ``convergence`` (Fig. 13) and ``paper`` (all of them,
+report.json and report.html) share one folder of kept runs (docs/experiments.md)."""
 
 from __future__ import annotations
 
@@ -36,12 +38,69 @@ def fusion_main(args: argparse.Namespace) -> int:
                     planner=args.planner, steps_scaler=scaler, iters=args.iters, downscale=args.downscale,
                     sfm_max_size=args.sfm_max_size, schedule=args.schedule, optimise=args.optimise, seed=args.seed, backend=args.backend, num_threads=args.threads,
                     with_lpips=not args.no_lpips, progress=not args.no_progress)
-    run_fusion(cfg, eps, centralized=not args.no_centralized)
-    return 0
+    result = run_fusion(cfg, eps, centralized=not args.no_centralized)
+    return 3 if result["missing"] else 0
+
+
+def settings_from_args(args: argparse.Namespace):
+    from radiant.experiments.scale import DEFAULT_SCALE, QUICK_SCALE, ExperimentSettings
+
+    systems = tuple(s.strip() for s in args.systems.split(",") if s.strip())
+    if not systems:
+        raise ValueError("--systems must name at least one system")
+    return ExperimentSettings(scene=Path(args.scene), out=Path(args.out), scale=QUICK_SCALE if args.quick else DEFAULT_SCALE,
+                              systems=systems, seed=args.seed, num_threads=args.threads, backend=args.backend,
+                              with_lpips=not args.no_lpips, progress=not args.no_progress, profile=args.profile)
+
+
+def comparison_main(args: argparse.Namespace) -> int:
+    import sys
+
+    from radiant.runtime.pipeline import print_log
+
+    settings = settings_from_args(args)
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    if args.experiment == "paper":
+        from radiant.experiments.paper import run_paper
+
+        paper = run_paper(settings, print_log, sys.argv[1:])
+        return 3 if paper["missing"] else 0
+    from radiant.experiments.convergence import run_convergence
+    from radiant.experiments.latency import run_latency
+    from radiant.experiments.quality import run_quality
+
+    doc = {"quality": run_quality, "latency": run_latency, "convergence": run_convergence}[args.experiment](settings, print_log)
+    return 3 if doc.get("missing") else 0
+
+
+COMPARISONS = {
+    "quality": "Table II: PSNR/SSIM/LPIPS overall and on boundary views per method and system, privacy and scalability",
+    "latency": "Figs. 9-10: end-to-end latency per method and system (predicted, emulated), Gantt chart, partitions",
+    "convergence": "Fig. 13: ARP imbalance per iteration for each system",
+    "paper": "all of the paper's experiments: report.json and an offline report.html",
+}
+
+
+def add_comparison_parser(sub: argparse._SubParsersAction, name: str) -> None:
+    c = sub.add_parser(name, help=COMPARISONS[name], description=COMPARISONS[name] + ". Runs the methods it needs "
+                       "(centralized 3DGS, even, radiant, Fed3DGS-style, the two merges) in OUT/runs/, reusing "
+                       "finished ones; exit status 3 when a baseline could not run (the reason is in the outputs).")
+    c.add_argument("--scene", required=True, help="scene folder")
+    c.add_argument("--out", required=True, help="experiment folder (shared by quality, latency, convergence, paper)")
+    c.add_argument("--systems", default="system1,system2", help="comma-separated systems (default system1,system2)")
+    c.add_argument("--quick", action="store_true", help="first-look sizes (80x60, ~300 device steps, 3 epochs)")
+    c.add_argument("--profile", default="calibrate", metavar="calibrate|assumed|PATH",
+                   help="cost profile the plans use (default calibrate)")
+    c.add_argument("--threads", type=int, default=None, help="CPU threads per role (default: all cores)")
+    c.add_argument("--backend", default="auto", help="rasterizer backend (default auto)")
+    c.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    c.add_argument("--no-lpips", action="store_true", help="skip LPIPS (reported as null with the reason)")
+    c.add_argument("--no-progress", action="store_true", help="no per-step progress bars")
+    c.set_defaults(func=comparison_main)
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("experiment", help="the paper's experiments (fusion)")
+    p = subparsers.add_parser("experiment", help="the paper's experiments (fusion, quality, latency, convergence, paper)")
     sub = p.add_subparsers(dest="experiment", metavar="EXPERIMENT", required=True)
     f = sub.add_parser(
         "fusion", help="merge vs aggregate, epoch sweep, centralized baseline (Table III, Figs. 11-12)",
@@ -55,3 +114,5 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     f.add_argument("--no-centralized", action="store_true", help="skip the centralized baseline")
     add_run_options(f, schedule_default="short", downscale_default=FUSION_DOWNSCALE)
     f.set_defaults(func=fusion_main)
+    for name in COMPARISONS:
+        add_comparison_parser(sub, name)

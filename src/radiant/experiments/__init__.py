@@ -1,1 +1,2 @@
-"""The paper's experiments: the fusion ablation (Table III, Figs. 11-12) and profiling points."""
+"""The paper's experiments: Table II (quality), Figs. 9-10 (latency), Fig. 13 (convergence), the fusion
+ablation (Table III, Figs. 11-12), ``experiment paper`` with its HTML report, the baselines, profiling points."""

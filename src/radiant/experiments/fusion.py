@@ -3,7 +3,10 @@
 One ARP plan, every device trained once; then the global model is built by
 
 (a) ``merge``      — edges cut device models to their RTP strips, the cloud cuts edge models to
-                     the ARP regions, each concatenating the crops;
+                     the ARP regions, each concatenating the crops (by camera positions);
+(a') ``merge_footprint`` — the strategy ``merge-footprint`` (issue 17): each Gaussian kept by the
+                     part whose cameras' ground footprints are nearest it; absent strategy: not
+                     run, and ``missing`` says why;
 (b) ``aggregate``  — edges and cloud concatenate and retrain on synthetic views for E epochs
                      (E = the default, 10, or the largest count asked for if 10 is not);
 (c) ``epochs``     — (b) for every count in the sweep (0 = plain concatenation);
@@ -22,10 +25,12 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
+from radiant.aggregate.strategy import FusionMode
+from radiant.experiments.system_runs import FOOTPRINT_MERGE, MissingStrategy, require_fusion_mode
 from radiant.figures import save_figure
 from radiant.runtime.executor import FusionOutcome, LocalExecutor, Pipeline, RunConfig, print_log
 from radiant.runtime.report import fmt, plot_crops
@@ -83,7 +88,7 @@ def boundary_crops(ex: Pipeline, models: dict[str, Any], metrics: dict[str, dict
     i = [c.name for c in ev.cameras].index(name)
     cam, gt = ev.cameras[i], ev.images[i]
     panels = [("ground truth", np.asarray(gt))]
-    for label in ("merge", "aggregate"):
+    for label in [k for k in ("merge", "merge_footprint", "aggregate") if k in models]:
         img = render_views(models[label], [cam], background=ev.background, backend=ex.cfg.backend)[0].numpy()
         panels.append((f"{label}: {next(v['psnr'] for v in metrics[label]['views'] if v['name'] == name):.2f} dB", img))
     plot_crops(panels, path, f"boundary view {name} (median gain over {len(gains)} boundary views: {gain:+.2f} dB)")
@@ -125,7 +130,7 @@ def plot_epochs(result: dict, path: Path) -> None:
 def table_lines(result: dict) -> list[str]:
     L = ["| method | PSNR ↑ | SSIM ↑ | LPIPS ↓ | boundary PSNR ↑ | Gaussians | seconds (host) |",
          "|---|---|---|---|---|---|---|"]
-    for key, label in (("merge", "Merge"), ("aggregate", f"Aggregate ({result['aggregate']['epochs']} epochs)"),
+    for key, label in (("merge", "Merge (camera boundaries)"), ("merge_footprint", "Merge (footprints)"), ("aggregate", f"Aggregate ({result['aggregate']['epochs']} epochs)"),
                        ("centralized", "Centralized 3DGS")):
         r = result.get(key)
         if r is None:
@@ -166,8 +171,23 @@ def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, cen
     metrics["merge"] = ex.evaluate(o.model)
     models["merge"] = o.model
     audits["merge"] = o.transport.audit().as_dict()
-    result: dict[str, Any] = {"merge": figures(metrics["merge"], len(o.model), fusion_seconds(o))}
+    result: dict[str, Any] = {"merge": figures(metrics["merge"], len(o.model), fusion_seconds(o)), "missing": []}
     _log_figures(log, "merge", result["merge"])
+    try:
+        require_fusion_mode(FOOTPRINT_MERGE)
+    except MissingStrategy as exc:
+        log(f"fusion (a'): merge-footprint NOT RUN: {exc}")
+        result["merge_footprint"] = None
+        result["missing"].append({"method": FOOTPRINT_MERGE, "reason": str(exc)})
+    else:
+        log("fusion (a'): merge by the cameras' footprints at edges and cloud")
+        mode = cast(FusionMode, FOOTPRINT_MERGE)
+        o = ex.fuse(mode, mode, 0, 0)
+        metrics["merge_footprint"] = ex.evaluate(o.model)
+        models["merge_footprint"] = o.model
+        audits["merge_footprint"] = o.transport.audit().as_dict()
+        result["merge_footprint"] = figures(metrics["merge_footprint"], len(o.model), fusion_seconds(o))
+        _log_figures(log, "merge-footprint", result["merge_footprint"])
     sweep = []
     for e in eps:
         log(f"fusion (b/c): aggregate at edges and cloud, {e} epochs")
@@ -213,6 +233,9 @@ def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, cen
         "aggregate_minus_merge_psnr": result["aggregate"]["psnr"] - result["merge"]["psnr"],
         "aggregate_minus_merge_boundary_psnr": (None if result["merge"]["boundary_psnr"] is None else
                                                 result["aggregate"]["boundary_psnr"] - result["merge"]["boundary_psnr"]),
+        "aggregate_minus_merge_footprint_boundary_psnr": (
+            None if not result["merge_footprint"] or result["merge_footprint"]["boundary_psnr"] is None else
+            result["aggregate"]["boundary_psnr"] - result["merge_footprint"]["boundary_psnr"]),
         "centralized_minus_aggregate_psnr": (None if result["centralized"] is None else
                                              result["centralized"]["psnr"] - result["aggregate"]["psnr"]),
     }
@@ -224,6 +247,7 @@ def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, cen
           f"training {tc.schedule().total} steps; {result['settings']['test_views']} test views of which "
           f"{result['settings']['boundary_views']} are boundary views. Seconds are host time on this machine.", "",
           *table_lines(result), "",
+          *[f"- **{m['method']} did not run**: {m['reason']}" for m in result["missing"]], "",
           f"Aggregate − merge: {fmt(g['aggregate_minus_merge_psnr'])} dB over all test views, "
           f"{fmt(g['aggregate_minus_merge_boundary_psnr'])} dB on boundary views; centralized − aggregate: "
           f"{fmt(g['centralized_minus_aggregate_psnr'])} dB.", "",
