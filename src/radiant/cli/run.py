@@ -52,6 +52,7 @@ def add_run_options(p: argparse.ArgumentParser, *, schedule_default: str = "pape
     p.add_argument("--downscale", type=float, default=downscale_default, help=_doc("downscale", downscale_default))
     p.add_argument("--sfm-max-size", type=int, default=1600, metavar="PX", help=_doc("sfm_max_size", 1600))
     p.add_argument("--optimise", choices=("all", "appearance"), default="all", help=_doc("optimise", "all"))
+    p.add_argument("--aggregation", choices=("owned", "paper"), default="owned", help=_doc("aggregation", "owned"))
     p.add_argument("--threads", type=int, default=None, help=_doc("num_threads"))
     p.add_argument("--backend", default="auto", help=_doc("backend", "auto"))
     p.add_argument("--seed", type=int, default=0, help=_doc("seed", 0))
@@ -78,7 +79,8 @@ def run_config_from_args(args: argparse.Namespace, out: Path | None = None) -> A
         scene=Path(args.scene), system=resolve_system_path(args.system), out=run_dir, planner=args.planner,
         steps_scaler=1.0 if args.steps_scaler is None else args.steps_scaler, iters=args.iters,
         epochs=args.epochs, downscale=args.downscale, sfm_max_size=args.sfm_max_size, edge_mode=args.edge_fusion, cloud_mode=args.cloud_fusion,
-        schedule=args.schedule, optimise=args.optimise, seed=args.seed, backend=args.backend, num_threads=args.threads,
+        schedule=args.schedule, optimise=args.optimise,
+        aggregation=args.aggregation, seed=args.seed, backend=args.backend, num_threads=args.threads,
         with_lpips=not args.no_lpips, progress=not args.no_progress, executor=args.executor, address=args.address,
         checkpoint_every=args.checkpoint_every, retries=args.retries, on_device_failure=args.on_device_failure,
         faults=tuple(Fault.parse(f) for f in args.inject_fault or ()),

@@ -121,6 +121,8 @@ class RunConfig:
     """How the cloud fuses edge models: aggregate, merge or merge-footprint (default: the system file's cloud.fusion)."""
     optimise: Literal["all", "appearance"] = "all"
     """What aggregation retrains: all parameters, or colours and opacities only."""
+    aggregation: Literal["owned", "paper"] = "owned"
+    """owned: ownership before retraining, only the overlap retrained (views from both sides), epochs by a stopping rule, compaction (issue 17; --epochs is then the most); paper: plain concatenation retrained on every view for --epochs."""
     seed: int = 0
     """Seed of every random choice of the run."""
     backend: str = "auto"

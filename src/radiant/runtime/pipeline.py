@@ -174,8 +174,9 @@ class Pipeline:
 
     def aggregation(self, epochs: int) -> AggregateConfig:
         bg = tuple(float(x) for x in self.scene.background)
-        return AggregateConfig(epochs=epochs, optimise=self.cfg.optimise, background=bg,  # type: ignore[arg-type]
-                               backend=self.cfg.backend, seed=self.cfg.seed, num_threads=self.threads())
+        kw: dict[str, Any] = dict(epochs=epochs, optimise=self.cfg.optimise, background=bg, backend=self.cfg.backend,
+                                  seed=self.cfg.seed, num_threads=self.threads())
+        return AggregateConfig.paper_defaults(**kw) if self.cfg.aggregation == "paper" else AggregateConfig(**kw)
 
     def train_config(self, k: int | None = None):
         """The devices' TrainConfig; with ``k``, that of a device given k images (the step rule)."""

@@ -12,6 +12,19 @@ from radiant.figures import save_figure
 from radiant.runtime.store import write_text
 
 
+def fusion_line(outcome) -> str:
+    """What the owned aggregation did at the edges and the cloud (epochs by the stopping rule,
+    ownership and compaction), or nothing for the paper's aggregation and the merges."""
+    parts = [(e, r.fusion) for e, r in outcome.edge_results.items() if r.fusion]
+    if outcome.cloud.fusion:
+        parts.append(("cloud", outcome.cloud.fusion))
+    if not parts:
+        return ""
+    return "; " + ", ".join(f"{n}: {f['epochs']} epochs ({f['stopped']}), {f['views']}/{f['views_total']} views, "
+                            f"{f['dropped_by_ownership']} dropped by ownership, "
+                            f"{f['compacted_transparent'] + f['compacted_unseen']} compacted" for n, f in parts)
+
+
 def _plt():
     import matplotlib
 
@@ -145,9 +158,12 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
          if cfg.step_rule == "fixed" else
          f"- device training: {cfg.steps_per_image} steps per image × steps_scaler {cfg.steps_scaler:g} "
          f"(step rule per_image), {cfg.schedule} schedule"),
+        f"- device densification: absgrad {tc.absgrad}, grow_grad2d {tc.grow_grad2d:g} (the same for every device "
+        f"and the experiments' centralized baseline)",
         profile_line(latency.get("profile")),
         f"- fusion: edges {outcome.edge_results[next(iter(outcome.edge_results))].mode} "
-        f"({ex.edge_epochs()} epochs), cloud {outcome.cloud.mode} ({ex.cloud_epochs()} epochs)",
+        f"({ex.edge_epochs()} epochs), cloud {outcome.cloud.mode} ({ex.cloud_epochs()} epochs), "
+        f"{cfg.aggregation} aggregation" + fusion_line(outcome),
         f"- executor: {cfg.executor}"
         + (" (every role a Ray actor; devices in parallel, each edge fusing as soon as its devices are done)"
            if cfg.executor == "ray" else " (every role in one process, one after another)"),
