@@ -29,8 +29,9 @@ from radiant._atomic import atomic_directory
 #: when no ``--scene`` is given, under any ``--set`` of the same fields.
 SYNTH_PRESET: dict[str, Any] = {"absgrad": True, "grow_grad2d": 0.004}
 
-TARGET_PSNR_7K = 28.0
-TARGET_SECONDS_7K = 600.0
+#: Issue 16: the 7,000-step run on the default synthetic scene at today's quality in half the time.
+TARGET_PSNR_7K = 28.4
+TARGET_SECONDS_7K = 200.0
 
 
 def default_cache() -> Path:
