@@ -35,6 +35,7 @@ from radiant.runtime.evaluation import Evaluator
 from radiant.runtime.messages import CloudResult, DeviceResult, EdgeResult, EdgeSplit, RegionPlan
 from radiant.runtime.roles import CloudConfig, DeviceConfig, EdgeConfig
 from radiant.runtime.runner import Handle, RoleRunner, RoleSetup
+from radiant.runtime.settings import device_settings, settings_line
 from radiant.runtime.store import write_json
 from radiant.runtime.transport import Link, Transport
 
@@ -116,11 +117,7 @@ class Pipeline:
         links = {(e.name, "cloud"): Link(e.uplink) for e in self.system.edges}
         links.update({(d.name, e.name): Link(d.uplink) for e in self.system.edges for d in e.devices})
         self.nodes, self.links = nodes, links
-        ds = self.device_settings()
-        self.log(f"device training ({ds['step_rule']} step rule): {ds['mean_share_steps']} steps for a mean share of "
-                 f"{ds['mean_share_images']} images, schedule {ds['schedule']}, densify steps "
-                 f"{ds['densify_from_to_every'][0]}-{ds['densify_from_to_every'][1]} every "
-                 f"{ds['densify_from_to_every'][2]}, absgrad {ds['absgrad']}, grow_grad2d {ds['grow_grad2d']}")
+        self.log(settings_line(self.device_settings()))
         self.runner.start(self.role_setup(cfg.edge_mode, self.cloud_mode, self.edge_epochs(), self.cloud_epochs()),
                           Transport(nodes, links))
         self.transport = self.runner.transport
@@ -198,14 +195,7 @@ class Pipeline:
 
     def device_settings(self) -> dict:
         """What every device trains with (stated in the log, latency.json and report.md)."""
-        share = max(1, round(len(self.train_names) / max(len(self.device_specs), 1)))
-        tc = self.train_config(share)
-        s = tc.schedule()
-        return {"step_rule": self.cfg.step_rule, "steps_per_image": self.cfg.steps_per_image, "iters": self.cfg.iters,
-                "steps_scaler": self.cfg.steps_scaler, "schedule": self.cfg.schedule, "mean_share_images": share,
-                "mean_share_steps": s.total, "densify_from_to_every": [s.densify_start, s.densify_stop, s.densify_every],
-                "absgrad": tc.absgrad, "grow_grad2d": tc.grow_grad2d, "prune_opa": tc.prune_opa,
-                "downscale": self.cfg.downscale, "overrides": dict(self.cfg.train_overrides)}
+        return device_settings(self)
 
     def sfm_options(self) -> dict:
         return {"matcher": self.cfg.matcher, "seed": self.cfg.seed, "num_threads": self.threads(),
