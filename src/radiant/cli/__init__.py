@@ -30,7 +30,7 @@ class Subcommand:
 SUBCOMMANDS: dict[str, Subcommand] = {
     "demo": Subcommand("the embedded default: synthetic scene, plan, hierarchy, evaluation, report",
                        "radiant.cli.demo"),
-    "scene": Subcommand("make scenes (synthetic aerial scene)", "radiant.cli.scene"),
+    "scene": Subcommand("make scenes (synthetic aerial scene, or from a folder of photos)", "radiant.cli.scene"),
     "plan": Subcommand("partition cameras over edges and devices (ARP + RTP)", "radiant.cli.plan"),
     "profile": Subcommand("measure/fit device cost functions, or derive a scaled class", "radiant.cli.profile"),
     "train": Subcommand("train one 3DGS model on a scene's images", "radiant.cli.train"),

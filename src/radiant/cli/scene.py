@@ -1,4 +1,5 @@
-"""``radiant scene``: make scenes. ``radiant scene synth`` writes the synthetic aerial scene."""
+"""``radiant scene``: make scenes. ``radiant scene synth`` writes the synthetic aerial scene;
+``radiant scene from-images`` makes one from a folder of photos (SfM, GPS alignment, undistortion)."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ def _positive_int(text: str) -> int:
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = subparsers.add_parser("scene", help="make scenes (synthetic aerial scene)")
+    p = subparsers.add_parser("scene", help="make scenes (synthetic aerial scene, or from a folder of photos)")
     sub = p.add_subparsers(dest="scene_command", metavar="SCENE_COMMAND")
     s = sub.add_parser(
         "synth",
@@ -61,6 +62,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     )
     s.add_argument("--quiet", action="store_true", help="no progress output")
     s.set_defaults(func=_run_synth)
+    _add_from_images(sub)
     p.set_defaults(func=lambda args: (p.print_help(), 1)[1])
 
 
@@ -92,4 +94,65 @@ def _run_synth(args: argparse.Namespace) -> int:
         f"wrote synthetic scene to {out} ({args.cameras} images {args.width}x{args.height}, "
         f"{time.perf_counter() - t0:.1f} s)"
     )
+    return 0
+
+
+def _add_from_images(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from radiant.sfm.from_images.options import CAMERA_MODELS, CAMERA_MODES, DEFAULT_SFM_MAX_IMAGE_SIZE
+    from radiant.sfm.options import MATCHERS
+
+    f = sub.add_parser(
+        "from-images",
+        help="a scene from a folder of photos: SfM (pycolmap), GPS alignment, undistortion",
+        description="Structure from motion on a folder of photos (the survey's preprocessing, the one place "
+        "where all photos meet): SIFT, matching chosen from the data, incremental mapping, the model aligned to "
+        "the photos' EXIF GPS (east-north-up metres, +z up) where they carry it, else up estimated; undistorted "
+        "to PINHOLE images and a COLMAP model. Writes SCENE/images, SCENE/sparse/0, SCENE/colmap (database, "
+        "distorted model) and SCENE/sfm.json; nothing is left behind on failure.",
+    )
+    f.add_argument("--images", required=True, type=Path, help="folder of photos (JPEG, PNG, TIFF, ...)")
+    f.add_argument("--out", required=True, type=Path, help="scene folder to write (must not exist or be empty)")
+    f.add_argument("--matcher", choices=MATCHERS, default="auto",
+                   help="pairs to match: spatial (EXIF GPS), sequential (by name), exhaustive; auto (default): "
+                   "spatial when every photo has GPS, exhaustive up to 50 photos, sequential for video-frame "
+                   "names, else exhaustive")
+    f.add_argument("--camera-model", choices=CAMERA_MODELS, default="SIMPLE_RADIAL",
+                   help="COLMAP camera model to estimate (default SIMPLE_RADIAL)")
+    f.add_argument("--camera-mode", choices=CAMERA_MODES, default="auto",
+                   help="photos sharing intrinsics: auto (per EXIF camera model, default), single, per_image")
+    f.add_argument("--max-image-size", type=_positive_int, default=DEFAULT_SFM_MAX_IMAGE_SIZE,
+                   help=f"long side SIFT sees, px (default {DEFAULT_SFM_MAX_IMAGE_SIZE}; the photos are "
+                   "undistorted at full size)")
+    f.add_argument("--max-features", type=_positive_int, default=8192, help="SIFT keypoints per photo (default 8192)")
+    f.add_argument("--min-registered", type=float, default=0.5,
+                   help="fraction of the photos that must register, else an error (default 0.5)")
+    f.add_argument("--no-gps", action="store_true", help="do not align to EXIF GPS (estimate up instead)")
+    f.add_argument("--threads", type=_positive_int, default=None, help="COLMAP threads (default: every core)")
+    f.add_argument("--seed", type=int, default=0, help="COLMAP's random seed (default 0)")
+    f.add_argument("--overwrite", action="store_true", help="replace an existing, non-empty --out")
+    f.add_argument("--verbose", action="store_true", help="let COLMAP's own log lines through")
+    f.add_argument("--quiet", action="store_true", help="no progress output")
+    f.set_defaults(func=_run_from_images)
+
+
+def _run_from_images(args: argparse.Namespace) -> int:
+    import sys
+
+    from radiant.sfm.from_images import FromImagesOptions, scene_from_images
+
+    options = FromImagesOptions(
+        matcher=args.matcher, camera_model=args.camera_model, camera_mode=args.camera_mode,
+        max_image_size=args.max_image_size, max_features=args.max_features, min_registered=args.min_registered,
+        use_gps=not args.no_gps, num_threads=args.threads, seed=args.seed, verbose=args.verbose,
+    )
+
+    def progress(message: str) -> None:
+        print(f"from-images: {message}", file=sys.stderr, flush=True)
+
+    summary = scene_from_images(args.images, args.out, options, overwrite=args.overwrite,
+                                progress=None if args.quiet else progress)
+    print(f"wrote {args.out}: {summary['registered']} of {summary['images']} photos registered, "
+          f"{summary['points']:,} points, reprojection error {summary['reprojection_error']:.3f} px, "
+          f"{'GPS-aligned (metres, ENU)' if summary['gps_aligned'] else 'not GPS-aligned'}, "
+          f"{summary['seconds']['total']:.1f} s (summary in {args.out / 'sfm.json'})")
     return 0

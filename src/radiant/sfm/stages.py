@@ -142,8 +142,11 @@ def known_pose_reconstruction(
     return reconstruction
 
 
-def _colmap_match(database_path: Path, n_images: int, matcher: str, options: SfMOptions) -> None:
-    """COLMAP's matching (ratio test, cross-check) and RANSAC two-view verification, into the database."""
+def colmap_match(database_path: Path, n_images: int, matcher: str, options: SfMOptions) -> None:
+    """COLMAP's matching (ratio test, cross-check) and RANSAC two-view verification, into the database.
+
+    ``spatial`` pairs each image with its nearest neighbours by the database's CARTESIAN pose
+    priors (metres or scene units; also what ``radiant scene from-images`` writes from EXIF GPS)."""
     import pycolmap
 
     matching = pycolmap.FeatureMatchingOptions()
@@ -245,7 +248,14 @@ def match(
     if matching == "guided":
         _guided_match(database_path, cameras, image_ids, matcher, options)
     else:
-        _colmap_match(database_path, len(cameras), matcher, options)
+        colmap_match(database_path, len(cameras), matcher, options)
+    return verified_pairs(database_path)
+
+
+def verified_pairs(database_path: Path) -> tuple[int, int]:
+    """(Image pairs with a verified two-view geometry, verified matches over them) in the database."""
+    import pycolmap
+
     n_pairs = n_matches = 0
     db = pycolmap.Database.open(database_path)
     try:
