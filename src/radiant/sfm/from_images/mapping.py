@@ -48,9 +48,10 @@ def extract_features(database_path: Path, image_dir: Path, names: Sequence[str],
         db.close()
     unread = [n for n in names if n not in keypoints]
     if unread:
-        hint = " (photos of different sizes cannot share one camera: use camera mode auto)" \
-            if options.camera_mode == "single" else ""
-        raise SceneError(image_dir, f"pycolmap could not read {len(unread)} photo(s){hint}: {unread[:10]}")
+        hint = "--camera-mode per_image" if options.camera_mode != "per_image" else "converting them to PNG"
+        raise SceneError(image_dir, f"pycolmap could not read {len(unread)} photo(s): {unread[:10]} (it skips a file "
+                                    "it cannot decode, and a photo whose size differs from the other photos of its "
+                                    f"camera: try {hint})")
     return keypoints, n_cameras
 
 
