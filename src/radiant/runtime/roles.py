@@ -139,12 +139,16 @@ class Device:
 
     def prepare(self) -> None:
         """Load the device's software before a task arrives (torch, SfM, the trainer, the native
-        kernel), as a real device has it loaded: a task's time is then its work, not the start-up
-        of a fresh process."""
+        kernel) and run it once on synthetic views (``radiant.train.warmup``), as a real device
+        has it loaded and warm: a task's time is then its work, not the start-up of a fresh
+        process."""
         import radiant.sfm  # noqa: F401  (pycolmap)
         from radiant.train import set_threads
+        from radiant.train.warmup import warm_up
 
-        set_threads(_threads(self.config.train.num_threads))  # also loads the native kernel
+        threads = _threads(self.config.train.num_threads)
+        set_threads(threads)  # also loads the native kernel
+        warm_up(threads)
 
     def _key(self, task: DeviceTask) -> str:
         cfg = self.config
