@@ -145,7 +145,7 @@ class ExtensionPipeline(Pipeline):
         old_cams = self.scene.select(self.old_train_names)
         parts = [AggregationPart(res.edge, res.model, res.cameras) for res in edge_results]
         self.fusion = fuse_at_seam(self.old_model, old_cams, parts, self.zone, self.up, height, self.reach,
-                                   self.aggregation(self.cloud_epochs()))
+                                   self.aggregation(self.cloud_epochs(), tier="cloud"))
         f = self.fusion
         self.log(f"cloud seam fusion: margin {self.margin:.1f}, {f.kept} old Gaussians kept as they are, "
                  f"{f.retrained_old} old + {f.new_in} new retrained on {f.old_views} old and {f.new_views} new "

@@ -169,10 +169,14 @@ class Pipeline:
             return self.cfg.num_threads
         return 1 if self.cfg.executor == "ray" else None
 
-    def aggregation(self, epochs: int) -> AggregateConfig:
+    def aggregation(self, epochs: int, *, tier: str = "edge") -> AggregateConfig:
+        """The fusion settings of an edge or of the cloud. The cloud fuses once every edge is done, when
+        no device still trains, so unless threads are asked it computes on all its node's cores (under
+        Ray too, where devices and edges take one each)."""
         bg = tuple(float(x) for x in self.scene.background)
+        threads = self.cfg.num_threads if tier == "cloud" else self.threads()
         kw: dict[str, Any] = dict(epochs=epochs, optimise=self.cfg.optimise, background=bg, backend=self.cfg.backend,
-                                  seed=self.cfg.seed, num_threads=self.threads())
+                                  seed=self.cfg.seed, num_threads=threads)
         return AggregateConfig.paper_defaults(**kw) if self.cfg.aggregation == "paper" else AggregateConfig(**kw)
 
     def train_config(self, k: int | None = None):
@@ -227,7 +231,7 @@ class Pipeline:
         edges = {e.name: EdgeConfig(e, up, allocator, edge_mode, self.aggregation(edge_epochs),  # type: ignore[arg-type]
                                     out / "edges" / e.name if workdirs else None, faults.get(("edge", e.name)))
                  for e in self.system.edges}
-        cloud = CloudConfig(self.system, up, cfg.planner, cloud_mode, self.aggregation(cloud_epochs), cfg.seed,
+        cloud = CloudConfig(self.system, up, cfg.planner, cloud_mode, self.aggregation(cloud_epochs, tier="cloud"), cfg.seed,
                             out / "cloud" if workdirs else None)
         return RoleSetup(devices, edges, cloud)
 
