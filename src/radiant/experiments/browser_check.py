@@ -24,6 +24,7 @@ from typing import Any
 
 IMAGES_JS = ("JSON.stringify(Array.from(document.images).filter(i => !(i.complete && i.naturalWidth > 0))"
              ".map(i => i.getAttribute('src')))")
+SHOT_WIDTH = 1200
 SIZE_JS = "JSON.stringify([document.documentElement.scrollWidth, document.documentElement.scrollHeight])"
 
 
@@ -124,9 +125,10 @@ def check_page(path: Path, screenshot: Path | None = None, chromium: str = "chro
         if not any(e["method"] == "Page.loadEventFired" for e in b.events):
             problems.append("the page did not finish loading")
         problems += [f"image did not load: {src}" for src in b.evaluate(IMAGES_JS)]
-        if screenshot is not None:
-            w, h = b.evaluate(SIZE_JS)
-            b.call("Emulation.setDeviceMetricsOverride", width=int(min(w, 1400)), height=int(min(h, 16000)),
+        if screenshot is not None:  # a desktop-wide page first, then as tall as its content
+            b.call("Emulation.setDeviceMetricsOverride", width=SHOT_WIDTH, height=900, deviceScaleFactor=1, mobile=False)
+            _w, h = b.evaluate(SIZE_JS)
+            b.call("Emulation.setDeviceMetricsOverride", width=SHOT_WIDTH, height=int(min(h, 16000)),
                    deviceScaleFactor=1, mobile=False)
             shot = b.call("Page.captureScreenshot", format="png", captureBeyondViewport=True)
             screenshot.parent.mkdir(parents=True, exist_ok=True)

@@ -121,7 +121,7 @@ def plot_gantt(panels: Sequence[tuple[str, dict]], path: Path) -> None:
     colours = {"init": "C0", "train": "C1", "upload": "C2", "aggregate": "C3"}
     heights = [len({b[0] for b in gantt_bars(lat)}) for _, lat in panels]
     fig, axes = plt.subplots(len(panels), 1, figsize=(8, 0.32 * sum(heights) + 1.4 * len(panels)), squeeze=False,
-                             gridspec_kw={"height_ratios": heights})
+                             gridspec_kw={"height_ratios": heights}, constrained_layout=True)
     for ax, (title, lat) in zip(axes[:, 0], panels, strict=True):
         bars = gantt_bars(lat)
         lanes = list(dict.fromkeys(b[0] for b in bars))
@@ -132,7 +132,7 @@ def plot_gantt(panels: Sequence[tuple[str, dict]], path: Path) -> None:
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("emulated time (s)")
     handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in colours.values()]
-    axes[0, 0].legend(handles, list(colours), fontsize=7, loc="lower right")
+    axes[0, 0].legend(handles, list(colours), fontsize=7, loc="upper right")
     save_figure(fig, path)
     plt.close(fig)
 

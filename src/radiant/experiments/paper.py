@@ -113,6 +113,7 @@ def run_paper(settings: ExperimentSettings, log: Log, argv: Sequence[str] | None
                           "scale": settings.scale.as_dict(), "threads": settings.num_threads},
              "machine": {**start, "loadavg_end": end["loadavg"]}, "commands": reproduce_commands(settings, argv),
              "wall_s": time.perf_counter() - t0, "process_cpu_s": time.process_time() - cpu0,
+             "stages": {name: dict(r.stages) for name, r in runs.items()},
              "missing": docs["quality"]["missing"], **docs}
     write_json(out / "paper.json", paper)
     write_report_html(out, paper)

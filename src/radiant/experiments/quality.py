@@ -38,7 +38,9 @@ PAPER_TABLE_II: tuple[dict[str, Any], ...] = (
      "scalability": True, "privacy": True},
 )
 
-SYSTEM_METHODS = ("even", "radiant", "fed3dgs", "merge-camera", "merge-footprint")
+#: In the order they run: radiant first (its run scores every model of the system), even before
+#: fed3dgs (which fuses the even run's devices).
+SYSTEM_METHODS = ("radiant", "even", "fed3dgs", "merge-camera", "merge-footprint")
 
 
 def centralized(settings: ExperimentSettings, log: Log) -> dict:

@@ -38,6 +38,22 @@ def yn(flag: Any) -> str:
     return "yes" if flag else "no"
 
 
+def _stage_line(stages: dict[str, dict[str, str]]) -> str:
+    """Which runs this invocation computed and which it read back (a rerun reuses finished ones)."""
+    ran = [f"{sys} {m}" for sys, d in stages.items() for m, how in d.items() if how == "ran"]
+    reused = sum(how == "reused" for d in stages.values() for how in d.values())
+    return f"runs computed now: {', '.join(ran) if ran else 'none'}; {reused} finished runs reused."
+
+
+def _system_of(figure_file: str) -> str:
+    """``gantt_system2.png`` -> ``system2``."""
+    return Path(figure_file).stem.split("_")[-1]
+
+
+def _plain(v: Any) -> Any:
+    return [round(x, 2) for x in v] if isinstance(v, list) and all(isinstance(x, float) for x in v) else v
+
+
 def quality_section(q: dict) -> str:
     rows = [[r["system"], r["method"], fmt(r["psnr"]), fmt(r["ssim"], 3), fmt(r["lpips"], 3),
              f"{fmt(r['boundary_psnr'])} ({r['boundary_views']})", r["gaussians"], yn(r["scalability"]),
@@ -74,10 +90,11 @@ def latency_section(lat: dict) -> str:
              for c in lat["comparisons"]]
     figs = [figure("fig9_latency.png", "End-to-end latency of even, radiant and Fed3DGS-style per system: emulated "
                                        "(solid) and predicted (hatched) seconds.")]
-    figs += [figure(g, "Gantt chart (emulated seconds) of the radiant run, devices then edges then cloud, and of the "
-                       "Fed3DGS-style run, whose cloud fuses device models one after another.") for g in lat["figures"]["gantt"]]
-    figs += [figure(p, "The ARP partition: cameras coloured by region, each region's predicted and emulated latency.")
-             for p in lat["figures"]["partition"]]
+    figs += [figure(g, f"{_system_of(g)}: Gantt chart (emulated seconds) of the radiant run, devices then edges then "
+                       "cloud, and of the Fed3DGS-style run, whose cloud fuses device models one after another.")
+             for g in lat["figures"]["gantt"]]
+    figs += [figure(p, f"{_system_of(p)}: the ARP partition, cameras coloured by region, each region's predicted and "
+                       "emulated latency.") for p in lat["figures"]["partition"]]
     return "".join([
         "<h2>Latency (Figs. 9, 10)</h2>",
         "<p><b>predicted</b>: the plan's cost model, calibrated on this host; <b>emulated</b>: the modelled hardware "
@@ -105,8 +122,9 @@ def fusion_section(f: dict) -> str:
         rows = [[k if k != "radiant" else "aggregate", fmt(v["psnr"]), fmt(v["ssim"], 3), fmt(v["lpips"], 3),
                  fmt(v["boundary_psnr"]), v["gaussians"]] for k, v in s["fusions"].items()]
         sweep = [[e["epochs"], fmt(e["psnr"]), fmt(e["boundary_psnr"]), e["gaussians"]] for e in s["epochs"]]
+        # (with issue 17's aggregation an epoch count is the most it runs: a stopping rule may end it sooner)
         parts += [f"<h3>{esc(name)}</h3>", table(["fusion", "PSNR", "SSIM", "LPIPS", "boundary PSNR", "Gaussians"], rows),
-                  table(["epochs", "PSNR", "boundary PSNR", "Gaussians"], sweep),
+                  table(["epochs (at most)", "PSNR", "boundary PSNR", "Gaussians"], sweep),
                   figure(s["figures"][0], "PSNR against aggregation epochs, with both merges on boundary views and the "
                                           "centralized model as reference lines."),
                   figure(s["figures"][1], "Ground truth and each fusion at the boundary view with the median gain of "
@@ -124,12 +142,13 @@ def write_report_html(out: Path, paper: dict) -> Path:
         f"<p>Scene <code>{esc(s['scene'])}</code>, systems {esc(', '.join(s['systems']))}, scale "
         f"<b>{esc(s['scale']['name'])}</b> (images downscaled {esc(s['scale']['downscale'])}×, "
         f"{esc(s['scale']['device_steps_per_image'])} device steps per image, {esc(s['scale']['epochs'])} aggregation "
-        f"epochs, centralized {esc(s['scale']['centralized_steps'])} steps). Whole run {paper['wall_s']:.0f} s wall on "
-        f"this machine ({paper['process_cpu_s']:.0f} s process CPU).</p>", missing,
+        f"epochs, centralized {esc(s['scale']['centralized_steps'])} steps). This invocation: {paper['wall_s']:.0f} s "
+        f"wall on this machine ({paper['process_cpu_s']:.0f} s process CPU); {_stage_line(paper.get('stages', {}))}</p>",
+        missing,
         quality_section(paper["quality"]), latency_section(paper["latency"]), convergence_section(paper["convergence"]),
         fusion_section(paper["fusion"]),
         "<h2>Reproduce</h2><pre>" + esc("\n".join(paper["commands"])) + "</pre>",
-        "<h2>Machine</h2>", table(["what", "value"], [[k, v] for k, v in m.items()]),
+        "<h2>Machine</h2>", table(["what", "value"], [[k, _plain(v)] for k, v in m.items()]),
     ])
     doc = (f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>Radiant evaluation</title><link rel="icon" href="data:,">'
            f"<style>{CSS}</style></head><body>{body}</body></html>\n")

@@ -67,6 +67,8 @@ class SystemRuns:
         self.dir = Path(settings.out) / "runs" / self.name
         self.log = log
         self._ex: dict[str, Pipeline] = {}
+        self.stages: dict[str, str] = {}
+        """method -> "reused" (a kept result read back) or "ran" (computed by this invocation)."""
         self._base = {**settings.identity(), **system_identity(self.system_path)}
 
     # ------------------------------------------------------------ executors
@@ -94,8 +96,10 @@ class SystemRuns:
         kept = load_kept(d, key)
         if kept is not None:
             self.log(f"{self.name} {method}: reusing the finished run in {d}")
+            self.stages.setdefault(method, "reused")
             return kept
         self.log(f"{self.name} {method}: running")
+        self.stages[method] = "ran"
         return keep(d, key, make(d))
 
     def _row(self, method: str, metrics: dict, latency: dict, model: Any, d: Path, **extra: Any) -> dict:
