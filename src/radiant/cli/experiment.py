@@ -116,3 +116,43 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     f.set_defaults(func=fusion_main)
     for name in COMPARISONS:
         add_comparison_parser(sub, name)
+    add_scalability_parser(sub)
+
+
+def scalability_main(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from radiant.experiments.scalability import QUICK, ScalabilityConfig, quality_checks_met, run_scalability
+
+    base = QUICK if args.quick else ScalabilityConfig()
+    given = {k: getattr(args, k) for k in ("cameras", "fraction", "steps_scaler", "downscale", "epochs")
+             if getattr(args, k) is not None}
+    if given.get("cameras", 1) < 8:
+        raise ValueError(f"--cameras must be at least 8, got {given['cameras']}")
+    if given.get("steps_scaler", 1.0) <= 0 or given.get("downscale", 1.0) <= 0:
+        raise ValueError("--steps-scaler and --downscale must be positive")
+    cfg = replace(base, **given, seed=args.seed, profile=args.profile, with_lpips=not args.no_lpips)
+    doc = run_scalability(Path(args.out), cfg)
+    return 0 if quality_checks_met(doc) else 4
+
+
+def add_scalability_parser(sub: argparse._SubParsersAction) -> None:
+    c = sub.add_parser(
+        "scalability", help="a new area added to a finished run (radiant extend) against a full run from scratch",
+        description="Makes a synthetic survey and a new area east of it, runs the base survey, extends the run over "
+                    "the new area (radiant extend: only the new devices train, the cloud retrains near the seam), "
+                    "runs the grown survey from scratch, and compares them on the same test views (old area, new "
+                    "area, seam) and in emulated latency. Writes OUT/{scalability.json, scalability.md, plans.png}; "
+                    "exit status 4 when a quality check fails.")
+    c.add_argument("--out", required=True, help="experiment folder (scenes, systems and the three runs go here)")
+    c.add_argument("--quick", action="store_true", help="first-look sizes (64 cameras, 300 device steps at 80x60)")
+    c.add_argument("--cameras", type=int, default=None, help="base survey cameras (default 120)")
+    c.add_argument("--fraction", type=float, default=None, help="new area / base area (default 0.5)")
+    c.add_argument("--steps-scaler", type=float, default=None, help="device steps = 20000 x this (default 0.1)")
+    c.add_argument("--downscale", type=float, default=None, help="image downscale (default 1: 160x120)")
+    c.add_argument("--epochs", type=int, default=None, help="aggregation epochs (default 3)")
+    c.add_argument("--profile", default="assumed", metavar="calibrate|assumed|PATH",
+                   help="cost profile of the three plans (default assumed: no calibration)")
+    c.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    c.add_argument("--no-lpips", action="store_true", help="skip LPIPS (reported as null with the reason)")
+    c.set_defaults(func=scalability_main)

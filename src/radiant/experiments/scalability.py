@@ -1,0 +1,263 @@
+"""The scalability experiment (issue 14; Table II's scalability column): a finished run grown by a
+newly surveyed area with ``radiant extend``, against a full run of the grown survey from scratch.
+
+    radiant experiment scalability --out DIR [--cameras 120] [--fraction 0.5] [--quick]
+
+In ``DIR``: the synthetic scene ``base_scene`` and its extension east ``extended_scene``
+(``radiant scene synth --extend-of``); the two system files (``base_system.yaml``: two edges;
+``extended_system.yaml``: the same two plus two new ones); ``base_run`` (``radiant run`` of the base
+scene), ``extension`` (``radiant extend`` of it over the new area) and ``full_run`` (``radiant run``
+of the extended scene with the extended system, the reference). The full run's model is scored
+by the extension's own evaluator on the same test views and the same area groups (old area, new
+area, seam), so the comparison is view for view. Writes ``scalability.json``, ``scalability.md``
+and ``plans.png`` (the regions before and after the extension). Every run reuses its device
+results when the experiment is run again with the same options.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from radiant.runtime.pipeline import Log, print_log
+from radiant.runtime.store import write_json
+
+#: Targets of issue 14 (quality: dB; latency: extension / full run, emulated end to end).
+OLD_AREA_CHANGE_DB = 0.1
+NEW_AREA_GAP_DB = 0.5
+LATENCY_RATIO = 0.40
+
+_CLASSES = """\
+classes:
+  rtx4090:
+    train_s: [60.0, 9.0, 0.01]
+    init_s: [10.0, 0.6, 0.002]
+    model_bytes: [2.0e6, 1.5e6]
+    max_images: 550
+  v100: {derive: rtx4090, speed: 0.42, max_images: 750}
+"""
+
+
+def _edge(name: str, x: float, y: float, prefix: str) -> str:
+    return f"""\
+  - name: {name}
+    position_frac: [{x}, {y}]
+    uplink: 12.5e6
+    aggregate_s: [20.0, 1.2]
+    devices:
+      - {{name: {prefix}-d0, class: rtx4090, uplink: 7.5e6}}
+      - {{name: {prefix}-d1, class: v100, uplink: 5.0e6}}
+"""
+
+
+def system_files(epochs: int) -> tuple[str, str]:
+    """The base system (edges ``west`` and ``centre``) and the extended one (the same two, unused by
+    the extension, plus ``east-south`` and ``east-north``), two devices of unequal speed per edge."""
+    head = ("arp: {step: auto, threshold: 0.05, max_iterations: 200}\n"
+            f"cloud: {{fusion: aggregate, epochs: {epochs}, aggregate_s: [20.0, 0.6]}}\n" + _CLASSES + "edges:\n")
+    base = head + _edge("west", 0.25, 0.30, "west") + _edge("centre", 0.75, 0.70, "centre")
+    return base, base + _edge("east-south", 0.5, 0.25, "es") + _edge("east-north", 0.5, 0.75, "en")
+
+
+@dataclass(frozen=True)
+class ScalabilityConfig:
+    cameras: int = 120
+    """Cameras of the base synthetic survey."""
+    fraction: float = 0.5
+    """New area as a fraction of the base survey's area (and camera count)."""
+    steps_scaler: float = 0.1
+    """Device training steps = 20,000 × this (the demo's 2,000)."""
+    downscale: float = 1.0
+    """Train and evaluate at 1/this of the 160×120 synthetic images."""
+    epochs: int = 3
+    """Aggregation epochs at edges and cloud."""
+    seed: int = 0
+    profile: str = "assumed"
+    """Cost profile of all three runs' plans (``calibrate`` measures this host first)."""
+    with_lpips: bool = False
+
+
+#: ``--quick``: today's small sizes, a first look in minutes.
+QUICK = ScalabilityConfig(cameras=64, steps_scaler=0.015, downscale=2.0, epochs=1)
+
+
+def _run_config(cfg: ScalabilityConfig, scene: Path, system: Path, out: Path) -> Any:
+    from radiant.runtime.config import RunConfig
+
+    return RunConfig(scene=scene, system=system, out=out, steps_scaler=cfg.steps_scaler, downscale=cfg.downscale,
+                     epochs=cfg.epochs, seed=cfg.seed, schedule="short", profile=cfg.profile, executor="local",
+                     with_lpips=cfg.with_lpips, progress=False)
+
+
+def _scenes(out: Path, cfg: ScalabilityConfig, log: Log) -> tuple[Path, Path]:
+    from radiant.data.synth import make_synthetic_scene
+    from radiant.data.synth.extend import extend_synthetic_scene
+
+    base, extended = out / "base_scene", out / "extended_scene"
+    if not (base / "scene.json").exists():
+        log(f"scalability: making the base synthetic survey ({cfg.cameras} cameras) in {base}")
+        make_synthetic_scene(base, seed=cfg.seed, cameras=cfg.cameras, progress=False)
+    if not (extended / "scene.json").exists():
+        log(f"scalability: surveying a new area east of it (fraction {cfg.fraction}) in {extended}")
+        extend_synthetic_scene(base, extended, fraction=cfg.fraction)
+    return base, extended
+
+
+def _emulated(latency: dict[str, Any]) -> float:
+    return float(latency["end_to_end"]["emulated_s"])
+
+
+def run_scalability(out: Path, cfg: ScalabilityConfig = ScalabilityConfig(), log: Log = print_log) -> dict[str, Any]:
+    """Base run, extension, full run from scratch; the figures of issue 14 (see the module doc)."""
+    from radiant.gaussians.ply import load_ply
+    from radiant.runtime.executor import LocalExecutor
+    from radiant.runtime.extend import ExtensionPipeline
+
+    t_all = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    base_scene, extended_scene = _scenes(out, cfg, log)
+    base_text, extended_text = system_files(cfg.epochs)
+    base_system, extended_system = out / "base_system.yaml", out / "extended_system.yaml"
+    base_system.write_text(base_text)
+    extended_system.write_text(extended_text)
+
+    log("scalability: the base run")
+    base = LocalExecutor(_run_config(cfg, base_scene, base_system, out / "base_run"), log=log)
+    try:
+        base.run()
+    finally:
+        base.runner.shutdown()
+    log("scalability: extending it over the new area")
+    ext = ExtensionPipeline(_run_config(cfg, extended_scene, extended_system, out / "extension"), out / "base_run",
+                            log=log)
+    ext_res = ext.run()
+    log("scalability: the extended survey from scratch (the reference)")
+    full = LocalExecutor(_run_config(cfg, extended_scene, extended_system, out / "full_run"), log=log)
+    try:
+        full_res = full.run()
+    finally:
+        full.runner.shutdown()
+    # the full run's model on the extension's test views and area groups: view for view
+    full_metrics = ext.area_metrics(load_ply(out / "full_run" / "global.ply"), ext.view_groups())
+    doc = scalability_figures(ext_res["metrics"], full_metrics, ext_res["latency"], full_res["latency"])
+    doc.update({"config": asdict(cfg), "seconds": time.perf_counter() - t_all,
+                "runs": {k: str(out / k) for k in ("base_run", "extension", "full_run")},
+                "seam": ext_res["latency"]["cloud"].get("seam")})
+    plot_plans(json.loads((out / "base_run" / "plan.json").read_text()),
+               json.loads((out / "extension" / "plan.json").read_text()), out / "plans.png")
+    write_json(out / "scalability.json", doc)
+    (out / "scalability.md").write_text("\n".join(report_lines(doc)) + "\n")
+    log(f"scalability: old area {doc['old_area']['change_db']:+.2f} dB, new area {doc['new_area']['gap_db']:+.2f} dB "
+        f"and seam {doc['seam_views']['gap_db']:+.2f} dB against the full run, latency "
+        f"{100 * doc['latency']['ratio']:.0f} % of it; wrote {out / 'scalability.md'}")
+    return doc
+
+
+def _gap(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else float(a) - float(b)
+
+
+def scalability_figures(ext: dict[str, Any], full: dict[str, Any], ext_latency: dict[str, Any],
+                        full_latency: dict[str, Any]) -> dict[str, Any]:
+    """Issue 14's checks from the extension's metrics (with ``before_extension``), the full run's
+    metrics on the same area groups, and both runs' latency documents."""
+    before = ext["before_extension"]["old_area"]["psnr"]
+    change = _gap(ext["old_area"]["psnr"], before)
+    new_gap = _gap(ext["new_area"]["psnr"], full["new_area"]["psnr"])
+    seam_gap = _gap(ext["seam"]["psnr"], full["seam"]["psnr"])
+    ratio = _emulated(ext_latency) / _emulated(full_latency)
+
+    def unchanged(change_db: float | None) -> bool | None:  # the old area: either way
+        return None if change_db is None else abs(change_db) <= OLD_AREA_CHANGE_DB
+
+    def not_worse(gap_db: float | None) -> bool | None:  # new area and seam: no worse than the full run
+        return None if gap_db is None else gap_db >= -NEW_AREA_GAP_DB
+
+    return {
+        "old_area": {"before_psnr": before, "after_psnr": ext["old_area"]["psnr"], "change_db": change,
+                     "n_views": ext["old_area"]["n_views"], "target_db": OLD_AREA_CHANGE_DB,
+                     "met": unchanged(change)},
+        "new_area": {"extension_psnr": ext["new_area"]["psnr"], "full_run_psnr": full["new_area"]["psnr"],
+                     "gap_db": new_gap, "n_views": ext["new_area"]["n_views"], "target_db": NEW_AREA_GAP_DB,
+                     "met": not_worse(new_gap)},
+        "seam_views": {"extension_psnr": ext["seam"]["psnr"], "full_run_psnr": full["seam"]["psnr"],
+                       "gap_db": seam_gap, "n_views": ext["seam"]["n_views"], "target_db": NEW_AREA_GAP_DB,
+                       "met": not_worse(seam_gap)},
+        "overall": {"extension_psnr": ext["overall"]["psnr"], "full_run_psnr": full["overall"]["psnr"]},
+        "latency": {"extension_emulated_s": _emulated(ext_latency), "full_run_emulated_s": _emulated(full_latency),
+                    "ratio": ratio, "target_ratio": LATENCY_RATIO, "met": ratio <= LATENCY_RATIO},
+    }
+
+
+def quality_checks_met(doc: dict[str, Any]) -> bool:
+    """Whether the extension kept the old area and matched the full run on the new area and the seam
+    (the quality half of issue 14: what Table II's scalability column rests on)."""
+    return all(doc[k]["met"] is True for k in ("old_area", "new_area", "seam_views"))
+
+
+def _f(v: float | None, nd: int = 2, signed: bool = False) -> str:
+    return "—" if v is None else f"{v:+.{nd}f}" if signed else f"{v:.{nd}f}"
+
+
+def _yes(met: bool | None) -> str:
+    return "n/a" if met is None else "met" if met else "**not met**"
+
+
+def report_lines(doc: dict[str, Any]) -> list[str]:
+    o, n, s, lat = doc["old_area"], doc["new_area"], doc["seam_views"], doc["latency"]
+    c = doc["config"]
+    return [
+        "# Scalability: a new area added to a finished run", "",
+        f"Base survey of {c['cameras']} synthetic cameras, a new area east of it ({c['fraction']} of its area), "
+        f"devices trained {round(20000 * c['steps_scaler'])} steps at 1/{c['downscale']:g} of 160×120, "
+        f"{c['epochs']} aggregation epochs; profile `{c['profile']}`. The extension trains only the new area's "
+        "devices and retrains the old model only near the seam; the full run trains the whole grown survey "
+        "from scratch. Both scored on the same test views.", "",
+        "![regions before and after the extension](plans.png)", "",
+        "| test views | extension | reference | difference | target |", "|---|---|---|---|---|",
+        f"| old area ({o['n_views']}) | {_f(o['after_psnr'])} dB | {_f(o['before_psnr'])} dB (before) | "
+        f"{_f(o['change_db'], signed=True)} dB | change ≤ {o['target_db']} dB: {_yes(o['met'])} |",
+        f"| new area ({n['n_views']}) | {_f(n['extension_psnr'])} dB | {_f(n['full_run_psnr'])} dB (full run) | "
+        f"{_f(n['gap_db'], signed=True)} dB | at most {n['target_db']} dB below: {_yes(n['met'])} |",
+        f"| seam ({s['n_views']}) | {_f(s['extension_psnr'])} dB | {_f(s['full_run_psnr'])} dB (full run) | "
+        f"{_f(s['gap_db'], signed=True)} dB | at most {s['target_db']} dB below: {_yes(s['met'])} |", "",
+        "| emulated end to end | extension | full run | ratio | target |", "|---|---|---|---|---|",
+        f"| latency.json `end_to_end.emulated_s` | {_f(lat['extension_emulated_s'], 1)} s | "
+        f"{_f(lat['full_run_emulated_s'], 1)} s | {100 * lat['ratio']:.0f} % | ≤ {100 * lat['target_ratio']:.0f} %: "
+        f"{_yes(lat['met'])} |", "",
+        f"Whole experiment: {doc['seconds']:.0f} s host time. Runs: `base_run/`, `extension/`, `full_run/`.", "",
+    ]
+
+
+def plot_plans(before: dict[str, Any], after: dict[str, Any], path: Path) -> None:
+    """The regions of the base plan, and of the extended one (new regions hatched)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from radiant.figures import save_figure
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharex=True, sharey=True)
+    for ax, plan, title in ((axes[0], before, "before: the base run's regions"),
+                            (axes[1], after, "after: old regions kept, new ones hatched")):
+        for i, region in enumerate(plan["regions"]):
+            colour = f"C{i % 10}"
+            for part in region.get("parts") or [[region["polygon"]]]:
+                ring = part[0]
+                xs, ys = [p[0] for p in ring], [p[1] for p in ring]
+                ax.fill(xs, ys, color=colour, alpha=0.35, hatch="//" if region.get("new") else None,
+                        edgecolor=colour)
+            x, y = region["position"]
+            ax.plot([x], [y], marker="^", color=colour, markersize=8)
+            ax.annotate(region["edge"], (x, y), textcoords="offset points", xytext=(4, 4), fontsize=8)
+        ax.set_title(title, fontsize=10)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+    axes[0].set_ylabel("y (m)")
+    save_figure(fig, path)
+    plt.close(fig)

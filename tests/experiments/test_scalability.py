@@ -1,0 +1,82 @@
+"""The scalability experiment's figures and checks (the runs themselves: tests/runtime/test_run_extend.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from radiant.experiments.scalability import (
+    quality_checks_met,
+    report_lines,
+    scalability_figures,
+    system_files,
+)
+
+
+def area(psnr: float | None, n: int = 3) -> dict:
+    return {"psnr": psnr, "ssim": 0.9, "lpips": None, "n_views": n}
+
+
+def metrics(old: float, new: float, seam: float, before_old: float | None = None) -> dict:
+    doc = {"overall": area(20.0, 9), "old_area": area(old), "new_area": area(new), "seam": area(seam)}
+    if before_old is not None:
+        doc["before_extension"] = {"overall": area(19.0, 9), "old_area": area(before_old), "new_area": area(None),
+                                   "seam": area(None)}
+    return doc
+
+
+def latency(s: float) -> dict:
+    return {"end_to_end": {"emulated_s": s}}
+
+
+def test_figures_and_checks() -> None:
+    doc = scalability_figures(metrics(25.05, 24.0, 23.8, before_old=25.0), metrics(25.2, 24.3, 23.5),
+                              latency(30.0), latency(100.0))
+    assert doc["old_area"]["change_db"] == pytest.approx(0.05)
+    assert doc["old_area"]["met"] is True
+    assert doc["new_area"]["gap_db"] == pytest.approx(-0.3)
+    assert doc["new_area"]["met"] is True
+    assert doc["seam_views"]["gap_db"] == pytest.approx(0.3)
+    assert doc["latency"]["ratio"] == pytest.approx(0.3)
+    assert doc["latency"]["met"] is True
+    assert quality_checks_met(doc)
+
+
+@pytest.mark.parametrize(("old", "new", "seam"), [(24.8, 24.0, 23.8), (25.0, 23.4, 23.8), (25.0, 24.0, 22.9)])
+def test_a_failed_check_is_reported(old: float, new: float, seam: float) -> None:
+    doc = scalability_figures(metrics(old, new, seam, before_old=25.0), metrics(25.2, 24.0, 23.5),
+                              latency(50.0), latency(100.0))
+    assert not quality_checks_met(doc)
+    assert doc["latency"]["met"] is False
+    doc.update(config={"cameras": 64, "fraction": 0.5, "steps_scaler": 0.015, "downscale": 2.0, "epochs": 1,
+                       "profile": "assumed"}, seconds=1.0)
+    text = "\n".join(report_lines(doc))
+    assert "**not met**" in text and "plans.png" in text
+
+
+def test_no_views_in_an_area_is_not_a_pass() -> None:
+    doc = scalability_figures(metrics(25.0, 24.0, 23.8, before_old=25.0), {**metrics(25.0, 24.0, 23.0),
+                              "seam": area(None, 0)}, latency(30.0), latency(100.0))
+    assert doc["seam_views"]["met"] is None
+    assert not quality_checks_met(doc)
+
+
+def test_system_files_share_the_old_edges(tmp_path: Path) -> None:
+    from radiant.plan import load_system
+
+    base, extended = system_files(epochs=2)
+    assert extended.startswith(base)
+    (tmp_path / "b.yaml").write_text(base)
+    (tmp_path / "e.yaml").write_text(extended)
+    b, e = load_system(tmp_path / "b.yaml"), load_system(tmp_path / "e.yaml")
+    assert [x.name for x in b.edges] == ["west", "centre"]
+    assert [x.name for x in e.edges] == ["west", "centre", "east-south", "east-north"]
+
+
+def test_cli_rejects_bad_sizes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from radiant.cli import main
+
+    assert main(["experiment", "scalability", "--out", str(tmp_path / "x"), "--cameras", "2"]) == 2
+    assert "--cameras must be at least 8" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
