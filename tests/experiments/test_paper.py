@@ -192,3 +192,22 @@ def test_audit_of_device_models_sent_to_the_cloud_gives_privacy_no() -> None:
     t.send("d0", "cloud", msg)
     audit = t.audit().as_dict()
     assert privacy_of(audit) is False and "device-level camera assignments" in audit["violations"][0]
+
+
+@pytest.mark.slow
+def test_experiment_fusion_reports_both_merges(tiny_paper, tmp_path: Path) -> None:
+    from radiant.aggregate.strategy import FUSION_MODES
+    from radiant.experiments.fusion import run_fusion
+    from radiant.runtime.config import RunConfig
+
+    settings, _paper, _log = tiny_paper
+    cfg = RunConfig(scene=settings.scene, system=Path(settings.systems[0]), out=tmp_path / "fusion", iters=60,
+                    schedule="short", num_threads=2, with_lpips=False, progress=False, profile="assumed")
+    result = run_fusion(cfg, [0, 1], centralized=False, log=lambda _m: None)
+    assert result["merge"]["psnr"] is not None
+    if "merge-footprint" in FUSION_MODES:
+        assert result["merge_footprint"]["psnr"] is not None and result["missing"] == []
+        assert result["gains"]["aggregate_minus_merge_footprint_boundary_psnr"] is not None
+    else:
+        assert result["merge_footprint"] is None and result["missing"][0]["method"] == "merge-footprint"
+    assert "Merge (footprints)" in (tmp_path / "fusion" / "fusion.md").read_text() or result["missing"]
