@@ -95,6 +95,7 @@ def scene_from_images(
         work.mkdir()
         database = work / "database.db"
         t0 = time.perf_counter()
+        say(f"[2/6 features] SIFT on {len(names)} photos ...")
         keypoints, n_cameras = mapping.extract_features(database, images, names, opts)
         seconds["features"] = time.perf_counter() - t0
         say(f"[2/6 features] {sum(keypoints.values()):,} SIFT keypoints ({min(keypoints.values()):,}–"
@@ -102,6 +103,7 @@ def scene_from_images(
             f"{opts.camera_model} [{seconds['features']:.1f} s]")
 
         t0 = time.perf_counter()
+        say(f"[3/6 match] {matcher} pairs ...")
         if enu:
             mapping.write_position_priors(database, enu)
         colmap_match(database, len(names), matcher, opts.sfm_options(matcher))
