@@ -77,6 +77,26 @@ def test_system_files_share_the_old_edges(tmp_path: Path) -> None:
 def test_cli_rejects_bad_sizes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from radiant.cli import main
 
-    assert main(["experiment", "scalability", "--out", str(tmp_path / "x"), "--cameras", "2"]) == 2
-    assert "--cameras must be at least 8" in capsys.readouterr().err
+    for bad, message in ((["--cameras", "2"], "--cameras must be at least 8"),
+                         (["--fraction", "0"], "--fraction must be positive"),
+                         (["--epochs", "-1"], "--epochs must be at least 0")):
+        assert main(["experiment", "scalability", "--out", str(tmp_path / "x"), *bad]) == 2
+        assert message in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_cli_defaults_reach_the_experiment(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from radiant.cli import main
+    from radiant.experiments import scalability
+
+    seen: list[scalability.ScalabilityConfig] = []
+
+    def record(out: Path, cfg: scalability.ScalabilityConfig) -> dict:
+        seen.append(cfg)
+        return {k: {"met": True} for k in ("old_area", "new_area", "seam_views")}
+
+    monkeypatch.setattr(scalability, "run_scalability", record)
+    assert main(["experiment", "scalability", "--out", str(tmp_path / "a")]) == 0
+    assert main(["experiment", "scalability", "--out", str(tmp_path / "b"), "--quick", "--cameras", "40"]) == 0
+    assert seen[0] == scalability.ScalabilityConfig(with_lpips=True)
+    assert seen[1].cameras == 40 and seen[1].steps_scaler == scalability.QUICK.steps_scaler

@@ -127,10 +127,13 @@ def scalability_main(args: argparse.Namespace) -> int:
     base = QUICK if args.quick else ScalabilityConfig()
     given = {k: getattr(args, k) for k in ("cameras", "fraction", "steps_scaler", "downscale", "epochs")
              if getattr(args, k) is not None}
-    if given.get("cameras", 1) < 8:
+    if given.get("cameras", base.cameras) < 8:
         raise ValueError(f"--cameras must be at least 8, got {given['cameras']}")
-    if given.get("steps_scaler", 1.0) <= 0 or given.get("downscale", 1.0) <= 0:
-        raise ValueError("--steps-scaler and --downscale must be positive")
+    for key in ("steps_scaler", "downscale", "fraction"):
+        if not given.get(key, 1.0) > 0:
+            raise ValueError(f"--{key.replace('_', '-')} must be positive, got {given[key]}")
+    if given.get("epochs", base.epochs) < 0:
+        raise ValueError(f"--epochs must be at least 0, got {given['epochs']}")
     cfg = replace(base, **given, seed=args.seed, profile=args.profile, with_lpips=not args.no_lpips)
     doc = run_scalability(Path(args.out), cfg)
     return 0 if quality_checks_met(doc) else 4
