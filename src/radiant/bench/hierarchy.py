@@ -103,7 +103,6 @@ def device_breakdown(ex: Any, res: dict, central: Any) -> dict:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from radiant.gaussians.ply import load_ply
     from radiant.plan.system import resolve_system_path
     from radiant.runtime.config import RunConfig
     from radiant.runtime.executor import LocalExecutor
@@ -134,7 +133,7 @@ def run(args: argparse.Namespace) -> dict:
                                            "epochs_max": ex.edge_epochs(), "profile": cfg.profile},
                               "devices_s": devices_s, "variants": {}}
     devices: dict[str, Any] = {}
-    for name in args.variants:
+    for i, name in enumerate(args.variants):
         edge_mode, cloud_mode, aggregation, with_epochs = VARIANTS[name]
         ex.cfg = replace(cfg, aggregation=aggregation)  # type: ignore[arg-type]
         e_ep = ex.edge_epochs() if with_epochs else 0
@@ -144,6 +143,7 @@ def run(args: argparse.Namespace) -> dict:
         devices = devices or dict(out.device_results)
         m = ex.evaluate(out.model)
         s = _summary(m, out, {e: r.aggregate_s for e, r in out.edge_results.items()}, out.cloud.aggregate_s)
+        s["loadavg"] = list(os.getloadavg())
         result["variants"][name] = s
         log(f"{name}: {s['psnr']:.2f} dB (boundary {s['boundary_psnr'] or float('nan'):.2f}), "
             f"{s['gaussians']} Gaussians, edges {sum(s['edge_s'].values()):.1f} s, cloud {s['cloud_s']:.1f} s")
@@ -151,16 +151,19 @@ def run(args: argparse.Namespace) -> dict:
             ex.timings["total_s"] = time.perf_counter() - t_all
             lat = ex.latency(out)
             (Path(args.out) / "latency.json").write_text(json.dumps(lat, indent=1, default=str))
-            e2e = lat["end_to_end"]["emulated_s"]
-            cloud = lat["cloud"]["stages"]["aggregate"]["emulated_s"]
-            result["latency"] = {"end_to_end_emulated_s": e2e, "cloud_emulated_s": cloud,
-                                 "cloud_share": cloud / e2e if e2e else None,
-                                 "critical_path": lat["end_to_end"].get("critical_path"),
-                                 "edges_emulated_s": {e: v["stages"]["aggregate"]["emulated_s"]
-                                                      for e, v in lat["edges"].items()},
-                                 "devices_emulated_s": {d: v["total"]["emulated_s"] for d, v in lat["devices"].items()}}
+            result["latency"] = latency_summary(lat)
+        if i == 0:  # the device breakdown as soon as the device results are at hand
+            compare_devices(ex, args, devices, result)
+        write(args, result, t_all, load0)  # after every fusion: a long bench keeps what it measured
+    return result
+
+
+def compare_devices(ex: Any, args: argparse.Namespace, devices: dict, result: dict) -> None:
+    """The centralized model's figures and the device breakdown (into ``result``)."""
+    from radiant.gaussians.ply import load_ply
+
     central = None
-    if args.centralized:  # read late, and waited for: it may be training beside this bench
+    if args.centralized:  # waited for: it may be training beside this bench
         ply, t_wait = Path(args.centralized), time.perf_counter()
         while not ply.is_file() and time.perf_counter() - t_wait < 1800:
             time.sleep(10)
@@ -173,9 +176,23 @@ def run(args: argparse.Namespace) -> dict:
                                  "views": {v["name"]: v["psnr"] for v in m["views"]}}
     if devices:
         result["breakdown"] = device_breakdown(ex, devices, central)
+
+
+def latency_summary(lat: dict) -> dict:
+    e2e = lat["end_to_end"]["emulated_s"]
+    cloud = lat["cloud"]["stages"]["aggregate"]["emulated_s"]
+    return {"end_to_end_emulated_s": e2e, "cloud_emulated_s": cloud, "cloud_share": cloud / e2e if e2e else None,
+            "critical_path": lat["end_to_end"].get("critical_path"),
+            "edges_emulated_s": {e: v["stages"]["aggregate"]["emulated_s"] for e, v in lat["edges"].items()},
+            "devices_emulated_s": {d: v["total"]["emulated_s"] for d, v in lat["devices"].items()}}
+
+
+def write(args: argparse.Namespace, result: dict, t_all: float, load0: tuple) -> None:
     result["wall_s"] = time.perf_counter() - t_all
     result["loadavg_start"], result["loadavg_end"] = list(load0), list(os.getloadavg())
-    return result
+    out = Path(args.out)
+    (out / "hierarchy.json").write_text(json.dumps(result, indent=1, default=str))
+    (out / "hierarchy.md").write_text(markdown(result))
 
 
 def markdown(r: dict) -> str:
@@ -185,14 +202,15 @@ def markdown(r: dict) -> str:
     L = [f"# Where the decibels go ({r['settings']['scene']})", "",
          f"Devices trained {r['devices_s']:.0f} s; the bench {r['wall_s']:.0f} s wall; load average "
          f"{r['loadavg_start'][0]:.1f} at start, {r['loadavg_end'][0]:.1f} at end.", "",
-         "| fusion | PSNR | boundary | interior | Gaussians | edges s (sum) | cloud s |", "|---|---|---|---|---|---|---|"]
+         "| fusion | PSNR | boundary | interior | Gaussians | edges s (sum) | cloud s | load after |",
+         "|---|---|---|---|---|---|---|---|"]
     if "centralized" in r:
         c = r["centralized"]
         L.append(f"| centralized | {f(c['psnr'])} | {f(c['boundary_psnr'])} | {f(c['interior_psnr'])} | "
-                 f"{c['gaussians']} | | |")
+                 f"{c['gaussians']} | | | |")
     for n, v in r["variants"].items():
         L.append(f"| {n} | {f(v['psnr'])} | {f(v['boundary_psnr'])} | {f(v['interior_psnr'])} | {v['gaussians']} | "
-                 f"{sum(v['edge_s'].values()):.1f} | {v['cloud_s']:.1f} |")
+                 f"{sum(v['edge_s'].values()):.1f} | {v['cloud_s']:.1f} | {v.get('loadavg', [None])[0]} |")
     rows = [*r["variants"].items(), *([("centralized", r["centralized"])] if "centralized" in r else [])]
     if rows:
         regions = list(rows[0][1]["regions"])
@@ -232,11 +250,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     args = p.parse_args(argv)
-    r = run(args)
-    out = Path(args.out)
-    (out / "hierarchy.json").write_text(json.dumps(r, indent=1, default=str))
-    (out / "hierarchy.md").write_text(markdown(r))
-    print(markdown(r))
+    print(markdown(run(args)))
     return 0
 
 
