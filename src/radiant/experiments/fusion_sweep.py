@@ -63,7 +63,7 @@ def crops(runs: SystemRuns, rows: dict[str, dict], path: Path) -> dict:
     if not bnd:
         return {"view": None, "reason": "no boundary views"}
     gain, name = sorted(bnd)[len(bnd) // 2]
-    ev = runs.executor("radiant").evaluator()
+    ev = runs.executor("radiant", trained=False).evaluator()
     i = [c.name for c in ev.cameras].index(name)
     panels = [("ground truth", np.asarray(ev.images[i]))]
     for method, r in rows.items():

@@ -72,21 +72,25 @@ class SystemRuns:
         self._base = {**settings.identity(), **system_identity(self.system_path)}
 
     # ------------------------------------------------------------ executors
-    def executor(self, planner: Planner) -> Pipeline:
-        """The run of ``planner`` set up and planned, its devices trained (kept devices are reused)."""
+    def executor(self, planner: Planner, *, trained: bool = True) -> Pipeline:
+        """The run of ``planner`` set up and planned; with ``trained``, its devices trained too
+        (kept devices are reused)."""
         if planner not in self._ex:
             from radiant.runtime.executor import LocalExecutor
 
             out = self.dir / planner
-            ex = LocalExecutor(self.settings.run_config(self.system, planner, out), self.log)
-            ex.setup()
-            ex.plan()
+            new = LocalExecutor(self.settings.run_config(self.system, planner, out), self.log)
+            new.setup()
+            new.plan()
+            self._ex[planner] = new
+        ex = self._ex[planner]
+        if trained and not ex.device_handles:
             ex.train_devices()
-            self._ex[planner] = ex
-        return self._ex[planner]
+        return ex
 
     def evaluate(self, model: Any) -> dict:
-        return self.executor("radiant").evaluate(model)
+        """Scores on the system's test views, boundary views by the radiant plan (no device needs training)."""
+        return self.executor("radiant", trained=False).evaluate(model)
 
     def key(self, method: str, **extra: Any) -> str:
         return stage_key(method=method, **self._base, **extra)
