@@ -73,8 +73,8 @@ class OwnedFusion:
 
 def retraining_parts(parts: Sequence[AggregationPart], own: Ownership, config: AggregateConfig
                      ) -> list[AggregationPart]:
-    """Each part with only the cameras retraining uses: those whose footprint meets the overlap
-    (all of them under ``retrain="all"``)."""
+    """Each part with only the cameras retraining uses: those with at least ``view_overlap_share``
+    of their footprint in the overlap, and any footprint in it (all of them under ``retrain="all"``)."""
     if config.retrain == "all":
         return list(parts)
     out = []
@@ -82,8 +82,10 @@ def retraining_parts(parts: Sequence[AggregationPart], own: Ownership, config: A
         if not cov.footprints:  # an empty part covers nothing and has nothing to show
             out.append(AggregationPart(part.name, part.model, ()))
             continue
+        share = config.view_overlap_share
         cams = tuple(c for c, fp in zip(part.cameras, cov.footprints, strict=True)
-                     if fp.intersects(own.overlap) and fp.intersection(own.overlap).area > 0)
+                     if fp.intersects(own.overlap) and (a := fp.intersection(own.overlap).area) > 0
+                     and a >= share * fp.area)
         out.append(AggregationPart(part.name, part.model, cams))
     return out
 

@@ -63,6 +63,10 @@ class AggregateConfig:
     retrain: Literal["overlap", "all"] = "overlap"
     """overlap: only the Gaussians on ground two or more parts' cameras see are optimised, on the
     synthetic views that see that ground (from every side); all: every Gaussian on every view."""
+    view_overlap_share: float = 0.25
+    """Under ``retrain="overlap"``, a synthetic view is used when at least this share of its ground
+    footprint lies where parts overlap (a view that shows little of it costs a step as any other but
+    constrains few of the retrained Gaussians)."""
     stop_rel: float = 0.02
     """Retraining stops after the first epoch whose mean synthetic-view loss fell by less than this
     fraction of the previous epoch's (``epochs`` is then the most it runs; 0: always ``epochs``)."""
@@ -79,6 +83,8 @@ class AggregateConfig:
             raise ValueError(f"aggregation ownership must be 'footprint' or 'none', got {self.ownership!r}")
         if self.retrain not in ("overlap", "all"):
             raise ValueError(f"aggregation retrain must be 'overlap' or 'all', got {self.retrain!r}")
+        if not 0.0 <= self.view_overlap_share <= 1.0:
+            raise ValueError(f"view_overlap_share must be in [0, 1], got {self.view_overlap_share}")
         if not 0.0 <= self.stop_rel < 1.0 or not 0.0 <= self.compact_tol < 1.0:
             raise ValueError(f"stop_rel and compact_tol must be in [0, 1), got {self.stop_rel}, {self.compact_tol}")
 
