@@ -131,3 +131,17 @@ def test_a_device_that_keeps_failing_stops_the_run_or_is_skipped(tiny_scene: Pat
     assert any("eb-d0 failed and is missing from the global model" in n for n in res["metrics"]["notes"])
     assert "missing from the global model" in (tmp_path / "skip" / "report.md").read_text()
     assert res["metrics"]["gaussians"] > 0
+
+
+def test_failed_edges_are_named_when_the_cloud_has_nothing_to_fuse(tiny_scene: Path, tiny_system: Path,
+                                                                   tmp_path: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    from radiant.runtime.roles import Edge
+
+    def broken(self: Edge) -> None:
+        raise ValueError(f"edge {self.name} cannot fuse today")
+
+    monkeypatch.setattr(Edge, "fuse", broken)
+    with pytest.raises(RuntimeError, match=r"no edge models.*failed edges: e[ab]: .*cannot fuse today"):
+        LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", epochs=0), log=lambda m: None).run()
+    assert not (tmp_path / "run" / "metrics.json").exists()

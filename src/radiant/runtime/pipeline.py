@@ -325,7 +325,14 @@ class Pipeline:
                 if err is not None:
                     r.cancel_all()
                     raise RuntimeError(f"device {name} failed past its {self.cfg.retries} retries: {err}") from None
-        cloud_result: CloudResult = r.get(cloud)
+        try:
+            cloud_result: CloudResult = r.get(cloud)
+        except RuntimeError as exc:  # the cloud's failure often follows from its edges': say theirs
+            edge_errors = {n: err for n, h in edge_handles.items() if (err := r.error(h)) is not None}
+            if not edge_errors:
+                raise
+            raise RuntimeError(f"{exc}; failed edges: "
+                               + "; ".join(f"{n}: {err}" for n, err in edge_errors.items())) from None
         r.flush()
         devices: dict[str, DeviceResult] = {}
         for name in device_handles:
