@@ -22,6 +22,7 @@ from radiant.runtime.messages import (
     DeviceTask,
     EdgeResult,
     EdgeSplit,
+    Message,
     PlanAnswer,
     PlanQuery,
     RegionAssignment,
@@ -102,15 +103,28 @@ def test_every_message_round_trips(message) -> None:
     assert_same(decode_message(data), message)
 
 
+def hierarchy_types() -> dict[str, type[Message]]:
+    """The hierarchy's own messages (others register theirs too: tests, and the centralized baseline's
+    captured images, which are the one message meant to carry pixels)."""
+    return {k: cls for k, cls in MESSAGE_TYPES.items() if cls.__module__ == "radiant.runtime.messages"}
+
+
 def test_every_registered_type_has_an_example() -> None:
     kinds = {type(m).KIND for m in examples()}
-    assert {k for k in MESSAGE_TYPES if not k.endswith("_for_test")} <= kinds
+    assert set(hierarchy_types()) <= kinds
 
 
 def test_declared_privacy_properties() -> None:
     assert DeviceTask.DEVICE_LEVEL and DeviceResult.DEVICE_LEVEL and EdgeSplit.DEVICE_LEVEL
     assert not (EdgeResult.DEVICE_LEVEL or RegionAssignment.DEVICE_LEVEL or CloudResult.DEVICE_LEVEL)
-    assert not any(cls.CARRIES_PIXELS for cls in MESSAGE_TYPES.values())
+    assert not any(cls.CARRIES_PIXELS for cls in hierarchy_types().values())
+
+
+def test_the_order_of_imports_does_not_matter() -> None:
+    import radiant.experiments.baselines.centralized  # noqa: F401  (registers the captured-images message)
+
+    test_every_registered_type_has_an_example()
+    test_declared_privacy_properties()
 
 
 def test_codec_refuses_foreign_truncated_and_mistyped_bytes() -> None:
