@@ -269,7 +269,8 @@ class EdgeConfig:
     workdir: Path | None = None
     """RUNDIR/edges/NAME: the assignment and the device models received."""
     fault_step: int | None = None
-    """Kill the edge's process once at this aggregation step (fault injection)."""
+    """Kill the edge's process once at this aggregation step, or when its fusion ends before that step
+    (fault injection)."""
 
 
 class Edge:
@@ -337,6 +338,8 @@ class Edge:
                                  merge_policy=EdgeMergePolicy(self._assignment.region), progress=progress)
         cpu = _CpuClock(_threads(aggregation.num_threads))
         out = strategy.fuse([AggregationPart(r.device, r.model, r.cameras) for r in res])
+        if fault is not None:  # a fusion that retrained fewer steps (or none: no overlap) dies before it delivers
+            fault(cfg.fault_step or 0)
         # the edge model stands for the cameras of the devices that produced something
         cameras = tuple(c for r in res if len(r.model) > 0 for c in r.cameras)
         notes = "; ".join(r.message for r in res if r.message)
