@@ -94,7 +94,9 @@ def test_privacy_and_scalability_columns_come_from_what_ran(tiny_paper) -> None:
     assert rows["fed3dgs"]["privacy"] is False  # the cloud received each device's cameras
     assert "device-level camera assignments" in rows["fed3dgs"]["privacy_example"]
     assert rows["centralized"]["privacy"] is False and "carries images" in rows["centralized"]["privacy_example"]
-    assert rows["centralized"]["scalability"] is False and rows["radiant"]["scalability"] is True
+    assert rows["centralized"]["scalability"] is False and rows["fed3dgs"]["scalability"] is True
+    # the hierarchy's column needs `experiment scalability`'s result, which a custom scale does not run
+    assert rows["radiant"]["scalability"] is False and "not shown" in rows["radiant"]["scalability_reason"]
 
 
 @pytest.mark.slow

@@ -100,3 +100,25 @@ def test_cli_defaults_reach_the_experiment(tmp_path: Path, monkeypatch: pytest.M
     assert main(["experiment", "scalability", "--out", str(tmp_path / "b"), "--quick", "--cameras", "40"]) == 0
     assert seen[0] == scalability.ScalabilityConfig(with_lpips=True)
     assert seen[1].cameras == 40 and seen[1].steps_scaler == scalability.QUICK.steps_scaler
+
+
+def test_the_table_column_follows_the_experiment_result(tmp_path: Path) -> None:
+    from radiant.experiments.columns import scalability_evidence, scalability_of
+    from radiant.runtime.store import write_json
+
+    evidence = scalability_evidence(tmp_path)
+    assert scalability_of("radiant", evidence)[0] is False  # not run here
+    met = scalability_figures(metrics(25.05, 24.0, 23.8, before_old=25.0), metrics(25.2, 24.3, 23.5),
+                              latency(30.0), latency(100.0))
+    evidence.parent.mkdir(parents=True)
+    write_json(evidence, met)
+    scal, why = scalability_of("radiant", evidence)
+    assert scal is True and "old area +0.05 dB" in why
+    failed = scalability_figures(metrics(24.5, 24.0, 23.8, before_old=25.0), metrics(25.2, 24.3, 23.5),
+                                 latency(30.0), latency(100.0))
+    write_json(evidence, failed)
+    scal, why = scalability_of("even", evidence)
+    assert scal is False and "missed its quality checks" in why
+    evidence.write_text("{}")
+    assert scalability_of("radiant", evidence)[0] is False
+    assert scalability_of("centralized", evidence)[0] is False

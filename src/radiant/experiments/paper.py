@@ -24,6 +24,7 @@ from radiant.experiments.convergence import run_convergence
 from radiant.experiments.fusion_sweep import run_fusion_sweep
 from radiant.experiments.latency import run_latency
 from radiant.experiments.quality import report_rows, run_quality
+from radiant.experiments.scalability import run_for_paper as run_scalability_for_paper
 from radiant.experiments.scale import ExperimentSettings
 from radiant.experiments.system_runs import SystemRuns
 from radiant.runtime.store import write_json
@@ -97,7 +98,7 @@ def run_paper(settings: ExperimentSettings, log: Log, argv: Sequence[str] | None
     out = Path(settings.out)
     out.mkdir(parents=True, exist_ok=True)
     runs = {s: SystemRuns(settings, s, log) for s in settings.systems}
-    steps = [("quality (Table II)", run_quality), ("latency (Figs. 9-10)", run_latency),
+    steps = [("scalability (Table II's scalability column)", run_scalability_for_paper), ("quality (Table II)", run_quality), ("latency (Figs. 9-10)", run_latency),
              ("convergence (Fig. 13)", run_convergence), ("fusion (Table III, Figs. 11-12)", run_fusion_sweep)]
     docs: dict[str, dict] = {}
     for i, (label, fn) in enumerate(steps, 1):

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from radiant.experiments.baselines.centralized import centralized_config, train_centralized
-from radiant.experiments.columns import privacy_of, scalability_of
+from radiant.experiments.columns import privacy_of, scalability_evidence, scalability_of
 from radiant.experiments.kept import keep, load_kept, stage_key
 from radiant.experiments.scale import ExperimentSettings
 from radiant.experiments.system_runs import MissingStrategy, SystemRuns
@@ -198,6 +198,13 @@ def plot_quality(rows: Sequence[dict], path: Path) -> None:
 
 
 def write_quality(out: Path, rows: Sequence[dict], missing: Sequence[dict], settings: ExperimentSettings) -> dict:
+    # the scalability column from what the folder shows now (a kept row may predate the experiment)
+    evidence = scalability_evidence(out)
+    def column(method: str) -> dict[str, Any]:
+        scal, why = scalability_of("radiant" if method.startswith("aggregate-") else method, evidence)
+        return {"scalability": scal, "scalability_reason": why}
+
+    rows = [{**r, **column(r["method"])} for r in rows]
     doc = {"rows": list(rows), "missing": list(missing), "gaps": gaps(rows), "paper_table_ii": list(PAPER_TABLE_II),
            "settings": {"scene": str(settings.scene), "scale": settings.scale.as_dict()}}
     write_json(out / "quality.json", doc)

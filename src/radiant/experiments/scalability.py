@@ -193,6 +193,21 @@ def scalability_figures(ext: dict[str, Any], full: dict[str, Any], ext_latency: 
     }
 
 
+def run_for_paper(settings: Any, log: Log, runs: Any = None) -> dict[str, Any]:
+    """``experiment paper``'s scalability step, in ``OUT/scalability`` (the evidence of Table II's
+    scalability column, ``columns.scalability_evidence``), at the quick or the default sizes as the
+    paper runs; the paper's scene plays no part (the pair of surveys is synthetic). At any other
+    scale it does not run (the column then says so)."""
+    from dataclasses import replace
+
+    sizes = {"quick": QUICK, "default": ScalabilityConfig()}.get(settings.scale.name)
+    if sizes is None:
+        log(f"scalability: not run at the custom scale {settings.scale.name!r} (only at quick and default)")
+        return {"skipped": f"custom scale {settings.scale.name!r}"}
+    cfg = replace(sizes, seed=settings.seed, with_lpips=settings.with_lpips)
+    return run_scalability(Path(settings.out) / "scalability", cfg, log)
+
+
 def quality_checks_met(doc: dict[str, Any]) -> bool:
     """Whether the extension kept the old area and matched the full run on the new area and the seam
     (the quality half of issue 14: what Table II's scalability column rests on)."""
