@@ -16,10 +16,11 @@ So where parts overlap only the owner's Gaussians remain, and a Gaussian is drop
 another part's Gaussians represent that ground. ``merge-footprint`` (the fair merge baseline of
 issue 13) is this rule alone; aggregation applies it before it retrains the overlap.
 
-Alternatives considered (docs/hierarchy.md has the measurements): cutting by region polygon
-(``merge``) ignores where cameras look, so a region's border strip is kept from a part that saw it
-only at grazing angles; keeping duplicates and letting retraining make one copy transparent costs
-every retraining step the doubled Gaussians and leaves both copies' floaters.
+Alternatives measured (docs/hierarchy.md, issue 17): cutting by region polygon (``merge``)
+ignores where cameras look, so a region's border strip is kept from a part that saw it only at
+grazing angles (19.5 dB against 21.6 dB for this rule, without retraining); keeping duplicates and
+letting retraining sort them out (the paper's aggregation) gave 0.28 dB more after 10 epochs but
+kept 3.5x the Gaussians and took about 3x the fusion time.
 """
 
 from __future__ import annotations
