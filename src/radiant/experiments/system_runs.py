@@ -128,6 +128,10 @@ class SystemRuns:
             ex = self.executor(planner)
             dev = ex.device_handles
             edge_h, cloud_h = ex.schedule_fusion(dev)
+            failed = {e: err for e, h in edge_h.items() if (err := ex.runner.error(h)) is not None}
+            if failed:  # the cloud would only say it got nothing: say why
+                raise RuntimeError(f"{self.name} {planner}: edge fusion failed: "
+                                   + "; ".join(f"{e}: {err}" for e, err in failed.items()))
             outcome = ex.collect(dev, edge_h, cloud_h)
             latency = ex.latency(outcome)
             ex.write_plan(d)  # plan.json, convergence.png; plan.png again with each region's emulated time:
