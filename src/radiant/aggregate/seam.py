@@ -10,7 +10,11 @@ change. With the new regions' union ``U_new`` and a margin ``m``:
   retraining on synthetic views); the old part's views are the old model's seam Gaussians
   rendered alone at the old cameras whose footprint meets ``Z``, each new model's are its own
   renderings at its cameras; no image is read;
-* every other old Gaussian is kept as it is, bit for bit, and concatenated back first.
+* every other old Gaussian is kept as it is, bit for bit, and concatenated back first;
+* a new model's Gaussians whose ground position lies outside ``Z`` are dropped: no new view shows
+  that ground (its footprints end within ``Z``), so they are floaters of the new devices' training,
+  which no retraining view would correct and which would cover old views (at the default size they
+  cost the old area 5.8 dB).
 
 The margin (:func:`seam_margin`) is how far the new cameras' ground footprints reach past the
 new regions into the old area: any old Gaussian a new view can show on the ground lies within it,
@@ -64,6 +68,7 @@ class SeamFusion:
     new_views: int
     render_s: float
     retrain_s: float
+    dropped_new: int = 0  # Gaussians of the new models outside the zone (see the module docstring)
 
 
 def fuse_at_seam(old_model: GaussianModel, old_cameras: Sequence[Camera], new_parts: Sequence[AggregationPart],
@@ -76,8 +81,12 @@ def fuse_at_seam(old_model: GaussianModel, old_cameras: Sequence[Camera], new_pa
     kept = old_model.select(~inside)
     seam_old = old_model.select(inside)
     seam_cams = tuple(c for c in old_cameras if view_footprint(c, up, height, max_distance).intersects(zone))
-    parts = [AggregationPart("old-seam", seam_old, seam_cams), *new_parts]
+    cropped = [AggregationPart(p.name, p.model.select(torch.as_tensor(region_mask(p.model, zone, up))), p.cameras)
+               for p in new_parts]
+    parts = [AggregationPart("old-seam", seam_old, seam_cams), *cropped]
     res = aggregate_models(parts, config)
     fused = GaussianModel.concatenate([kept, res.model]) if len(kept) else res.model
-    return SeamFusion(fused.detach(), len(kept), len(seam_old), sum(len(p.model) for p in new_parts), res.pruned,
-                      len(seam_cams), sum(len(p.cameras) for p in new_parts), res.render_s, res.retrain_s)
+    n_new = sum(len(p.model) for p in new_parts)
+    return SeamFusion(fused.detach(), len(kept), len(seam_old), n_new, res.pruned, len(seam_cams),
+                      sum(len(p.cameras) for p in new_parts), res.render_s, res.retrain_s,
+                      dropped_new=n_new - sum(len(p.model) for p in cropped))

@@ -1,0 +1,39 @@
+"""fuse_at_seam: old Gaussians outside the zone untouched; new models cropped to the zone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+import torch
+
+from radiant.aggregate import seam
+from radiant.aggregate.retrain import AggregateConfig, AggregateResult, AggregationPart
+from radiant.gaussians import GaussianModel
+
+
+def model_at(xs: list[float]) -> GaussianModel:
+    pts = np.array([[x, 0.0, 0.0] for x in xs])
+    return GaussianModel.from_points(pts, np.full((len(xs), 3), 0.5))
+
+
+def test_new_gaussians_outside_the_zone_are_dropped(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen: list[list[AggregationPart]] = []
+
+    def capture(parts, config, **kw):  # the retraining itself is tested elsewhere
+        seen.append(list(parts))
+        fused = GaussianModel.concatenate([p.model for p in parts if len(p.model)])
+        return AggregateResult(fused, 0, 0, 0, 0.0, 0.0, 0, len(fused))
+
+    monkeypatch.setattr(seam, "aggregate_models", capture)
+    zone = shapely.box(10.0, -5.0, 20.0, 5.0)
+    up = np.array([0.0, 0.0, 1.0])
+    old = model_at([0.0, 1.0, 12.0])  # two outside the zone, one inside
+    new = AggregationPart("new-edge", model_at([11.0, 15.0, 3.0, 40.0]), ())
+    out = seam.fuse_at_seam(old, [], [new], zone, up, 0.0, 100.0, AggregateConfig(epochs=1))
+    assert out.kept == 2 and out.retrained_old == 1
+    assert out.new_in == 4 and out.dropped_new == 2
+    kept_new = seen[0][1].model.means[:, 0].tolist()
+    assert kept_new == pytest.approx([11.0, 15.0])
+    assert torch.equal(out.model.means[:2], old.means[:2])  # the old ones outside, first and untouched
+    assert len(out.model) == 2 + 1 + 2
