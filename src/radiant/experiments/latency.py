@@ -19,7 +19,7 @@ from typing import Any
 
 from radiant.experiments.quality import SYSTEM_METHODS, centralized
 from radiant.experiments.scale import ExperimentSettings
-from radiant.experiments.system_runs import MissingStrategy, SystemRuns
+from radiant.experiments.system_runs import SystemRuns
 from radiant.runtime.report import fmt
 from radiant.runtime.store import write_json, write_text
 
@@ -183,12 +183,9 @@ def latency_rows(runs: dict[str, SystemRuns], central: dict, log: Log) -> tuple[
                          "emulated_s": central["emulated_s"], "host_s": central["host_s"]}]
     missing: list[dict] = []
     for r in runs.values():
-        for m in SYSTEM_METHODS:
-            try:
-                rows.append(r.method(m))
-            except MissingStrategy as exc:
-                log(f"{r.name} {m}: NOT RUN: {exc}")
-                missing.append({"method": m, "system": r.name, "reason": str(exc)})
+        got, miss = r.methods(SYSTEM_METHODS)
+        rows += got
+        missing += miss
     return rows, missing
 
 

@@ -15,7 +15,7 @@ from radiant.experiments.baselines.centralized import centralized_config, train_
 from radiant.experiments.columns import privacy_of, scalability_evidence, scalability_of
 from radiant.experiments.kept import keep, load_kept, stage_key
 from radiant.experiments.scale import ExperimentSettings
-from radiant.experiments.system_runs import MissingStrategy, SystemRuns
+from radiant.experiments.system_runs import SystemRuns
 from radiant.runtime.report import fmt
 from radiant.runtime.store import write_json, write_text
 
@@ -93,17 +93,11 @@ def system_rows(runs: SystemRuns, central: dict, log: Log) -> tuple[list[dict], 
     """Every method's row on one system (the centralized model scored on its views), and the
     baselines that could not run, with why."""
     rows: list[dict] = []
-    missing: list[dict] = []
     scored = runs.score("centralized", Path(central["model"]), central["model_key"])
     rows.append({**{k: v for k, v in central.items() if k not in ("system",)}, **scored, "method": "centralized",
                  "system": runs.name})
-    for method in SYSTEM_METHODS:
-        try:
-            rows.append(runs.method(method))
-        except MissingStrategy as exc:
-            log(f"{runs.name} {method}: NOT RUN: {exc}")
-            missing.append({"method": method, "system": runs.name, "reason": str(exc)})
-    return rows, missing
+    got, missing = runs.methods(SYSTEM_METHODS)
+    return rows + got, missing
 
 
 def report_rows(rows: Sequence[dict]) -> list[dict]:

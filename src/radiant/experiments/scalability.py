@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from radiant.experiments.scale import ExperimentSettings
 from radiant.runtime.pipeline import Log, print_log
 from radiant.runtime.store import write_json
 
@@ -193,7 +194,7 @@ def scalability_figures(ext: dict[str, Any], full: dict[str, Any], ext_latency: 
     }
 
 
-def run_for_paper(settings: Any, log: Log, runs: Any = None) -> dict[str, Any]:
+def run_for_paper(settings: ExperimentSettings, log: Log, runs: object = None) -> dict[str, Any]:
     """``experiment paper``'s scalability step, in ``OUT/scalability`` (the evidence of Table II's
     scalability column, ``columns.scalability_evidence``), at the quick or the default sizes as the
     paper runs; the paper's scene plays no part (the pair of surveys is synthetic). At any other

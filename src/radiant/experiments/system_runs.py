@@ -12,7 +12,7 @@ boundary views, so all rows of a system are compared on the same views.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, cast
 
@@ -206,6 +206,19 @@ class SystemRuns:
         if method not in makers:
             raise ValueError(f"unknown method {method!r}")
         return makers[method]()
+
+    def methods(self, methods: Sequence[str]) -> tuple[list[dict], list[dict]]:
+        """The rows of ``methods`` in order, and those that could not run (``method``, ``system``,
+        ``reason``: a fusion strategy this checkout lacks), each logged."""
+        rows: list[dict] = []
+        missing: list[dict] = []
+        for m in methods:
+            try:
+                rows.append(self.method(m))
+            except MissingStrategy as exc:
+                self.log(f"{self.name} {m}: NOT RUN: {exc}")
+                missing.append({"method": m, "system": self.name, "reason": str(exc)})
+        return rows, missing
 
     def score(self, label: str, model_path: Path, key: str) -> dict:
         """Another model (the centralized baseline's) scored on this system's views."""
