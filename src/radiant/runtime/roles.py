@@ -332,13 +332,11 @@ class Edge:
         fault = _fault("edge", self.name, None if cfg.workdir is None else Path(cfg.workdir), cfg.fault_step)
         aggregation = cfg.aggregation
         progress = None if fault is None else (lambda rec: fault(int(rec["step"])))
-        if fault is not None and (cfg.fusion != "aggregate" or aggregation.epochs == 0):
-            fault(cfg.fault_step or 0)
         strategy = make_strategy(cfg.fusion, aggregation=aggregation, up=self.up, views_cache=self._views_cache,
                                  merge_policy=EdgeMergePolicy(self._assignment.region), progress=progress)
         cpu = _CpuClock(_threads(aggregation.num_threads))
         out = strategy.fuse([AggregationPart(r.device, r.model, r.cameras) for r in res])
-        if fault is not None:  # a fusion that retrained fewer steps (or none: no overlap) dies before it delivers
+        if fault is not None:  # a fusion that retrained fewer steps (or none: a merge, no overlap) dies before it delivers
             fault(cfg.fault_step or 0)
         # the edge model stands for the cameras of the devices that produced something
         cameras = tuple(c for r in res if len(r.model) > 0 for c in r.cameras)
