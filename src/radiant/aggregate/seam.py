@@ -6,10 +6,15 @@ change. With the new regions' union ``U_new`` and a margin ``m``:
 
 * the **seam zone** is ``Z = U_new ⊕ m`` (the new regions grown by ``m`` on the ground plane);
 * the old Gaussians whose ground position is in ``Z`` are fused with the new models by the
-  ordinary aggregation (:func:`~radiant.aggregate.retrain.aggregate_models`: concatenation, then
-  retraining on synthetic views); the old part's views are the old model's seam Gaussians
-  rendered alone at the old cameras whose footprint meets ``Z``, each new model's are its own
-  renderings at its cameras; no image is read;
+  cloud's own aggregation: with the project's default (issue 17,
+  :func:`~radiant.aggregate.owned.fuse_owned`) ownership first (where the old seam part and a new
+  part both cover the ground, only the Gaussians of the part with the nearest camera footprint
+  centre stay, so the old model's grazing-angle extrapolation over the new ground gives way to
+  the new devices' models and vice versa), then retraining of the overlap, then compaction; with
+  ``AggregateConfig.paper_defaults()`` the paper's plain concatenation and retraining
+  (:func:`~radiant.aggregate.retrain.aggregate_models`). The old part's views are the old model's
+  seam Gaussians rendered alone at the old cameras whose footprint meets ``Z``, each new model's
+  are its own renderings at its cameras; no image is read;
 * every other old Gaussian is kept as it is, bit for bit, and concatenated back first;
 * a new model's Gaussians whose ground position lies outside ``Z`` are dropped: no new view shows
   that ground (its footprints end within ``Z``), so they are floaters of the new devices' training,
@@ -25,7 +30,7 @@ disturbed by the retraining.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -33,6 +38,7 @@ import torch
 from shapely.geometry.base import BaseGeometry
 
 from radiant.aggregate.merge import region_mask
+from radiant.aggregate.owned import fuse_owned
 from radiant.aggregate.regions import view_footprint
 from radiant.aggregate.retrain import AggregateConfig, AggregationPart, aggregate_models
 from radiant.data.camera import Camera
@@ -69,6 +75,8 @@ class SeamFusion:
     render_s: float
     retrain_s: float
     dropped_new: int = 0  # Gaussians of the new models outside the zone (see the module docstring)
+    details: dict = field(default_factory=dict)
+    """The owned aggregation's report (ownership drops, views, epochs; empty for the paper's)."""
 
 
 def fuse_at_seam(old_model: GaussianModel, old_cameras: Sequence[Camera], new_parts: Sequence[AggregationPart],
@@ -84,9 +92,16 @@ def fuse_at_seam(old_model: GaussianModel, old_cameras: Sequence[Camera], new_pa
     cropped = [AggregationPart(p.name, p.model.select(torch.as_tensor(region_mask(p.model, zone, up))), p.cameras)
                for p in new_parts]
     parts = [AggregationPart("old-seam", seam_old, seam_cams), *cropped]
-    res = aggregate_models(parts, config)
-    fused = GaussianModel.concatenate([kept, res.model]) if len(kept) else res.model
+    details: dict = {}
+    if config.paper:
+        res = aggregate_models(parts, config)
+        seam_model, removed, render_s, retrain_s = res.model, res.pruned, res.render_s, res.retrain_s
+    else:
+        own = fuse_owned(parts, config, np.asarray(up, dtype=np.float64))
+        seam_model, removed, render_s, retrain_s = own.model, own.removed, own.render_s, own.retrain_s
+        details = own.report()
+    fused = GaussianModel.concatenate([kept, seam_model]) if len(kept) else seam_model
     n_new = sum(len(p.model) for p in new_parts)
-    return SeamFusion(fused.detach(), len(kept), len(seam_old), n_new, res.pruned, len(seam_cams),
-                      sum(len(p.cameras) for p in new_parts), res.render_s, res.retrain_s,
-                      dropped_new=n_new - sum(len(p.model) for p in cropped))
+    return SeamFusion(fused.detach(), len(kept), len(seam_old), n_new, removed, len(seam_cams),
+                      sum(len(p.cameras) for p in new_parts), render_s, retrain_s,
+                      dropped_new=n_new - sum(len(p.model) for p in cropped), details=details)

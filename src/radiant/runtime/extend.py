@@ -150,7 +150,7 @@ class ExtensionPipeline(Pipeline):
         self.log(f"cloud seam fusion: margin {self.margin:.1f}, {f.kept} old Gaussians kept as they are, "
                  f"{f.retrained_old} old + {f.new_in - f.dropped_new} new retrained on {f.old_views} old and "
                  f"{f.new_views} new synthetic views ({f.dropped_new} new ones outside the seam zone dropped), "
-                 f"{f.pruned} pruned")
+                 f"{f.pruned} removed (ownership and compaction, or pruning)")
         return CloudResult(f.model, time.perf_counter() - t0, "seam", cpu_s=time.process_time() - cpu0,
                            gaussians_in=f.kept + f.retrained_old + f.new_in, pruned=f.pruned,
                            parts=len(edge_results))
@@ -243,7 +243,9 @@ class ExtensionPipeline(Pipeline):
                                     "retrained_old": self.fusion.retrained_old, "new": self.fusion.new_in,
                                     "old_views": self.fusion.old_views, "new_views": self.fusion.new_views,
                                     "render_s": self.fusion.render_s, "retrain_s": self.fusion.retrain_s,
-                                    "dropped_new": self.fusion.dropped_new}
+                                    "dropped_new": self.fusion.dropped_new,
+                                    "aggregation": "paper" if not self.fusion.details else "owned",
+                                    "fusion": self.fusion.details}
         write_json(out / "latency.json", latency)
         write_extension_report(out, self, metrics, latency)
         self.log(f"extension: old area {fmt(before['old_area']['psnr'])} -> {fmt(metrics['old_area']['psnr'])} dB, "
