@@ -122,3 +122,41 @@ def test_the_table_column_follows_the_experiment_result(tmp_path: Path) -> None:
     evidence.write_text("{}")
     assert scalability_of("radiant", evidence)[0] is False
     assert scalability_of("centralized", evidence)[0] is False
+
+
+def test_runs_use_the_per_image_step_rule_and_one_profile(tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from radiant.experiments.scalability import QUICK, ScalabilityConfig, _run_config, shared_profile
+
+    cfg = ScalabilityConfig()
+    rc = _run_config(cfg, tmp_path, tmp_path / "s.yaml", tmp_path / "o")
+    assert rc.step_rule == "per_image" and rc.steps_per_image * rc.steps_scaler == 100
+    assert rc.step_rule_of().iters_for(19) == 1900  # the mean device of the default size: ~2,000 steps
+    assert _run_config(QUICK, tmp_path, tmp_path / "s.yaml", tmp_path / "o").steps_scaler == pytest.approx(0.3)
+    # the base run calibrates; the other two plans read its profiles file
+    assert shared_profile(cfg, SimpleNamespace(path="/cache/p.json")) == "/cache/p.json"
+    assert shared_profile(ScalabilityConfig(profile="assumed"), SimpleNamespace(path="sys.yaml")) == "assumed"
+    assert _run_config(cfg, tmp_path, tmp_path / "s.yaml", tmp_path / "o", "/cache/p.json").profile == "/cache/p.json"
+
+
+def test_work_figures_sum_the_devices() -> None:
+    from radiant.experiments.scalability import per_view, work_figures
+
+    def dev(k: int, init: float, train: float, speed: float, total: float) -> dict:
+        return {"cameras": k, "steps": 100 * k, "speed": speed, "total": {"emulated_s": total},
+                "stages": {"init": {"emulated_s": init}, "train": {"emulated_s": train}, "upload": {"emulated_s": 1.0}}}
+
+    ext = {"devices": {"a": dev(10, 1.0, 9.0, 1.0, 11.0), "b": dev(4, 1.0, 9.0, 0.5, 11.0)},
+           "cloud": {"stages": {"aggregate": {"emulated_s": 3.0}}}, "end_to_end": {"emulated_s": 20.0}}
+    full = {"devices": {"a": dev(20, 1.0, 19.0, 1.0, 21.0), "b": dev(8, 1.0, 19.0, 0.5, 21.0)},
+            "cloud": {"stages": {"aggregate": {"emulated_s": 5.0}}}, "end_to_end": {"emulated_s": 40.0}}
+    w = work_figures(ext, full)
+    assert w["extension"]["images"] == 14 and w["full_run"]["steps"] == 2800
+    assert w["extension"]["device_cpu_s"] == pytest.approx(10.0 + 5.0)  # emulated x speed: this host's CPU
+    assert w["full_run"]["device_cpu_s"] == pytest.approx(20.0 + 10.0)
+    assert w["device_cpu_saved_s"] == pytest.approx(15.0) and w["device_cpu_ratio"] == pytest.approx(0.5)
+    assert w["extension"]["cloud_aggregate_emulated_s"] == 3.0
+    rows = per_view({"views": [{"name": "v1", "psnr": 20.0}]}, {"views": [{"name": "v1", "psnr": 21.0}]},
+                    {"new_area": ["v1"], "seam": []})
+    assert rows == [{"name": "v1", "group": "new_area", "extension_psnr": 20.0, "full_run_psnr": 21.0}]

@@ -71,3 +71,16 @@ def test_bad_extension_inputs_are_clear_errors(pair: tuple[Path, Path], tmp_path
     with pytest.raises(ValueError, match="scene.json"):
         extend_synthetic_scene(tmp_path, tmp_path / "z")
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_a_denser_new_test_split_keeps_bases_views(pair: tuple[Path, Path], tmp_path: Path) -> None:
+    base, ext8 = pair
+    ext4 = extend_synthetic_scene(base, tmp_path / "every4", fraction=0.5, test_every=4)
+    sb, s8, s4 = load_scene(base), load_scene(ext8), load_scene(ext4)
+    new = {c.name for c in s4.cameras} - {c.name for c in sb.cameras}
+    assert {c.name for c in s4.cameras} == {c.name for c in s8.cameras}
+    assert s4.test_names - new == sb.test_names  # BASE's test views, and no more of its cameras
+    assert len(s4.test_names & new) > len(s8.test_names & new)
+    assert json.loads((ext4 / "scene.json").read_text())["extension"]["test_every"] == 4
+    with pytest.raises(ValueError, match="every must be >= 1"):
+        extend_synthetic_scene(base, tmp_path / "bad", test_every=0)

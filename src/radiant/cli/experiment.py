@@ -125,13 +125,16 @@ def scalability_main(args: argparse.Namespace) -> int:
     from radiant.experiments.scalability import QUICK, ScalabilityConfig, quality_checks_met, run_scalability
 
     base = QUICK if args.quick else ScalabilityConfig()
-    given = {k: getattr(args, k) for k in ("cameras", "fraction", "steps_scaler", "downscale", "epochs")
+    given = {k: getattr(args, k) for k in ("cameras", "fraction", "steps_per_image", "steps_scaler", "downscale",
+                                           "epochs")
              if getattr(args, k) is not None}
     if given.get("cameras", base.cameras) < 8:
         raise ValueError(f"--cameras must be at least 8, got {given['cameras']}")
     for key in ("steps_scaler", "downscale", "fraction"):
         if not given.get(key, 1.0) > 0:
             raise ValueError(f"--{key.replace('_', '-')} must be positive, got {given[key]}")
+    if given.get("steps_per_image", base.steps_per_image) < 1:
+        raise ValueError(f"--steps-per-image must be at least 1, got {given['steps_per_image']}")
     if given.get("epochs", base.epochs) < 0:
         raise ValueError(f"--epochs must be at least 0, got {given['epochs']}")
     cfg = replace(base, **given, seed=args.seed, profile=args.profile, with_lpips=not args.no_lpips)
@@ -148,14 +151,19 @@ def add_scalability_parser(sub: argparse._SubParsersAction) -> None:
                     "area, seam) and in emulated latency. Writes OUT/{scalability.json, scalability.md, plans.png}; "
                     "exit status 4 when a quality check fails.")
     c.add_argument("--out", required=True, help="experiment folder (scenes, systems and the three runs go here)")
-    c.add_argument("--quick", action="store_true", help="first-look sizes (64 cameras, 300 device steps at 80x60)")
+    c.add_argument("--quick", action="store_true",
+                   help="first-look sizes (64 cameras, 30 device steps per image at 80x60, 1 epoch)")
     c.add_argument("--cameras", type=int, default=None, help="base survey cameras (default 120)")
     c.add_argument("--fraction", type=float, default=None, help="new area / base area (default 0.5)")
-    c.add_argument("--steps-scaler", type=float, default=None, help="device steps = 20000 x this (default 0.1)")
+    c.add_argument("--steps-per-image", type=int, default=None,
+                   help="device steps per image it is given (per-image step rule; default 100)")
+    c.add_argument("--steps-scaler", type=float, default=None,
+                   help="every device's steps x this (default 1; --quick 0.3)")
     c.add_argument("--downscale", type=float, default=None, help="image downscale (default 1: 160x120)")
     c.add_argument("--epochs", type=int, default=None, help="aggregation epochs (default 3)")
-    c.add_argument("--profile", default="assumed", metavar="calibrate|assumed|PATH",
-                   help="cost profile of the three plans (default assumed: no calibration)")
+    c.add_argument("--profile", default="calibrate", metavar="calibrate|assumed|PATH",
+                   help="cost profile of the three plans (default calibrate: the base run measures this host once, "
+                        "cached, and the extension and the full run use the same file)")
     c.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     c.add_argument("--no-lpips", action="store_true", help="skip LPIPS (reported as null with the reason)")
     c.set_defaults(func=scalability_main)

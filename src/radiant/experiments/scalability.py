@@ -3,6 +3,22 @@ newly surveyed area with ``radiant extend``, against a full run of the grown sur
 
     radiant experiment scalability --out DIR [--cameras 120] [--fraction 0.5] [--quick]
 
+Devices follow the per-image step rule of the other experiments (``radiant.experiments.scale``,
+docs/decisions.md "Step rule"): ``steps_per_image × steps_scaler`` steps per image a device is
+given, so a device's time follows its share and the extension, which trains only the new area's
+images, costs what its share of the work is. At the default size (120 base cameras, fraction 0.5,
+the new area holding out every 4th camera) the three runs have 105 + 45 + 150 training views over
+4 + 4 + 8 devices, 18.8 a device on the mean; 100 steps per image give that mean device 1,880
+steps (the base run's mean device 2,625, the full run's 1,875, the extension's 1,125).
+
+The three plans share one cost profile: by default the base run calibrates this host
+(``profile="calibrate"``, measured once for its configuration and kept in the profile cache) and
+the extension and the full run read the same profiles file, so RTP splits every edge's images by
+what a device here actually costs per image and the plans compare. The system file's assumed
+profile (``--profile assumed``) charges every device a 60 s fixed cost that the slower class pays
+at 1/0.42 of the speed, which pushed the small edges' images onto the fast devices (4-5 images for
+a ``v100``).
+
 In ``DIR``: the synthetic scene ``base_scene`` and its extension east ``extended_scene``
 (``radiant scene synth --extend-of``); the two system files (``base_system.yaml``: two edges;
 ``extended_system.yaml``: the same two plus two new ones); ``base_run`` (``radiant run`` of the base
@@ -69,28 +85,47 @@ class ScalabilityConfig:
     """Cameras of the base synthetic survey."""
     fraction: float = 0.5
     """New area as a fraction of the base survey's area (and camera count)."""
-    steps_scaler: float = 0.1
-    """Device training steps = 20,000 × this (the demo's 2,000)."""
+    steps_per_image: int = 100
+    """Device steps per image it is given, before ``steps_scaler`` (per-image step rule)."""
+    steps_scaler: float = 1.0
+    """Every device's step count × this."""
     downscale: float = 1.0
     """Train and evaluate at 1/this of the 160×120 synthetic images."""
     epochs: int = 3
     """Aggregation epochs at edges and cloud."""
+    new_test_every: int = 4
+    """The new survey holds out every this-th camera (BASE's own split, every 8th, is unchanged)."""
     seed: int = 0
-    profile: str = "assumed"
-    """Cost profile of all three runs' plans (``calibrate`` measures this host first)."""
+    profile: str = "calibrate"
+    """Cost profile of all three runs' plans: ``calibrate`` (the base run's calibration on this host,
+    the same file for the other two), ``assumed`` (the system file's) or a profiles.json."""
     with_lpips: bool = False
 
 
-#: ``--quick``: today's small sizes, a first look in minutes.
-QUICK = ScalabilityConfig(cameras=64, steps_scaler=0.015, downscale=2.0, epochs=1)
+#: ``--quick``: small sizes, a first look in minutes (30 steps per image at 80×60; a mean device
+#: of its three runs, 10 images, about 300 steps).
+QUICK = ScalabilityConfig(cameras=64, steps_scaler=0.3, downscale=2.0, epochs=1)
 
 
-def _run_config(cfg: ScalabilityConfig, scene: Path, system: Path, out: Path) -> Any:
+def device_steps_per_image(cfg: ScalabilityConfig) -> float:
+    return cfg.steps_per_image * cfg.steps_scaler
+
+
+def _run_config(cfg: ScalabilityConfig, scene: Path, system: Path, out: Path, profile: str | None = None) -> Any:
     from radiant.runtime.config import RunConfig
 
-    return RunConfig(scene=scene, system=system, out=out, steps_scaler=cfg.steps_scaler, downscale=cfg.downscale,
-                     epochs=cfg.epochs, seed=cfg.seed, schedule="short", profile=cfg.profile, executor="local",
-                     with_lpips=cfg.with_lpips, progress=False)
+    return RunConfig(scene=scene, system=system, out=out, steps_scaler=cfg.steps_scaler, step_rule="per_image",
+                     steps_per_image=cfg.steps_per_image, downscale=cfg.downscale, epochs=cfg.epochs, seed=cfg.seed,
+                     schedule="short", profile=profile or cfg.profile, executor="local", with_lpips=cfg.with_lpips,
+                     progress=False)
+
+
+def shared_profile(cfg: ScalabilityConfig, base_choice: Any) -> str:
+    """The profile of the extension and the full run: with ``calibrate``, the base run's profiles
+    file (one calibration for the three plans); otherwise what ``cfg.profile`` names."""
+    if cfg.profile == "calibrate" and getattr(base_choice, "path", None):
+        return str(base_choice.path)
+    return cfg.profile
 
 
 def _scenes(out: Path, cfg: ScalabilityConfig, log: Log) -> tuple[Path, Path]:
@@ -103,7 +138,7 @@ def _scenes(out: Path, cfg: ScalabilityConfig, log: Log) -> tuple[Path, Path]:
         make_synthetic_scene(base, seed=cfg.seed, cameras=cfg.cameras, progress=False)
     if not (extended / "scene.json").exists():
         log(f"scalability: surveying a new area east of it (fraction {cfg.fraction}) in {extended}")
-        extend_synthetic_scene(base, extended, fraction=cfg.fraction)
+        extend_synthetic_scene(base, extended, fraction=cfg.fraction, test_every=cfg.new_test_every)
     return base, extended
 
 
@@ -132,12 +167,13 @@ def run_scalability(out: Path, cfg: ScalabilityConfig = ScalabilityConfig(), log
         base.run()
     finally:
         base.runner.shutdown()
-    log("scalability: extending it over the new area")
-    ext = ExtensionPipeline(_run_config(cfg, extended_scene, extended_system, out / "extension"), out / "base_run",
-                            log=log)
+    profile = shared_profile(cfg, base.profile_choice)
+    log(f"scalability: extending it over the new area (profile {profile})")
+    ext = ExtensionPipeline(_run_config(cfg, extended_scene, extended_system, out / "extension", profile),
+                            out / "base_run", log=log)
     ext_res = ext.run()
     log("scalability: the extended survey from scratch (the reference)")
-    full = LocalExecutor(_run_config(cfg, extended_scene, extended_system, out / "full_run"), log=log)
+    full = LocalExecutor(_run_config(cfg, extended_scene, extended_system, out / "full_run", profile), log=log)
     try:
         full_res = full.run()
     finally:
@@ -145,7 +181,9 @@ def run_scalability(out: Path, cfg: ScalabilityConfig = ScalabilityConfig(), log
     # the full run's model on the extension's test views and area groups: view for view
     full_metrics = ext.area_metrics(load_ply(out / "full_run" / "global.ply"), ext.view_groups())
     doc = scalability_figures(ext_res["metrics"], full_metrics, ext_res["latency"], full_res["latency"])
-    doc.update({"config": asdict(cfg), "seconds": time.perf_counter() - t_all,
+    doc["work"] = work_figures(ext_res["latency"], full_res["latency"])
+    doc.update({"config": asdict(cfg), "seconds": time.perf_counter() - t_all, "profile": profile,
+                "per_view": per_view(ext_res["metrics"], full_metrics, ext.view_groups()),
                 "runs": {k: str(out / k) for k in ("base_run", "extension", "full_run")},
                 "seam": ext_res["latency"]["cloud"].get("seam")})
     plot_plans(json.loads((out / "base_run" / "plan.json").read_text()),
@@ -156,6 +194,42 @@ def run_scalability(out: Path, cfg: ScalabilityConfig = ScalabilityConfig(), log
         f"and seam {doc['seam_views']['gap_db']:+.2f} dB against the full run, latency "
         f"{100 * doc['latency']['ratio']:.0f} % of it; wrote {out / 'scalability.md'}")
     return doc
+
+
+def _compute_s(device: dict[str, Any], figure: str) -> float:
+    st = device.get("stages", {})
+    return sum(float((st.get(k) or {}).get(figure) or 0.0) for k in ("init", "train"))
+
+
+def work_figures(ext_latency: dict[str, Any], full_latency: dict[str, Any]) -> dict[str, Any]:
+    """What the devices did in each run (latency.json ``devices``): images, steps, device CPU seconds
+    on this host (init + train, emulated × class speed) and emulated compute seconds. Their sums are
+    the device work the extension saves; the end-to-end ratio is set by the slowest device and the
+    fusions after it."""
+    out: dict[str, Any] = {}
+    for key, lat in (("extension", ext_latency), ("full_run", full_latency)):
+        devs = list(lat.get("devices", {}).values())
+        out[key] = {"devices": len(devs), "images": sum(int(d.get("cameras") or 0) for d in devs),
+                    "steps": sum(int(d.get("steps") or 0) for d in devs),
+                    "device_cpu_s": sum(_compute_s(d, "emulated_s") * float(d.get("speed", 1.0)) for d in devs),
+                    "device_emulated_s": sum(_compute_s(d, "emulated_s") for d in devs),
+                    "slowest_device_emulated_s": max((float(d["total"]["emulated_s"]) for d in devs), default=0.0),
+                    "cloud_aggregate_emulated_s": float(
+                        ((lat.get("cloud") or {}).get("stages", {}).get("aggregate") or {}).get("emulated_s") or 0.0),
+                    "end_to_end_emulated_s": _emulated(lat)}
+    e, f = out["extension"], out["full_run"]
+    out["device_cpu_saved_s"] = f["device_cpu_s"] - e["device_cpu_s"]
+    out["device_cpu_ratio"] = e["device_cpu_s"] / f["device_cpu_s"] if f["device_cpu_s"] > 0 else None
+    out["images_ratio"] = e["images"] / f["images"] if f["images"] else None
+    return out
+
+
+def per_view(ext: dict[str, Any], full: dict[str, Any], groups: dict[str, list[str]]) -> list[dict[str, Any]]:
+    """Every test view's PSNR in the extension and the full run, with its area group."""
+    e = {v["name"]: v for v in ext.get("views", [])}
+    f = {v["name"]: v for v in full.get("views", [])}
+    return [{"name": n, "group": g, "extension_psnr": e.get(n, {}).get("psnr"), "full_run_psnr": f.get(n, {}).get("psnr")}
+            for g, names in groups.items() for n in names]
 
 
 def _gap(a: float | None, b: float | None) -> float | None:
@@ -229,7 +303,8 @@ def report_lines(doc: dict[str, Any]) -> list[str]:
     return [
         "# Scalability: a new area added to a finished run", "",
         f"Base survey of {c['cameras']} synthetic cameras, a new area east of it ({c['fraction']} of its area), "
-        f"devices trained {round(20000 * c['steps_scaler'])} steps at 1/{c['downscale']:g} of 160×120, "
+        f"devices trained {_f(c.get('steps_per_image', 100) * c['steps_scaler'], 0)} steps per image (per-image "
+        f"step rule) at 1/{c['downscale']:g} of 160×120, "
         f"{c['epochs']} aggregation epochs; profile `{c['profile']}`. The extension trains only the new area's "
         "devices and retrains the old model only near the seam; the full run trains the whole grown survey "
         "from scratch. Both scored on the same test views.", "",
@@ -245,8 +320,24 @@ def report_lines(doc: dict[str, Any]) -> list[str]:
         f"| latency.json `end_to_end.emulated_s` | {_f(lat['extension_emulated_s'], 1)} s | "
         f"{_f(lat['full_run_emulated_s'], 1)} s | {100 * lat['ratio']:.0f} % | ≤ {100 * lat['target_ratio']:.0f} %: "
         f"{_yes(lat['met'])} |", "",
+        *work_lines(doc.get("work")),
         f"Whole experiment: {doc['seconds']:.0f} s host time. Runs: `base_run/`, `extension/`, `full_run/`.", "",
     ]
+
+
+def work_lines(work: dict[str, Any] | None) -> list[str]:
+    if not work:
+        return []
+    e, f = work["extension"], work["full_run"]
+    rows = [("device images", e["images"], f["images"], "{:d}"), ("device steps", e["steps"], f["steps"], "{:d}"),
+            ("device CPU s (init + train)", e["device_cpu_s"], f["device_cpu_s"], "{:.1f}"),
+            ("slowest device, emulated s", e["slowest_device_emulated_s"], f["slowest_device_emulated_s"], "{:.1f}"),
+            ("cloud aggregation, emulated s", e["cloud_aggregate_emulated_s"], f["cloud_aggregate_emulated_s"],
+             "{:.1f}")]
+    out = ["| work | extension | full run | ratio |", "|---|---|---|---|"]
+    for name, a, b, fmt in rows:
+        out.append(f"| {name} | {fmt.format(a)} | {fmt.format(b)} | {_f(a / b if b else None)} |")
+    return [*out, "", f"The extension saved {work['device_cpu_saved_s']:.1f} device CPU seconds.", ""]
 
 
 def plot_plans(before: dict[str, Any], after: dict[str, Any], path: Path) -> None:

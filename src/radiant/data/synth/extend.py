@@ -17,7 +17,9 @@
   the plane of the lowest terrain), so nothing any old image shows changes: rendering an old
   camera in the extended world gives its old image, and the old images stay consistent.
 * **Test views.** BASE's test views stay test views; the new survey holds out its own with
-  :func:`~radiant.data.synth.survey.held_out_views`.
+  :func:`~radiant.data.synth.survey.held_out_views` (every ``test_every``-th new camera, BASE's 8
+  by default; ``radiant experiment scalability`` holds out every 4th so that the new area has
+  enough test views of its own).
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from radiant.data.colmap import write_colmap_model
 from radiant.data.synth.noise import hash01
 from radiant.data.synth.raycast import pixel_rays
 from radiant.data.synth.scene import ProgressFn, _covis_job, _print_progress, _render_job, _worker_init
-from radiant.data.synth.survey import Survey, held_out_views
+from radiant.data.synth.survey import TEST_EVERY, Survey, held_out_views
 from radiant.data.synth.world import TOWN, SyntheticWorld
 
 CAMERA_GAP = 0.05
@@ -224,11 +226,14 @@ def extend_synthetic_scene(
     out_dir: str | Path,
     *,
     fraction: float = 0.5,
+    test_every: int = TEST_EVERY,
     workers: int = 1,
     progress: bool | ProgressFn = False,
 ) -> Path:
     """Write BASE plus a new survey east of it (``fraction`` times BASE's surveyed area and
-    camera count) into ``out_dir`` (replaced once complete) and return it."""
+    camera count) into ``out_dir`` (replaced once complete) and return it. The new survey holds
+    out every ``test_every``-th of its cameras (:func:`~radiant.data.synth.survey.held_out_views`;
+    BASE's rule by default); BASE's cameras, images and split are unchanged whatever it is."""
     from radiant.data import load_scene
 
     base_root = Path(base_dir)
@@ -276,7 +281,7 @@ def extend_synthetic_scene(
                                         per_image, int(meta.get("supersample", 2)), seed, workers, report)
         fmt = str(meta.get("format", "txt"))
         write_colmap_model(tmp / "sparse" / "0", cameras, pts, cols, observations=tracks, binary=fmt == "bin")
-        test = sorted(base.test_names) + held_out_views(survey)
+        test = sorted(base.test_names) + held_out_views(survey, every=test_every)
         write_json_atomic(tmp / "split.json", {"test": test})
         new_meta = dict(meta)
         new_meta.update(
@@ -286,6 +291,7 @@ def extend_synthetic_scene(
                 round(max([world.h_max] + [b.z_top + b.ridge for b in world.buildings]), 4)]},
             extension={
                 "base": str(base_root.resolve()), "fraction": fraction, "base_cameras": len(old),
+                "test_every": int(test_every),
                 "new_cameras": [c.name for c in survey.cameras], "camera_x_start": float(hi[0]) + CAMERA_GAP * span,
                 "town_x0": world.town_x0, "town_x_max": world.x_max,
                 "survey": {"lines": "north-south", "strips": survey.strips, "per_strip": survey.per_strip},
