@@ -59,6 +59,8 @@ def json_safe(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
+        if all(type(v) is str for v in obj):  # a list of names: nothing to convert
+            return list(obj)
         return [json_safe(v) for v in obj]
     if hasattr(obj, "tolist") and callable(obj.tolist):  # numpy arrays and scalars, torch tensors
         return json_safe(obj.tolist())
@@ -67,9 +69,51 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
+_SCALARS = (str, int, float, bool, type(None))
+
+
+def dumps_indented(doc: Any, indent: int = 2) -> str:
+    """``json.dumps(doc, indent=indent, allow_nan=False)``, except that a list of scalars (names,
+    coordinates, per-iteration figures) is written on one line.
+
+    ``json.dumps`` with ``indent`` runs the pure-Python encoder over every leaf; here every such
+    list goes through the C encoder in one call, which makes a 100,000-camera plan.json ~5x
+    faster to write (and easier to read: a point is one ``[x, y]`` line)."""
+    out: list[str] = []
+    enc = json.JSONEncoder(allow_nan=False).encode
+
+    def emit(obj: Any, level: int) -> None:
+        if isinstance(obj, dict):
+            if not obj:
+                out.append("{}")
+                return
+            pad = "\n" + " " * (indent * (level + 1))
+            out.append("{")
+            for i, (k, v) in enumerate(obj.items()):
+                out.append(("," if i else "") + pad + enc(str(k)) + ": ")
+                emit(v, level + 1)
+            out.append("\n" + " " * (indent * level) + "}")
+        elif isinstance(obj, list | tuple):
+            if all(isinstance(v, _SCALARS) for v in obj):
+                out.append(enc(list(obj)))
+                return
+            pad = "\n" + " " * (indent * (level + 1))
+            out.append("[")
+            for i, v in enumerate(obj):
+                out.append(("," if i else "") + pad)
+                emit(v, level + 1)
+            out.append("\n" + " " * (indent * level) + "]")
+        else:
+            out.append(enc(obj))
+
+    emit(doc, 0)
+    return "".join(out)
+
+
 def write_json_atomic(path: str | Path, doc: Any) -> Path:
-    """Write ``doc`` as indented strict JSON (see :func:`json_safe`) atomically."""
-    return write_text_atomic(path, json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n")
+    """Write ``doc`` as indented strict JSON (see :func:`json_safe`, :func:`dumps_indented`)
+    atomically."""
+    return write_text_atomic(path, dumps_indented(json_safe(doc)) + "\n")
 
 
 @contextmanager

@@ -12,11 +12,16 @@ import csv
 import io
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from radiant.data.ground import estimate_up, to_ground
+
+if TYPE_CHECKING:  # imported where they run: `radiant plan -h` loads neither
+    from radiant.cli.figure_worker import FigureWorker
+    from radiant.plan import Plan
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -162,9 +167,27 @@ def calibrated_system(args: argparse.Namespace):  # -> radiant.plan.System
     return ex.system
 
 
-def run(args: argparse.Namespace) -> int:
-    from radiant.plan import load_system, make_plan, write_json_atomic
+def draw_plan_figures(plan: Plan, xy: FloatArray, plan_png: Path, convergence_png: Path,
+                      threshold: float) -> None:
+    """``plan.png`` and ``convergence.png`` of a plan (a :class:`FigureWorker` job)."""
     from radiant.plan.figures import plot_convergence, plot_plan
+
+    plot_plan(plan, xy, plan_png)
+    plot_convergence(plan, convergence_png, threshold)
+
+
+def run(args: argparse.Namespace) -> int:
+    from radiant.cli.figure_worker import FigureWorker
+
+    if args.no_figures:
+        return _plan(args, None)
+    # matplotlib loads in a second process while this one plans (see figure_worker)
+    with FigureWorker() as figures:
+        return _plan(args, figures)
+
+
+def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
+    from radiant.plan import load_system, make_plan, write_json_atomic
     from radiant.plan.system import resolve_system_path
 
     names, xy = read_scene_ground(args.scene, args.up)
@@ -174,15 +197,14 @@ def run(args: argparse.Namespace) -> int:
     plan = make_plan(xy, system, args.planner, seed=args.seed, step=args.step, threshold=args.threshold,
                      max_iterations=args.max_iterations)
     out = Path(args.out)
+    if figures is not None:
+        figures.draw(draw_plan_figures, plan, xy, out.parent / "plan.png", out.parent / "convergence.png",
+                     system.arp.threshold if args.threshold is None else args.threshold)
     doc = plan.to_json(names)
     doc["scene"] = str(args.scene)
     doc["system"] = str(args.system)
     doc["seed"] = args.seed
     write_json_atomic(out, doc)
-    if not args.no_figures:
-        plot_plan(plan, xy, out.parent / "plan.png")
-        plot_convergence(plan, out.parent / "convergence.png",
-                         system.arp.threshold if args.threshold is None else args.threshold)
     if plan.planner == "radiant":
         print(f"ARP: {plan.iterations} iterations, imbalance {plan.imbalance[0]:.1%} -> "
               f"{plan.final_imbalance:.1%} ({'converged' if plan.converged else 'stopped at the cap'})")
@@ -193,7 +215,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {e.edge}: {len(e.cameras)} cameras ({devs}); predicted {e.times.total:.1f} s "
               f"(train {e.times.train:.1f}, aggregate {e.times.aggregate:.1f}, com {e.times.com:.1f})")
     print(f"predicted latency {plan.predicted_latency:.1f} s (cloud aggregation {plan.cloud_aggregate:.1f} s)")
-    print(f"wrote {out}" + ("" if args.no_figures else f", {out.parent / 'plan.png'}, {out.parent / 'convergence.png'}"))
+    if figures is not None:
+        figures.wait()
+    print(f"wrote {out}" + ("" if figures is None else f", {out.parent / 'plan.png'}, {out.parent / 'convergence.png'}"))
     return 0
 
 

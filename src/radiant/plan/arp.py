@@ -27,12 +27,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial import cKDTree
 from shapely.geometry import box
 from shapely.geometry.base import BaseGeometry
 
 from radiant.plan.edge import EdgeOracle
 from radiant.plan.geometry import Tiling, grid_size_for, scene_bounds, voronoi_regions
+from radiant.plan.neighbours import median_nn_distance
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -62,14 +62,11 @@ def camera_spacing(xy: FloatArray, seed: int = 0, sample: int = 20000) -> float:
     n = xy.shape[0]
     if n < 2:
         return 1.0
-    tree = cKDTree(xy)
     rng = np.random.default_rng(seed)
-    q = xy if n <= sample else xy[rng.choice(n, size=sample, replace=False)]
-    dist, _ = tree.query(q, k=2)
-    nn = dist[:, 1]
-    nn = nn[nn > 0]
-    if nn.size:
-        return float(np.median(nn))
+    q = np.arange(n) if n <= sample else rng.choice(n, size=sample, replace=False)
+    nn = median_nn_distance(xy, q)
+    if math.isfinite(nn):
+        return nn
     lo, hi = xy.min(axis=0), xy.max(axis=0)  # every camera duplicated: fall back to the area
     return float(max(math.sqrt(max(float(np.prod(hi - lo)), 1e-12) / n), 1e-9))
 

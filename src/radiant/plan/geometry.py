@@ -29,6 +29,8 @@ import shapely
 from shapely.geometry import MultiPoint, Point, Polygon, box
 from shapely.geometry.base import BaseGeometry
 
+from radiant.plan.neighbours import nearest_sites
+
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
@@ -162,9 +164,7 @@ def assign_voronoi(regions: Sequence[BaseGeometry], sites: FloatArray, xy: Float
     Equal to the polygon rule wherever the nearest site is clear; cameras within a
     rounding margin of a cell boundary fall back to the polygon rule itself.
     """
-    from scipy.spatial import cKDTree
-
-    dist, idx = cKDTree(sites).query(xy, k=2)
+    dist, idx = nearest_sites(sites, xy)
     labels = idx[:, 0].astype(np.int64)
     extent = max(bounds[2] - bounds[0], bounds[3] - bounds[1])
     close = np.flatnonzero(dist[:, 1] - dist[:, 0] <= 1e-6 * extent)

@@ -57,8 +57,11 @@ class Plan:
 
     def to_json(self, names: Sequence[str]) -> dict[str, Any]:
         """The ``plan.json`` document of DESIGN.md §3 (camera indices -> image names)."""
+        by_index = np.empty(len(names), dtype=object)  # one fancy index per camera list
+        by_index[:] = names
+
         def cams(ids: npt.NDArray[np.int64]) -> list[str]:
-            return [names[int(i)] for i in ids]
+            return by_index[np.asarray(ids, dtype=np.int64)].tolist()  # type: ignore[no-any-return]
 
         regions = []
         for geom, e, pos in zip(self.regions, self.edges, self.edge_xy, strict=True):
