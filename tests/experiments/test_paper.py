@@ -14,45 +14,17 @@ import torch
 
 from radiant.experiments.scale import ExperimentScale, ExperimentSettings
 
-TINY_SYSTEM = """
-arp: {step: auto, threshold: 0.05, max_iterations: 50}
-cloud: {fusion: aggregate, epochs: 1, aggregate_s: [1.0, 0.1]}
-classes:
-  fast:
-    train_s: [5.0, 1.0]
-    init_s: [1.0, 0.1]
-    model_bytes: [1.0e5, 1.0e4]
-  slow: {derive: fast, speed: 0.5}
-edges:
-  - name: ea
-    position_frac: [0.25, 0.5]
-    uplink: 1.0e6
-    aggregate_s: [1.0, 0.2]
-    devices:
-      - {name: ea-d0, class: fast, uplink: 5.0e5}
-      - {name: ea-d1, class: slow, uplink: 2.5e5}
-  - name: eb
-    position_frac: [0.75, 0.5]
-    uplink: 1.0e6
-    aggregate_s: [1.0, 0.2]
-    devices:
-      - {name: eb-d0, class: fast, uplink: 5.0e5}
-"""
-
 TINY_SCALE = ExperimentScale("tiny", downscale=1.0, steps_per_image=4, steps_scaler=1.0, epochs=1,
                              centralized_steps=40, centralized_schedule="short", fusion_epochs=(0, 1))
 
 
 @pytest.fixture(scope="module")
-def tiny_paper(tmp_path_factory: pytest.TempPathFactory) -> tuple[ExperimentSettings, dict, list[str]]:
-    from radiant.data.synth import make_synthetic_scene
+def tiny_paper(tmp_path_factory: pytest.TempPathFactory, tiny_scene: Path,
+               tiny_system: Path) -> tuple[ExperimentSettings, dict, list[str]]:
     from radiant.experiments.paper import run_paper
 
     root = tmp_path_factory.mktemp("paper")
-    scene = make_synthetic_scene(root / "scene", seed=1, cameras=24, width=48, height=36, points=1500, supersample=1)
-    system = root / "tiny.yaml"
-    system.write_text(TINY_SYSTEM)
-    settings = ExperimentSettings(scene=scene, out=root / "out", scale=TINY_SCALE, systems=(str(system),),
+    settings = ExperimentSettings(scene=tiny_scene, out=root / "out", scale=TINY_SCALE, systems=(str(tiny_system),),
                                   num_threads=2, with_lpips=False, progress=False, profile="assumed")
     log: list[str] = []
     paper = run_paper(settings, log.append)

@@ -1,11 +1,10 @@
-"""A tiny synthetic aerial scene and a tiny two-edge system, shared by the runtime tests."""
+"""The runtime tests' Ray fixtures (the tiny scene and system are the suite's: tests/conftest.py)."""
 
 from __future__ import annotations
 
 import os
 import tempfile
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 
@@ -13,47 +12,6 @@ import pytest
 os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 # Runs calibrate their cost profile by default: the tests keep theirs out of the user's cache.
 os.environ.setdefault("RADIANT_PROFILE_CACHE", tempfile.mkdtemp(prefix="radiant-test-profiles-"))
-
-TINY_SYSTEM = """
-arp: {step: auto, threshold: 0.05, max_iterations: 50}
-cloud: {fusion: aggregate, epochs: 1, aggregate_s: [1.0, 0.1]}
-classes:
-  fast:
-    train_s: [5.0, 1.0]
-    init_s: [1.0, 0.1]
-    model_bytes: [1.0e5, 1.0e4]
-  slow: {derive: fast, speed: 0.5}
-edges:
-  - name: ea
-    position_frac: [0.25, 0.5]
-    uplink: 1.0e6
-    aggregate_s: [1.0, 0.2]
-    devices:
-      - {name: ea-d0, class: fast, uplink: 5.0e5}
-      - {name: ea-d1, class: slow, uplink: 2.5e5}
-  - name: eb
-    position_frac: [0.75, 0.5]
-    uplink: 1.0e6
-    aggregate_s: [1.0, 0.2]
-    devices:
-      - {name: eb-d0, class: fast, uplink: 5.0e5}
-"""
-
-
-@pytest.fixture(scope="session")
-def tiny_scene(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from radiant.data.synth import make_synthetic_scene
-
-    out = tmp_path_factory.mktemp("tiny") / "scene"
-    return make_synthetic_scene(out, seed=1, cameras=24, width=48, height=36, points=1500, supersample=1)
-
-
-@pytest.fixture(scope="session")
-def tiny_system(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    p = tmp_path_factory.mktemp("sys") / "tiny.yaml"
-    p.write_text(TINY_SYSTEM)
-    return p
-
 
 #: Which node offers which role's resource in the test cluster (one role per resource, as on a
 #: real deployment: the cloud, the edges, and two device machines).

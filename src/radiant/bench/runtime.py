@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from radiant.experiments.demo import DEMO_CAMERAS, DEMO_DOWNSCALE, DEMO_EPOCHS, DEMO_STEPS_SCALER
+from radiant.experiments.demo import DEMO_CAMERAS, add_size_options
 
 
 def _scene(path: str | None) -> Path:
@@ -94,12 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scene", default=None, help="scene folder (default: the demo's synthetic scene, cached)")
     ap.add_argument("--system", default="system2")
     ap.add_argument("--repeats", type=int, default=1)
-    ap.add_argument("--steps-scaler", type=float, default=DEMO_STEPS_SCALER,
-                    help=f"device steps = 20000 × this (default: the demo's, {DEMO_STEPS_SCALER})")
-    ap.add_argument("--downscale", type=float, default=DEMO_DOWNSCALE,
-                    help=f"image downscale (default: the demo's, {DEMO_DOWNSCALE})")
-    ap.add_argument("--epochs", type=int, default=DEMO_EPOCHS,
-                    help=f"aggregation epochs (default: the demo's, {DEMO_EPOCHS})")
+    add_size_options(ap)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")  # loopback only

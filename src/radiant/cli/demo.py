@@ -26,7 +26,7 @@ def demo_main(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    from radiant.experiments.demo import DEMO_CAMERAS, DEMO_DOWNSCALE, DEMO_EPOCHS, DEMO_STEPS_SCALER
+    from radiant.experiments.demo import DEMO_CAMERAS, add_size_options
 
     p = subparsers.add_parser(
         "demo", help="the embedded default: synthetic scene, plan, hierarchy, evaluation, report",
@@ -35,12 +35,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                     "latency.json, plan.json, global.ply} with figures.")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--cameras", type=int, default=DEMO_CAMERAS, help=f"synthetic cameras (default {DEMO_CAMERAS})")
-    p.add_argument("--steps-scaler", type=float, default=DEMO_STEPS_SCALER,
-                   help=f"device training steps = 20000 × this (default {DEMO_STEPS_SCALER})")
-    p.add_argument("--epochs", type=int, default=DEMO_EPOCHS,
-                   help=f"aggregation epochs at edges and cloud (default {DEMO_EPOCHS})")
-    p.add_argument("--downscale", type=float, default=DEMO_DOWNSCALE,
-                   help=f"train and evaluate on images downscaled by this factor (default {DEMO_DOWNSCALE:g})")
+    add_size_options(p)
     p.add_argument("--system", default="system2", help="system file or shipped name (default system2)")
     p.add_argument("--threads", type=int, default=None, help="CPU threads")
     p.add_argument("--seed", type=int, default=0)

@@ -3,6 +3,7 @@ hierarchy locally, evaluation, and merge against aggregate on the same device mo
 
 from __future__ import annotations
 
+import argparse
 import time
 from pathlib import Path
 
@@ -18,6 +19,17 @@ DEMO_CAMERAS = 120
 DEMO_STEPS_SCALER = 0.1  # 20,000 × 0.1 = 2,000 steps per device
 DEMO_EPOCHS = 3
 DEMO_DOWNSCALE = 1.0  # the synthetic images at their own 160×120
+
+
+def add_size_options(p: argparse.ArgumentParser) -> None:
+    """``--steps-scaler``, ``--epochs`` and ``--downscale`` at the demo's sizes (``radiant demo``
+    and ``python -m radiant.bench runtime``, which times the demo's run)."""
+    p.add_argument("--steps-scaler", type=float, default=DEMO_STEPS_SCALER,
+                   help=f"device training steps = 20000 × this (default {DEMO_STEPS_SCALER})")
+    p.add_argument("--epochs", type=int, default=DEMO_EPOCHS,
+                   help=f"aggregation epochs at edges and cloud (default {DEMO_EPOCHS})")
+    p.add_argument("--downscale", type=float, default=DEMO_DOWNSCALE,
+                   help=f"train and evaluate on images downscaled by this factor (default {DEMO_DOWNSCALE:g})")
 
 
 def run_demo(out: Path, *, cameras: int = DEMO_CAMERAS, steps_scaler: float = DEMO_STEPS_SCALER,
