@@ -163,6 +163,31 @@ inline void camera_cov(const Cam &cam, const Cov &cv, float (*Sc)[BL]) {
                                      tmp[3 * i + 2][l] * cam.R[3 * j + 2];
 }
 
+// Image-plane covariance cov2 = J Sc J^T + eps2d I of lane l, with the projection's Jacobian
+// J = [[J0, 0, J2], [0, J4, J5]]; returns its entries a = cov2[0][0], b = cov2[0][1], c = cov2[1][1].
+// The forward and the backward pass both recompute it (inlined into their vectorised loops).
+struct Cov2 {
+    float a, b, c;
+};
+inline __attribute__((always_inline)) Cov2 image_cov(const float (*Sc)[BL], int l, float J0, float J2, float J4,
+                                                     float J5, float eps2d) {
+    const float JS0 = J0 * Sc[0][l] + J2 * Sc[6][l];
+    const float JS1 = J0 * Sc[1][l] + J2 * Sc[7][l];
+    const float JS2 = J0 * Sc[2][l] + J2 * Sc[8][l];
+    const float JS4 = J4 * Sc[4][l] + J5 * Sc[7][l];
+    const float JS5 = J4 * Sc[5][l] + J5 * Sc[8][l];
+    return {JS0 * J0 + JS2 * J2 + eps2d, JS1 * J4 + JS2 * J5, JS4 * J4 + JS5 * J5 + eps2d};
+}
+
+// Camera-space position R m + t of Gaussian g into lane l of mc.
+inline __attribute__((always_inline)) void camera_mean(const Cam &cam, const float *means, size_t g,
+                                                       float (*mc)[BL], int l) {
+    const float m0 = means[3 * g], m1 = means[3 * g + 1], m2 = means[3 * g + 2];
+    mc[0][l] = cam.R[0] * m0 + cam.R[1] * m1 + cam.R[2] * m2 + cam.t[0];
+    mc[1][l] = cam.R[3] * m0 + cam.R[4] * m1 + cam.R[5] * m2 + cam.t[1];
+    mc[2][l] = cam.R[6] * m0 + cam.R[7] * m1 + cam.R[8] * m2 + cam.t[2];
+}
+
 }  // namespace
 }  // namespace rd
 
@@ -199,10 +224,7 @@ void rd_project_fwd(int C, int N, const float *means, const float *quats, const 
             alignas(64) float Sc[9][BL], mc[3][BL], op[BL], lg[BL];
             LANES {
                 const size_t g = size_t(bid[std::min(l, n - 1)]);
-                const float m0 = means[3 * g], m1 = means[3 * g + 1], m2 = means[3 * g + 2];
-                mc[0][l] = cam.R[0] * m0 + cam.R[1] * m1 + cam.R[2] * m2 + cam.t[0];
-                mc[1][l] = cam.R[3] * m0 + cam.R[4] * m1 + cam.R[5] * m2 + cam.t[1];
-                mc[2][l] = cam.R[6] * m0 + cam.R[7] * m1 + cam.R[8] * m2 + cam.t[2];
+                camera_mean(cam, means, g, mc, l);
                 op[l] = opac[g];
             }
             for (int l = 0; l < BL; ++l) lg[l] = std::log(op[l] / ALPHA_THRESHOLD);  // (a libm call)
@@ -215,18 +237,10 @@ void rd_project_fwd(int C, int N, const float *means, const float *quats, const 
                 const float uy = std::min(cam.lyp, std::max(-cam.lyn, y * rz));
                 const float tx = z * ux, ty = z * uy;
                 const float u = cam.fx * x * rz + cam.cx, v = cam.fy * y * rz + cam.cy;
-                const float J0 = cam.fx * rz, J1 = 0.f, J2 = -cam.fx * tx * rz2;
-                const float J3 = 0.f, J4 = cam.fy * rz, J5 = -cam.fy * ty * rz2;
-                // cov2 = J Sc J^T
-                const float JS0 = J0 * Sc[0][l] + J1 * Sc[3][l] + J2 * Sc[6][l];
-                const float JS1 = J0 * Sc[1][l] + J1 * Sc[4][l] + J2 * Sc[7][l];
-                const float JS2 = J0 * Sc[2][l] + J1 * Sc[5][l] + J2 * Sc[8][l];
-                const float JS3 = J3 * Sc[0][l] + J4 * Sc[3][l] + J5 * Sc[6][l];
-                const float JS4 = J3 * Sc[1][l] + J4 * Sc[4][l] + J5 * Sc[7][l];
-                const float JS5 = J3 * Sc[2][l] + J4 * Sc[5][l] + J5 * Sc[8][l];
-                const float a = JS0 * J0 + JS1 * J1 + JS2 * J2 + eps2d;
-                const float b = JS0 * J3 + JS1 * J4 + JS2 * J5;
-                const float c = JS3 * J3 + JS4 * J4 + JS5 * J5 + eps2d;
+                const float J0 = cam.fx * rz, J2 = -cam.fx * tx * rz2;
+                const float J4 = cam.fy * rz, J5 = -cam.fy * ty * rz2;
+                const Cov2 cov2 = image_cov(Sc, l, J0, J2, J4, J5, eps2d);
+                const float a = cov2.a, b = cov2.b, c = cov2.c;
                 const float det = a * c - b * b;
                 const float extend = std::min(3.33f, std::sqrt(2.0f * lg[l]));
                 const float rx = std::ceil(extend * std::sqrt(a));
@@ -299,10 +313,7 @@ void rd_project_bwd(int C, int N, const float *means, const float *quats, const 
             LANES {
                 const size_t g = size_t(bid[std::min(l, n - 1)]);
                 const size_t o = on + g;
-                const float m0 = means[3 * g], m1 = means[3 * g + 1], m2 = means[3 * g + 2];
-                mc[0][l] = cam.R[0] * m0 + cam.R[1] * m1 + cam.R[2] * m2 + cam.t[0];
-                mc[1][l] = cam.R[3] * m0 + cam.R[4] * m1 + cam.R[5] * m2 + cam.t[1];
-                mc[2][l] = cam.R[6] * m0 + cam.R[7] * m1 + cam.R[8] * m2 + cam.t[2];
+                camera_mean(cam, means, g, mc, l);
                 const bool visible = l < n && (radii[2 * o] > 0 || radii[2 * o + 1] > 0);
                 on_l[l] = visible ? 1.0f : 0.0f;
                 G[0][l] = v_conics[3 * o];
@@ -322,17 +333,11 @@ void rd_project_bwd(int C, int N, const float *means, const float *quats, const 
                 const bool inx = (xr <= cam.lxp) & (xr >= -cam.lxn), iny = (yr <= cam.lyp) & (yr >= -cam.lyn);
                 const float tx = z * std::min(cam.lxp, std::max(-cam.lxn, xr));
                 const float ty = z * std::min(cam.lyp, std::max(-cam.lyn, yr));
-                const float J0 = cam.fx * rz, J1 = 0.f, J2 = -cam.fx * tx * rz2;
-                const float J3 = 0.f, J4 = cam.fy * rz, J5 = -cam.fy * ty * rz2;
-                const float JS0 = J0 * Sc[0][l] + J1 * Sc[3][l] + J2 * Sc[6][l];
-                const float JS1 = J0 * Sc[1][l] + J1 * Sc[4][l] + J2 * Sc[7][l];
-                const float JS2 = J0 * Sc[2][l] + J1 * Sc[5][l] + J2 * Sc[8][l];
-                const float JS3 = J3 * Sc[0][l] + J4 * Sc[3][l] + J5 * Sc[6][l];
-                const float JS4 = J3 * Sc[1][l] + J4 * Sc[4][l] + J5 * Sc[7][l];
-                const float JS5 = J3 * Sc[2][l] + J4 * Sc[5][l] + J5 * Sc[8][l];
-                const float a = JS0 * J0 + JS1 * J1 + JS2 * J2 + eps2d;
-                const float b = JS0 * J3 + JS1 * J4 + JS2 * J5;
-                const float c = JS3 * J3 + JS4 * J4 + JS5 * J5 + eps2d;
+                const float J0 = cam.fx * rz, J2 = -cam.fx * tx * rz2;
+                const float J4 = cam.fy * rz, J5 = -cam.fy * ty * rz2;
+                const float J1 = 0.f, J3 = 0.f;  // the Jacobian's zero entries, for the chain rule below
+                const Cov2 cov2 = image_cov(Sc, l, J0, J2, J4, J5, eps2d);
+                const float a = cov2.a, b = cov2.b, c = cov2.c;
                 const float idet = 1.0f / (a * c - b * b);
                 // conic P = inv(cov2) = [[c, -b], [-b, a]] / det
                 const float P00 = c * idet, P01 = -b * idet, P11 = a * idet;
