@@ -8,7 +8,7 @@ docs/decisions.md "Step rule"): ``steps_per_image × steps_scaler`` steps per im
 given, so a device's time follows its share and the extension, which trains only the new area's
 images, costs what its share of the work is. At the default size (120 base cameras, fraction 0.5,
 the new area holding out every 4th camera) the three runs have 105 + 45 + 150 training views over
-4 + 4 + 8 devices, 18.8 a device on the mean; 100 steps per image give that mean device 1,880
+4 + 4 + 8 devices, 18.75 a device on the mean; 100 steps per image give that mean device 1,875
 steps (the base run's mean device 2,625, the full run's 1,875, the extension's 1,125).
 
 The three plans share one cost profile: by default the base run calibrates this host
