@@ -5,8 +5,9 @@ reuses them), then:
 
 1. **devices** — each device model against the centralized model (``--centralized PLY``, e.g.
    ``python -m radiant.bench train --steps-scaler 0.35 --out D``) on the test views whose ground
-   footprint lies inside the device's coverage (at least ``INSIDE`` of its area) and on the
-   device's own training views; Gaussians per training image and per m² of coverage;
+   footprint lies inside the device's coverage (at least ``INSIDE`` of its area), split into those
+   taken near the device's own cameras and the far ones (``NEAR_SPACINGS``), and on the device's
+   own training views; Gaussians per training image and per m² of coverage;
 2. **fusions** of the same device models: plain concatenation (0 epochs), edge aggregation alone
    (the paper's, the cloud concatenates), the paper's aggregation at edges and cloud, ``merge``,
    ``merge-footprint`` and the owned aggregation (issue 17, the default) — overall, boundary,
@@ -36,6 +37,26 @@ import numpy as np
 
 #: A test view is inside a device's footprint when at least this share of its own footprint is.
 INSIDE = 0.9
+
+#: An inside test view is *near* when its camera is within this many of the device's camera spacings
+#: (the median distance from each of its cameras to the nearest other one) of one of the device's
+#: cameras: it looks at the device's ground from the device's own flight lines, between its views.
+#: The others (*far*) look at it from where the device has no camera (oblique views from tens of
+#: metres away, or from the other heading), so they score what it never saw closely: an
+#: extrapolation, which no device training setting can make up (docs/hierarchy.md, 2026-12-21).
+NEAR_SPACINGS = 2.0
+
+
+def near_views(device_centres: np.ndarray, views: dict[str, np.ndarray]) -> list[str]:
+    """The names of ``views`` (name -> camera centre [3]) near the device whose cameras are at
+    ``device_centres`` [N, 3] (see :data:`NEAR_SPACINGS`); none when it has fewer than two cameras."""
+    c = np.asarray(device_centres, dtype=np.float64).reshape(-1, 3)
+    if len(c) < 2:
+        return []
+    d = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    reach = NEAR_SPACINGS * float(np.median(d.min(axis=1)))
+    return [n for n, x in views.items() if float(np.linalg.norm(c - np.asarray(x, np.float64), axis=1).min()) <= reach]
 
 VARIANTS: dict[str, tuple[str, str, str, bool]] = {
     # name: (edge mode, cloud mode, aggregation, epochs used at edge / cloud)
@@ -68,6 +89,7 @@ def device_breakdown(ex: Any, res: dict, central: Any) -> dict:
     parts = [AggregationPart(n, r.model, r.cameras) for n, r in res.items()]
     frame = ground_frame(parts, ex.up)
     test_fp = {c.name: view_footprint(c, frame.up, frame.height, frame.reach) for c in ev.cameras}
+    cam_of = {c.name: c for c in ev.cameras}
     dev_views = {n: ev.evaluate(r.model)["views"] for n, r in res.items() if len(r.model)}
     cen_views = {v["name"]: v["psnr"] for v in ev.evaluate(central)["views"]} if central is not None else {}
     union_all = None
@@ -80,11 +102,17 @@ def device_breakdown(ex: Any, res: dict, central: Any) -> dict:
                              "area_m2": float(cov.union.area), "test_views_inside": inside}
         d["gaussians_per_image"] = len(part.model) / max(len(part.cameras), 1)
         d["gaussians_per_m2"] = len(part.model) / max(cov.union.area, 1e-9)
+        near = near_views(np.array([c.center for c in part.cameras]).reshape(-1, 3),
+                          {n: cam_of[n].center for n in inside})
+        d["test_views_near"] = near
         if part.name in dev_views and inside:
             pv = {v["name"]: v["psnr"] for v in dev_views[part.name]}
-            d["inside_psnr"] = float(np.mean([pv[n] for n in inside]))
-            if cen_views:
-                d["inside_psnr_centralized"] = float(np.mean([cen_views[n] for n in inside]))
+            far = [n for n in inside if n not in near]
+            for key, names in (("inside", inside), ("near", near), ("far", far)):
+                if names:
+                    d[f"{key}_psnr"] = float(np.mean([pv[n] for n in names]))
+                    if cen_views:
+                        d[f"{key}_psnr_centralized"] = float(np.mean([cen_views[n] for n in names]))
         if len(part.model):
             imgs = [ex.loader.load(c.name) for c in part.cameras]
             own = [ex.loader.camera(c.name) for c in part.cameras]
@@ -219,11 +247,14 @@ def markdown(r: dict) -> str:
     b = r.get("breakdown", {})
     if b:
         L += ["", "| device | images | Gaussians | per m² | own views | centralized there | inside views | inside PSNR "
-              "| centralized there |", "|---|---|---|---|---|---|---|---|---|"]
+              "| centralized there | near views | near PSNR | centralized there | far PSNR | centralized there |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for n, d in b["devices"].items():
             L.append(f"| {n} | {d['images']} | {d['gaussians']} | {f(d['gaussians_per_m2'], 1)} | "
                      f"{f(d.get('own_views_psnr'))} | {f(d.get('own_views_psnr_centralized'))} | "
-                     f"{len(d['test_views_inside'])} | {f(d.get('inside_psnr'))} | {f(d.get('inside_psnr_centralized'))} |")
+                     f"{len(d['test_views_inside'])} | {f(d.get('inside_psnr'))} | {f(d.get('inside_psnr_centralized'))} | "
+                     f"{len(d.get('test_views_near', []))} | {f(d.get('near_psnr'))} | "
+                     f"{f(d.get('near_psnr_centralized'))} | {f(d.get('far_psnr'))} | {f(d.get('far_psnr_centralized'))} |")
         if "centralized" in b:
             c = b["centralized"]
             L.append(f"| centralized | | {c['gaussians']} | {f(c['gaussians_per_m2'], 1)} | | | | {f(c['test_psnr'])} | |")
