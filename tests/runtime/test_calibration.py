@@ -190,3 +190,30 @@ def test_plan_calibrate_plans_on_the_run_profile(tiny_scene: Path, tiny_system: 
     assert main([*common, "--out", str(tmp_path / "again.json"), "--calibrate"]) == 0
     assert len(calls) == 1 and "cost profile: cached" in capsys.readouterr().out
     assert main([*common, "--out", str(tmp_path / "x.json"), "--calibrate", "--profile", "p.json"]) == 2
+
+
+def test_calibration_runs_sfm_at_the_devices_sfm_size(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    """A run trained at 1/2 size: its devices run SfM on the full-size images (issue 15), so the
+    calibration's measured jobs must too (it fitted 2.5-3.2x too few Gaussians when it did not)."""
+    from radiant.sfm.result import InitResult
+
+    seen: list[tuple[int, int]] = []
+
+    def initializer(cameras, images, **kw):  # type: ignore[no-untyped-def]
+        seen.extend((int(im.shape[1]), int(im.shape[0])) for im in images)
+        assert all((c.width, c.height) == (im.shape[1], im.shape[0]) for c, im in zip(cameras, images, strict=True))
+        pts = np.random.default_rng(0).normal(size=(50, 3)).astype(np.float32)
+        return InitResult(points=pts, colors=np.full((50, 3), 128, np.uint8), seconds=0.0, method="sfm", message="")
+
+    ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", profile="assumed",
+                              downscale=2.0, steps_per_image=2))
+    ex.prepare()
+    full = ex.scene.camera(ex.train_names[0])
+    job = calibration.CalibrationJob(
+        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.train_config, ex.sfm_options(),
+        ex.aggregation(0), "aggregate", "aggregate", 0, {}, initializer=initializer, sfm_view=ex.sfm_view())
+    calibration.measure_costs(job, [2, 3])
+    assert seen and set(seen) == {(full.width, full.height)}  # warm-up and both counts, at full size
+    ex1 = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run1", tmp_path / "cache", profile="assumed"))
+    ex1.prepare()
+    assert ex1.sfm_view() is None  # trained at full size: SfM's images are the training images

@@ -89,6 +89,16 @@ class CalibrationJob:
     configuration: Mapping[str, Any]
     """Everything of the run the costs depend on (part of the cache key)."""
     initializer: Callable[..., Any] | None = None
+    sfm_view: Callable[[Sequence[str]], tuple[list[Camera], list[np.ndarray]]] | None = None
+    """names -> those cameras and uint8 images at the size a device's SfM sees them (a device runs
+    SfM at up to ``max_image_size`` px, not at the training downscale); None: the training size."""
+
+    def sfm_inputs(self, cams: Sequence[Camera]) -> dict[str, Any]:
+        """``init_cameras`` / ``init_images`` of :func:`radiant.train.train_from_images` for ``cams``."""
+        if self.sfm_view is None:
+            return {}
+        init_cameras, init_images = self.sfm_view([c.name for c in cams])
+        return {"init_cameras": init_cameras, "init_images": init_images}
 
 
 def host_identity() -> dict[str, Any]:
@@ -146,14 +156,17 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
     # growth, SfM set-up) that would otherwise be fitted as the cost of the smallest count.
     warm = [job.cameras[int(i)] for i in patches[0]]
     train_from_images(warm, [job.load_image(c.name) for c in warm], replace(job.train_for(ks[0]), iters=10),
-                      init="sfm", sfm_options=dict(job.sfm_options), initializer=job.initializer)
+                      init="sfm", sfm_options=dict(job.sfm_options), initializer=job.initializer,
+                      **job.sfm_inputs(warm))
     for k, ids in zip(ks, patches, strict=True):
         cams = [job.cameras[int(i)] for i in ids]
         images = [job.load_image(c.name) for c in cams]
         train_cfg = job.train_for(k)
+        sfm_inputs = job.sfm_inputs(cams)  # loading them is not part of the measured init
         cpu0 = time.process_time()
         res = train_from_images(cams, images, train_cfg, init="sfm", sfm_options=dict(job.sfm_options),
-                                initializer=job.initializer)
+                                initializer=job.initializer, **sfm_inputs)
+        del sfm_inputs
         # CPU time per thread (capped at the wall time), split over init and train as the latency clock does
         wall = res.init_s + res.train_s
         cpu = (time.process_time() - cpu0) / max(_threads(train_cfg.num_threads), 1)

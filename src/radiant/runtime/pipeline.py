@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -38,6 +38,9 @@ from radiant.runtime.runner import Handle, RoleRunner, RoleSetup
 from radiant.runtime.settings import device_settings, settings_line
 from radiant.runtime.store import write_json
 from radiant.runtime.transport import Link, Transport
+
+if TYPE_CHECKING:
+    from radiant.data.camera import Camera
 
 Log = Callable[[str], None]
 
@@ -132,7 +135,7 @@ class Pipeline:
         # the seed changes which random choices are made, not what the work costs: not part of the key
         train = {k: v for k, v in self.train_config().to_dict().items() if k not in RUNTIME_ONLY_FIELDS | {"seed"}}
         configuration = {
-            "calibration": 3, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
+            "calibration": 4, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
             "image_size": [cams[0].width, cams[0].height], "downscale": cfg.downscale,
             "step_rule": asdict(cfg.step_rule_of()), "train": train, "threads": self.threads(),
             "backend": cfg.backend, "sfm": {k: v for k, v in self.sfm_options().items() if k not in ("num_threads", "seed")},
@@ -140,10 +143,28 @@ class Pipeline:
             "cloud_epochs": self.cloud_epochs_of(system), "optimise": cfg.optimise, "counts": list(cfg.profile_counts)}
         job = CalibrationJob(cams, self.loader.load, self.train_xy, self.train_config, self.sfm_options(),
                              self.aggregation(self.edge_epochs()), cfg.edge_mode, self.cloud_mode_of(system),
-                             self.cloud_epochs_of(system), configuration)  # the real SfM, not a test's initializer
+                             self.cloud_epochs_of(system), configuration,  # the real SfM, not a test's initializer
+                             sfm_view=self.sfm_view())
         n_devices = sum(len(e.devices) for e in system.edges)
         return resolve_profile(cfg.profile, system, job, cache=cfg.profile_cache, counts=cfg.profile_counts,
                                n_devices=n_devices, log=self.log)
+
+    def sfm_view(self) -> Callable[[Sequence[str]], tuple[list[Camera], list[np.ndarray]]] | None:
+        """Cameras and uint8 images at the size a device's SfM sees them, as ``Device.run`` loads
+        them (None where that is the training size), so the calibration measures the same SfM."""
+        from radiant.data.images import ImageLoader
+        from radiant.sfm.resolution import sfm_downscale
+
+        full = [self.scene.camera(n) for n in self.train_names]
+        ds = sfm_downscale(full, self.cfg.sfm_max_size)
+        if abs(ds - self.cfg.downscale) <= 1e-9:
+            return None
+        loader = ImageLoader(self.scene, ds, memory_cache_bytes=0)
+
+        def view(names: Sequence[str]) -> tuple[list[Camera], list[np.ndarray]]:
+            return [loader.camera(n) for n in names], [loader.load_uint8(n) for n in names]
+
+        return view
 
     def cloud_mode_of(self, system: System) -> FusionMode:
         if self.cfg.cloud_mode is not None:

@@ -76,15 +76,19 @@ def _fault(kind: str, name: str, workdir: Path | None, at_step: int | None) -> C
 
 
 class _CpuClock:
-    """CPU time of a role's work: the calling thread's alone when it computes with one thread (a Ray
-    worker's own background threads then do not count), the whole process's otherwise."""
+    """CPU time of a role's work: the whole process's, every thread of it.
 
-    def __init__(self, threads: int) -> None:
-        self._clock = time.thread_time if threads == 1 else time.process_time
-        self._t0 = self._clock()
+    Not the calling thread's alone, even for a one-thread role: the libraries a role calls compute
+    on threads of their own (pycolmap's feature extraction and matching ran a quarter of a device's
+    SfM CPU time off the calling thread, measured), and that work would queue on the emulated
+    device's cores too; a calibration measures its jobs the same way. What this also counts of a
+    Ray worker's own background threads is about 1 % (0.13 s per 10 s, docs/hierarchy.md)."""
+
+    def __init__(self) -> None:  # the latency clock divides it by the role's threads
+        self._t0 = time.process_time()
 
     def seconds(self) -> float:
-        return self._clock() - self._t0
+        return time.process_time() - self._t0
 
 
 def _threads(asked: int | None) -> int:
@@ -203,7 +207,7 @@ class Device:
         from radiant.train.checkpoint import FILENAME as CKPT
 
         cfg = self.config
-        cpu = _CpuClock(_threads(cfg.train.num_threads))
+        cpu = _CpuClock()
         cameras, images = self._images(task, cfg.downscale)
         train_cfg = cfg.train_for(len(task.cameras))
         resume = None
@@ -334,7 +338,7 @@ class Edge:
         progress = None if fault is None else (lambda rec: fault(int(rec["step"])))
         strategy = make_strategy(cfg.fusion, aggregation=aggregation, up=self.up, views_cache=self._views_cache,
                                  merge_policy=EdgeMergePolicy(self._assignment.region), progress=progress)
-        cpu = _CpuClock(_threads(aggregation.num_threads))
+        cpu = _CpuClock()
         out = strategy.fuse([AggregationPart(r.device, r.model, r.cameras) for r in res])
         if fault is not None:  # a fusion that retrained fewer steps (or none: a merge, no overlap) dies before it delivers
             fault(cfg.fault_step or 0)
@@ -438,7 +442,7 @@ class Cloud:
         cfg = self.config
         strategy = make_strategy(cfg.fusion, aggregation=cfg.aggregation, up=self.up, views_cache=self._views_cache,
                                  merge_policy=CloudMergePolicy(dict(zip(rp.edge_names, rp.regions, strict=True))))
-        cpu = _CpuClock(_threads(cfg.aggregation.num_threads))
+        cpu = _CpuClock()
         out = strategy.fuse([AggregationPart(r.edge, r.model, r.cameras) for r in res])
         notes = "; ".join(r.message for r in res if r.message)
         return CloudResult(out.model, out.seconds, out.mode, cpu_s=cpu.seconds(),
