@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from radiant.experiments.scale import ExperimentSettings
+from radiant.runtime.calibration import ProfileChoice
 from radiant.runtime.pipeline import Log, print_log
 from radiant.runtime.store import write_json
 
@@ -107,10 +108,6 @@ class ScalabilityConfig:
 QUICK = ScalabilityConfig(cameras=64, steps_scaler=0.3, downscale=2.0, epochs=1)
 
 
-def device_steps_per_image(cfg: ScalabilityConfig) -> float:
-    return cfg.steps_per_image * cfg.steps_scaler
-
-
 def _run_config(cfg: ScalabilityConfig, scene: Path, system: Path, out: Path, profile: str | None = None) -> Any:
     from radiant.runtime.config import RunConfig
 
@@ -120,10 +117,10 @@ def _run_config(cfg: ScalabilityConfig, scene: Path, system: Path, out: Path, pr
                      progress=False)
 
 
-def shared_profile(cfg: ScalabilityConfig, base_choice: Any) -> str:
+def shared_profile(cfg: ScalabilityConfig, base_choice: ProfileChoice) -> str:
     """The profile of the extension and the full run: with ``calibrate``, the base run's profiles
     file (one calibration for the three plans); otherwise what ``cfg.profile`` names."""
-    if cfg.profile == "calibrate" and getattr(base_choice, "path", None):
+    if cfg.profile == "calibrate" and base_choice.path:
         return str(base_choice.path)
     return cfg.profile
 
