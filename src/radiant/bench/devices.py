@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from radiant._atomic import write_json_atomic
 from radiant.bench.hierarchy import INSIDE, near_views
 
 
@@ -63,8 +64,7 @@ def plan(args: argparse.Namespace) -> dict:
     for name, task in ex.tasks.items():
         out["devices"][name] = {"edge": task.edge, "cameras": list(task.camera_names),
                                 "train": ex.train_config(len(task.cameras)).to_dict(), "sfm": ex.sfm_options()}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=1))
+    write_json_atomic(path, out)  # a later call reuses it: never half a file
     return out
 
 
@@ -209,8 +209,7 @@ def main(argv: list[str] | None = None) -> int:
             if path.is_file():
                 continue
             rec = train_one(args, pl, dev, overrides)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps(rec, indent=1))
+            write_json_atomic(path, rec)  # a rerun skips a device whose file exists
             print(f"[devices] {args.name} {dev}: {rec['images']} images, {rec['gaussians']} Gaussians, inside "
                   f"{_mean(rec.get('views'), rec['inside'])} dB, train {rec['train_s']:.0f} s", file=sys.stderr,
                   flush=True)
