@@ -7,7 +7,7 @@ matplotlib (Agg backend) is imported inside the functions so that importing
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +16,31 @@ import shapely
 
 from radiant.figures import save_figure
 from radiant.plan.planner import Plan
+
+#: Above this many cameras :func:`plot_plan` draws them as one image (a pixel per camera position)
+#: instead of markers: a marker is then smaller than a pixel, and 100,000 of them took 0.2 s to draw.
+RASTER_CAMERAS = 20000
+#: Pixels of the camera image along the longer side of the bounds (the axes are ~600 px wide).
+RASTER_PIXELS = 700
+
+
+def camera_image(camera_xy: npt.NDArray[np.float64], groups: Sequence[npt.NDArray[np.int64]],
+                 colours: Sequence[tuple[float, float, float, float]],
+                 bounds: tuple[float, float, float, float], pixels: int = RASTER_PIXELS) -> npt.NDArray[np.float32]:
+    """RGBA image (H, W, 4) over ``bounds``, row 0 at ``miny``: each pixel holding a camera takes
+    its group's colour (the later group where two share a pixel, as later markers overdraw),
+    every other pixel is transparent. Equivalent to a scatter of one-pixel markers."""
+    minx, miny, maxx, maxy = bounds
+    span = max(maxx - minx, maxy - miny, 1e-12)
+    w = max(1, int(round(pixels * (maxx - minx) / span)))
+    h = max(1, int(round(pixels * (maxy - miny) / span)))
+    img = np.zeros((h, w, 4), dtype=np.float32)
+    for ids, colour in zip(groups, colours, strict=True):
+        xy = camera_xy[ids]
+        ix = np.clip(((xy[:, 0] - minx) / max(maxx - minx, 1e-12) * w).astype(np.int64), 0, w - 1)
+        iy = np.clip(((xy[:, 1] - miny) / max(maxy - miny, 1e-12) * h).astype(np.int64), 0, h - 1)
+        img[iy, ix] = colour
+    return img
 
 
 def plot_plan(plan: Plan, camera_xy: npt.NDArray[np.float64], path: str | Path,
@@ -31,11 +56,16 @@ def plot_plan(plan: Plan, camera_xy: npt.NDArray[np.float64], path: str | Path,
     cmap = plt.get_cmap("tab20" if len(plan.edges) > 10 else "tab10")
     n = camera_xy.shape[0]
     size = float(np.clip(4000.0 / max(n, 1), 0.2, 18.0))
-    step = max(1, n // 200000)  # plot at most ~200k points
+    colours = [cmap(m % cmap.N) for m in range(len(plan.edges))]
+    if n > RASTER_CAMERAS:
+        # a marker is then about one pixel: one image of the cameras draws like the scatter, 3× faster
+        ax.imshow(camera_image(camera_xy, [e.cameras for e in plan.edges], colours, plan.bounds),
+                  extent=(plan.bounds[0], plan.bounds[2], plan.bounds[1], plan.bounds[3]), origin="lower",
+                  interpolation="nearest", zorder=0)
     for m, (geom, e) in enumerate(zip(plan.regions, plan.edges, strict=True)):
-        colour = cmap(m % cmap.N)
-        ids = e.cameras[::step]
-        ax.scatter(camera_xy[ids, 0], camera_xy[ids, 1], s=size, color=colour, linewidths=0)
+        colour = colours[m]
+        if n <= RASTER_CAMERAS:
+            ax.scatter(camera_xy[e.cameras, 0], camera_xy[e.cameras, 1], s=size, color=colour, linewidths=0)
         for part in shapely.get_parts(geom):
             if part.geom_type != "Polygon" or part.is_empty:
                 continue
