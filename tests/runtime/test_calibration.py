@@ -77,8 +77,42 @@ def test_profile_predicts_a_held_out_count(tiny_scene: Path, tiny_system: Path, 
     assert pts["train_s"][2] > pts["train_s"][0]  # 8 images train 4x the steps of 2
 
 
+@pytest.mark.slow
+def test_parallel_lanes_measure_the_same_work(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    """Two counts measured at once in two worker processes train exactly the models they train one
+    after another here (one thread each: deterministic), and each is timed."""
+    ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", profile="assumed",
+                              num_threads=1, steps_per_image=10))
+    ex.prepare()
+    job = calibration.CalibrationJob(
+        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.train_config, ex.sfm_options(),
+        ex.aggregation(1), "aggregate", "aggregate", 1, {})
+    logged: list[str] = []
+    serial = calibration.measure_costs(job, [2, 5], lanes=1)
+    parallel = calibration.measure_costs(job, [2, 5], log=logged.append, lanes=2)
+    for key in ("k", "model_bytes", "gaussians", "sfm"):
+        assert parallel[key] == serial[key], key
+    assert all(t > 0 for t in parallel["train_s"]) and all(t > 0 for t in parallel["aggregate_s"])
+    assert len(logged) == 2 and all("2 at once" in m for m in logged)
+
+
+def test_calibration_lanes_follow_how_the_run_shares_the_cores(tiny_scene: Path, tiny_system: Path,
+                                                               tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 4)
+
+    def lanes(**kw) -> int:
+        return LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", **kw)).calibration_lanes()
+
+    assert lanes(num_threads=None) == 1  # the local executor: one device after another
+    assert lanes(executor="ray", num_threads=None) == 4  # a local Ray instance: one device per core
+    assert lanes(executor="ray", num_threads=2) == 2
+    assert lanes(executor="ray", num_threads=1, address="10.0.0.1:6379") == 1  # devices on other nodes
+
+
 def _fake_points(calls: list[tuple[int, ...]]):
-    def measure(job, counts, log=None):
+    def measure(job, counts, log=None, lanes=1):
         calls.append(tuple(counts))
         ks = [float(k) for k in counts]
         return {"k": ks, "train_s": [2.0 * k for k in ks], "init_s": [0.1 * k for k in ks],

@@ -102,12 +102,13 @@ class CalibrationJob:
 
 
 def host_identity() -> dict[str, Any]:
-    """What identifies this host's speed for the cache key."""
+    """What identifies this host's speed for the cache key. Not torch's thread count: it is process
+    state that every training changes (the run's threads are in the configuration instead)."""
     import torch
 
     return {"node": platform.node(), "machine": platform.machine(), "processor": platform.processor(),
             "system": platform.system(), "cpus": os.cpu_count(), "python": platform.python_version(),
-            "torch": torch.__version__, "torch_threads": torch.get_num_threads()}
+            "torch": torch.__version__}
 
 
 def cache_dir(configured: Path | None) -> Path:
@@ -137,11 +138,68 @@ def nested_patches(xy: npt.NDArray[np.float64], counts: Sequence[int]) -> list[n
     return [order[:k] for k in counts]
 
 
-def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = None) -> dict[str, list[float]]:
-    """Init, train, model bytes, Gaussians and aggregation time of a device job per image count."""
+@dataclass(frozen=True)
+class CountTask:
+    """One image count's measurement as plain data, so that it can run in another process."""
+
+    k: int
+    cameras: list[Camera]
+    images: list[np.ndarray]
+    train: Any
+    """The radiant.train.TrainConfig of a device of k images."""
+    sfm_options: dict[str, Any]
+    sfm_inputs: dict[str, Any]
+    aggregation: AggregateConfig | None
+    """The fusion to time on the trained model (its epochs set), or None."""
+    initializer: Callable[..., Any] | None = None
+
+
+def measure_count(task: CountTask) -> dict[str, Any]:
+    """Train (and fuse) one count's device job; its costs in CPU seconds per thread of this process."""
     from radiant.aggregate.retrain import AggregationPart, aggregate_models
     from radiant.train import train_from_images
 
+    cpu0 = time.process_time()
+    res = train_from_images(task.cameras, task.images, task.train, init="sfm", sfm_options=dict(task.sfm_options),
+                            initializer=task.initializer, **task.sfm_inputs)
+    # CPU time per thread (capped at the wall time), split over init and train as the latency clock does
+    wall = res.init_s + res.train_s
+    cpu = (time.process_time() - cpu0) / max(_threads(task.train.num_threads), 1)
+    share = min(1.0, cpu / wall) if wall > 0 and cpu > 0 else 1.0
+    model = res.model
+    agg_s = 0.0
+    if len(model) and task.aggregation is not None:
+        t0 = time.process_time()
+        aggregate_models([AggregationPart("calibration", model, tuple(task.cameras))], task.aggregation)
+        agg_s = (time.process_time() - t0) / max(_threads(task.aggregation.num_threads), 1)
+    return {"k": task.k, "train_s": res.train_s * share, "init_s": res.init_s * share,
+            "model_bytes": float(model.nbytes()), "gaussians": float(len(model)), "aggregate_s": agg_s,
+            "sfm": 1.0 if res.init_method == "sfm" else 0.0, "init_method": res.init_method, "steps": res.steps}
+
+
+def warm_up(task: CountTask) -> None:
+    """Not measured: the first job of a process pays one-time costs (kernel loading, allocator growth,
+    SfM set-up) that would otherwise be fitted as the cost of the smallest count."""
+    from radiant.train import train_from_images
+
+    train_from_images(task.cameras, task.images, replace(task.train, iters=10), init="sfm",
+                      sfm_options=dict(task.sfm_options), initializer=task.initializer, **task.sfm_inputs)
+
+
+def _lane(warm: CountTask) -> None:  # a worker process of a parallel calibration starts warm
+    warm_up(warm)
+
+
+def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = None,
+                  lanes: int = 1) -> dict[str, list[float]]:
+    """Init, train, model bytes, Gaussians and aggregation time of a device job per image count.
+
+    ``lanes``: how many device jobs the run itself computes at once on this host. One (the local
+    executor: one device after another) measures the counts one after another here; more (a local
+    Ray instance: a device per core) measures them at once, each in a worker process of its own on
+    the run's threads per device, so every count is timed under the same sharing of the cores as
+    the run's devices, and the calibration takes about 1/lanes of the wall time.
+    """
     ks = [int(k) for k in counts]
     if not ks or min(ks) < 1:
         raise ValueError(f"calibration counts must be positive integers (got {list(counts)})")
@@ -149,44 +207,40 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
         raise ValueError(f"a calibration count of {max(ks)} images exceeds the scene's {len(job.cameras)} "
                          "training images")
     agg_epochs = job.aggregation.epochs if job.edge_mode == "aggregate" else job.cloud_epochs
-    out: dict[str, list[float]] = {"k": [], "train_s": [], "init_s": [], "model_bytes": [], "gaussians": [],
-                                   "aggregate_s": [], "sfm": []}
+    aggregation = replace(job.aggregation, epochs=agg_epochs) if agg_epochs > 0 else None
     patches = nested_patches(job.ground_xy, ks)
-    # Warm-up, not measured: the first job of a process pays one-time costs (kernel loading, allocator
-    # growth, SfM set-up) that would otherwise be fitted as the cost of the smallest count.
-    warm = [job.cameras[int(i)] for i in patches[0]]
-    train_from_images(warm, [job.load_image(c.name) for c in warm], replace(job.train_for(ks[0]), iters=10),
-                      init="sfm", sfm_options=dict(job.sfm_options), initializer=job.initializer,
-                      **job.sfm_inputs(warm))
-    for k, ids in zip(ks, patches, strict=True):
+
+    def task(k: int, ids: npt.NDArray[np.int64]) -> CountTask:
         cams = [job.cameras[int(i)] for i in ids]
-        images = [job.load_image(c.name) for c in cams]
-        train_cfg = job.train_for(k)
-        sfm_inputs = job.sfm_inputs(cams)  # loading them is not part of the measured init
-        cpu0 = time.process_time()
-        res = train_from_images(cams, images, train_cfg, init="sfm", sfm_options=dict(job.sfm_options),
-                                initializer=job.initializer, **sfm_inputs)
-        del sfm_inputs
-        # CPU time per thread (capped at the wall time), split over init and train as the latency clock does
-        wall = res.init_s + res.train_s
-        cpu = (time.process_time() - cpu0) / max(_threads(train_cfg.num_threads), 1)
-        share = min(1.0, cpu / wall) if wall > 0 and cpu > 0 else 1.0
-        model = res.model
-        agg_s = 0.0
-        if len(model) and agg_epochs > 0:
-            cfg = replace(job.aggregation, epochs=agg_epochs)
-            t0 = time.process_time()
-            aggregate_models([AggregationPart("calibration", model, tuple(cams))], cfg)
-            # CPU time per thread, as the latency clock emulates a stage
-            agg_s = (time.process_time() - t0) / max(_threads(cfg.num_threads), 1)
-        for key, v in (("k", k), ("train_s", res.train_s * share), ("init_s", res.init_s * share),
-                       ("model_bytes", float(model.nbytes())), ("gaussians", float(len(model))),
-                       ("aggregate_s", agg_s), ("sfm", 1.0 if res.init_method == "sfm" else 0.0)):
-            out[key].append(float(v))
+        return CountTask(k, cams, [job.load_image(c.name) for c in cams], job.train_for(k),
+                         dict(job.sfm_options), job.sfm_inputs(cams), aggregation, job.initializer)
+
+    if lanes <= 1 or len(ks) == 1:
+        warm_up(task(ks[0], patches[0]))
+        # one count's images at a time (at SfM size they can be large)
+        results = [measure_count(task(k, ids)) for k, ids in zip(ks, patches, strict=True)]
+    else:
+        tasks = [task(k, ids) for k, ids in zip(ks, patches, strict=True)]
+        warm = replace(tasks[0], k=0)
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawned, not forked: a fork of a process whose torch and kernel thread pools have run can hang
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(lanes, len(tasks)), mp_context=ctx,
+                                 initializer=_lane, initargs=(warm,)) as pool:
+            # the largest first: the smaller ones share the other lanes
+            order = sorted(range(len(tasks)), key=lambda i: -tasks[i].k)
+            futures = {i: pool.submit(measure_count, tasks[i]) for i in order}
+            results = [futures[i].result() for i in range(len(tasks))]
+    out: dict[str, list[float]] = {key: [float(r[key]) for r in results]
+                                   for key in ("k", "train_s", "init_s", "model_bytes", "gaussians", "aggregate_s", "sfm")}
+    for r in results:
         if log is not None:
-            log(f"calibration k={k}: init {res.init_s * share:.1f} s ({res.init_method}), train "
-                f"{res.train_s * share:.1f} s CPU per thread "
-                f"({res.steps} steps), {len(model)} Gaussians, aggregate {agg_s:.1f} s ({agg_epochs} epochs)")
+            log(f"calibration k={r['k']}: init {r['init_s']:.1f} s ({r['init_method']}), train "
+                f"{r['train_s']:.1f} s CPU per thread ({r['steps']} steps), {int(r['gaussians'])} Gaussians, "
+                f"aggregate {r['aggregate_s']:.1f} s ({agg_epochs} epochs)"
+                + ("" if lanes <= 1 else f", {min(lanes, len(ks))} at once"))
     out["aggregate_epochs"] = [float(agg_epochs)] * len(ks)
     return out
 
@@ -248,8 +302,10 @@ def _choice(source: ProfileSource, path: Path, doc: Mapping[str, Any], seconds: 
 
 
 def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache: Path | None = None,
-                    counts: Sequence[int] = (), n_devices: int = 1, log: Log | None = None) -> tuple[System, ProfileChoice]:
-    """The system the plan uses and which profile it is on (see the module docstring)."""
+                    counts: Sequence[int] = (), n_devices: int = 1, lanes: int = 1,
+                    log: Log | None = None) -> tuple[System, ProfileChoice]:
+    """The system the plan uses and which profile it is on (see the module docstring); ``lanes``
+    as in :func:`measure_costs` (part of the key through ``job.configuration``)."""
     if profile == "assumed":
         return system, ProfileChoice("assumed", system.source)
     if profile != "calibrate":
@@ -274,7 +330,7 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
     if log is not None:
         log(f"profile: calibrating this host for this run's configuration on {list(ks)} images")
     t0 = time.perf_counter()
-    points = measure_costs(job, ks, log)
+    points = measure_costs(job, ks, log, lanes=lanes)
     seconds = time.perf_counter() - t0
     write_json_atomic(path, profile_document(points, key, job.configuration, host, seconds))
     sys2, _host, doc = apply_profile(system, path, job)

@@ -17,6 +17,7 @@ when its inputs exist, so devices train in parallel and an edge fuses while othe
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -140,14 +141,23 @@ class Pipeline:
             "step_rule": asdict(cfg.step_rule_of()), "train": train, "threads": self.threads(),
             "backend": cfg.backend, "sfm": {k: v for k, v in self.sfm_options().items() if k not in ("num_threads", "seed")},
             "edge_mode": cfg.edge_mode, "edge_epochs": self.edge_epochs(), "cloud_mode": self.cloud_mode_of(system),
-            "cloud_epochs": self.cloud_epochs_of(system), "optimise": cfg.optimise, "counts": list(cfg.profile_counts)}
+            "cloud_epochs": self.cloud_epochs_of(system), "optimise": cfg.optimise, "counts": list(cfg.profile_counts),
+            "lanes": self.calibration_lanes()}
         job = CalibrationJob(cams, self.loader.load, self.train_xy, self.train_config, self.sfm_options(),
                              self.aggregation(self.edge_epochs()), cfg.edge_mode, self.cloud_mode_of(system),
                              self.cloud_epochs_of(system), configuration,  # the real SfM, not a test's initializer
                              sfm_view=self.sfm_view())
         n_devices = sum(len(e.devices) for e in system.edges)
         return resolve_profile(cfg.profile, system, job, cache=cfg.profile_cache, counts=cfg.profile_counts,
-                               n_devices=n_devices, log=self.log)
+                               n_devices=n_devices, lanes=self.calibration_lanes(), log=self.log)
+
+    def calibration_lanes(self) -> int:
+        """How many device jobs run at once on this host: a local Ray instance runs a device per
+        ``threads()`` cores (so the calibration measures that many counts at once, under the same
+        sharing of the cores); the local executor, and a Ray cluster whose devices are elsewhere, one."""
+        if self.cfg.executor != "ray" or self.cfg.address is not None:
+            return 1
+        return max(1, (os.cpu_count() or 1) // max(self.threads() or 1, 1))
 
     def sfm_view(self) -> Callable[[Sequence[str]], tuple[list[Camera], list[np.ndarray]]] | None:
         """Cameras and uint8 images at the size a device's SfM sees them, as ``Device.run`` loads
