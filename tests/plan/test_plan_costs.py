@@ -16,6 +16,27 @@ def test_polynomial_is_monotone_for_nonnegative_coefficients(coeffs: list[float]
     assert p.at(3) == pytest.approx(sum(c * 3**i for i, c in enumerate(coeffs)))
 
 
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(0.0, 10.0), min_size=1, max_size=4), st.floats(0.0, 100.0))
+def test_linear_beyond_is_the_tangent_past_x0_and_stays_monotone(coeffs: list[float], x0: float) -> None:
+    p = Polynomial.of(coeffs)
+    q = p.linear_beyond(x0)
+    k = np.linspace(0.0, 3 * x0 + 10, 301)
+    inside = k <= x0
+    assert np.array_equal(q(k[inside]), p(k[inside]))  # unchanged up to x0
+    slope = sum(i * c * x0 ** (i - 1) for i, c in enumerate(coeffs) if i)
+    assert np.allclose(q(k[~inside]), p.at(x0) + slope * (k[~inside] - x0), rtol=1e-9, atol=1e-9)
+    assert np.all(np.diff(q(k)) >= -1e-9 * max(1.0, float(q(k).max())))
+    assert q.scaled(2.0).at(2 * x0 + 5) == pytest.approx(2.0 * q.at(2 * x0 + 5))  # scaling keeps x0
+
+
+def test_linear_beyond_a_quadratic_grows_less_than_the_quadratic() -> None:
+    quad = Polynomial.of([0.0, 0.127, 0.00314])  # the default-scale calibration's aggregation fit
+    lin = quad.linear_beyond(25.0)
+    assert lin.at(175) == pytest.approx(quad.at(25) + (0.127 + 2 * 0.00314 * 25) * 150)
+    assert lin.at(175) < 0.5 * quad.at(175)
+
+
 def test_fit_recovers_exact_polynomial() -> None:
     k = np.array([8, 16, 32, 64, 128], dtype=float)
     y = 3.0 + 0.5 * k + 0.002 * k**2

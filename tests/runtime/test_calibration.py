@@ -251,3 +251,30 @@ def test_calibration_runs_sfm_at_the_devices_sfm_size(tiny_scene: Path, tiny_sys
     ex1 = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run1", tmp_path / "cache", profile="assumed"))
     ex1.prepare()
     assert ex1.sfm_view() is None  # trained at full size: SfM's images are the training images
+
+
+def test_calibrated_aggregation_grows_linearly_past_the_measured_counts(tiny_system: Path, tmp_path: Path) -> None:
+    """Edges and the cloud aggregate far more views than a calibration count: past the largest count
+    the fitted aggregation continues along its tangent (a view costs about the same once a part is
+    larger than a view's footprint)."""
+    from types import SimpleNamespace
+
+    from radiant.plan import load_system
+
+    ks = [5.0, 10.0, 20.0]
+    points = {"k": ks, "train_s": [2.0 * k for k in ks], "init_s": [0.1 * k for k in ks],
+              "model_bytes": [1e4 * k for k in ks], "gaussians": [40.0 * k for k in ks],
+              "aggregate_s": [0.01 * k * k for k in ks], "aggregate_epochs": [2.0] * 3}
+    path = tmp_path / "profile.json"
+    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    job = SimpleNamespace(aggregation=SimpleNamespace(epochs=4), edge_mode="aggregate", cloud_mode="aggregate",
+                          cloud_epochs=2)
+    system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
+    cloud, edge = system.cloud.aggregate_s, system.edges[0].aggregate_s
+    assert host.aggregate_s is not None
+    fitted = host.aggregate_s
+    assert cloud.at(10) == pytest.approx(fitted.at(10))  # inside the measured counts: the fit (2 of 2 epochs)
+    assert edge.at(10) == pytest.approx(2 * fitted.at(10))  # 4 epochs measured at 2
+    slope = fitted.derivative_at(20.0)
+    assert cloud.at(200) == pytest.approx(fitted.at(20) + slope * 180)
+    assert cloud.at(200) < fitted.at(200) / 3

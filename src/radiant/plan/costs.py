@@ -28,24 +28,45 @@ BYTES_PER_GAUSSIAN = 62 * 4
 
 @dataclass(frozen=True)
 class Polynomial:
-    """``p(k) = sum_i coeffs[i] * k**i`` with non-negative, finite coefficients."""
+    """``p(k) = sum_i coeffs[i] * k**i`` with non-negative, finite coefficients.
+
+    ``linear_from``: where given, beyond it ``p`` continues along its tangent there,
+    ``p(k) = p(x0) + p'(x0) (k - x0)`` for ``k > x0`` (still non-decreasing: ``p' >= 0``); for a
+    cost fitted on small counts whose growth is known to become linear past them.
+    """
 
     coeffs: tuple[float, ...]
+    linear_from: float | None = None
 
     def __post_init__(self) -> None:
         assert len(self.coeffs) >= 1, "a polynomial needs at least one coefficient"
         assert all(math.isfinite(c) and c >= 0.0 for c in self.coeffs), self.coeffs
+        assert self.linear_from is None or (math.isfinite(self.linear_from) and self.linear_from >= 0.0)
 
     @classmethod
     def of(cls, coeffs: Sequence[float]) -> Polynomial:
         return cls(tuple(float(c) for c in coeffs))
 
-    def __call__(self, k: float | npt.ArrayLike) -> FloatArray:
-        """Horner evaluation; with non-negative coefficients every step is monotone in k."""
-        x = np.asarray(k, dtype=np.float64)
+    def _horner(self, x: FloatArray) -> FloatArray:
         acc = np.zeros_like(x)
         for c in reversed(self.coeffs):
             acc = acc * x + c
+        return acc
+
+    def derivative_at(self, k: float) -> float:
+        """``p'(k)`` of the polynomial itself."""
+        return float(sum(i * c * k ** (i - 1) for i, c in enumerate(self.coeffs) if i))
+
+    def __call__(self, k: float | npt.ArrayLike) -> FloatArray:
+        """Horner evaluation; with non-negative coefficients every step is monotone in k."""
+        x = np.asarray(k, dtype=np.float64)
+        acc = self._horner(x)
+        x0 = self.linear_from
+        if x0 is not None:
+            beyond = x > x0
+            if np.any(beyond):
+                p0 = float(self._horner(np.asarray(x0, dtype=np.float64)))
+                acc = np.where(beyond, p0 + self.derivative_at(x0) * (x - x0), acc)
         return acc
 
     def at(self, k: float) -> float:
@@ -54,7 +75,11 @@ class Polynomial:
     def scaled(self, factor: float) -> Polynomial:
         """``factor * p`` (factor > 0)."""
         assert factor > 0.0 and math.isfinite(factor), factor
-        return Polynomial(tuple(c * factor for c in self.coeffs))
+        return Polynomial(tuple(c * factor for c in self.coeffs), self.linear_from)
+
+    def linear_beyond(self, x0: float) -> Polynomial:
+        """This polynomial, continued along its tangent past ``x0``."""
+        return Polynomial(self.coeffs, float(x0))
 
     def as_list(self) -> list[float]:
         return list(self.coeffs)

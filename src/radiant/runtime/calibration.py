@@ -274,11 +274,20 @@ def profile_document(points: Mapping[str, Sequence[float]], key: str, configurat
             "classes": {"host": entry}}
 
 
-def _aggregate(host: DeviceClass, measured_epochs: float, epochs: int, mode: FusionMode) -> Polynomial:
-    """The aggregation time for ``epochs`` epochs (it is proportional to them; the merges cost ~nothing)."""
+def _aggregate(host: DeviceClass, measured_epochs: float, epochs: int, mode: FusionMode,
+               largest_count: float | None) -> Polynomial:
+    """The aggregation time for ``epochs`` epochs (it is proportional to them; the merges cost ~nothing).
+
+    Past the largest measured count it grows linearly, along the fit's tangent there: an epoch
+    renders each view once, and a view sees a bounded footprint, so once a part is larger than a
+    footprint each further view costs about the same; the measured counts (nested patches up to a
+    device's share) still lie where the views' Gaussians grow with the patch, and their quadratic
+    fit, extrapolated to an edge's or the cloud's counts, predicted the default-scale cloud fusion
+    at 2.3x and 5.9x its emulated time (118 and 300 s against 51 s; the tangent gives 48 and 62 s)."""
     if mode != "aggregate" or epochs <= 0 or host.aggregate_s is None or measured_epochs <= 0:
         return ZERO
-    return host.aggregate_s.scaled(epochs / measured_epochs)
+    poly = host.aggregate_s.scaled(epochs / measured_epochs)
+    return poly if largest_count is None else poly.linear_beyond(largest_count)
 
 
 def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[System, DeviceClass, dict[str, Any]]:
@@ -286,8 +295,10 @@ def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[
     profiles = load_profiles(doc_path)
     host = profiles.classes[profiles.host]
     measured = float(profiles.document.get("aggregate_epochs", job.aggregation.epochs))
-    edge = _aggregate(host, measured, job.aggregation.epochs, job.edge_mode)
-    cloud = _aggregate(host, measured, job.cloud_epochs, job.cloud_mode)
+    ks = profiles.document.get("classes", {}).get(profiles.host, {}).get("points", {}).get("k") or []
+    largest = float(max(ks)) if ks else None
+    edge = _aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest)
+    cloud = _aggregate(host, measured, job.cloud_epochs, job.cloud_mode, largest)
     return system_with_profile(system, host, edge, cloud), host, dict(profiles.document)
 
 
