@@ -37,7 +37,14 @@ from radiant.data.camera import Camera
 from radiant.data.colmap import write_colmap_model
 from radiant.data.synth.noise import hash01
 from radiant.data.synth.raycast import pixel_rays
-from radiant.data.synth.scene import ProgressFn, _covis_job, _print_progress, _render_job, _worker_init
+from radiant.data.synth.scene import (
+    ProgressFn,
+    _covis_job,
+    _print_progress,
+    _render_job,
+    _sample_points,
+    _worker_init,
+)
 from radiant.data.synth.survey import TEST_EVERY, Survey, held_out_views
 from radiant.data.synth.world import TOWN, SyntheticWorld
 
@@ -188,12 +195,13 @@ def _render_new(
             n_workers, initializer=_worker_init, initargs=(world, image_dir, supersample, seed))
     try:
         rendered = map(_render_job, jobs) if pool is None else pool.imap_unordered(_render_job, jobs, chunksize=4)
-        results = []
+        rendered_uv = []
         for k, res in enumerate(rendered):
-            results.append(res)
+            rendered_uv.append(res)
             if report is not None:
                 report(k + 1, len(jobs), time.perf_counter() - t0)
-        results.sort(key=lambda r: r[0])
+        rendered_uv.sort(key=lambda r: r[0])
+        results = _sample_points(world, [(i, cameras[i], uv) for i, uv in rendered_uv])
         new_pts = [r[2] for r in results]
         pts = np.concatenate([np.asarray(old_points, np.float64).reshape(-1, 3), *new_pts])
         cols = np.concatenate([np.asarray(old_colors, np.uint8).reshape(-1, 3), *[r[3] for r in results]])

@@ -1,9 +1,10 @@
 """``make_synthetic_scene``: render the survey of a synthetic world and write it as a COLMAP scene.
 
 Images are rendered (in worker processes when asked) and written as they come; sparse points are
-first hits of pixel-centre rays of the written images, coloured with the exact shaded colour at
-that point. Each point's track lists its source image and pixel plus every other view that sees it
-unoccluded (checked with the ray caster), at its exact projection.
+first hits of pixel-centre rays of the written images (traced for many views at once, in the
+calling process), coloured with the exact shaded colour at that point. Each point's track lists
+its source image and pixel plus every other view that sees it unoccluded (checked with the ray
+caster), at its exact projection.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 from radiant._atomic import atomic_path, write_json_atomic
 from radiant.data.camera import Camera
 from radiant.data.colmap import write_colmap_model
-from radiant.data.synth.raycast import covisible_observations, pixel_rays, render, trace
+from radiant.data.synth.raycast import covisible_observations, render_image, trace_views
 from radiant.data.synth.shading import AMBIENT, SKY_HORIZON, SKY_ZENITH, SUN_DIRECTION
 from radiant.data.synth.survey import TEST_EVERY, held_out_views, plan_survey
 from radiant.data.synth.world import SKY, SyntheticWorld
@@ -42,24 +43,46 @@ def _worker_init(world: SyntheticWorld, image_dir: Path, supersample: int, seed:
     _WORKER_STATE[:] = [(world, image_dir, supersample, seed)]
 
 
-def _render_job(job: tuple[int, Camera, int]) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    """Render and write image ``i``; sample its points: (i, uv [k, 2], points [k, 3], colours [k, 3] u8)."""
+def _render_job(job: tuple[int, Camera, int]) -> tuple[int, np.ndarray]:
+    """Render and write image ``i``; pick the pixels its points are sampled at: (i, uv [k, 2])."""
     i, cam, k = job
     world, image_dir, supersample, seed = _WORKER_STATE[0]
-    img, _ = render(world, cam, supersample=supersample)
+    img = render_image(world, cam, supersample=supersample)
     from PIL import Image
 
     with atomic_path(image_dir / cam.name) as tmp:
-        Image.fromarray(np.round(img * 255.0).astype(np.uint8)).save(tmp, format="PNG")
+        # zlib level 1: a third of the default's time, files ~3 % larger (the textures are noisy)
+        Image.fromarray(np.round(img * 255.0).astype(np.uint8)).save(tmp, format="PNG", compress_level=1)
     if k == 0:
-        return i, np.zeros((0, 2)), np.zeros((0, 3)), np.zeros((0, 3), np.uint8)
+        return i, np.zeros((0, 2))
     rng = np.random.default_rng([seed, 0x9017, i])
     pix = rng.choice(cam.width * cam.height, size=min(k, cam.width * cam.height), replace=False)
-    uv = np.stack([pix % cam.width + 0.5, pix // cam.width + 0.5], axis=-1).astype(np.float64)
-    o, d = pixel_rays(cam, uv)
-    hits = trace(world, o, d)
-    ok = hits["kind"] != SKY
-    return i, uv[ok], hits["point"][ok], np.round(hits["rgb"][ok] * 255.0).astype(np.uint8)
+    return i, np.stack([pix % cam.width + 0.5, pix // cam.width + 0.5], axis=-1).astype(np.float64)
+
+
+def _sample_points(
+    world: SyntheticWorld, views: list[tuple[int, Camera, np.ndarray]]
+) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per view ``(i, camera, uv)``, the first hits of the rays through its sample pixels:
+    (i, uv [k, 2], points [k, 3], colours [k, 3] u8) of the rays that hit. Many views are
+    traced at once: a view's few dozen rays alone would cost mostly per-call overhead."""
+    out: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+    start = 0
+    while start < len(views):
+        stop, n = start, 0
+        while stop < len(views) and (stop == start or n + len(views[stop][2]) <= 1 << 14):
+            n += len(views[stop][2])
+            stop += 1
+        batch = views[start:stop]
+        hits = trace_views(world, [(cam, uv) for _, cam, uv in batch])
+        r0 = 0
+        for i, _, uv in batch:
+            sl = slice(r0, r0 + len(uv))
+            r0 += len(uv)
+            ok = hits["kind"][sl] != SKY
+            out.append((i, uv[ok], hits["point"][sl][ok], np.round(hits["rgb"][sl][ok] * 255.0).astype(np.uint8)))
+        start = stop
+    return out
 
 
 def _covis_job(
@@ -121,7 +144,7 @@ def make_synthetic_scene(
     image_dir.mkdir(parents=True, exist_ok=True)
     per_image = [points // cameras + (1 if i < points % cameras else 0) for i in range(cameras)]
     jobs = [(i, cam, per_image[i]) for i, cam in enumerate(survey.cameras)]
-    results: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+    rendered_uv: list[tuple[int, np.ndarray]] = []
     n_workers = max(1, min(int(workers), cameras))
     pool = None
     if n_workers == 1:
@@ -138,10 +161,11 @@ def make_synthetic_scene(
             map(_render_job, jobs) if pool is None else pool.imap_unordered(_render_job, jobs, chunksize=4)
         )
         for k, res in enumerate(rendered):
-            results.append(res)
+            rendered_uv.append(res)
             if report is not None:
                 report(k + 1, cameras, time.perf_counter() - t0)
-        results.sort(key=lambda r: r[0])
+        rendered_uv.sort(key=lambda r: r[0])
+        results = _sample_points(world, [(i, survey.cameras[i], uv) for i, uv in rendered_uv])
         names = {c.name for c in survey.cameras}
         for stale in image_dir.glob("img_*.png"):  # left over from an earlier, larger run
             if stale.name not in names:

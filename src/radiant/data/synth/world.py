@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -69,6 +70,10 @@ class Building:
 
     def vertices(self) -> np.ndarray:
         """World coordinates of the prism's vertices [V, 3] (for view culling)."""
+        return self._vertices.copy()
+
+    @cached_property
+    def _vertices(self) -> np.ndarray:  # every view culls with them: computed once
         pts = []
         for sx in (-1, 1):
             for sy in (-1, 1):
@@ -170,6 +175,7 @@ class SyntheticWorld:
         X, Y = np.meshgrid(g, g)
         self.grid = self.smooth_height(X, Y)  # [iy, ix]
         self.grid_gx, self.grid_gy = self.smooth_gradient(X, Y)
+        self.__dict__.pop("_height_cells", None)  # a table of an earlier grid
         self.grid_origin = -span
         self.grid_cell = float(g[1] - g[0])
         # the bilinear patch's gradient is bounded by its steepest cell edges
@@ -334,18 +340,49 @@ class SyntheticWorld:
         return out
 
     def terrain_height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Terrain surface height: bilinear interpolation of the height grid."""
-        return self._bilinear((self.grid,), np.asarray(x, np.float64), np.asarray(y, np.float64))[0]
+        """Terrain surface height: bilinear interpolation of the height grid (as :meth:`_bilinear`,
+        the same arithmetic, with the cell values of :attr:`_height_cells`)."""
+        G = self.grid.shape[0]
+        u = np.asarray(x, np.float64) - self.grid_origin
+        v = np.asarray(y, np.float64) - self.grid_origin
+        if self.grid_cell != 1.0:  # x / 1.0 == x: no pass for the default extent's unit cells
+            u, v = u / self.grid_cell, v / self.grid_cell
+        u = np.clip(u, 0.0, G - 1.000001)
+        v = np.clip(v, 0.0, G - 1.000001)
+        iu, iv = np.floor(u), np.floor(v)
+        c = self._height_cells.take((iv * G + iu).astype(np.int64), axis=0)
+        fu = u - iu
+        a = c[..., 1] * fu + c[..., 0]  # h00 + (h01 - h00) fu
+        b = c[..., 3] * fu + c[..., 2]
+        return a + (b - a) * (v - iv)
+
+    @cached_property
+    def _height_cells(self) -> np.ndarray:
+        """Per grid cell ``iy * G + ix`` [G², 4]: h00, h01 - h00, h10, h11 - h10, one gather of
+        adjacent values for :meth:`terrain_height` (some ten calls per terrain ray)."""
+        G = self.grid.shape[0]
+        flat = np.concatenate([self.grid.ravel(), np.zeros(G + 1)])  # the last row, column: no cell
+        n = G * G
+        h00, h01, h10, h11 = flat[:n], flat[1 : n + 1], flat[G : n + G], flat[G + 1 : n + G + 1]
+        return np.stack([h00, h01 - h00, h10, h11 - h10], axis=-1)
 
     def terrain_normal(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Shading normal [..., 3]: from the smooth function's gradient, bilinearly interpolated."""
         gx, gy = self._bilinear(
             (self.grid_gx, self.grid_gy), np.asarray(x, np.float64), np.asarray(y, np.float64)
         )
-        n = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1)
-        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+        # |(-gx, -gy, 1)| summed in the order np.linalg.norm does, without its slow reduction
+        norm = np.sqrt(gx * gx + gy * gy + 1.0)
+        return np.stack([-gx / norm, -gy / norm, 1.0 / norm], axis=-1)
 
     # ---- land use
+
+    @cached_property
+    def block_kinds(self) -> np.ndarray:
+        """:meth:`block_kind` of every block [len(roads_x) + 1, len(roads_y) + 1] (the block
+        indices ``np.searchsorted`` gives), tabulated once for shading."""
+        i, j = np.meshgrid(np.arange(len(self.roads_x) + 1), np.arange(len(self.roads_y) + 1), indexing="ij")
+        return self.block_kind(i, j)
 
     def block_kind(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         """Land-use kind of block (i, j) (indices into the road arrays, block i between roads i-1, i)."""
