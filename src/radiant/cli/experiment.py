@@ -5,6 +5,7 @@ report.json and report.html) share one folder of kept runs (docs/experiments.md)
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from radiant.cli.run import add_run_options
@@ -48,9 +49,15 @@ def settings_from_args(args: argparse.Namespace):
     systems = tuple(s.strip() for s in args.systems.split(",") if s.strip())
     if not systems:
         raise ValueError("--systems must name at least one system")
+    jobs = getattr(args, "jobs", None)  # only `paper` has --jobs
+    if jobs is None:
+        jobs = min(len(systems) + 1, os.cpu_count() or 1) if args.experiment == "paper" else 1
+    if jobs < 1:
+        raise ValueError(f"--jobs must be at least 1 (got {jobs})")
     return ExperimentSettings(scene=Path(args.scene), out=Path(args.out), scale=QUICK_SCALE if args.quick else DEFAULT_SCALE,
                               systems=systems, seed=args.seed, num_threads=args.threads, backend=args.backend,
-                              with_lpips=not args.no_lpips, progress=not args.no_progress, profile=args.profile)
+                              with_lpips=not args.no_lpips, progress=not args.no_progress, profile=args.profile,
+                              jobs=jobs)
 
 
 def comparison_main(args: argparse.Namespace) -> int:
@@ -91,7 +98,13 @@ def add_comparison_parser(sub: argparse._SubParsersAction, name: str) -> None:
     c.add_argument("--quick", action="store_true", help="first-look sizes (80x60, ~300 device steps, 3 epochs)")
     c.add_argument("--profile", default="calibrate", metavar="calibrate|assumed|PATH",
                    help="cost profile the plans use (default calibrate)")
-    c.add_argument("--threads", type=int, default=None, help="CPU threads per role (default: all cores)")
+    c.add_argument("--threads", type=int, default=None,
+                   help="CPU threads per role (default: all cores, divided among --jobs)")
+    if name == "paper":
+        c.add_argument("--jobs", type=int, default=None,
+                       help="processes training the experiment's stages at once (the scalability step, the "
+                            "centralized model, each system's runs; default: one per core, at most one per "
+                            "system plus one); the results do not depend on it")
     c.add_argument("--backend", default="auto", help="rasterizer backend (default auto)")
     c.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     c.add_argument("--no-lpips", action="store_true", help="skip LPIPS (reported as null with the reason)")

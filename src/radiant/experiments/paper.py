@@ -85,18 +85,23 @@ def check_report(doc: dict) -> list[str]:
 def reproduce_commands(settings: ExperimentSettings, argv: Sequence[str] | None) -> list[str]:
     common = f"--scene {shlex.quote(str(settings.scene))} --out {shlex.quote(str(settings.out))}"
     common += f" --systems {','.join(settings.systems)}" + (" --quick" if settings.scale.name == "quick" else "")
+    if settings.jobs > 1:
+        common += f" --jobs {settings.jobs}"
     cmds = [] if not argv else ["radiant " + " ".join(shlex.quote(a) for a in argv)]
     cmds += [f"radiant experiment {e} {common}" for e in ("paper", "quality", "latency", "convergence")]
     return list(dict.fromkeys(cmds))
 
 
 def run_paper(settings: ExperimentSettings, log: Log, argv: Sequence[str] | None = None) -> dict:
+    from radiant.experiments.lanes import lane_settings, train_in_lanes
     from radiant.experiments.report_html import write_report_html
 
     t0, cpu0 = time.perf_counter(), time.process_time()
     start = machine()
     out = Path(settings.out)
     out.mkdir(parents=True, exist_ok=True)
+    settings = lane_settings(settings)
+    lanes = train_in_lanes(settings, log) if settings.jobs > 1 else {}
     runs = {s: SystemRuns(settings, s, log) for s in settings.systems}
     steps = [("scalability (Table II's scalability column)", run_scalability_for_paper), ("quality (Table II)", run_quality), ("latency (Figs. 9-10)", run_latency),
              ("convergence (Fig. 13)", run_convergence), ("fusion (Table III, Figs. 11-12)", run_fusion_sweep)]
@@ -111,7 +116,8 @@ def run_paper(settings: ExperimentSettings, log: Log, argv: Sequence[str] | None
     write_json(out / "report.json", report)
     end = machine()
     paper = {"settings": {"scene": str(settings.scene), "systems": list(settings.systems), "seed": settings.seed,
-                          "scale": settings.scale.as_dict(), "threads": settings.num_threads},
+                          "scale": settings.scale.as_dict(), "threads": settings.num_threads, "jobs": settings.jobs},
+             "lanes_s": lanes,
              "machine": {**start, "loadavg_end": end["loadavg"]}, "commands": reproduce_commands(settings, argv),
              "wall_s": time.perf_counter() - t0, "process_cpu_s": time.process_time() - cpu0,
              "stages": {name: dict(r.stages) for name, r in runs.items()},

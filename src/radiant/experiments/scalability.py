@@ -101,6 +101,8 @@ class ScalabilityConfig:
     """Cost profile of all three runs' plans: ``calibrate`` (the base run's calibration on this host,
     the same file for the other two), ``assumed`` (the system file's) or a profiles.json."""
     with_lpips: bool = False
+    num_threads: int | None = None
+    """CPU threads per role (None: all cores)."""
 
 
 #: ``--quick``: small sizes, a first look in minutes (30 steps per image at 80×60; a mean device
@@ -114,7 +116,7 @@ def _run_config(cfg: ScalabilityConfig, scene: Path, system: Path, out: Path, pr
     return RunConfig(scene=scene, system=system, out=out, steps_scaler=cfg.steps_scaler, step_rule="per_image",
                      steps_per_image=cfg.steps_per_image, downscale=cfg.downscale, epochs=cfg.epochs, seed=cfg.seed,
                      schedule="short", profile=profile or cfg.profile, executor="local", with_lpips=cfg.with_lpips,
-                     progress=False)
+                     num_threads=cfg.num_threads, progress=False)
 
 
 def shared_profile(cfg: ScalabilityConfig, base_choice: ProfileChoice) -> str:
@@ -276,8 +278,16 @@ def run_for_paper(settings: ExperimentSettings, log: Log, runs: object = None) -
     if sizes is None:
         log(f"scalability: not run at the custom scale {settings.scale.name!r} (only at quick and default)")
         return {"skipped": f"custom scale {settings.scale.name!r}"}
-    cfg = replace(sizes, seed=settings.seed, with_lpips=settings.with_lpips)
-    return run_scalability(Path(settings.out) / "scalability", cfg, log)
+    from radiant.experiments.kept import keep, load_kept, stage_key
+
+    cfg = replace(sizes, seed=settings.seed, with_lpips=settings.with_lpips, num_threads=settings.num_threads)
+    d = Path(settings.out) / "scalability"
+    key = stage_key(method="scalability", **{k: v for k, v in asdict(cfg).items() if k != "num_threads"})
+    kept = load_kept(d, key)
+    if kept is not None:
+        log(f"scalability: reusing the finished experiment in {d}")
+        return kept
+    return keep(d, key, run_scalability(d, cfg, log))
 
 
 def quality_checks_met(doc: dict[str, Any]) -> bool:

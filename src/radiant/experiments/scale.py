@@ -79,6 +79,9 @@ class ExperimentSettings:
     progress: bool = True
     profile: str = "calibrate"
     profile_cache: Path | None = None
+    jobs: int = 1
+    """Processes that train the experiment's stages at once (``experiments.lanes``); the results do
+    not depend on it, only the wall time."""
 
     def run_config(self, system: str, planner: Planner, out: Path) -> RunConfig:
         """The hierarchy run of ``planner`` on ``system`` at this scale (local executor: the

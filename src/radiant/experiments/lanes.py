@@ -1,0 +1,106 @@
+"""An experiment's heavy stages trained in parallel processes (``experiment paper --jobs N``).
+
+What costs the time of ``experiment paper`` is independent work: the scalability step, the
+centralized baseline and, per system, its hierarchy runs (radiant, even), the Fed3DGS-style fusion,
+the merges and the epoch sweep. :func:`train_in_lanes` spreads these units round-robin over ``jobs``
+spawned worker processes ("lanes"), each keeping its results in the experiment folder exactly as
+the one-process run does (``experiments.kept``, the runtime's ``devices/``); the one-process pass
+that follows (quality, latency, convergence, fusion, the report) then finds every stage kept and
+only scores and draws. The results are those of one process; only the wall time changes.
+
+Why processes, not threads per role: on a 2-core machine the native kernel gains only 1.16-1.6x
+from its second thread (docs/render.md), so two one-thread processes train ~1.7x what one
+two-thread process does. Each lane's roles get ``cores // jobs`` threads unless ``--threads`` says.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+
+from radiant.experiments.scale import ExperimentSettings
+
+Log = Callable[[str], None]
+#: A unit of work: "scalability", "centralized" or a system name.
+Unit = str
+
+
+def lane_settings(settings: ExperimentSettings) -> ExperimentSettings:
+    """The settings every lane and the pass after them run with: ``cores // jobs`` threads per role
+    unless threads were asked (so the kept device runs match what the final pass would train)."""
+    if settings.jobs <= 1 or settings.num_threads is not None:
+        return settings
+    return replace(settings, num_threads=max(1, (os.cpu_count() or 1) // settings.jobs))
+
+
+def units_of(settings: ExperimentSettings) -> list[Unit]:
+    """The independent units of ``experiment paper`` (the scalability step only at the scales it runs at)."""
+    head = ["scalability"] if settings.scale.name in ("quick", "default") else []
+    return [*head, "centralized", *settings.systems]
+
+
+def assign(units: Sequence[Unit], jobs: int) -> list[list[Unit]]:
+    """Round-robin, in order: with the default units (scalability, centralized, system1, system2) and
+    two jobs, one lane gets the scalability step and System 1, the other the centralized model and
+    System 2 (a system's runs are each of the other two units' size or more)."""
+    lanes: list[list[Unit]] = [[] for _ in range(max(1, jobs))]
+    for i, u in enumerate(units):
+        lanes[i % len(lanes)].append(u)
+    return [lane for lane in lanes if lane]
+
+
+def run_lane(settings: ExperimentSettings, units: Sequence[Unit], name: str) -> float:
+    """One lane (in its own process): train and keep ``units``; returns its wall seconds."""
+    from radiant.experiments.quality import SYSTEM_METHODS, centralized
+    from radiant.experiments.scalability import run_for_paper
+    from radiant.experiments.system_runs import SystemRuns
+    from radiant.runtime.pipeline import print_log
+
+    def log(message: str) -> None:
+        print_log(f"{name}: {message}")
+
+    t0 = time.perf_counter()
+    for unit in units:
+        log(f"{unit}, {time.perf_counter() - t0:.0f} s so far")
+        if unit == "scalability":
+            run_for_paper(settings, log)
+        elif unit == "centralized":
+            centralized(settings, log)
+        else:
+            runs = SystemRuns(settings, unit, log)
+            runs.methods(SYSTEM_METHODS)  # a baseline that cannot run is reported by the final pass
+            for epochs in settings.scale.fusion_epochs:
+                runs.aggregate_epochs(epochs)
+    return time.perf_counter() - t0
+
+
+def train_in_lanes(settings: ExperimentSettings, log: Log) -> dict[str, float]:
+    """Run :func:`run_lane` for each lane of :func:`assign` at once; the lanes' wall seconds. Any
+    lane's failure is raised here, after the others have finished (their kept work stays kept)."""
+    lanes = assign(units_of(settings), settings.jobs)
+    if len(lanes) <= 1:
+        return {}
+    settings = replace(lane_settings(settings), progress=False)  # interleaved bars help no one
+    for i, units in enumerate(lanes):
+        log(f"lane {i + 1}/{len(lanes)}: {', '.join(units)} ({settings.num_threads} thread(s) per role)")
+    # spawned: a fork of a process whose torch and kernel thread pools have run can hang
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=len(lanes), mp_context=ctx) as pool:
+        futures = {f"lane {i + 1}": pool.submit(run_lane, settings, units, f"lane {i + 1}")
+                   for i, units in enumerate(lanes)}
+        seconds: dict[str, float] = {}
+        errors: list[str] = []
+        for name, fut in futures.items():
+            try:
+                seconds[name] = fut.result()
+            except Exception as exc:  # noqa: BLE001 - every lane's error is reported together
+                errors.append(f"{name}: {type(exc).__name__}: {exc}")
+    if errors:
+        raise RuntimeError("experiment lanes failed: " + "; ".join(errors))
+    for name, s in seconds.items():
+        log(f"{name}: done in {s:.0f} s")
+    return seconds

@@ -1,0 +1,55 @@
+"""`experiment paper --jobs N`: the heavy stages trained in parallel processes, then one pass that
+finds every one of them kept."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from radiant.experiments import lanes
+from radiant.experiments.scale import DEFAULT_SCALE, QUICK_SCALE, ExperimentScale, ExperimentSettings
+
+TINY_SCALE = ExperimentScale("tiny", downscale=1.0, steps_per_image=4, steps_scaler=1.0, epochs=1,
+                             centralized_steps=40, centralized_schedule="short", fusion_epochs=(0, 1))
+
+
+def test_units_are_spread_round_robin_and_the_scalability_step_only_where_it_runs(tmp_path: Path) -> None:
+    s = ExperimentSettings(scene=tmp_path, out=tmp_path, scale=DEFAULT_SCALE, systems=("system1", "system2"))
+    assert lanes.units_of(s) == ["scalability", "centralized", "system1", "system2"]
+    assert lanes.assign(lanes.units_of(s), 2) == [["scalability", "system1"], ["centralized", "system2"]]
+    assert lanes.assign(lanes.units_of(s), 1) == [["scalability", "centralized", "system1", "system2"]]
+    assert lanes.assign(["centralized", "tiny"], 4) == [["centralized"], ["tiny"]]  # no empty lane
+    assert lanes.units_of(replace(s, scale=QUICK_SCALE))[0] == "scalability"
+    assert lanes.units_of(replace(s, scale=TINY_SCALE)) == ["centralized", "system1", "system2"]
+
+
+def test_lane_threads_divide_the_cores_unless_asked(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(os, "cpu_count", lambda: 4)
+    s = ExperimentSettings(scene=tmp_path, out=tmp_path, scale=TINY_SCALE, jobs=2)
+    assert lanes.lane_settings(s).num_threads == 2
+    assert lanes.lane_settings(replace(s, num_threads=3)).num_threads == 3
+    assert lanes.lane_settings(replace(s, jobs=1)).num_threads is None
+
+
+@pytest.mark.slow
+def test_paper_in_two_lanes_trains_everything_before_its_one_process_pass(
+        tmp_path: Path, tiny_scene: Path, tiny_system: Path) -> None:
+    from radiant.experiments.paper import run_paper
+
+    settings = ExperimentSettings(scene=tiny_scene, out=tmp_path / "out", scale=TINY_SCALE,
+                                  systems=(str(tiny_system),), with_lpips=False, progress=False,
+                                  profile="assumed", jobs=2)
+    log: list[str] = []
+    paper = run_paper(settings, log.append)
+    assert any(line.startswith("lane 1/2: centralized") for line in log), log
+    assert any(line.startswith(f"lane 2/2: {tiny_system}") for line in log), log
+    assert set(paper["lanes_s"]) == {"lane 1", "lane 2"}
+    # the pass after the lanes trained nothing: only the centralized model's scoring on the system's
+    # views (cheap, and it needs both lanes' results) runs there
+    ran = [line for line in log if line.endswith(": running")]
+    assert ran == ["tiny centralized-scored: running"], ran
+    assert {r["method"] for r in paper["quality"]["rows"]} >= {"centralized", "radiant", "even", "fed3dgs"}
+    assert paper["settings"]["jobs"] == 2 and paper["settings"]["threads"] == max(1, (os.cpu_count() or 1) // 2)
