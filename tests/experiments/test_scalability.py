@@ -160,3 +160,30 @@ def test_work_figures_sum_the_devices() -> None:
     rows = per_view({"views": [{"name": "v1", "psnr": 20.0}]}, {"views": [{"name": "v1", "psnr": 21.0}]},
                     {"new_area": ["v1"], "seam": []})
     assert rows == [{"name": "v1", "group": "new_area", "extension_psnr": 20.0, "full_run_psnr": 21.0}]
+
+
+def test_the_paper_step_is_kept_and_reused_until_its_sizes_change(tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """`experiment paper`'s scalability step (a stand-in for the experiment itself, which the
+    tests above and the quick runs exercise): a rerun reads the kept result; other sizes run again;
+    the threads are passed on but are not part of what is kept."""
+    from dataclasses import replace
+
+    from radiant.experiments import scalability
+    from radiant.experiments.scale import QUICK_SCALE, ExperimentSettings
+
+    calls: list[scalability.ScalabilityConfig] = []
+
+    def fake(out: Path, cfg: scalability.ScalabilityConfig, log) -> dict:
+        calls.append(cfg)
+        return {"old_area": {"met": True}, "cameras": cfg.cameras}
+
+    monkeypatch.setattr(scalability, "run_scalability", fake)
+    s = ExperimentSettings(scene=tmp_path, out=tmp_path / "out", scale=QUICK_SCALE, num_threads=1)
+    log: list[str] = []
+    first = scalability.run_for_paper(s, log.append)
+    assert first == scalability.run_for_paper(replace(s, num_threads=2), log.append)
+    assert len(calls) == 1 and calls[0].num_threads == 1 and calls[0].cameras == scalability.QUICK.cameras
+    assert any("reusing the finished experiment" in m for m in log)
+    scalability.run_for_paper(replace(s, seed=1), log.append)  # another seed: run again
+    assert len(calls) == 2
