@@ -47,6 +47,8 @@ def test_paper_in_two_lanes_trains_everything_before_its_one_process_pass(
     assert any(line.startswith("lane 1/2: centralized") for line in log), log
     assert any(line.startswith(f"lane 2/2: {tiny_system}") for line in log), log
     assert set(paper["lanes_s"]) == {"lane 1", "lane 2"}
+    assert all(t["wall_s"] > 0 and t["cpu_s"] > 0 for t in paper["lanes_s"].values())
+    assert paper["process_cpu_s"] >= sum(t["cpu_s"] for t in paper["lanes_s"].values())
     # the pass after the lanes trained nothing: only the centralized model's scoring on the system's
     # views (cheap, and it needs both lanes' results) runs there
     ran = [line for line in log if line.endswith(": running")]

@@ -53,8 +53,9 @@ def assign(units: Sequence[Unit], jobs: int) -> list[list[Unit]]:
     return [lane for lane in lanes if lane]
 
 
-def run_lane(settings: ExperimentSettings, units: Sequence[Unit], name: str) -> float:
-    """One lane (in its own process): train and keep ``units``; returns its wall seconds."""
+def run_lane(settings: ExperimentSettings, units: Sequence[Unit], name: str) -> tuple[float, float]:
+    """One lane (in its own process): train and keep ``units``; returns its wall and CPU seconds
+    (the lane process's, all threads)."""
     from radiant.experiments.quality import SYSTEM_METHODS, centralized
     from radiant.experiments.scalability import run_for_paper
     from radiant.experiments.system_runs import SystemRuns
@@ -63,7 +64,7 @@ def run_lane(settings: ExperimentSettings, units: Sequence[Unit], name: str) -> 
     def log(message: str) -> None:
         print_log(f"{name}: {message}")
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     for unit in units:
         log(f"{unit}, {time.perf_counter() - t0:.0f} s so far")
         if unit == "scalability":
@@ -75,12 +76,13 @@ def run_lane(settings: ExperimentSettings, units: Sequence[Unit], name: str) -> 
             runs.methods(SYSTEM_METHODS)  # a baseline that cannot run is reported by the final pass
             for epochs in settings.scale.fusion_epochs:
                 runs.aggregate_epochs(epochs)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - cpu0
 
 
-def train_in_lanes(settings: ExperimentSettings, log: Log) -> dict[str, float]:
-    """Run :func:`run_lane` for each lane of :func:`assign` at once; the lanes' wall seconds. Any
-    lane's failure is raised here, after the others have finished (their kept work stays kept)."""
+def train_in_lanes(settings: ExperimentSettings, log: Log) -> dict[str, dict[str, float]]:
+    """Run :func:`run_lane` for each lane of :func:`assign` at once; each lane's ``wall_s`` and
+    ``cpu_s``. Any lane's failure is raised here, after the others have finished (their kept work
+    stays kept)."""
     lanes = assign(units_of(settings), settings.jobs)
     if len(lanes) <= 1:
         return {}
@@ -92,15 +94,16 @@ def train_in_lanes(settings: ExperimentSettings, log: Log) -> dict[str, float]:
     with ProcessPoolExecutor(max_workers=len(lanes), mp_context=ctx) as pool:
         futures = {f"lane {i + 1}": pool.submit(run_lane, settings, units, f"lane {i + 1}")
                    for i, units in enumerate(lanes)}
-        seconds: dict[str, float] = {}
+        seconds: dict[str, dict[str, float]] = {}
         errors: list[str] = []
         for name, fut in futures.items():
             try:
-                seconds[name] = fut.result()
+                wall, cpu = fut.result()
+                seconds[name] = {"wall_s": wall, "cpu_s": cpu}
             except Exception as exc:  # noqa: BLE001 - every lane's error is reported together
                 errors.append(f"{name}: {type(exc).__name__}: {exc}")
     if errors:
         raise RuntimeError("experiment lanes failed: " + "; ".join(errors))
-    for name, s in seconds.items():
-        log(f"{name}: done in {s:.0f} s")
+    for name, t in seconds.items():
+        log(f"{name}: done in {t['wall_s']:.0f} s ({t['cpu_s']:.0f} s CPU)")
     return seconds

@@ -119,12 +119,15 @@ def run_paper(settings: ExperimentSettings, log: Log, argv: Sequence[str] | None
                           "scale": settings.scale.as_dict(), "threads": settings.num_threads, "jobs": settings.jobs},
              "lanes_s": lanes,
              "machine": {**start, "loadavg_end": end["loadavg"]}, "commands": reproduce_commands(settings, argv),
-             "wall_s": time.perf_counter() - t0, "process_cpu_s": time.process_time() - cpu0,
+             "wall_s": time.perf_counter() - t0,
+             # this process and its lanes' (all threads); the lanes' alone are in lanes_s
+             "process_cpu_s": time.process_time() - cpu0 + sum(t["cpu_s"] for t in lanes.values()),
              "stages": {name: dict(r.stages) for name, r in runs.items()},
              "missing": docs["quality"]["missing"], **docs}
     write_json(out / "paper.json", paper)
     write_report_html(out, paper)
-    log(f"paper: {paper['wall_s']:.0f} s wall ({paper['process_cpu_s']:.0f} s process CPU); wrote {out / 'report.html'}")
+    in_lanes = f" in {len(lanes)} processes" if lanes else ""
+    log(f"paper: {paper['wall_s']:.0f} s wall ({paper['process_cpu_s']:.0f} s CPU{in_lanes}); wrote {out / 'report.html'}")
     return paper
 
 

@@ -38,6 +38,14 @@ def yn(flag: Any) -> str:
     return "yes" if flag else "no"
 
 
+def _lanes_note(paper: dict) -> str:
+    lanes = paper.get("lanes_s") or {}
+    if not lanes:
+        return ""
+    walls = ", ".join(f"{t['wall_s']:.0f} s" for t in lanes.values())
+    return f", {len(lanes)} processes training at once for {walls} before the report's pass (--jobs)"
+
+
 def _stage_line(stages: dict[str, dict[str, str]]) -> str:
     """Which runs this invocation computed and which it read back (a rerun reuses finished ones)."""
     ran = [f"{sys} {m}" for sys, d in stages.items() for m, how in d.items() if how == "ran"]
@@ -143,7 +151,8 @@ def write_report_html(out: Path, paper: dict) -> Path:
         f"<b>{esc(s['scale']['name'])}</b> (images downscaled {esc(s['scale']['downscale'])}×, "
         f"{esc(s['scale']['device_steps_per_image'])} device steps per image, {esc(s['scale']['epochs'])} aggregation "
         f"epochs, centralized {esc(s['scale']['centralized_steps'])} steps). This invocation: {paper['wall_s']:.0f} s "
-        f"wall on this machine ({paper['process_cpu_s']:.0f} s process CPU); {_stage_line(paper.get('stages', {}))}</p>",
+        f"wall on this machine ({paper['process_cpu_s']:.0f} s CPU{_lanes_note(paper)}); "
+        f"{_stage_line(paper.get('stages', {}))}</p>",
         missing,
         quality_section(paper["quality"]), latency_section(paper["latency"]), convergence_section(paper["convergence"]),
         fusion_section(paper["fusion"]),
