@@ -18,7 +18,8 @@ from radiant.figures import save_figure
 from radiant.plan.planner import Plan
 
 #: Above this many cameras :func:`plot_plan` draws them as one image (a pixel per camera position)
-#: instead of markers: a marker is then smaller than a pixel, and 100,000 of them took 0.2 s to draw.
+#: instead of markers: a marker is then smaller than a pixel (100k cameras: plan.png drew in 0.35-0.46 s
+#: instead of 0.49-0.55 s, docs/plan.md).
 RASTER_CAMERAS = 20000
 #: Pixels of the camera image along the longer side of the bounds (the axes are ~600 px wide).
 RASTER_PIXELS = 700
@@ -58,7 +59,7 @@ def plot_plan(plan: Plan, camera_xy: npt.NDArray[np.float64], path: str | Path,
     size = float(np.clip(4000.0 / max(n, 1), 0.2, 18.0))
     colours = [cmap(m % cmap.N) for m in range(len(plan.edges))]
     if n > RASTER_CAMERAS:
-        # a marker is then about one pixel: one image of the cameras draws like the scatter, 3× faster
+        # a marker is then about one pixel: one image of the cameras draws like the scatter, in less time
         ax.imshow(camera_image(camera_xy, [e.cameras for e in plan.edges], colours, plan.bounds),
                   extent=(plan.bounds[0], plan.bounds[2], plan.bounds[1], plan.bounds[3]), origin="lower",
                   interpolation="nearest", zorder=0)

@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -41,6 +41,9 @@ from radiant.plan.calibrated import system_with_profile
 from radiant.plan.costs import ZERO, DeviceClass, Polynomial
 from radiant.plan.system import System
 from radiant.runtime.store import fingerprint
+
+if TYPE_CHECKING:
+    from radiant.train import TrainConfig
 
 ProfileSource = Literal["calibrated", "cached", "file", "assumed"]
 Log = Callable[[str], None]
@@ -145,8 +148,8 @@ class CountTask:
     k: int
     cameras: list[Camera]
     images: list[np.ndarray]
-    train: Any
-    """The radiant.train.TrainConfig of a device of k images."""
+    train: TrainConfig
+    """The training of a device of k images."""
     sfm_options: dict[str, Any]
     sfm_inputs: dict[str, Any]
     aggregation: AggregateConfig | None
@@ -186,10 +189,6 @@ def warm_up(task: CountTask) -> None:
                       sfm_options=dict(task.sfm_options), initializer=task.initializer, **task.sfm_inputs)
 
 
-def _lane(warm: CountTask) -> None:  # a worker process of a parallel calibration starts warm
-    warm_up(warm)
-
-
 def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = None,
                   lanes: int = 1) -> dict[str, list[float]]:
     """Init, train, model bytes, Gaussians and aggregation time of a device job per image count.
@@ -221,14 +220,14 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
         results = [measure_count(task(k, ids)) for k, ids in zip(ks, patches, strict=True)]
     else:
         tasks = [task(k, ids) for k, ids in zip(ks, patches, strict=True)]
-        warm = replace(tasks[0], k=0)
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         # spawned, not forked: a fork of a process whose torch and kernel thread pools have run can hang
         ctx = multiprocessing.get_context("spawn")
+        # each worker process starts warm (on the smallest count)
         with ProcessPoolExecutor(max_workers=min(lanes, len(tasks)), mp_context=ctx,
-                                 initializer=_lane, initargs=(warm,)) as pool:
+                                 initializer=warm_up, initargs=(tasks[0],)) as pool:
             # the largest first: the smaller ones share the other lanes
             order = sorted(range(len(tasks)), key=lambda i: -tasks[i].k)
             futures = {i: pool.submit(measure_count, tasks[i]) for i in order}
@@ -295,15 +294,20 @@ def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[
     profiles = load_profiles(doc_path)
     host = profiles.classes[profiles.host]
     measured = float(profiles.document.get("aggregate_epochs", job.aggregation.epochs))
-    ks = profiles.document.get("classes", {}).get(profiles.host, {}).get("points", {}).get("k") or []
+    ks = _host_entry(profiles.document).get("points", {}).get("k") or []
     largest = float(max(ks)) if ks else None
     edge = _aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest)
     cloud = _aggregate(host, measured, job.cloud_epochs, job.cloud_mode, largest)
     return system_with_profile(system, host, edge, cloud), host, dict(profiles.document)
 
 
+def _host_entry(doc: Mapping[str, Any]) -> Mapping[str, Any]:
+    """The host class of a profiles.json document (its fit, points and fit errors)."""
+    return doc.get("classes", {}).get(doc.get("host", "host"), {})
+
+
 def _choice(source: ProfileSource, path: Path, doc: Mapping[str, Any], seconds: float) -> ProfileChoice:
-    entry = doc.get("classes", {}).get(doc.get("host", "host"), {})
+    entry = _host_entry(doc)
     pts = entry.get("points", {})
     gpi = None
     if pts.get("gaussians") and pts.get("k"):

@@ -135,6 +135,7 @@ class Pipeline:
         cams = [self.loader.camera(n) for n in self.train_names]
         # the seed changes which random choices are made, not what the work costs: not part of the key
         train = {k: v for k, v in self.train_config().to_dict().items() if k not in RUNTIME_ONLY_FIELDS | {"seed"}}
+        lanes = self.calibration_lanes()
         configuration = {
             "calibration": 4, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
             "image_size": [cams[0].width, cams[0].height], "downscale": cfg.downscale,
@@ -142,14 +143,14 @@ class Pipeline:
             "backend": cfg.backend, "sfm": {k: v for k, v in self.sfm_options().items() if k not in ("num_threads", "seed")},
             "edge_mode": cfg.edge_mode, "edge_epochs": self.edge_epochs(), "cloud_mode": self.cloud_mode_of(system),
             "cloud_epochs": self.cloud_epochs_of(system), "optimise": cfg.optimise, "counts": list(cfg.profile_counts),
-            "lanes": self.calibration_lanes()}
+            "lanes": lanes}
         job = CalibrationJob(cams, self.loader.load, self.train_xy, self.train_config, self.sfm_options(),
                              self.aggregation(self.edge_epochs()), cfg.edge_mode, self.cloud_mode_of(system),
                              self.cloud_epochs_of(system), configuration,  # the real SfM, not a test's initializer
                              sfm_view=self.sfm_view())
         n_devices = sum(len(e.devices) for e in system.edges)
         return resolve_profile(cfg.profile, system, job, cache=cfg.profile_cache, counts=cfg.profile_counts,
-                               n_devices=n_devices, lanes=self.calibration_lanes(), log=self.log)
+                               n_devices=n_devices, lanes=lanes, log=self.log)
 
     def calibration_lanes(self) -> int:
         """How many device jobs run at once on this host: a local Ray instance runs a device per
