@@ -3,11 +3,14 @@
 Importing matplotlib and drawing a 100,000-camera plan costs about as much CPU as planning it
 (0.6 s import, 0.6 s drawing, measured), all of it in one thread. A :class:`FigureWorker` forks
 at the start of the command, imports matplotlib and warms its text rendering on the other core
-while the command computes, then draws when :meth:`FigureWorker.draw` hands it the job (over a
-pipe, in memory). Where ``fork`` is not available the job runs in this process instead.
+while the command computes, then draws when :meth:`FigureWorker.draw` hands it the jobs (over a
+pipe, in memory). Where ``fork`` is not available the jobs run in this process instead.
 
-The job is a top-level function and its arguments; its exceptions come back as text and are
-raised here as :class:`FigureError`, so a failed figure is never silent.
+A job is a top-level function and its arguments. The worker runs the first job itself and forks
+(already warm) a child for each other one, so a command's figures draw at once on the cores that
+the command no longer needs: the 100k-camera ``radiant plan`` waited 0.5-0.65 s for ``plan.png``
+and ``convergence.png`` one after the other. Exceptions come back as text and are raised here as
+:class:`FigureError`, so a failed figure is never silent.
 """
 
 from __future__ import annotations
@@ -47,26 +50,58 @@ def _serve(conn: Connection) -> None:
     except Exception:  # noqa: BLE001 - reported with the job, which then fails the same way
         pass
     try:
-        job: Job | None = conn.recv()
+        jobs: tuple[Job, ...] | None = conn.recv()
     except EOFError:  # the command ended (or failed) without a job
         return
-    if job is None:
+    if jobs is None:
         return
+    conn.send(_run_at_once(jobs))
+
+
+def _run_at_once(jobs: tuple[Job, ...]) -> str | None:
+    """Run ``jobs[0]`` here and each other job in a forked child, at once; the failures' tracebacks
+    (joined), or None."""
+    children: list[tuple[int, int]] = []
+    for fn, args in jobs[1:]:
+        read_end, write_end = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: run the job, report, and leave without the parent's exit handlers
+            os.close(read_end)
+            code = 0
+            try:
+                fn(*args)
+            except BaseException:  # noqa: BLE001 - everything goes back to the command
+                os.write(write_end, traceback.format_exc().encode())
+                code = 1
+            finally:
+                os.close(write_end)
+                os._exit(code)
+        os.close(write_end)
+        children.append((pid, read_end))
+    errors: list[str] = []
     try:
-        fn, args = job
+        fn, args = jobs[0]
         fn(*args)
-        conn.send(None)
-    except BaseException:  # noqa: BLE001 - everything goes back to the command
-        conn.send(traceback.format_exc())
+    except BaseException:  # noqa: BLE001
+        errors.append(traceback.format_exc())
+    for pid, read_end in children:
+        with os.fdopen(read_end, "rb") as pipe:
+            text = pipe.read().decode(errors="replace")
+        _, status = os.waitpid(pid, 0)
+        if text:
+            errors.append(text)
+        elif status != 0:
+            errors.append(f"a figure process ended with wait status {status} and no traceback")
+    return "\n".join(errors) if errors else None
 
 
 class FigureWorker:
-    """``with FigureWorker() as w: ...; w.draw(fn, *args); ...; w.wait()``."""
+    """``with FigureWorker() as w: ...; w.draw((fn, args), (fn2, args2)); ...; w.wait()``."""
 
     def __init__(self) -> None:
         self._proc: Any = None
         self._conn: Connection | None = None
-        self._local: Job | None = None
+        self._local: tuple[Job, ...] | None = None
         self._sent = False
 
     def __enter__(self) -> FigureWorker:
@@ -79,22 +114,24 @@ class FigureWorker:
             self._conn = ours
         return self
 
-    def draw(self, fn: Callable[..., None], *args: Any) -> None:
-        """Hand the worker its one job (it starts drawing at once; :meth:`wait` for it)."""
+    def draw(self, *jobs: Job) -> None:
+        """Hand the worker its jobs (it starts drawing them at once; :meth:`wait` for them)."""
         if self._sent:
-            raise RuntimeError("a FigureWorker draws one job")
+            raise RuntimeError("a FigureWorker draws one batch of jobs")
+        if not jobs:
+            raise ValueError("FigureWorker.draw needs at least one job")
         self._sent = True
         if self._conn is None:
-            self._local = (fn, args)
+            self._local = jobs
             return
-        self._conn.send((fn, args))
+        self._conn.send(jobs)
 
     def wait(self) -> None:
-        """Block until the job is drawn; FigureError if it failed."""
+        """Block until the jobs are drawn; FigureError if any failed."""
         if self._local is not None:
-            fn, args = self._local
-            self._local = None
-            fn(*args)
+            jobs, self._local = self._local, None
+            for fn, args in jobs:
+                fn(*args)
             return
         if self._conn is None or not self._sent:
             return

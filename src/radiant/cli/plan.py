@@ -21,7 +21,6 @@ from radiant.data.ground import estimate_up, to_ground
 
 if TYPE_CHECKING:  # imported where they run: `radiant plan -h` loads neither
     from radiant.cli.figure_worker import FigureWorker
-    from radiant.plan import Plan
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -167,15 +166,6 @@ def calibrated_system(args: argparse.Namespace):  # -> radiant.plan.System
     return ex.system
 
 
-def draw_plan_figures(plan: Plan, xy: FloatArray, plan_png: Path, convergence_png: Path,
-                      threshold: float) -> None:
-    """``plan.png`` and ``convergence.png`` of a plan (a :class:`FigureWorker` job)."""
-    from radiant.plan.figures import plot_convergence, plot_plan
-
-    plot_plan(plan, xy, plan_png)
-    plot_convergence(plan, convergence_png, threshold)
-
-
 def run(args: argparse.Namespace) -> int:
     from radiant.cli.figure_worker import FigureWorker
 
@@ -198,8 +188,11 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
                      max_iterations=args.max_iterations)
     out = Path(args.out)
     if figures is not None:
-        figures.draw(draw_plan_figures, plan, xy, out.parent / "plan.png", out.parent / "convergence.png",
-                     system.arp.threshold if args.threshold is None else args.threshold)
+        from radiant.plan.figures import plot_convergence, plot_plan  # no matplotlib until they draw
+
+        threshold = system.arp.threshold if args.threshold is None else args.threshold
+        figures.draw((plot_plan, (plan, xy, out.parent / "plan.png")),
+                     (plot_convergence, (plan, out.parent / "convergence.png", threshold)))
     doc = plan.to_json(names)
     doc["scene"] = str(args.scene)
     doc["system"] = str(args.system)
