@@ -39,7 +39,8 @@ def test_step_rule_gives_more_steps_to_more_images() -> None:
 
 
 def test_default_counts_stay_small_and_increasing() -> None:
-    assert calibration.default_counts(175, 7) == (6, 12, 25)
+    assert calibration.default_counts(175, 7) == (3, 6, 12)  # 1/8, 1/4, 1/2 of a 25-image share
+    assert calibration.default_counts(175, 9) == (2, 5, 10)
     assert calibration.default_counts(16, 7) == (1, 2, 3)
     assert calibration.default_counts(2, 9) == (1, 2)
     for n, d in ((200, 3), (40, 9), (1000, 64)):
@@ -253,16 +254,17 @@ def test_calibration_runs_sfm_at_the_devices_sfm_size(tiny_scene: Path, tiny_sys
     assert ex1.sfm_view() is None  # trained at full size: SfM's images are the training images
 
 
-def test_calibrated_aggregation_grows_linearly_past_the_measured_counts(tiny_system: Path, tmp_path: Path) -> None:
-    """Edges and the cloud aggregate far more views than a calibration count: past the largest count
-    the fitted aggregation continues along its tangent (a view costs about the same once a part is
-    larger than a view's footprint)."""
+def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Path, tmp_path: Path) -> None:
+    """Edges and the cloud aggregate far more views than a calibration count, and devices train on
+    more images than the largest count: past it the fitted aggregation and training continue along
+    their tangents (a view costs about the same once a part is larger than a view's footprint; the
+    Gaussians per image level off)."""
     from types import SimpleNamespace
 
     from radiant.plan import load_system
 
     ks = [5.0, 10.0, 20.0]
-    points = {"k": ks, "train_s": [2.0 * k for k in ks], "init_s": [0.1 * k for k in ks],
+    points = {"k": ks, "train_s": [0.05 * k * k for k in ks], "init_s": [0.1 * k for k in ks],
               "model_bytes": [1e4 * k for k in ks], "gaussians": [40.0 * k for k in ks],
               "aggregate_s": [0.01 * k * k for k in ks], "aggregate_epochs": [2.0] * 3}
     path = tmp_path / "profile.json"
@@ -278,3 +280,9 @@ def test_calibrated_aggregation_grows_linearly_past_the_measured_counts(tiny_sys
     slope = fitted.derivative_at(20.0)
     assert cloud.at(200) == pytest.approx(fitted.at(20) + slope * 180)
     assert cloud.at(200) < fitted.at(200) / 3
+    train = host.train_s
+    assert train.at(10) == pytest.approx(0.05 * 100, rel=1e-6)  # inside: the quadratic fit
+    assert train.at(40) == pytest.approx(0.05 * 400 + 0.1 * 20 * 20, rel=1e-6)  # beyond: p(20) + p'(20) * 20
+    assert train.at(40) < 0.05 * 1600
+    device = system.edges[0].devices[0]
+    assert device.cls.train_s.at(40) == pytest.approx(train.at(40) / device.cls.speed, rel=1e-6)

@@ -122,12 +122,15 @@ def cache_dir(configured: Path | None) -> Path:
 
 
 def default_counts(n_train: int, n_devices: int) -> tuple[int, ...]:
-    """1/4, 1/2 and 1 times the mean device share (each at least one more than the last), within the scene.
-    The largest is a device's size: model sizes (SfM points, densification) grow faster than the image
-    count, and smaller counts fitted them too low (issue 12: 1/8-1/2 predicted half the emulated time)."""
+    """1/8, 1/4 and 1/2 times the mean device share (each at least one more than the last), within the scene.
+
+    Small, so that profiling stays a small part of the run (issue 12: counts up to a whole share took
+    18-27 % of a default-scale run, these 4.6-6.2 %); the training and aggregation fits continue
+    along their tangents past the largest count (:func:`apply_profile`), which is what makes the
+    extrapolation to a device's or an edge's count sound."""
     share = n_train / max(n_devices, 1)
     counts: list[int] = []
-    for frac in (1 / 4, 1 / 2, 1.0):
+    for frac in (1 / 8, 1 / 4, 1 / 2):
         c = max(int(round(share * frac)), counts[-1] + 1 if counts else 1)
         if c <= n_train:
             counts.append(c)
@@ -273,6 +276,18 @@ def profile_document(points: Mapping[str, Sequence[float]], key: str, configurat
             "classes": {"host": entry}}
 
 
+def _train(train_s: Polynomial, largest_count: float) -> Polynomial:
+    """The training time: the fit up to the largest measured count, its tangent beyond it.
+
+    Training costs steps x Gaussians. Steps grow with the images (the per-image rule), and the
+    Gaussians per image grow with a small patch and then level off (the default-scale profiles:
+    290, 1,364 and 1,180 Gaussians per image at 3, 12 and 26 images), so the quadratic fitted on
+    small counts holds curvature that stops: fitted on 3, 6, 12 images it said 62 s at 26 images
+    where 26 measured 39 s (the tangent: 44 s), and fast devices given 28-30 images trained in
+    0.59-0.64x its prediction (docs/plan.md)."""
+    return train_s.linear_beyond(largest_count)
+
+
 def _aggregate(host: DeviceClass, measured_epochs: float, epochs: int, mode: FusionMode,
                largest_count: float | None) -> Polynomial:
     """The aggregation time for ``epochs`` epochs (it is proportional to them; the merges cost ~nothing).
@@ -296,6 +311,8 @@ def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[
     measured = float(profiles.document.get("aggregate_epochs", job.aggregation.epochs))
     ks = _host_entry(profiles.document).get("points", {}).get("k") or []
     largest = float(max(ks)) if ks else None
+    if largest is not None:
+        host = replace(host, train_s=_train(host.train_s, largest))
     edge = _aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest)
     cloud = _aggregate(host, measured, job.cloud_epochs, job.cloud_mode, largest)
     return system_with_profile(system, host, edge, cloud), host, dict(profiles.document)
