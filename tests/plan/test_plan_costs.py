@@ -30,6 +30,15 @@ def test_linear_beyond_is_the_tangent_past_x0_and_stays_monotone(coeffs: list[fl
     assert q.scaled(2.0).at(2 * x0 + 5) == pytest.approx(2.0 * q.at(2 * x0 + 5))  # scaling keeps x0
 
 
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.floats(0.0, 1e4), min_size=1, max_size=4), st.one_of(st.none(), st.floats(0.0, 1e3)),
+       st.lists(st.floats(0.0, 1e5), min_size=1, max_size=8))
+def test_at_is_the_array_evaluation_bit_for_bit(coeffs: list[float], x0: float | None, ks: list[float]) -> None:
+    p = Polynomial.of(coeffs) if x0 is None else Polynomial.of(coeffs).linear_beyond(x0)
+    values = p(np.asarray(ks))
+    assert [p.at(k) for k in ks] == values.tolist()
+
+
 def test_linear_beyond_a_quadratic_grows_less_than_the_quadratic() -> None:
     quad = Polynomial.of([0.0, 0.127, 0.00314])  # the default-scale calibration's aggregation fit
     lin = quad.linear_beyond(25.0)

@@ -70,7 +70,19 @@ class Polynomial:
         return acc
 
     def at(self, k: float) -> float:
-        return float(self(k))
+        """``float(self(k))`` for one count, in Python floats (the same operations in the same order,
+        so the same value; the planner asks for ~10^4 of them and numpy's per-call cost dominated)."""
+        x = float(k)
+        acc = 0.0
+        for c in reversed(self.coeffs):
+            acc = acc * x + c
+        x0 = self.linear_from
+        if x0 is not None and x > x0:
+            p0 = 0.0
+            for c in reversed(self.coeffs):
+                p0 = p0 * x0 + c
+            return p0 + self.derivative_at(x0) * (x - x0)
+        return acc
 
     def scaled(self, factor: float) -> Polynomial:
         """``factor * p`` (factor > 0)."""

@@ -223,7 +223,7 @@ class Tiling:
         for j in self._neighbours(new_m, m):
             changed[j] = polygonal(shapely.difference(self.regions[j], new_m, grid_size=self.grid))
         strip = polygonal(shapely.difference(new_m, old, grid_size=self.grid))
-        return self._apply(changed, strip)
+        return self._apply(changed, strip, losers=set(changed) - {m})
 
     def shrink(self, m: int, d: float) -> list[int]:
         """Shrink region m by d, its neighbours taking the strip; returns the changed regions."""
@@ -245,11 +245,12 @@ class Tiling:
             return []
         changed[m] = left
         strip = polygonal(shapely.difference(old, left, grid_size=self.grid))
-        return self._apply(changed, strip)
+        return self._apply(changed, strip, losers={m})
 
-    def _defragment(self, changed: dict[int, BaseGeometry]) -> list[BaseGeometry]:
+    def _defragment(self, changed: dict[int, BaseGeometry], losers: set[int]) -> list[BaseGeometry]:
         """Keep each changed region connected: its largest part stays, every other part
-        goes to the region sharing the longest border with it. Returns the moved parts."""
+        goes to the region sharing the longest border with it. Returns the moved parts and adds
+        the regions they left to ``losers``."""
         moved: list[BaseGeometry] = []
         for j in sorted(changed):
             g = changed[j]
@@ -278,11 +279,18 @@ class Tiling:
                 rb = changed.get(best, self.regions[best])
                 changed[best] = polygonal(shapely.union(rb, frag, grid_size=self.grid))
                 moved.append(frag)
+                losers.add(j)
         return moved
 
-    def _apply(self, changed: dict[int, BaseGeometry], strip: BaseGeometry) -> list[int]:
+    def _apply(self, changed: dict[int, BaseGeometry], strip: BaseGeometry, losers: set[int]) -> list[int]:
+        """Install the changed regions and relabel the cameras that left theirs.
+
+        ``losers``: the changed regions that gave area away (a shrunk region, a grown one's
+        neighbours); the others only gained, so their cameras stay, and only the cameras of
+        the losers inside the strip are tested (half the candidates near a boundary)."""
         changed = {j: polygonal(g) for j, g in changed.items()}
-        fragments = self._defragment(changed)
+        losers = set(losers)
+        fragments = self._defragment(changed, losers)
         if fragments:
             strip = shapely.union_all([strip, *fragments])
         for j, g in changed.items():
@@ -298,7 +306,7 @@ class Tiling:
         if cand.size == 0:
             return keys
         old_labels = self.labels[cand]
-        in_changed = np.isin(old_labels, keys)
+        in_changed = np.isin(old_labels, sorted(losers))
         cand, old_labels = cand[in_changed], old_labels[in_changed]
         if cand.size == 0:
             return keys
@@ -309,19 +317,26 @@ class Tiling:
             return keys
         pts = self.xy[cand]
         keep = np.zeros(cand.size, dtype=bool)
-        for j in keys:
+        for j in sorted(losers):
             sel = old_labels == j
             if sel.any():
                 keep[sel] = _covers_xy(self.regions[j], pts[sel])
         moved = cand[~keep]
         if moved.size:
             new = np.full(moved.size, -1, dtype=np.int64)
+            moved_xy = self.xy[moved]
             for j in keys:
-                todo = np.flatnonzero(new < 0)
-                if todo.size == 0:
+                if self.regions[j].is_empty:
+                    continue
+                # only points inside the region's (closed) bounding box can be covered by it
+                minx, miny, maxx, maxy = self.regions[j].bounds
+                todo = np.flatnonzero((new < 0) & (moved_xy[:, 0] >= minx) & (moved_xy[:, 0] <= maxx)
+                                      & (moved_xy[:, 1] >= miny) & (moved_xy[:, 1] <= maxy))
+                if todo.size:
+                    hit = _covers_xy(self.regions[j], moved_xy[todo])
+                    new[todo[hit]] = j
+                if not (new < 0).any():
                     break
-                hit = _covers_xy(self.regions[j], self.xy[moved[todo]])
-                new[todo[hit]] = j
             if (new < 0).any():
                 sub = new.copy()
                 _assign_nearest(self.regions, self.xy[moved], sub, keys)
