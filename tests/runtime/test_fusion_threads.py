@@ -20,8 +20,8 @@ def test_fusion_threads(tiny_scene: Path, tiny_system: Path, tmp_path: Path, exe
                     num_threads=asked, profile="assumed", progress=False, with_lpips=False)
     pipe = Pipeline(cfg, LocalRunner())
     pipe.prepare()
-    assert pipe.aggregation(1).num_threads == edge
-    assert pipe.aggregation(1, tier="cloud").num_threads == cloud
-    setup = pipe.role_setup("aggregate", "aggregate", 1, 1, workdirs=False)
+    assert pipe.settings.aggregation(1).num_threads == edge
+    assert pipe.settings.aggregation(1, tier="cloud").num_threads == cloud
+    setup = pipe.settings.role_setup("aggregate", "aggregate", 1, 1, workdirs=False)
     assert setup.cloud.aggregation.num_threads == cloud
     assert all(e.aggregation.num_threads == edge for e in setup.edges.values())

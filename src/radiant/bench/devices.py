@@ -59,11 +59,12 @@ def plan(args: argparse.Namespace) -> dict:
     ex = LocalExecutor(_run_config(args, Path(scene)), lambda m: print(f"[devices] {m}", file=sys.stderr, flush=True))
     ex.setup()
     ex.plan()
-    out: dict[str, Any] = {"scene": str(scene), "system": str(ex.cfg.system), "settings": ex.device_settings(),
-                           "devices": {}}
+    out: dict[str, Any] = {"scene": str(scene), "system": str(ex.cfg.system),
+                           "settings": ex.settings.device_settings(), "devices": {}}
     for name, task in ex.tasks.items():
         out["devices"][name] = {"edge": task.edge, "cameras": list(task.camera_names),
-                                "train": ex.train_config(len(task.cameras)).to_dict(), "sfm": ex.sfm_options()}
+                                "train": ex.settings.train_config(len(task.cameras)).to_dict(),
+                                "sfm": ex.settings.sfm_options()}
     write_json_atomic(path, out)  # a later call reuses it: never half a file
     return out
 

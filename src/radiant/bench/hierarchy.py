@@ -157,15 +157,16 @@ def run(args: argparse.Namespace) -> dict:
     t0 = time.perf_counter()
     ex.train_devices()
     devices_s = time.perf_counter() - t0
-    result: dict[str, Any] = {"settings": {"scene": str(scene), "system": str(cfg.system), **ex.device_settings(),
-                                           "epochs_max": ex.edge_epochs(), "profile": cfg.profile},
+    result: dict[str, Any] = {"settings": {"scene": str(scene), "system": str(cfg.system),
+                                           **ex.settings.device_settings(), "epochs_max": ex.settings.edge_epochs(),
+                                           "profile": cfg.profile},
                               "devices_s": devices_s, "variants": {}}
     devices: dict[str, Any] = {}
     for i, name in enumerate(args.variants):
         edge_mode, cloud_mode, aggregation, with_epochs = VARIANTS[name]
         ex.cfg = replace(cfg, aggregation=aggregation)  # type: ignore[arg-type]
-        e_ep = ex.edge_epochs() if with_epochs else 0
-        c_ep = ex.cloud_epochs() if with_epochs and name != "edge-aggregation" else 0
+        e_ep = ex.settings.edge_epochs() if with_epochs else 0
+        c_ep = ex.settings.cloud_epochs() if with_epochs and name != "edge-aggregation" else 0
         log(f"fusion {name}: edges {edge_mode} ({e_ep} epochs), cloud {cloud_mode} ({c_ep} epochs), {aggregation}")
         out = ex.fuse(edge_mode, cloud_mode, e_ep, c_ep)  # type: ignore[arg-type]
         devices = devices or dict(out.device_results)

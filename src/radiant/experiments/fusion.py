@@ -61,7 +61,8 @@ def train_centralized(ex: Pipeline) -> tuple[Any, float, dict]:
 
     cams = [ex.loader.camera(n) for n in ex.train_names]
     images = [ex.loader.load(n) for n in ex.train_names]
-    job = train_from_images(cams, images, ex.train_config(), init="sfm", sfm_options=ex.sfm_options(),
+    s = ex.settings
+    job = train_from_images(cams, images, s.train_config(), init="sfm", sfm_options=s.sfm_options(),
                             progress=ex.cfg.progress)
     ex.log(f"centralized: {job.n_points} initial points ({job.init_method}) from {len(cams)} images in "
            f"{job.init_s:.1f} s")
@@ -217,7 +218,7 @@ def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, cen
         result["centralized"] = None
     result["crops"] = boundary_crops(ex, models, metrics, out / "fig12_boundary.png")
     plot_epochs(result, out / "fig11_epochs.png")
-    tc = ex.train_config()
+    tc = ex.settings.train_config()
     result["settings"] = {
         "scene": str(config.scene), "system": str(config.system), "planner": config.planner,
         "device_steps": tc.schedule().total, "steps_scaler": tc.steps_scaler, "iters": tc.iters,

@@ -30,7 +30,7 @@ from radiant.aggregate.retrain import AggregationPart
 from radiant.aggregate.seam import fuse_at_seam, seam_margin
 from radiant.gaussians import GaussianModel
 from radiant.runtime.config import RunConfig
-from radiant.runtime.evaluation import summarize
+from radiant.runtime.evaluation import Evaluator, summarize
 from radiant.runtime.messages import CloudResult
 from radiant.runtime.pipeline import FusionOutcome, Log, Pipeline, print_log
 from radiant.runtime.runner import LocalRunner
@@ -144,8 +144,9 @@ class ExtensionPipeline(Pipeline):
         self.zone = new_union.buffer(self.margin)
         old_cams = self.scene.select(self.old_train_names)
         parts = [AggregationPart(res.edge, res.model, res.cameras) for res in edge_results]
+        s = self.settings
         self.fusion = fuse_at_seam(self.old_model, old_cams, parts, self.zone, self.up, height, self.reach,
-                                   self.aggregation(self.cloud_epochs(), tier="cloud"))
+                                   s.aggregation(s.cloud_epochs(), tier="cloud"))
         f = self.fusion
         self.log(f"cloud seam fusion: margin {self.margin:.1f}, {f.kept} old Gaussians kept as they are, "
                  f"{f.retrained_old} old + {f.new_in - f.dropped_new} new retrained on {f.old_views} old and "
@@ -183,10 +184,8 @@ class ExtensionPipeline(Pipeline):
                 groups["old_area" if cls["region"] in old else "new_area"].append(name)
         return groups
 
-    def evaluator(self):  # over old and new regions
+    def evaluator(self) -> Evaluator:  # over old and new regions
         if not hasattr(self, "_evaluator"):
-            from radiant.runtime.evaluation import Evaluator
-
             test = self.scene.test_cameras
             if not test:
                 raise ExtensionError(f"{self.cfg.scene}: the scene has no test views to evaluate on")
@@ -195,7 +194,7 @@ class ExtensionPipeline(Pipeline):
                                                       strict=True))}
             self._evaluator = Evaluator([self.loader.camera(n) for n in names], [self.loader.load(n) for n in names],
                                         regions, self.up, self.scene.points,
-                                        background=tuple(float(x) for x in self.scene.background),  # type: ignore[arg-type]
+                                        background=self.settings.background(),
                                         backend=self.cfg.backend, with_lpips=self.cfg.with_lpips)
         return self._evaluator
 

@@ -78,7 +78,7 @@ def latency_document(p: Pipeline, outcome: FusionOutcome, include_planning: bool
                                   "edge_to_cloud": sum(m.nbytes for m in tr.messages("edge_result"))}}
     doc["host_wall_s"] = dict(p.timings)
     doc["profile"] = p.profile_report()
-    doc["device_training"] = p.device_settings()
+    doc["device_training"] = p.settings.device_settings()
     doc["regions"] = region_balance(doc, p.plan_obj)
     departures = {n: d["departures"] for n, d in doc["devices"].items() if d.get("departures")}
     if departures:

@@ -21,22 +21,28 @@ import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from radiant.aggregate.retrain import AggregateConfig
 from radiant.aggregate.strategy import FusionMode
+from radiant.gaussians import GaussianModel
 from radiant.plan.system import System
 from radiant.runtime.calibration import ProfileChoice
-from radiant.runtime.config import RunConfig, short_schedule
+from radiant.runtime.config import RunConfig
 from radiant.runtime.evaluation import Evaluator
-from radiant.runtime.messages import CloudResult, DeviceResult, EdgeResult, EdgeSplit, RegionPlan
-from radiant.runtime.roles import CloudConfig, DeviceConfig, EdgeConfig
-from radiant.runtime.runner import Handle, RoleRunner, RoleSetup
-from radiant.runtime.settings import device_settings, settings_line
+from radiant.runtime.messages import (
+    CloudResult,
+    DeviceResult,
+    EdgeResult,
+    EdgeSplit,
+    RegionAssignment,
+    RegionPlan,
+)
+from radiant.runtime.runner import Handle, RoleRunner
+from radiant.runtime.settings import RoleSettings, role_threads, settings_line
 from radiant.runtime.store import write_json
 from radiant.runtime.transport import Link, Transport
 
@@ -62,13 +68,14 @@ class FusionOutcome:
     """Roles that failed past their retries -> the error."""
 
     @property
-    def model(self):
+    def model(self) -> GaussianModel:
         return self.cloud.model
 
 
 class Pipeline:
     """Runs the hierarchy with a :class:`RoleRunner`. :meth:`run` for the whole pipeline, or the
-    stages (:meth:`setup`, :meth:`plan`, :meth:`train_devices`, :meth:`fuse`, :meth:`evaluate`)."""
+    stages (:meth:`setup`, :meth:`plan`, :meth:`train_devices`, :meth:`fuse`, :meth:`evaluate`);
+    what each role is given is :attr:`settings` (``runtime.settings``)."""
 
     def __init__(self, config: RunConfig, runner: RoleRunner, log: Log = print_log) -> None:
         self.cfg = config
@@ -78,6 +85,12 @@ class Pipeline:
         self.reused: list[str] = []
         self.notes: list[str] = []
         self.device_handles: dict[str, Handle] = {}
+
+    @property
+    def settings(self) -> RoleSettings:
+        """What each role is given, by the configuration, scene and system as they are now (a bench may
+        change ``cfg`` between fusions)."""
+        return RoleSettings(self.cfg, self.scene, self.system, self.train_names)
 
     # ------------------------------------------------------------------ setup
     def setup(self) -> None:
@@ -121,8 +134,9 @@ class Pipeline:
         links = {(e.name, "cloud"): Link(e.uplink) for e in self.system.edges}
         links.update({(d.name, e.name): Link(d.uplink) for e in self.system.edges for d in e.devices})
         self.nodes, self.links = nodes, links
-        self.log(settings_line(self.device_settings()))
-        self.runner.start(self.role_setup(cfg.edge_mode, self.cloud_mode, self.edge_epochs(), self.cloud_epochs()),
+        s = self.settings
+        self.log(settings_line(s.device_settings()))
+        self.runner.start(s.role_setup(cfg.edge_mode, s.cloud_mode(), s.edge_epochs(), s.cloud_epochs()),
                           Transport(nodes, links))
         self.transport = self.runner.transport
 
@@ -132,21 +146,22 @@ class Pipeline:
         from radiant.train.config import RUNTIME_ONLY_FIELDS
 
         cfg = self.cfg
+        s = RoleSettings(cfg, self.scene, system, self.train_names)
         cams = [self.loader.camera(n) for n in self.train_names]
         # the seed changes which random choices are made, not what the work costs: not part of the key
-        train = {k: v for k, v in self.train_config().to_dict().items() if k not in RUNTIME_ONLY_FIELDS | {"seed"}}
+        train = {k: v for k, v in s.train_config().to_dict().items() if k not in RUNTIME_ONLY_FIELDS | {"seed"}}
         lanes = self.calibration_lanes()
         configuration = {
             "calibration": 4, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
             "image_size": [cams[0].width, cams[0].height], "downscale": cfg.downscale,
-            "step_rule": asdict(cfg.step_rule_of()), "train": train, "threads": self.threads(),
-            "backend": cfg.backend, "sfm": {k: v for k, v in self.sfm_options().items() if k not in ("num_threads", "seed")},
-            "edge_mode": cfg.edge_mode, "edge_epochs": self.edge_epochs(), "cloud_mode": self.cloud_mode_of(system),
-            "cloud_epochs": self.cloud_epochs_of(system), "optimise": cfg.optimise, "counts": list(cfg.profile_counts),
+            "step_rule": asdict(cfg.step_rule_of()), "train": train, "threads": s.threads(),
+            "backend": cfg.backend, "sfm": {k: v for k, v in s.sfm_options().items() if k not in ("num_threads", "seed")},
+            "edge_mode": cfg.edge_mode, "edge_epochs": s.edge_epochs(), "cloud_mode": s.cloud_mode(),
+            "cloud_epochs": s.cloud_epochs(), "optimise": cfg.optimise, "counts": list(cfg.profile_counts),
             "lanes": lanes}
-        job = CalibrationJob(cams, self.loader.load, self.train_xy, self.train_config, self.sfm_options(),
-                             self.aggregation(self.edge_epochs()), cfg.edge_mode, self.cloud_mode_of(system),
-                             self.cloud_epochs_of(system), configuration,  # the real SfM, not a test's initializer
+        job = CalibrationJob(cams, self.loader.load, self.train_xy, s.train_config, s.sfm_options(),
+                             s.aggregation(s.edge_epochs()), cfg.edge_mode, s.cloud_mode(), s.cloud_epochs(),
+                             configuration,  # the real SfM, not a test's initializer
                              sfm_view=self.sfm_view())
         n_devices = sum(len(e.devices) for e in system.edges)
         return resolve_profile(cfg.profile, system, job, cache=cfg.profile_cache, counts=cfg.profile_counts,
@@ -154,11 +169,11 @@ class Pipeline:
 
     def calibration_lanes(self) -> int:
         """How many device jobs run at once on this host: a local Ray instance runs a device per
-        ``threads()`` cores (so the calibration measures that many counts at once, under the same
+        ``role_threads`` cores (so the calibration measures that many counts at once, under the same
         sharing of the cores); the local executor, and a Ray cluster whose devices are elsewhere, one."""
         if self.cfg.executor != "ray" or self.cfg.address is not None:
             return 1
-        return max(1, (os.cpu_count() or 1) // max(self.threads() or 1, 1))
+        return max(1, (os.cpu_count() or 1) // max(role_threads(self.cfg) or 1, 1))
 
     def sfm_view(self) -> Callable[[Sequence[str]], tuple[list[Camera], list[np.ndarray]]] | None:
         """Cameras and uint8 images at the size a device's SfM sees them, as ``Device.run`` loads
@@ -177,98 +192,8 @@ class Pipeline:
 
         return view
 
-    def cloud_mode_of(self, system: System) -> FusionMode:
-        if self.cfg.cloud_mode is not None:
-            return self.cfg.cloud_mode
-        return system.cloud.fusion  # type: ignore[return-value]  # validated by load_system
-
-    def cloud_epochs_of(self, system: System) -> int:
-        return system.cloud.epochs if self.cfg.epochs is None else self.cfg.epochs
-
-    @property
-    def cloud_mode(self) -> FusionMode:
-        return self.cloud_mode_of(self.system)
-
-    def edge_epochs(self) -> int:
-        return 10 if self.cfg.epochs is None else self.cfg.epochs
-
-    def cloud_epochs(self) -> int:
-        return self.cloud_epochs_of(self.system)
-
-    def threads(self) -> int | None:
-        """Threads per role: as asked; under Ray one per device by default (devices share the cores)."""
-        if self.cfg.num_threads is not None:
-            return self.cfg.num_threads
-        return 1 if self.cfg.executor == "ray" else None
-
-    def aggregation(self, epochs: int, *, tier: str = "edge") -> AggregateConfig:
-        """The fusion settings of an edge or of the cloud. The cloud fuses once every edge is done, when
-        no device still trains, so unless threads are asked it computes on all its node's cores (under
-        Ray too, where devices and edges take one each)."""
-        bg = tuple(float(x) for x in self.scene.background)
-        threads = self.cfg.num_threads if tier == "cloud" else self.threads()
-        kw: dict[str, Any] = dict(epochs=epochs, optimise=self.cfg.optimise, background=bg, backend=self.cfg.backend,
-                                  seed=self.cfg.seed, num_threads=threads)
-        return AggregateConfig.paper_defaults(**kw) if self.cfg.aggregation == "paper" else AggregateConfig(**kw)
-
-    def train_config(self, k: int | None = None):
-        """The devices' TrainConfig; with ``k``, that of a device given k images (the step rule)."""
-        from radiant.train import TrainConfig
-        from radiant.train.config import DEVICE_DENSIFICATION
-
-        kw: dict[str, Any] = dict(iters=self.cfg.iters, steps_scaler=self.cfg.steps_scaler, seed=self.cfg.seed,
-                                  backend=self.cfg.backend, num_threads=self.threads(),
-                                  background=tuple(float(x) for x in self.scene.background),
-                                  **DEVICE_DENSIFICATION)
-        if self.cfg.schedule == "short":
-            kw.update(short_schedule(self.cfg.iters, self.cfg.steps_scaler))
-        elif self.cfg.schedule != "paper":
-            raise ValueError(f"unknown training schedule {self.cfg.schedule!r} (paper or short)")
-        kw.update(self.cfg.train_overrides)
-        if k is not None:
-            kw.update(self.cfg.step_rule_of().schedule_fields(k, self.cfg.steps_scaler))
-        return TrainConfig(**kw)
-
-    def device_settings(self) -> dict:
-        """What every device trains with (stated in the log, latency.json and report.md)."""
-        return device_settings(self)
-
-    def sfm_options(self) -> dict:
-        return {"matcher": self.cfg.matcher, "seed": self.cfg.seed, "num_threads": self.threads(),
-                "max_image_size": self.cfg.sfm_max_size, **self.cfg.sfm_overrides}
-
-    def checkpoint_every(self) -> int:
-        if self.cfg.checkpoint_every is not None:
-            return self.cfg.checkpoint_every
-        share = max(1, round(len(self.train_names) / max(len(self.device_specs), 1)))  # a mean device's steps
-        return max(1, self.train_config(share).schedule().total // 10)
-
-    def role_setup(self, edge_mode: FusionMode, cloud_mode: FusionMode, edge_epochs: int, cloud_epochs: int,
-                   workdirs: bool = True) -> RoleSetup:
-        """Every role's constructor arguments (nothing else reaches a role but messages)."""
-        cfg = self.cfg
-        out = Path(cfg.out).resolve()
-        up = (float(self.up[0]), float(self.up[1]), float(self.up[2]))
-        faults = {(f.role, f.name): f.step for f in cfg.faults}
-        tc = self.train_config()
-        identity = {"scene": str(Path(cfg.scene).resolve())}
-        devices = {}
-        for name, (edge, _spec) in self.device_specs.items():
-            root = Path(cfg.image_roots.get(name, self.scene.image_dir))
-            devices[name] = DeviceConfig(
-                name, edge, root, tc, cfg.downscale, tuple(float(x) for x in self.scene.background),  # type: ignore[arg-type]
-                self.sfm_options(), out / "devices" / name if workdirs else None, self.checkpoint_every(),
-                identity, faults.get(("device", name)), cfg.step_rule_of())
-        allocator = "rtp" if cfg.planner == "radiant" else "even"
-        edges = {e.name: EdgeConfig(e, up, allocator, edge_mode, self.aggregation(edge_epochs),  # type: ignore[arg-type]
-                                    out / "edges" / e.name if workdirs else None, faults.get(("edge", e.name)))
-                 for e in self.system.edges}
-        cloud = CloudConfig(self.system, up, cfg.planner, cloud_mode, self.aggregation(cloud_epochs, tier="cloud"), cfg.seed,
-                            out / "cloud" if workdirs else None)
-        return RoleSetup(devices, edges, cloud)
-
     # ------------------------------------------------------------------- plan
-    def plan(self) -> dict:
+    def plan(self) -> dict[str, Any]:
         """Cloud plans regions with the edges' answers; edges split their regions over devices.
         Returns (and keeps) the plan.json document."""
         from radiant.plan.planner import Plan
@@ -314,7 +239,7 @@ class Pipeline:
         except Exception as exc:  # a figure must never lose a run
             self.log(f"plan figures not written: {exc}")
 
-    def write_plan_figure(self, out: Path, latency: dict) -> None:
+    def write_plan_figure(self, out: Path, latency: dict[str, Any]) -> None:
         """plan.png again, with each region's emulated time beside its predicted one."""
         try:
             from radiant.plan.figures import plot_plan
@@ -392,12 +317,12 @@ class Pipeline:
         """The trained devices' models fused again another way, by fresh edge and cloud roles."""
         r = self.runner
         transport = Transport(self.nodes, self.links)
-        r.restart_fusion(self.role_setup(edge_mode, cloud_mode, edge_epochs, cloud_epochs, workdirs=False), transport,
-                         self.region_plan, {e: s for e, s in self._assignments().items()})
+        setup = self.settings.role_setup(edge_mode, cloud_mode, edge_epochs, cloud_epochs, workdirs=False)
+        r.restart_fusion(setup, transport, self.region_plan, self._assignments())
         edge_h, cloud_h = self.schedule_fusion(self.device_handles)
         return self.collect(self.device_handles, edge_h, cloud_h)
 
-    def _assignments(self) -> dict:
+    def _assignments(self) -> dict[str, RegionAssignment]:
         cams = [self.scene.camera(n) for n in self.train_names]
         return {a.edge: a for a in self.runner.get(self.runner.call("cloud", "assignments", cams, self.train_xy))}
 
@@ -412,21 +337,21 @@ class Pipeline:
             regions = dict(zip(rp.edge_names, rp.regions, strict=True))
             self._evaluator = Evaluator([self.loader.camera(n) for n in names], [self.loader.load(n) for n in names],
                                         regions, self.up, self.scene.points,
-                                        background=tuple(float(x) for x in self.scene.background),  # type: ignore[arg-type]
+                                        background=self.settings.background(),
                                         backend=self.cfg.backend, with_lpips=self.cfg.with_lpips)
         return self._evaluator
 
-    def evaluate(self, model) -> dict:
+    def evaluate(self, model: GaussianModel) -> dict[str, Any]:
         return self.evaluator().evaluate(model)
 
     # ---------------------------------------------------------------- latency
-    def latency(self, outcome: FusionOutcome, include_planning: bool = True) -> dict:
+    def latency(self, outcome: FusionOutcome, include_planning: bool = True) -> dict[str, Any]:
         """latency.json for a fusion outcome (``runtime.latency``)."""
         from radiant.runtime.latency import latency_document
 
         return latency_document(self, outcome, include_planning)
 
-    def profile_report(self) -> dict:
+    def profile_report(self) -> dict[str, Any]:
         """Which cost profile the plan used, and the share of the run spent measuring it."""
         info = self.profile_choice.as_dict()
         total = self.timings.get("total_s")
@@ -446,7 +371,7 @@ class Pipeline:
         return out
 
     # -------------------------------------------------------------------- run
-    def run(self) -> dict:
+    def run(self) -> dict[str, Any]:
         """The whole pipeline; writes plan.json, latency.json, metrics.json, global.ply, report.md."""
         from radiant.gaussians.ply import save_ply
         from radiant.runtime.report import write_run_report
@@ -503,7 +428,3 @@ class Pipeline:
 
 #: A device model outside this range of the profile's Gaussians per image has grown unusually.
 UNUSUAL_GROWTH = (0.5, 2.0)
-
-
-def replace_config(cfg: RunConfig, **changes: Any) -> RunConfig:
-    return replace(cfg, **changes)

@@ -147,7 +147,7 @@ def prediction_lines(latency: dict) -> list[str]:
 def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> list[str]:
     cfg = ex.cfg
     pj = ex.plan_json
-    tc = ex.train_config()
+    tc = ex.settings.train_config()
     L = [
         "# Radiant run",
         "",
@@ -162,7 +162,7 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
         f"and the experiments' centralized baseline)",
         profile_line(latency.get("profile")),
         f"- fusion: edges {outcome.edge_results[next(iter(outcome.edge_results))].mode} "
-        f"({ex.edge_epochs()} epochs), cloud {outcome.cloud.mode} ({ex.cloud_epochs()} epochs), "
+        f"({ex.settings.edge_epochs()} epochs), cloud {outcome.cloud.mode} ({ex.settings.cloud_epochs()} epochs), "
         f"{cfg.aggregation} aggregation" + fusion_line(outcome),
         f"- executor: {cfg.executor}"
         + (" (every role a Ray actor; devices in parallel, each edge fusing as soon as its devices are done)"
