@@ -1,5 +1,6 @@
 """latency.json: every device's, edge's and the cloud's stages (host, CPU, emulated, predicted),
-the end-to-end figure, where each role ran, the privacy audit and the transport's bytes."""
+the end-to-end figure, where each role ran, the privacy audit, the transport's bytes, the cost profile
+the plan used and what it could not foresee."""
 
 from __future__ import annotations
 
@@ -10,7 +11,11 @@ import numpy as np
 from radiant.runtime.clock import LatencyClock
 
 if TYPE_CHECKING:
+    from radiant.runtime.calibration import ProfileChoice
     from radiant.runtime.pipeline import FusionOutcome, Pipeline
+
+#: A device model outside this range of the profile's Gaussians per image has grown unusually.
+UNUSUAL_GROWTH = (0.5, 2.0)
 
 
 def latency_document(p: Pipeline, outcome: FusionOutcome, include_planning: bool = True) -> dict:
@@ -33,7 +38,8 @@ def latency_document(p: Pipeline, outcome: FusionOutcome, include_planning: bool
                        reused=r.reused, resumed_from_step=r.resumed_from_step, node_id=r.node_id,
                        init_method=r.init_method, points=r.n_points, verified_pairs=r.n_verified_pairs,
                        sfm_long_side=r.sfm_long_side, threads=r.threads, steps=r.steps,
-                       departures=p.departures(len(task.cameras), r.init_method, len(r.model)))
+                       departures=device_departures(p.profile_choice, len(task.cameras), r.init_method,
+                                                     len(r.model)))
         wall = r.init_s + r.train_s
         # CPU time per thread, not wall time: devices sharing this host's cores do not look slower
         cpu_share = min(1.0, r.cpu_s / max(r.threads, 1) / wall) if wall > 0 and r.cpu_s > 0 else 1.0
@@ -77,13 +83,34 @@ def latency_document(p: Pipeline, outcome: FusionOutcome, include_planning: bool
                         "bytes": {"device_to_edge": sum(m.nbytes for m in tr.messages("device_result")),
                                   "edge_to_cloud": sum(m.nbytes for m in tr.messages("edge_result"))}}
     doc["host_wall_s"] = dict(p.timings)
-    doc["profile"] = p.profile_report()
+    doc["profile"] = profile_report(p.profile_choice, p.timings.get("total_s"))
     doc["device_training"] = p.settings.device_settings()
     doc["regions"] = region_balance(doc, p.plan_obj)
     departures = {n: d["departures"] for n, d in doc["devices"].items() if d.get("departures")}
     if departures:
         doc["departures"] = departures
     return doc
+
+
+def profile_report(choice: ProfileChoice, total_s: float | None) -> dict[str, Any]:
+    """Which cost profile the plan used, and the share of the run (``total_s``) spent measuring it."""
+    info = choice.as_dict()
+    info["share_of_run"] = info["host_s"] / total_s if total_s else None
+    return info
+
+
+def device_departures(choice: ProfileChoice, k: int, init_method: str, gaussians: int) -> list[str]:
+    """What the cost model could not foresee for a device of ``k`` images (issue 12, item 4): reported,
+    not corrected."""
+    out = []
+    if init_method not in ("sfm", "checkpoint"):
+        out.append(f"initialisation fell back to {init_method} points (SfM found none)")
+    gpi = choice.gaussians_per_image
+    if gpi and k > 0:
+        growth = gaussians / (gpi * k)
+        if not UNUSUAL_GROWTH[0] <= growth <= UNUSUAL_GROWTH[1]:
+            out.append(f"{gaussians} Gaussians, {growth:.2f}x the profile's {gpi:.0f} per image")
+    return out
 
 
 def region_balance(latency: dict, plan: Any) -> dict:

@@ -351,25 +351,6 @@ class Pipeline:
 
         return latency_document(self, outcome, include_planning)
 
-    def profile_report(self) -> dict[str, Any]:
-        """Which cost profile the plan used, and the share of the run spent measuring it."""
-        info = self.profile_choice.as_dict()
-        total = self.timings.get("total_s")
-        info["share_of_run"] = info["host_s"] / total if total else None
-        return info
-
-    def departures(self, k: int, init_method: str, gaussians: int) -> list[str]:
-        """What the cost model could not foresee for a device (issue 12, item 4): reported, not corrected."""
-        out = []
-        if init_method not in ("sfm", "checkpoint"):
-            out.append(f"initialisation fell back to {init_method} points (SfM found none)")
-        gpi = self.profile_choice.gaussians_per_image
-        if gpi and k > 0:
-            growth = gaussians / (gpi * k)
-            if not UNUSUAL_GROWTH[0] <= growth <= UNUSUAL_GROWTH[1]:
-                out.append(f"{gaussians} Gaussians, {growth:.2f}x the profile's {gpi:.0f} per image")
-        return out
-
     # -------------------------------------------------------------------- run
     def run(self) -> dict[str, Any]:
         """The whole pipeline; writes plan.json, latency.json, metrics.json, global.ply, report.md."""
@@ -424,7 +405,3 @@ class Pipeline:
                  f"on {metrics['boundary']['n_views']} boundary views; emulated end-to-end "
                  f"{latency['end_to_end']['emulated_s']:.1f} s; wrote {out}")
         return {"metrics": metrics, "latency": latency, "plan": self.plan_json}
-
-
-#: A device model outside this range of the profile's Gaussians per image has grown unusually.
-UNUSUAL_GROWTH = (0.5, 2.0)
