@@ -297,22 +297,18 @@ class Tiling:
             shapely.prepare(g)
             self.regions[j] = g
         keys = sorted(changed)
-        # only cameras in the changed strip can change region (the regions differ nowhere else)
+        # only cameras in the changed strip can change region (the regions differ nowhere else),
+        # and of those only the losers' cameras: a loser's camera near the strip (in a grid cell
+        # that meets it) that its new region no longer covers is one the strip took (cameras
+        # on the closed polygons' outlines stay where a region still covers them)
         if strip.is_empty:
             return keys
-        # (closed polygons: cameras on the strip's outline are included)
-        zone = strip
-        cand = self.index.query(zone)
+        cand = self.index.query(strip)
         if cand.size == 0:
             return keys
         old_labels = self.labels[cand]
         in_changed = np.isin(old_labels, sorted(losers))
         cand, old_labels = cand[in_changed], old_labels[in_changed]
-        if cand.size == 0:
-            return keys
-        shapely.prepare(zone)
-        in_zone = _covers_xy(zone, self.xy[cand])
-        cand, old_labels = cand[in_zone], old_labels[in_zone]
         if cand.size == 0:
             return keys
         pts = self.xy[cand]
