@@ -59,8 +59,8 @@ def test_profile_predicts_a_held_out_count(tiny_scene: Path, tiny_system: Path, 
                               steps_per_image=25))
     ex.prepare()
     job = calibration.CalibrationJob(
-        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.train_config, ex.sfm_options(),
-        ex.aggregation(1), "aggregate", "aggregate", 1, {})
+        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config, ex.settings.sfm_options(),
+        ex.settings.aggregation(1), "aggregate", "aggregate", 1, {})
     pts = calibration.measure_costs(job, [2, 4, 8])
     entry = fit_profile({k: v for k, v in pts.items() if k not in ("gaussians", "aggregate_epochs")},
                         degrees=calibration.CALIBRATION_DEGREES)
@@ -86,8 +86,8 @@ def test_parallel_lanes_measure_the_same_work(tiny_scene: Path, tiny_system: Pat
                               num_threads=1, steps_per_image=10))
     ex.prepare()
     job = calibration.CalibrationJob(
-        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.train_config, ex.sfm_options(),
-        ex.aggregation(1), "aggregate", "aggregate", 1, {})
+        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config, ex.settings.sfm_options(),
+        ex.settings.aggregation(1), "aggregate", "aggregate", 1, {})
     logged: list[str] = []
     serial = calibration.measure_costs(job, [2, 5], lanes=1)
     parallel = calibration.measure_costs(job, [2, 5], log=logged.append, lanes=2)
@@ -245,8 +245,8 @@ def test_calibration_runs_sfm_at_the_devices_sfm_size(tiny_scene: Path, tiny_sys
     ex.prepare()
     full = ex.scene.camera(ex.train_names[0])
     job = calibration.CalibrationJob(
-        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.train_config, ex.sfm_options(),
-        ex.aggregation(0), "aggregate", "aggregate", 0, {}, initializer=initializer, sfm_view=ex.sfm_view())
+        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config, ex.settings.sfm_options(),
+        ex.settings.aggregation(0), "aggregate", "aggregate", 0, {}, initializer=initializer, sfm_view=ex.sfm_view())
     calibration.measure_costs(job, [2, 3])
     assert seen and set(seen) == {(full.width, full.height)}  # warm-up and both counts, at full size
     ex1 = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run1", tmp_path / "cache", profile="assumed"))
