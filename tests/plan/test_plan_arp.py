@@ -131,3 +131,30 @@ def test_target_count_is_the_largest_count_within_the_time(case, t_ref: float, k
         prefix += 1
     assert oracle.completion_time(got) <= t_ref
     assert got >= prefix and got in ok
+
+
+class _LinearEdge:
+    """An edge whose completion time is ``per_camera * k`` (no cap)."""
+
+    def __init__(self, name: str, per_camera: float) -> None:
+        self.name, self.per_camera = name, per_camera
+
+    def capacity(self) -> float:
+        return float("inf")
+
+    def completion_time(self, n_cameras: int) -> float:
+        return self.per_camera * n_cameras
+
+
+def test_the_automatic_step_moves_the_shared_border_by_what_the_count_needs() -> None:
+    """Two regions split a 2 x 1 survey at x = 1; the right edge is twice as slow, so balance puts
+    the border near x = 4/3. The Newton step spreads the count change over the border that moves
+    (the shared line, length 1), not the region's whole outline (length 4, three sides on the
+    scene's bounds, which stay put): three moves balance it to the 5 % threshold (the whole
+    outline took five)."""
+    gx, gy = np.meshgrid((np.arange(80) + 0.5) / 40.0, (np.arange(40) + 0.5) / 40.0)
+    xy = np.column_stack([gx.ravel(), gy.ravel()])
+    res = run_arp(xy, np.array([[0.5, 0.5], [1.5, 0.5]]), [_LinearEdge("fast", 1.0), _LinearEdge("slow", 2.0)])
+    assert res.converged and res.iterations <= 3
+    counts = np.bincount(res.labels, minlength=2)
+    assert abs(counts[0] / xy.shape[0] - 2 / 3) < 0.03

@@ -139,8 +139,12 @@ def _newton_step(tiling: Tiling, oracle: EdgeOracle, m: int, t_ref: float, cap: 
     The edge is asked for its completion time at trial counts to find the count ``k*``
     whose time meets the mean (the cloud still sees only times); the count change
     ``|k* - k_m|`` (at least one camera) is turned into a distance through the region's
-    camera density and perimeter: ``d = |Δk| / (density · perimeter)``, clipped to
-    ``[d0 / 256, 32 d0]`` with ``d0`` the camera spacing.
+    camera density and the length of the border that moves: ``d = |Δk| / (density · border)``,
+    clipped to ``[d0 / 256, 32 d0]`` with ``d0`` the camera spacing. The border is the outline
+    less its part on the scene's bounds (which neither a shrink nor a grow moves), at least a
+    quarter of the outline (a region that touches others only at a corner would otherwise take
+    an unbounded step); the whole outline made the steps of a region on the bounds 1.3-4x too
+    short (100k cameras on 16 edges: 111 moves instead of 158).
     """
     k_m = int(tiling.counts[m])
     hi = int(min(n_total, cap))
@@ -149,7 +153,12 @@ def _newton_step(tiling: Tiling, oracle: EdgeOracle, m: int, t_ref: float, cap: 
     region = tiling.regions[m]
     area = region.area
     density = k_m / area if k_m > 0 and area > 0 else density_all
-    perimeter = region.length if not region.is_empty else 2 * math.pi * d0
+    if region.is_empty:
+        perimeter = 2 * math.pi * d0
+    else:
+        # only the border shared with other regions moves (the scene's bounds stay put)
+        outer = region.boundary.intersection(tiling.bounds_poly.boundary).length
+        perimeter = max(region.length - outer, 0.25 * region.length)
     d = delta / max(density * perimeter, 1e-300)
     return float(min(max(d, d0 * MIN_STEP_FRACTION), d0 * MAX_STEP_FACTOR))
 
