@@ -9,7 +9,7 @@ import pytest
 from sfm_scenes import look_at, plane_scene, project
 
 from radiant.data import Camera
-from radiant.sfm import estimate_depth_range, initialize_points, sample_frusta
+from radiant.sfm import SfMInputError, estimate_depth_range, initialize_points, sample_frusta
 
 
 @pytest.fixture(scope="module")
@@ -66,6 +66,23 @@ def test_single_image_falls_back_with_pixel_colours(scene) -> None:
     expected = np.clip(np.rint(image[row, col] * 255), 0, 255).astype(np.uint8)
     # Points sit exactly on pixel rays, so re-projection lands in the same pixel (bar float32 rounding at edges).
     assert np.mean(np.all(r.colors == expected, axis=1)) > 0.98
+
+
+def test_the_fallback_count_per_image_caps_small_sets(scene) -> None:
+    """A device with one image samples per-image density, not a whole set's count (issue 12: a
+    one-image device's 10,000 random points trained 3.5-6x its predicted time)."""
+    cameras, images, _ = scene
+    one = initialize_points(cameras[:1], images[:1], fallback_points=2000, fallback_points_per_image=300,
+                            fallback_depth=(2.0, 6.0))
+    assert one.method == "fallback" and one.n_points == one.n_fallback_points == 300
+    few = initialize_points(cameras[:1], images[:1], fallback_points=2000, fallback_points_per_image=5000,
+                            fallback_depth=(2.0, 6.0))
+    assert few.n_points == 2000  # fallback_points stays the cap
+    floor = initialize_points(cameras[:1], images[:1], fallback_points=2000, fallback_points_per_image=10,
+                              min_points=150, fallback_depth=(2.0, 6.0))
+    assert floor.n_points == 150  # and min_points the floor
+    with pytest.raises(SfMInputError, match="fallback_points_per_image"):
+        initialize_points(cameras[:1], images[:1], fallback_points_per_image=0)
 
 
 def test_too_few_points_keeps_them_and_takes_depths_from_them(scene) -> None:

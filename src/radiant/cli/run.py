@@ -51,6 +51,8 @@ def add_run_options(p: argparse.ArgumentParser, *, schedule_default: str = "pape
                    help=_doc("schedule", schedule_default).replace("%", "%%"))
     p.add_argument("--downscale", type=float, default=downscale_default, help=_doc("downscale", downscale_default))
     p.add_argument("--sfm-max-size", type=int, default=1600, metavar="PX", help=_doc("sfm_max_size", 1600))
+    p.add_argument("--sfm-fallback-per-image", type=int, default=1000, metavar="N",
+                   help=_doc("sfm_fallback_per_image", 1000))
     p.add_argument("--optimise", choices=("all", "appearance"), default="all", help=_doc("optimise", "all"))
     p.add_argument("--aggregation", choices=("owned", "paper"), default="owned", help=_doc("aggregation", "owned"))
     p.add_argument("--threads", type=int, default=None, help=_doc("num_threads"))
@@ -78,7 +80,7 @@ def run_config_from_args(args: argparse.Namespace, out: Path | None = None) -> A
     return RunConfig(
         scene=Path(args.scene), system=resolve_system_path(args.system), out=run_dir, planner=args.planner,
         steps_scaler=1.0 if args.steps_scaler is None else args.steps_scaler, iters=args.iters,
-        epochs=args.epochs, downscale=args.downscale, sfm_max_size=args.sfm_max_size, edge_mode=args.edge_fusion, cloud_mode=args.cloud_fusion,
+        epochs=args.epochs, downscale=args.downscale, sfm_max_size=args.sfm_max_size, sfm_fallback_per_image=args.sfm_fallback_per_image, edge_mode=args.edge_fusion, cloud_mode=args.cloud_fusion,
         schedule=args.schedule, optimise=args.optimise,
         aggregation=args.aggregation, seed=args.seed, backend=args.backend, num_threads=args.threads,
         with_lpips=not args.no_lpips, progress=not args.no_progress, executor=args.executor, address=args.address,

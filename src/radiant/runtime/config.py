@@ -131,6 +131,8 @@ class RunConfig:
     """Device SfM pair selection: auto, exhaustive, spatial, sequential."""
     sfm_max_size: int = 1600
     """Device SfM loads its images at up to this many pixels on the long side (never above the original), whatever --downscale training uses."""
+    sfm_fallback_per_image: int = 1000
+    """Device SfM fallback (too few points triangulated, e.g. a single image): at most this many random points per image, at most 10,000 in all (docs/sfm.md)."""
     num_threads: int | None = None
     """CPU threads per role (torch and the rasterizer); default: 1 per device under Ray, all cores locally."""
     with_lpips: bool = True
@@ -170,6 +172,8 @@ class RunConfig:
             raise ValueError(f"unknown executor {self.executor!r} (ray or local)")
         if self.on_device_failure not in ("fail", "skip"):
             raise ValueError(f"on_device_failure must be fail or skip, got {self.on_device_failure!r}")
+        if self.sfm_fallback_per_image < 1:
+            raise ValueError(f"sfm_fallback_per_image must be a positive point count, got {self.sfm_fallback_per_image}")
         if self.sfm_max_size < 1:
             raise ValueError(f"sfm_max_size must be a positive pixel count, got {self.sfm_max_size}")
         if self.retries < 0:

@@ -90,7 +90,8 @@ class RoleSettings:
 
     def sfm_options(self) -> dict[str, Any]:
         return {"matcher": self.cfg.matcher, "seed": self.cfg.seed, "num_threads": self.threads(),
-                "max_image_size": self.cfg.sfm_max_size, **self.cfg.sfm_overrides}
+                "max_image_size": self.cfg.sfm_max_size, "fallback_points_per_image": self.cfg.sfm_fallback_per_image,
+                **self.cfg.sfm_overrides}
 
     def mean_share(self) -> int:
         """The training images of a mean device."""

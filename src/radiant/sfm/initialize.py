@@ -197,7 +197,10 @@ def _select_points(
     if sfm.attempts:
         reason += "; tried " + _attempts_text(sfm.attempts)
     depth_range, depth_source = estimate_depth_range(cameras, sfm.points if n_sfm else None, options.fallback_depth)
-    n_total = max(options.fallback_points, options.min_points)
+    n_total = options.fallback_points
+    if options.fallback_points_per_image is not None:
+        n_total = min(n_total, options.fallback_points_per_image * len(cameras))
+    n_total = max(n_total, options.min_points)
     if max_points is not None:
         n_total = min(n_total, max_points)
     keep_sfm = sfm.points, sfm.colors
@@ -242,8 +245,8 @@ def initialize_points(
     Triangulated points are kept when seen in at least ``min_track_length`` images, with a mean
     reprojection error of at most ``max_reproj_error`` pixels, and in front of every camera that
     sees them; their colour is the mean of the image colours at their observations.
-    If fewer than ``min_points`` survive, ``max(fallback_points, min_points)`` points (capped by
-    ``max_points``) are sampled in the frusta (``radiant.sfm.fallback``), the surviving triangulated
+    If fewer than ``min_points`` survive, ``max(fallback_points, min_points)`` points (at most
+    ``fallback_points_per_image`` per camera where given, capped by ``max_points``) are sampled in the frusta (``radiant.sfm.fallback``), the surviving triangulated
     points are kept beside them, and ``method`` is ``"fallback"``.
     """
     start = time.perf_counter()

@@ -60,6 +60,11 @@ class SfMOptions:
     """Guided matching: pixels from the epipolar line a match may lie."""
     fallback_points: int = 10_000
     """Points the fallback produces (at least ``min_points``, at most ``max_points``)."""
+    fallback_points_per_image: int | None = None
+    """Where given, the fallback produces at most this many points per camera it is given (so
+    ``min(fallback_points, fallback_points_per_image * cameras)``, still at least ``min_points``):
+    the sampled density per image stays that of a larger set. ``radiant run`` gives its devices 1,000
+    (docs/sfm.md)."""
     fallback_depth: tuple[float, float] | None = None
     """Fallback: the (near, far) camera depth range to sample in (default: estimated,
     ``radiant.sfm.fallback.estimate_depth_range``)."""
@@ -86,6 +91,9 @@ class SfMOptions:
             raise SfMInputError(f"initialize_points: num_threads must be positive, got {self.num_threads}")
         if self.min_track_length is not None and self.min_track_length < 2:
             raise SfMInputError(f"initialize_points: min_track_length must be >= 2, got {self.min_track_length}")
+        if self.fallback_points_per_image is not None and self.fallback_points_per_image <= 0:
+            raise SfMInputError("initialize_points: fallback_points_per_image must be positive or None, "
+                                f"got {self.fallback_points_per_image}")
         if self.fallback_points <= 0 or self.max_image_size <= 0 or self.max_features <= 0 or self.max_reproj_error <= 0:
             raise SfMInputError(
                 "initialize_points: fallback_points, max_image_size, max_features and max_reproj_error must be positive")
@@ -119,6 +127,7 @@ class SfMKeywords(TypedDict, total=False):
     max_reproj_error: float
     max_epipolar_error: float
     fallback_points: int
+    fallback_points_per_image: int | None
     fallback_depth: tuple[float, float] | None
     spatial_neighbors: int
     sequential_overlap: int
