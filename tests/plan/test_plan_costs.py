@@ -32,11 +32,23 @@ def test_linear_beyond_is_the_tangent_past_x0_and_stays_monotone(coeffs: list[fl
 
 @settings(max_examples=80, deadline=None)
 @given(st.lists(st.floats(0.0, 1e4), min_size=1, max_size=4), st.one_of(st.none(), st.floats(0.0, 1e3)),
-       st.lists(st.floats(0.0, 1e5), min_size=1, max_size=8))
-def test_at_is_the_array_evaluation_bit_for_bit(coeffs: list[float], x0: float | None, ks: list[float]) -> None:
+       st.floats(0.0, 1e6), st.lists(st.floats(0.0, 1e5), min_size=1, max_size=8))
+def test_at_is_the_array_evaluation_bit_for_bit(coeffs: list[float], x0: float | None, least: float,
+                                                ks: list[float]) -> None:
     p = Polynomial.of(coeffs) if x0 is None else Polynomial.of(coeffs).linear_beyond(x0)
+    p = p.at_least(least)
     values = p(np.asarray(ks))
     assert [p.at(k) for k in ks] == values.tolist()
+
+
+def test_at_least_floors_every_positive_count_and_stays_monotone() -> None:
+    p = Polynomial.of([0.0, 2.0]).linear_beyond(10.0).at_least(5.0)
+    assert p.at(0) == 0.0  # no job, no cost
+    assert [p.at(k) for k in (1, 2, 3)] == [5.0, 5.0, 6.0]
+    assert np.all(np.diff(p(np.arange(0, 40))) >= 0)
+    q = p.scaled(0.5)
+    assert q.at(1) == 2.5 and q.at(20) == pytest.approx(0.5 * p.at(20))  # scaling keeps the floor's share
+    assert p.linear_beyond(20.0).least == 5.0
 
 
 def test_linear_beyond_a_quadratic_grows_less_than_the_quadratic() -> None:

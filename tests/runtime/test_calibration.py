@@ -254,6 +254,35 @@ def test_calibration_runs_sfm_at_the_devices_sfm_size(tiny_scene: Path, tiny_sys
     assert ex1.sfm_view() is None  # trained at full size: SfM's images are the training images
 
 
+@pytest.mark.parametrize(("fallback_k", "floored"), [(1.0, True), (4.0, False)])
+def test_a_count_too_small_to_triangulate_sets_the_least_training_time(tiny_system: Path, tmp_path: Path,
+                                                                       fallback_k: float, floored: bool) -> None:
+    """A count below the fitted ones whose SfM fell back (one image) trained random points at more
+    than the fit says: every job costs at least that. A fallback inside the fitted counts is that
+    patch's failure and sets no floor."""
+    from types import SimpleNamespace
+
+    from radiant.plan import load_system
+
+    ks = [fallback_k, 2.0, 3.0, 6.0] if fallback_k < 2 else [2.0, 3.0, fallback_k, 6.0]
+    sfm = [k != fallback_k for k in ks]
+    points = {"k": ks, "train_s": [16.0 if k == fallback_k else 5.0 * k for k in ks],
+              "init_s": [0.1 * k for k in ks], "model_bytes": [1e4 * k for k in ks], "gaussians": [40.0 * k for k in ks],
+              "aggregate_s": [0.1 * k for k in ks], "aggregate_epochs": [1.0] * 4, "sfm": sfm}
+    path = tmp_path / "profile.json"
+    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    job = SimpleNamespace(aggregation=SimpleNamespace(epochs=1), edge_mode="aggregate", cloud_mode="aggregate",
+                          cloud_epochs=1)
+    system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
+    assert host.train_s.at(6) == pytest.approx(30.0, rel=1e-6)  # the fit, unchanged where it is larger
+    if floored:
+        assert host.train_s.at(1) == pytest.approx(16.0) and host.train_s.at(2) == pytest.approx(16.0)
+        device = system.edges[0].devices[0]
+        assert device.cls.train_s.at(1) == pytest.approx(16.0 / device.cls.speed)
+    else:
+        assert host.train_s.at(1) == pytest.approx(5.0, rel=1e-6)
+
+
 def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Path, tmp_path: Path) -> None:
     """Edges and the cloud aggregate far more views than a calibration count, and devices train on
     more images than the largest count: past it the fitted aggregation and training continue along

@@ -33,15 +33,21 @@ class Polynomial:
     ``linear_from``: where given, beyond it ``p`` continues along its tangent there,
     ``p(k) = p(x0) + p'(x0) (k - x0)`` for ``k > x0`` (still non-decreasing: ``p' >= 0``); for a
     cost fitted on small counts whose growth is known to become linear past them.
+
+    ``least``: for ``k > 0`` the value is at least this, ``max(p(k), least)`` (still
+    non-decreasing); for a job whose smallest sizes cost more than the fit says (a device too
+    small to triangulate trains from random points).
     """
 
     coeffs: tuple[float, ...]
     linear_from: float | None = None
+    least: float = 0.0
 
     def __post_init__(self) -> None:
         assert len(self.coeffs) >= 1, "a polynomial needs at least one coefficient"
         assert all(math.isfinite(c) and c >= 0.0 for c in self.coeffs), self.coeffs
         assert self.linear_from is None or (math.isfinite(self.linear_from) and self.linear_from >= 0.0)
+        assert math.isfinite(self.least) and self.least >= 0.0, self.least
 
     @classmethod
     def of(cls, coeffs: Sequence[float]) -> Polynomial:
@@ -67,6 +73,8 @@ class Polynomial:
             if np.any(beyond):
                 p0 = float(self._horner(np.asarray(x0, dtype=np.float64)))
                 acc = np.where(beyond, p0 + self.derivative_at(x0) * (x - x0), acc)
+        if self.least > 0.0:
+            acc = np.where(x > 0, np.maximum(acc, self.least), acc)
         return acc
 
     def at(self, k: float) -> float:
@@ -81,17 +89,23 @@ class Polynomial:
             p0 = 0.0
             for c in reversed(self.coeffs):
                 p0 = p0 * x0 + c
-            return p0 + self.derivative_at(x0) * (x - x0)
+            acc = p0 + self.derivative_at(x0) * (x - x0)
+        if self.least > 0.0 and x > 0:
+            acc = max(acc, self.least)
         return acc
 
     def scaled(self, factor: float) -> Polynomial:
         """``factor * p`` (factor > 0)."""
         assert factor > 0.0 and math.isfinite(factor), factor
-        return Polynomial(tuple(c * factor for c in self.coeffs), self.linear_from)
+        return Polynomial(tuple(c * factor for c in self.coeffs), self.linear_from, self.least * factor)
 
     def linear_beyond(self, x0: float) -> Polynomial:
         """This polynomial, continued along its tangent past ``x0``."""
-        return Polynomial(self.coeffs, float(x0))
+        return Polynomial(self.coeffs, float(x0), self.least)
+
+    def at_least(self, value: float) -> Polynomial:
+        """This polynomial, at least ``value`` for every ``k > 0``."""
+        return Polynomial(self.coeffs, self.linear_from, float(value))
 
     def as_list(self) -> list[float]:
         return list(self.coeffs)

@@ -276,8 +276,23 @@ def profile_document(points: Mapping[str, Sequence[float]], key: str, configurat
             "classes": {"host": entry}}
 
 
-def _train(train_s: Polynomial, largest_count: float) -> Polynomial:
-    """The training time: the fit up to the largest measured count, its tangent beyond it.
+def _fallback_floor(entry: Mapping[str, Any], smallest_fitted: float) -> float:
+    """The training time of the costliest count below the fitted ones whose SfM fell back (0 if none).
+
+    Such a count (a single image cannot be triangulated) trains from random points, which cost more
+    per step than the SfM points of the counts above it: on brighton-beach-aerial at full size one
+    image took 16.0 s against 10.4 s for two and 16.9 s for three (fitted on two and three, the
+    line said 3.9 s), and the plan gave the slowest devices one image each, which then trained 2.9x
+    their prediction. A count inside the fitted range that fell back is a failure of that patch's
+    SfM, not a size effect, and sets no floor."""
+    excluded = entry.get("excluded_fallback") or {}
+    pairs = zip(excluded.get("k", []), excluded.get("train_s", []), strict=False)
+    return max((float(t) for k, t in pairs if float(k) < smallest_fitted), default=0.0)
+
+
+def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0) -> Polynomial:
+    """The training time: the fit up to the largest measured count, its tangent beyond it, and at
+    least ``floor`` for any job (:func:`_fallback_floor`).
 
     Training costs steps x Gaussians. Steps grow with the images (the per-image rule), and the
     Gaussians per image grow with a small patch and then level off (the default-scale profiles:
@@ -285,7 +300,7 @@ def _train(train_s: Polynomial, largest_count: float) -> Polynomial:
     small counts holds curvature that stops: fitted on 3, 6, 12 images it said 62 s at 26 images
     where 26 measured 39 s (the tangent: 44 s), and fast devices given 28-30 images trained in
     0.59-0.64x its prediction (docs/plan.md)."""
-    return train_s.linear_beyond(largest_count)
+    return train_s.linear_beyond(largest_count).at_least(max(floor, train_s.least))
 
 
 def _aggregate(host: DeviceClass, measured_epochs: float, epochs: int, mode: FusionMode,
@@ -309,10 +324,11 @@ def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[
     profiles = load_profiles(doc_path)
     host = profiles.classes[profiles.host]
     measured = float(profiles.document.get("aggregate_epochs", job.aggregation.epochs))
-    ks = _host_entry(profiles.document).get("points", {}).get("k") or []
+    entry = _host_entry(profiles.document)
+    ks = entry.get("points", {}).get("k") or []
     largest = float(max(ks)) if ks else None
     if largest is not None:
-        host = replace(host, train_s=_train(host.train_s, largest))
+        host = replace(host, train_s=_train(host.train_s, largest, _fallback_floor(entry, min(ks))))
     edge = _aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest)
     cloud = _aggregate(host, measured, job.cloud_epochs, job.cloud_mode, largest)
     return system_with_profile(system, host, edge, cloud), host, dict(profiles.document)
