@@ -158,3 +158,20 @@ def test_the_automatic_step_moves_the_shared_border_by_what_the_count_needs() ->
     assert res.converged and res.iterations <= 3
     counts = np.bincount(res.labels, minlength=2)
     assert abs(counts[0] / xy.shape[0] - 2 / 3) < 0.03
+
+
+def test_arp_stops_when_no_better_plan_comes_for_patience_moves() -> None:
+    """Three edges, the third so slow that the fastest plan gives it nothing: the region imbalance
+    can never reach the threshold, so ARP stops ``patience`` moves after its best plan instead of
+    running to the cap, and returns that best plan."""
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(0.0, 3.0, size=(60, 2)) * np.array([1.0, 1.0 / 3.0])
+    edges = np.array([[0.5, 0.5], [1.5, 0.5], [2.5, 0.5]])
+    # one camera on the slow edge costs more than all of them on a fast one
+    oracles = [_LinearEdge("a", 1.0), _LinearEdge("b", 1.0), _LinearEdge("slow", 100.0)]
+    res = run_arp(xy, edges, oracles, max_iterations=400, patience=25)
+    assert not res.converged
+    assert res.iterations == res.best_iteration + 25 < 400
+    assert res.times.max() <= res.start_times.max()
+    full = run_arp(xy, edges, oracles, max_iterations=400, patience=10**6)
+    assert full.iterations == 400  # without patience it runs to the cap

@@ -178,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
     from radiant.plan import load_system, make_plan, write_json_atomic
+    from radiant.plan.arp import PATIENCE
     from radiant.plan.system import resolve_system_path
 
     names, xy = read_scene_ground(args.scene, args.up)
@@ -199,8 +200,11 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
     doc["seed"] = args.seed
     write_json_atomic(out, doc)
     if plan.planner == "radiant":
+        cap = system.arp.max_iterations if args.max_iterations is None else args.max_iterations
+        stop = ("converged" if plan.converged else "stopped at the cap" if plan.iterations >= cap
+                else f"stopped: no better plan in {PATIENCE} moves")
         print(f"ARP: {plan.iterations} iterations, imbalance {plan.imbalance[0]:.1%} -> "
-              f"{plan.final_imbalance:.1%} ({'converged' if plan.converged else 'stopped at the cap'})")
+              f"{plan.final_imbalance:.1%} ({stop})")
     else:
         print(f"even: imbalance {plan.final_imbalance:.1%}")
     for e in plan.edges:

@@ -163,10 +163,20 @@ def _newton_step(tiling: Tiling, oracle: EdgeOracle, m: int, t_ref: float, cap: 
     return float(min(max(d, d0 * MIN_STEP_FRACTION), d0 * MAX_STEP_FACTOR))
 
 
+#: ARP stops when this many moves in a row found no better plan (below the threshold it is met
+#: earlier): where the fastest plan leaves an edge without cameras (its devices would only lengthen
+#: the critical path) the imbalance of the regions can never reach the threshold, and the demo
+#: spent 16 s on 500 moves whose best plan came early.
+PATIENCE = 100
+
+
 def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOracle], *,
         threshold: float = 0.05, max_iterations: int = 500, step: float | None = None,
-        seed: int = 0) -> ArpResult:
-    """Algorithm 1. camera_xy (N, 2), edge_xy (M, 2), one oracle per edge in the same order."""
+        seed: int = 0, patience: int = PATIENCE) -> ArpResult:
+    """Algorithm 1. camera_xy (N, 2), edge_xy (M, 2), one oracle per edge in the same order.
+
+    Stops at the threshold, after ``max_iterations`` moves, or after ``patience`` moves in a row
+    without a better plan than the best one so far."""
     xy = np.ascontiguousarray(camera_xy, dtype=np.float64)
     exy = np.ascontiguousarray(edge_xy, dtype=np.float64)
     m_count = exy.shape[0]
@@ -191,7 +201,7 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
     density_all = n_total / max(tiling.bounds_poly.area, 1e-300)
     converged = history[0] <= threshold
     it = 0
-    while not converged and it < max_iterations:
+    while not converged and it < max_iterations and it - best[1] < patience:
         it += 1
         finite = np.isfinite(times)
         if not finite.all():
