@@ -161,17 +161,29 @@ def test_the_automatic_step_moves_the_shared_border_by_what_the_count_needs() ->
 
 
 def test_arp_stops_when_no_better_plan_comes_for_patience_moves() -> None:
-    """Three edges, the third so slow that the fastest plan gives it nothing: the region imbalance
-    can never reach the threshold, so ARP stops ``patience`` moves after its best plan instead of
-    running to the cap, and returns that best plan."""
-    rng = np.random.default_rng(0)
-    xy = rng.uniform(0.0, 3.0, size=(60, 2)) * np.array([1.0, 1.0 / 3.0])
-    edges = np.array([[0.5, 0.5], [1.5, 0.5], [2.5, 0.5]])
-    # one camera on the slow edge costs more than all of them on a fast one
-    oracles = [_LinearEdge("a", 1.0), _LinearEdge("b", 1.0), _LinearEdge("slow", 100.0)]
+    """Three cameras on two equal edges: no split balances them to 5 %, so ARP stops ``patience``
+    moves after its best plan instead of running to the cap, and returns that plan."""
+    xy = np.array([[0.2, 0.5], [0.5, 0.5], [0.8, 0.5]])
+    edges = np.array([[0.25, 0.5], [0.75, 0.5]])
+    oracles = [_LinearEdge("a", 1.0), _LinearEdge("b", 1.0)]
     res = run_arp(xy, edges, oracles, max_iterations=400, patience=25)
     assert not res.converged
     assert res.iterations == res.best_iteration + 25 < 400
     assert res.times.max() <= res.start_times.max()
     full = run_arp(xy, edges, oracles, max_iterations=400, patience=10**6)
     assert full.iterations == 400  # without patience it runs to the cap
+
+
+def test_an_edge_whose_first_camera_is_too_slow_is_left_idle_and_the_others_balance() -> None:
+    """The third edge takes longer for one camera than the others for all: ARP empties it, leaves
+    it idle (out of the mean and of the imbalance) and balances the two others to the threshold."""
+    gx, gy = np.meshgrid((np.arange(60) + 0.5) / 20.0, (np.arange(20) + 0.5) / 20.0)
+    xy = np.column_stack([gx.ravel(), gy.ravel()])
+    edges = np.array([[0.5, 0.5], [1.5, 0.5], [2.5, 0.5]])
+    oracles = [_LinearEdge("a", 1.0), _LinearEdge("b", 2.0), _LinearEdge("slow", 5000.0)]
+    res = run_arp(xy, edges, oracles)
+    counts = np.bincount(res.labels, minlength=3)
+    assert counts[2] == 0 and res.converged
+    assert abs(counts[0] / counts[1] - 2.0) < 0.25  # the 1:2 speeds balanced
+    assert res.imbalance[-1] <= 0.05
+    assert_tiling(res.regions, res.bounds)

@@ -57,6 +57,19 @@ def imbalance(times: FloatArray) -> float:
     return float(np.max(np.abs(times - mean)) / mean)
 
 
+def idle_edges(times: FloatArray, counts: IntArray, first_camera: FloatArray) -> npt.NDArray[np.bool_]:
+    """Edges that are best left without cameras: none now, and one camera would already take them
+    past the slowest edge (``first_camera[m] = T^m(1)``), so giving them any only lengthens the plan."""
+    if not np.all(np.isfinite(times)):
+        return np.zeros(times.shape, dtype=bool)
+    return (counts == 0) & (first_camera > times.max())
+
+
+def working_imbalance(times: FloatArray, idle: npt.NDArray[np.bool_]) -> float:
+    """:func:`imbalance` over the edges that are not idle (:func:`idle_edges`)."""
+    return imbalance(times[~idle]) if (~idle).any() else imbalance(times)
+
+
 def camera_spacing(xy: FloatArray, seed: int = 0, sample: int = 20000) -> float:
     """Median nearest-neighbour distance of the cameras (a random subset of queries)."""
     n = xy.shape[0]
@@ -188,7 +201,12 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
     tiling = voronoi_plan(xy, exy, step=d0)
     times = np.array([o.completion_time(int(c)) for o, c in zip(oracles, tiling.counts, strict=True)])
     start_times = times.copy()
-    history = [imbalance(times)]
+    # an edge whose first camera would make it the slowest is left idle once empty: the mean, the
+    # worst region and the imbalance are then taken over the others (without this the empty edge,
+    # 100 % below the mean, was chosen to grow at every move and the others never balanced)
+    first_camera = np.array([o.completion_time(1) for o in oracles], dtype=np.float64)
+    idle = idle_edges(times, tiling.counts, first_camera)
+    history = [working_imbalance(times, idle)]
     # plans rank by (misses the threshold, slowest edge, imbalance): a balanced plan wins,
     # then the fastest one; the Voronoi start is kept to fall back on
     start = ((int(history[0] > threshold), float(times.max()), history[0]), 0, list(tiling.regions),
@@ -209,8 +227,8 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
             m_star, direction = int(np.argmax(over)), -1
             t_ref = float(times[finite].mean()) if finite.any() else math.inf
         else:
-            t_ref = float(times.mean())
-            dev = times - t_ref
+            t_ref = float(times[~idle].mean()) if (~idle).any() else float(times.mean())
+            dev = np.where(idle, 0.0, times - t_ref)
             m_star = int(np.argmax(np.abs(dev)))
             direction = -1 if dev[m_star] > 0 else 1
         if last_dir[m_star] == -direction:
@@ -229,7 +247,8 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
             changed = tiling.grow(m_star, float(d), (float(exy[m_star, 0]), float(exy[m_star, 1])))
         for j in changed:
             times[j] = oracles[j].completion_time(int(tiling.counts[j]))
-        imb = imbalance(times)
+        idle = idle_edges(times, tiling.counts, first_camera)
+        imb = working_imbalance(times, idle)
         history.append(imb)
         key = (int(imb > threshold), float(times.max()), imb)
         if key < best[0]:

@@ -53,7 +53,10 @@ class Plan:
 
     @property
     def final_imbalance(self) -> float:
-        return imbalance(self.edge_times)
+        """:func:`imbalance` of the edges that were given cameras (ARP leaves an edge empty where
+        its first camera would already make it the slowest, ``arp.idle_edges``)."""
+        working = np.array([len(e.cameras) > 0 for e in self.edges], dtype=bool)
+        return imbalance(self.edge_times[working] if working.any() else self.edge_times)
 
     def to_json(self, names: Sequence[str]) -> dict[str, Any]:
         """The ``plan.json`` document of DESIGN.md §3 (camera indices -> image names)."""

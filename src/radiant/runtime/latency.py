@@ -114,15 +114,18 @@ def device_departures(choice: ProfileChoice, k: int, init_method: str, gaussians
 
 
 def region_balance(latency: dict, plan: Any) -> dict:
-    """Each region's predicted and emulated T^m and the imbalance max|T^m - mean| / mean of both."""
+    """Each region's predicted and emulated T^m and the imbalance max|T^m - mean| / mean of both,
+    over the regions that were given cameras (``idle``: those the plan left without any)."""
     pred = {e.edge: float(e.times.total) for e in plan.edges}
     emul = {n: e["total"]["emulated_s"] for n, e in latency["edges"].items()}
+    idle = sorted(e.edge for e in plan.edges if len(e.cameras) == 0)
 
     def imbalance(times: dict) -> float | None:
-        vals = np.array([v for v in times.values() if v is not None and np.isfinite(v)], dtype=np.float64)
+        vals = np.array([v for n, v in times.items() if n not in idle and v is not None and np.isfinite(v)],
+                        dtype=np.float64)
         if vals.size == 0 or vals.mean() <= 0:
             return None
         return float(np.max(np.abs(vals - vals.mean())) / vals.mean())
 
     return {"predicted_s": pred, "emulated_s": emul, "imbalance_predicted": imbalance(pred),
-            "imbalance_emulated": imbalance(emul)}
+            "imbalance_emulated": imbalance(emul), "idle": idle}

@@ -137,8 +137,10 @@ def prediction_lines(latency: dict) -> list[str]:
     L.append(f"| **end to end** | | | | | {pair(e2e)} |")
     reg = latency.get("regions")
     if reg:
+        idle = reg.get("idle") or []
         L += ["", f"Region imbalance max|T^m − mean| / mean: {fmt(reg['imbalance_emulated'], 3)} emulated, "
-                  f"{fmt(reg['imbalance_predicted'], 3)} predicted."]
+                  f"{fmt(reg['imbalance_predicted'], 3)} predicted"
+                  + (f", over the regions with cameras ({', '.join(idle)} left idle by the plan)." if idle else ".")]
     for name, why in latency.get("departures", {}).items():
         L.append(f"- {name} departed from the cost model: {'; '.join(why)} (reported, not corrected)")
     return L
