@@ -151,6 +151,15 @@ def test_profile_cache_is_reused_and_invalidated(tiny_scene: Path, tiny_system: 
     assert again.profile_choice.source == "cached" and len(calls) == 1
     assert again.profile_choice.host_s == 0.0
 
+    # the default counts follow the system's mean share and are part of the key: a system whose share
+    # gives other counts does not reuse a profile fitted below its devices' sizes
+    with monkeypatch.context() as m:
+        m.setattr(calibration, "default_counts", lambda n, d: (1, 2, 5))
+        other = prepare()
+    assert other.profile_choice.source == "calibrated" and calls[-1] == (1, 2, 5) and len(calls) == 2
+    calls.pop()
+    (cache / Path(other.profile_choice.path).name).unlink()
+
     changed = prepare(steps_per_image=16)  # another configuration: measured again, under another key
     assert changed.profile_choice.source == "calibrated" and len(calls) == 2
     assert len(list(cache.glob("*.json"))) == 2

@@ -142,7 +142,7 @@ class Pipeline:
 
     def calibrate(self, system: System) -> tuple[System, ProfileChoice]:
         """The system on the cost profile ``cfg.profile`` names (``runtime.calibration``)."""
-        from radiant.runtime.calibration import CalibrationJob, resolve_profile
+        from radiant.runtime.calibration import CalibrationJob, default_counts, resolve_profile
         from radiant.train.config import RUNTIME_ONLY_FIELDS
 
         cfg = self.cfg
@@ -151,20 +151,24 @@ class Pipeline:
         # the seed changes which random choices are made, not what the work costs: not part of the key
         train = {k: v for k, v in s.train_config().to_dict().items() if k not in RUNTIME_ONLY_FIELDS | {"seed"}}
         lanes = self.calibration_lanes()
+        n_devices = sum(len(e.devices) for e in system.edges)
+        # the counts measured are part of the key: fits extrapolate from them, so a profile measured
+        # for a smaller share (System 2's 2, 5, 10 images) must not serve a system whose devices take
+        # 30 (System 1 reused it and was predicted 0.69x its emulated time)
+        counts = tuple(cfg.profile_counts) or default_counts(len(cams), n_devices)
         configuration = {
             "calibration": 4, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
             "image_size": [cams[0].width, cams[0].height], "downscale": cfg.downscale,
             "step_rule": asdict(cfg.step_rule_of()), "train": train, "threads": s.threads(),
             "backend": cfg.backend, "sfm": {k: v for k, v in s.sfm_options().items() if k not in ("num_threads", "seed")},
             "edge_mode": cfg.edge_mode, "edge_epochs": s.edge_epochs(), "cloud_mode": s.cloud_mode(),
-            "cloud_epochs": s.cloud_epochs(), "optimise": cfg.optimise, "counts": list(cfg.profile_counts),
+            "cloud_epochs": s.cloud_epochs(), "optimise": cfg.optimise, "counts": list(counts),
             "lanes": lanes}
         job = CalibrationJob(cams, self.loader.load, self.train_xy, s.train_config, s.sfm_options(),
                              s.aggregation(s.edge_epochs()), cfg.edge_mode, s.cloud_mode(), s.cloud_epochs(),
                              configuration,  # the real SfM, not a test's initializer
                              sfm_view=self.sfm_view())
-        n_devices = sum(len(e.devices) for e in system.edges)
-        return resolve_profile(cfg.profile, system, job, cache=cfg.profile_cache, counts=cfg.profile_counts,
+        return resolve_profile(cfg.profile, system, job, cache=cfg.profile_cache, counts=counts,
                                n_devices=n_devices, lanes=lanes, log=self.log)
 
     def calibration_lanes(self) -> int:
