@@ -59,6 +59,13 @@ class Polynomial:
             acc = acc * x + c
         return acc
 
+    def _horner_at(self, x: float) -> float:
+        """:meth:`_horner` for one value, in Python floats (the same operations in the same order)."""
+        acc = 0.0
+        for c in reversed(self.coeffs):
+            acc = acc * x + c
+        return acc
+
     def derivative_at(self, k: float) -> float:
         """``p'(k)`` of the polynomial itself."""
         return float(sum(i * c * k ** (i - 1) for i, c in enumerate(self.coeffs) if i))
@@ -81,15 +88,11 @@ class Polynomial:
         """``float(self(k))`` for one count, in Python floats (the same operations in the same order,
         so the same value; the planner asks for ~10^4 of them and numpy's per-call cost dominated)."""
         x = float(k)
-        acc = 0.0
-        for c in reversed(self.coeffs):
-            acc = acc * x + c
         x0 = self.linear_from
         if x0 is not None and x > x0:
-            p0 = 0.0
-            for c in reversed(self.coeffs):
-                p0 = p0 * x0 + c
-            acc = p0 + self.derivative_at(x0) * (x - x0)
+            acc = self._horner_at(x0) + self.derivative_at(x0) * (x - x0)
+        else:
+            acc = self._horner_at(x)
         if self.least > 0.0 and x > 0:
             acc = max(acc, self.least)
         return acc

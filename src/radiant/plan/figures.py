@@ -88,8 +88,8 @@ def plot_plan(plan: Plan, camera_xy: npt.NDArray[np.float64], path: str | Path,
     ax.set_aspect("equal")
     title = f"{plan.planner}: predicted latency {plan.predicted_latency:.0f} s, imbalance {plan.final_imbalance:.1%}"
     if emulated:
-        working = {e.edge for e in plan.edges if len(e.cameras) > 0}  # idle edges are left out, as in the plan's
-        times = np.array([v for k, v in emulated.items() if k in working] or list(emulated.values()), dtype=np.float64)
+        idle = set(plan.idle_edges)  # left out, as in the plan's own imbalance
+        times = np.array([v for k, v in emulated.items() if k not in idle] or list(emulated.values()), dtype=np.float64)
         em_imb = float(np.max(np.abs(times - times.mean())) / times.mean()) if times.mean() > 0 else 0.0
         title += (f"\nemulated{'' if emulated_latency is None else f' latency {emulated_latency:.0f} s,'} "
                   f"region imbalance {em_imb:.1%}")

@@ -52,10 +52,16 @@ class Plan:
         return float(self.edge_times.max()) + self.cloud_aggregate
 
     @property
+    def idle_edges(self) -> list[str]:
+        """The edges given no camera (ARP leaves an edge empty where its first camera would already
+        make it the slowest, ``arp.idle_edges``); imbalances are taken over the others."""
+        return [e.edge for e in self.edges if len(e.cameras) == 0]
+
+    @property
     def final_imbalance(self) -> float:
-        """:func:`imbalance` of the edges that were given cameras (ARP leaves an edge empty where
-        its first camera would already make it the slowest, ``arp.idle_edges``)."""
-        working = np.array([len(e.cameras) > 0 for e in self.edges], dtype=bool)
+        """:func:`imbalance` of the edges that were given cameras."""
+        idle = set(self.idle_edges)
+        working = np.array([e.edge not in idle for e in self.edges], dtype=bool)
         return imbalance(self.edge_times[working] if working.any() else self.edge_times)
 
     def to_json(self, names: Sequence[str]) -> dict[str, Any]:

@@ -11,6 +11,7 @@ import numpy as np
 from radiant.runtime.clock import LatencyClock
 
 if TYPE_CHECKING:
+    from radiant.plan import Plan
     from radiant.runtime.calibration import ProfileChoice
     from radiant.runtime.pipeline import FusionOutcome, Pipeline
 
@@ -113,12 +114,12 @@ def device_departures(choice: ProfileChoice, k: int, init_method: str, gaussians
     return out
 
 
-def region_balance(latency: dict, plan: Any) -> dict:
+def region_balance(latency: dict, plan: Plan) -> dict:
     """Each region's predicted and emulated T^m and the imbalance max|T^m - mean| / mean of both,
     over the regions that were given cameras (``idle``: those the plan left without any)."""
     pred = {e.edge: float(e.times.total) for e in plan.edges}
     emul = {n: e["total"]["emulated_s"] for n, e in latency["edges"].items()}
-    idle = sorted(e.edge for e in plan.edges if len(e.cameras) == 0)
+    idle = sorted(plan.idle_edges)
 
     def imbalance(times: dict) -> float | None:
         vals = np.array([v for n, v in times.items() if n not in idle and v is not None and np.isfinite(v)],
