@@ -207,14 +207,20 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
     first_camera = np.array([o.completion_time(1) for o in oracles], dtype=np.float64)
     idle = idle_edges(times, tiling.counts, first_camera)
     history = [working_imbalance(times, idle)]
-    # plans rank by (misses the threshold, slowest edge, imbalance): a balanced plan wins,
-    # then the fastest one; the Voronoi start is kept to fall back on
-    start = ((int(history[0] > threshold), float(times.max()), history[0]), 0, list(tiling.regions),
-             tiling.labels.copy(), times.copy())
+    caps = np.array([o.capacity() for o in oracles], dtype=np.float64)
+
+    def rank(imb: float) -> tuple[int, float, float, float]:
+        # plans rank by (misses the threshold, cameras over the edges' caps, slowest edge,
+        # imbalance): a balanced plan wins, then the fastest one; while every plan overflows a
+        # cap, the one that overflows least (so that patience counts progress towards a feasible plan)
+        overflow = float(np.maximum(tiling.counts - caps, 0.0).sum())
+        return (int(imb > threshold), overflow, float(times.max()), imb)
+
+    # the Voronoi start is kept to fall back on
+    start = (rank(history[0]), 0, list(tiling.regions), tiling.labels.copy(), times.copy())
     best = start
     damp = np.ones(m_count)  # per-region step factor, halved when the region's move flips
     last_dir = np.zeros(m_count, dtype=np.int64)
-    caps = np.array([o.capacity() for o in oracles], dtype=np.float64)
     n_total = xy.shape[0]
     density_all = n_total / max(tiling.bounds_poly.area, 1e-300)
     converged = history[0] <= threshold
@@ -250,11 +256,11 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
         idle = idle_edges(times, tiling.counts, first_camera)
         imb = working_imbalance(times, idle)
         history.append(imb)
-        key = (int(imb > threshold), float(times.max()), imb)
+        key = rank(imb)
         if key < best[0]:
             best = (key, it, list(tiling.regions), tiling.labels.copy(), times.copy())
         converged = imb <= threshold
-    if best[0][1] > start[0][1]:  # never slower than the start, balanced or not
+    if best[0][2] > start[0][2]:  # never slower than the start, balanced or not
         best = start
     _, best_it, regions, labels, best_times = best
     return ArpResult(regions=regions, labels=labels, times=best_times, imbalance=history,
