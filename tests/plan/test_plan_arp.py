@@ -5,9 +5,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from plan_testlib import assert_labels_cover, assert_tiling, lawnmower, random_system, system_doc
+from shapely.geometry import box
 
 from radiant.plan import InfeasibleSystemError, LocalEdge, load_system, make_plan, parse_system, run_arp
 from radiant.plan.arp import voronoi_plan
+from radiant.plan.geometry import Tiling
 
 _SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -134,16 +136,16 @@ def test_target_count_is_the_largest_count_within_the_time(case, t_ref: float, k
 
 
 class _LinearEdge:
-    """An edge whose completion time is ``per_camera * k`` (no cap)."""
+    """An edge whose completion time is ``per_camera * k``, infinite past its cap (none by default)."""
 
-    def __init__(self, name: str, per_camera: float) -> None:
-        self.name, self.per_camera = name, per_camera
+    def __init__(self, name: str, per_camera: float, cap: float = float("inf")) -> None:
+        self.name, self.per_camera, self.cap = name, per_camera, cap
 
     def capacity(self) -> float:
-        return float("inf")
+        return self.cap
 
     def completion_time(self, n_cameras: int) -> float:
-        return self.per_camera * n_cameras
+        return self.per_camera * n_cameras if n_cameras <= self.cap else float("inf")
 
 
 def test_the_automatic_step_moves_the_shared_border_by_what_the_count_needs() -> None:
@@ -187,3 +189,42 @@ def test_an_edge_whose_first_camera_is_too_slow_is_left_idle_and_the_others_bala
     assert abs(counts[0] / counts[1] - 2.0) < 0.25  # the 1:2 speeds balanced
     assert res.imbalance[-1] <= 0.05
     assert_tiling(res.regions, res.bounds)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_caps_that_leave_no_slack_are_met(seed: int) -> None:
+    """Two edges whose caps add up to exactly the cameras: an overflowing region sheds its overflow
+    only, to the neighbour with room, and halves its step after an overshoot. (Aiming at the other
+    edge's time and a step that only doubled made the border jump over the feasible split: 4 of
+    these 12 layouts ended over a cap.)"""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(20, 61))
+    xy = rng.uniform(-10.0, 10.0, size=(n, 2))
+    cap0 = int(rng.integers(1, n))
+    caps = (cap0, n - cap0)
+    edges = rng.uniform(-10.0, 10.0, size=(2, 2))
+    oracles = [_LinearEdge("a", float(rng.uniform(0.1, 5.0)), caps[0]),
+               _LinearEdge("b", float(rng.uniform(0.1, 5.0)), caps[1])]
+    res = run_arp(xy, edges, oracles, max_iterations=60)
+    counts = np.bincount(res.labels, minlength=2)
+    assert counts[0] <= caps[0] and counts[1] <= caps[1], (counts.tolist(), caps)
+    assert np.isfinite(res.times).all()
+    assert_tiling(res.regions, res.bounds)
+
+
+def test_a_shrink_with_receivers_gives_the_strip_to_them_only() -> None:
+    """Three strips side by side: the middle one shrinks towards the right one only; with no
+    receiver among its neighbours, towards both."""
+    gx, gy = np.meshgrid((np.arange(60) + 0.5) / 20.0, (np.arange(20) + 0.5) / 20.0)
+    xy = np.column_stack([gx.ravel(), gy.ravel()])
+
+    def strips() -> Tiling:
+        return Tiling([box(0, 0, 1, 1), box(1, 0, 2, 1), box(2, 0, 3, 1)], xy, (0.0, 0.0, 3.0, 1.0), 1e-9)
+
+    t = strips()
+    changed = t.shrink(1, 0.2, {2})
+    assert sorted(changed) == [1, 2]
+    assert t.counts.tolist() == [400, 320, 480]
+    t = strips()
+    t.shrink(1, 0.2, {1})  # not a neighbour: both neighbours take their strip
+    assert t.counts.tolist() == [480, 240, 480]

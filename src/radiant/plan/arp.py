@@ -221,6 +221,8 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
     best = start
     damp = np.ones(m_count)  # per-region step factor, halved when the region's move flips
     last_dir = np.zeros(m_count, dtype=np.int64)
+    shed_factor = np.ones(m_count)  # the same for the moves that shed an edge's overflow
+    overshot = np.zeros(m_count, dtype=np.bool_)
     n_total = xy.shape[0]
     density_all = n_total / max(tiling.bounds_poly.area, 1e-300)
     converged = history[0] <= threshold
@@ -230,27 +232,47 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
         finite = np.isfinite(times)
         if not finite.all():
             over = np.where(finite, -np.inf, tiling.counts - caps)
+            # shed the overflow only (the step aims at the cap, t_ref = inf): aiming at the
+            # others' mean time overshot tight caps, the cameras shed overflowing a neighbour
             m_star, direction = int(np.argmax(over)), -1
-            t_ref = float(times[finite].mean()) if finite.any() else math.inf
+            t_ref = math.inf
         else:
             t_ref = float(times[~idle].mean()) if (~idle).any() else float(times.mean())
             dev = np.where(idle, 0.0, times - t_ref)
             m_star = int(np.argmax(np.abs(dev)))
             direction = -1 if dev[m_star] > 0 else 1
-        if last_dir[m_star] == -direction:
+        shedding = not finite.all()
+        if shedding:
+            pass  # the shedding factor is set after the move, by its outcome
+        elif last_dir[m_star] == -direction:
             damp[m_star] = max(damp[m_star] * 0.5, MIN_STEP_FRACTION)
         elif last_dir[m_star] == direction:
             damp[m_star] = min(damp[m_star] * 2.0, 1.0)
         last_dir[m_star] = direction
+        factor = shed_factor[m_star] if shedding else damp[m_star]
         if step is None:
-            d = damp[m_star] * _newton_step(tiling, oracles[m_star], m_star, t_ref, caps[m_star], n_total,
+            d = factor * _newton_step(tiling, oracles[m_star], m_star, t_ref, caps[m_star], n_total,
                                             density_all, d0)
         else:
-            d = damp[m_star] * d0
+            d = factor * d0
         if direction < 0:
-            changed = tiling.shrink(m_star, float(d))
+            # an overflowing region sheds to the neighbours with room if it has any (shed to a
+            # full one, its cameras only move the overflow on: tight caps cycled without this)
+            room = set(np.flatnonzero(tiling.counts < caps).tolist()) if shedding else None
+            changed = tiling.shrink(m_star, float(d), room)
         else:
             changed = tiling.grow(m_star, float(d), (float(exy[m_star, 0]), float(exy[m_star, 1])))
+        if shedding:
+            # shed more than its overflow (into neighbours that may overflow in turn): its next
+            # shedding step is halved; shed too little (the strip held fewer cameras than its
+            # density promised): doubled, or ×1.25 after an overshoot, so that the two bracket
+            # the step and do not alternate between the same two widths
+            if tiling.counts[m_star] < caps[m_star]:
+                shed_factor[m_star] = max(shed_factor[m_star] * 0.5, MIN_STEP_FRACTION)
+                overshot[m_star] = True
+            elif tiling.counts[m_star] > caps[m_star]:
+                grow = 1.25 if overshot[m_star] else 2.0
+                shed_factor[m_star] = min(shed_factor[m_star] * grow, MAX_STEP_FACTOR)
         for j in changed:
             times[j] = oracles[j].completion_time(int(tiling.counts[j]))
         idle = idle_edges(times, tiling.counts, first_camera)

@@ -225,15 +225,21 @@ class Tiling:
         strip = polygonal(shapely.difference(new_m, old, grid_size=self.grid))
         return self._apply(changed, strip, losers=set(changed) - {m})
 
-    def shrink(self, m: int, d: float) -> list[int]:
-        """Shrink region m by d, its neighbours taking the strip; returns the changed regions."""
+    def shrink(self, m: int, d: float, receivers: set[int] | None = None) -> list[int]:
+        """Shrink region m by d, its neighbours taking the strip; returns the changed regions.
+
+        With ``receivers``, only those of m's neighbours take a share (the strip along the
+        others stays with m), unless none of them borders m: then every neighbour does."""
         old = self.regions[m]
         left = old
         changed: dict[int, BaseGeometry] = {}
         # only the parts of a neighbour within reach of m matter for its buffer: clip them to
         # m's envelope grown by 3d (more than the 2d a mitred corner can reach)
         minx, miny, maxx, maxy = old.bounds
-        for j in self._neighbours(old, m):
+        neighbours = self._neighbours(old, m)
+        if receivers is not None and any(j in receivers for j in neighbours):
+            neighbours = [j for j in neighbours if j in receivers]
+        for j in neighbours:
             near = shapely.clip_by_rect(self.regions[j], minx - 3 * d, miny - 3 * d, maxx + 3 * d, maxy + 3 * d)
             reach = shapely.buffer(near, d, **_MITRE)
             piece = polygonal(shapely.intersection(left, reach, grid_size=self.grid))
