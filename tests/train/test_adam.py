@@ -75,3 +75,76 @@ def test_same_result_for_any_thread_count() -> None:
         native.set_num_threads(before)
     for o in outs[1:]:
         assert all(torch.equal(a, b) for a, b in zip(o, outs[0], strict=True))
+
+
+def _frozen_mask() -> torch.Tensor:
+    mask = torch.ones(700, dtype=torch.bool)
+    mask[::7] = False  # scattered frozen rows
+    mask[100:250] = False  # and a long run of them
+    return mask
+
+
+def test_masked_update_equals_zeroing_the_other_rows_gradients() -> None:
+    """``trainable=`` gives bit for bit what the full native step gives after zeroing the frozen
+    rows' gradients (the aggregation's refine did that before): from a fresh optimiser the frozen
+    rows keep their values and zero moments."""
+    mask = _frozen_mask()
+    ours, ours_opt = make(True)
+    ref, ref_opt = make(True)
+    start = {k: ours[k].detach().clone() for k in SHAPES}
+    g = torch.Generator().manual_seed(2)
+    for step in range(8):
+        for k, shape in SHAPES.items():
+            grad = torch.randn(shape, generator=g) * (10.0 ** (step % 3 - 1))
+            ours[k].grad = grad.clone()
+            ref[k].grad = grad.clone()
+            ref[k].grad[~mask] = 0.0
+        step_and_zero_grad(ours_opt.values(), mask)
+        step_and_zero_grad(ref_opt.values())
+    for k in SHAPES:
+        assert ours[k].grad is None
+        assert torch.equal(ours[k].detach(), ref[k].detach())
+        assert torch.equal(ours[k].detach()[~mask], start[k][~mask])
+        assert not torch.equal(ours[k].detach()[mask], start[k][mask])
+        sa, sb = ours_opt[k].state[ours[k]], ref_opt[k].state[ref[k]]
+        assert not sa["exp_avg"][~mask].any() and not sa["exp_avg_sq"][~mask].any()
+        assert torch.equal(sa["exp_avg"], sb["exp_avg"]) and torch.equal(sa["exp_avg_sq"], sb["exp_avg_sq"])
+        assert float(sa["step"]) == float(sb["step"]) == 8
+
+
+def test_masked_update_is_the_same_for_any_thread_count_and_on_torch_s_path() -> None:
+    mask = _frozen_mask()
+    before = native.get_num_threads()
+    outs = []
+    try:
+        for n in (1, 2, 3):
+            native.set_num_threads(n)
+            params, opts = make(True)
+            for k in SHAPES:
+                params[k].grad = torch.ones(SHAPES[k]) * 0.3
+            step_and_zero_grad(opts.values(), mask)
+            outs.append([params[k].detach().clone() for k in SHAPES])
+    finally:
+        native.set_num_threads(before)
+    for o in outs[1:]:
+        assert all(torch.equal(a, b) for a, b in zip(o, outs[0], strict=True))
+    # an optimiser the native step does not cover (here amsgrad) takes torch's step on gradients
+    # whose other rows are zeroed
+    p, q = torch.nn.Parameter(torch.ones(700, 3)), torch.nn.Parameter(torch.ones(700, 3))
+    opt, ref = torch.optim.Adam([p], lr=0.1, amsgrad=True), torch.optim.Adam([q], lr=0.1, amsgrad=True)
+    p.grad, q.grad = torch.full((700, 3), 2.0), torch.full((700, 3), 2.0)
+    q.grad[~mask] = 0.0
+    step_and_zero_grad([opt], mask)
+    ref.step()
+    assert p.grad is None and torch.equal(p.detach(), q.detach())
+    assert torch.equal(p.detach()[~mask], torch.ones(int((~mask).sum()), 3))
+
+
+def test_the_mask_is_checked() -> None:
+    params, opts = make(True)
+    for k in SHAPES:
+        params[k].grad = torch.ones(SHAPES[k])
+    with pytest.raises(ValueError, match="699 rows, a parameter has shape"):
+        step_and_zero_grad(opts.values(), torch.ones(699, dtype=torch.bool))
+    with pytest.raises(ValueError, match="boolean"):
+        step_and_zero_grad(opts.values(), torch.ones(700))

@@ -1,9 +1,9 @@
 """Retraining where it matters, for as long as it helps (issue 17).
 
 The paper retrains the whole concatenation on every synthetic view for a fixed E epochs. Here
-only the Gaussians a mask marks trainable are optimised (the others keep their values exactly:
-their gradients are zeroed before every Adam step, so their moments stay zero and Adam never moves
-them), on the views given (those that see the trainable ground), and epochs end by a stopping
+only the Gaussians a mask marks trainable are optimised (the others keep their values exactly: Adam
+takes their gradients as zero, ``step_and_zero_grad(..., trainable)``, so their moments stay zero
+and Adam never moves them), on the views given (those that see the trainable ground), and epochs end by a stopping
 rule on the synthetic-view loss: after each epoch (one pass over the views in a fresh random
 order) the epoch's mean loss is compared with the previous epoch's, and retraining stops once it
 fell by less than ``stop_rel`` of it, or at ``max_epochs``. The losses and why it stopped are
@@ -58,8 +58,7 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
     tc = retrain_config(config, 1, model.sh_degree)
     params = model.detach().as_params()
     optimizers = make_optimizers(params, tc, scene_extent)
-    frozen = ~trainable
-    any_frozen = bool(frozen.any())
+    trainable_mask = None if bool(trainable.all()) else trainable.contiguous()
     bg = torch.tensor(config.background, dtype=torch.float32)[None]
     cams = [(torch.as_tensor(v.camera.viewmat, dtype=torch.float32)[None],
              torch.as_tensor(v.camera.K, dtype=torch.float32)[None]) for v in views]
@@ -79,11 +78,7 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
                 sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None)
             loss, _l1, _ssim = photometric_loss(render[0], view.image, config.ssim_lambda)
             loss.backward()
-            if any_frozen:
-                for p in params.values():
-                    if p.grad is not None:
-                        p.grad[frozen] = 0.0
-            step_and_zero_grad(optimizers.values())
+            step_and_zero_grad(optimizers.values(), trainable_mask)
             total += float(loss.detach())
             if progress is not None:
                 progress({"step": step, "loss": float(loss.detach())})

@@ -32,7 +32,7 @@ from torch import Tensor
 
 NATIVE_DIR = Path(__file__).resolve().parent / "_native"
 LIB_PATH = NATIVE_DIR / "libradiant_raster.so"
-ABI_VERSION = 4
+ABI_VERSION = 5
 ISAS = ("avx512", "avx2", "scalar")
 ISA_ENV = "RADIANT_RASTER_ISA"
 

@@ -8,6 +8,11 @@ torch's ``step`` does, so ``state_dict``, checkpoints and the strategy see what 
 then it drops the gradients. An optimiser the native update does not cover (not ``Adam``, weight
 decay, amsgrad, maximize, a tensor learning rate, a tensor that is not contiguous float32 on
 the CPU) takes torch's own ``step``.
+
+``trainable`` (an aggregation's boolean [N] mask of the Gaussians it trains): the gradients of
+the other rows are taken as zero (``rd_adam_step_masked``), bit for bit what ``p.grad[~trainable]
+= 0`` before the step gives, without writing them; from a fresh optimiser those rows then keep
+their values exactly. An optimiser on torch's ``step`` gets its other rows' gradients zeroed.
 """
 
 from __future__ import annotations
@@ -30,6 +35,8 @@ def _library() -> ctypes.CDLL:
         p, d = ctypes.c_void_p, ctypes.c_double
         lib.rd_adam_step.argtypes = [ctypes.c_int] + [p] * 7 + [d] * 3
         lib.rd_adam_step.restype = None
+        lib.rd_adam_step_masked.argtypes = [ctypes.c_int] + [p] * 7 + [d] * 3 + [ctypes.c_int64, p]
+        lib.rd_adam_step_masked.restype = None
         _bound = lib
     return _bound
 
@@ -45,12 +52,16 @@ class _Batch:
         self.tensors: list[list[Tensor]] = [[], [], [], [], []]  # params, grads, exp_avgs, exp_avg_sqs, steps
         self.lrs: list[float] = []
 
-    def run(self, beta1: float, beta2: float, eps: float) -> None:
+    def run(self, beta1: float, beta2: float, eps: float, trainable: Tensor | None = None) -> None:
         n = len(self.lrs)
         arrays = [(ctypes.c_void_p * n)(*[t.data_ptr() for t in ts]) for ts in self.tensors]
         sizes = (ctypes.c_int64 * n)(*[t.numel() for t in self.tensors[0]])
         lrs = (ctypes.c_double * n)(*self.lrs)
-        _library().rd_adam_step(n, *arrays, sizes, lrs, beta1, beta2, eps)
+        if trainable is None:
+            _library().rd_adam_step(n, *arrays, sizes, lrs, beta1, beta2, eps)
+        else:
+            _library().rd_adam_step_masked(n, *arrays, sizes, lrs, beta1, beta2, eps, trainable.numel(),
+                                           trainable.data_ptr())
         for p in self.tensors[0]:
             p.grad = None  # zero_grad(set_to_none=True)
 
@@ -97,12 +108,36 @@ def _collect(opt: torch.optim.Optimizer, batches: dict[tuple[float, float, float
 
 
 @torch.no_grad()
-def step_and_zero_grad(optimizers: Iterable[torch.optim.Optimizer]) -> None:
-    """``opt.step(); opt.zero_grad(set_to_none=True)`` for every optimiser, the Adam ones natively."""
+def step_and_zero_grad(optimizers: Iterable[torch.optim.Optimizer], trainable: Tensor | None = None) -> None:
+    """``opt.step(); opt.zero_grad(set_to_none=True)`` for every optimiser, the Adam ones natively.
+
+    ``trainable`` (boolean [N], contiguous): the gradients of the rows it leaves out are taken as
+    zero; every parameter must then have N rows (the Gaussians)."""
     batches: dict[tuple[float, float, float], _Batch] = {}
+    if trainable is not None:
+        _check_mask(optimizers := list(optimizers), trainable)
     for opt in optimizers:
         if not _collect(opt, batches):
+            if trainable is not None:
+                for group in opt.param_groups:
+                    for p in group["params"]:
+                        if p.grad is not None:
+                            p.grad[~trainable] = 0.0
             opt.step()
             opt.zero_grad(set_to_none=True)
     for (beta1, beta2, eps), batch in batches.items():
-        batch.run(beta1, beta2, eps)
+        batch.run(beta1, beta2, eps, trainable)
+
+
+def _check_mask(optimizers: list[torch.optim.Optimizer], trainable: Tensor) -> None:
+    if trainable.dtype is not torch.bool or trainable.dim() != 1 or not trainable.is_contiguous() \
+            or trainable.device.type != "cpu":
+        raise ValueError(f"step_and_zero_grad: trainable must be a contiguous boolean [N] CPU tensor, got "
+                         f"{trainable.dtype} {tuple(trainable.shape)}")
+    n = trainable.shape[0]
+    for opt in optimizers:
+        for group in opt.param_groups:
+            for p in group["params"]:
+                if p.dim() == 0 or p.shape[0] != n:
+                    raise ValueError(f"step_and_zero_grad: trainable has {n} rows, a parameter has shape "
+                                     f"{tuple(p.shape)}")

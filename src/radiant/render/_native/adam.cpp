@@ -4,6 +4,8 @@
 // incremented here first; then with s the new count:
 //   m = m + (1 - beta1) (g - m),  v = beta2 v + (1 - beta2) g^2,
 //   p -= lr / (1 - beta1^s) * m / (sqrt(v) / sqrt(1 - beta2^s) + eps).
+// rd_adam_step_masked takes the gradient of the rows a mask leaves out as zero (the Gaussians an
+// aggregation keeps frozen: from a zero state m = v = 0 and p -= 0, so they keep their values).
 
 #include <omp.h>
 
@@ -16,16 +18,73 @@
 
 using namespace rd;
 
-extern "C" {
+namespace {
 
-void rd_adam_step(int n, float *const *params, const float *const *grads, float *const *exp_avg,
-                  float *const *exp_avg_sq, float *const *steps, const int64_t *sizes, const double *lrs,
-                  double beta1, double beta2, double eps) {
+struct AdamCoeffs {
+    float b2, ep, g1, g2, step_size, bc2_sqrt;
+};
+
+AdamCoeffs coeffs(double lr, double beta1, double beta2, double eps, double step) {
+    return {float(beta2), float(eps), float(1.0 - beta1), float(1.0 - beta2),
+            float(lr / (1.0 - std::pow(beta1, step))), float(std::sqrt(1.0 - std::pow(beta2, step)))};
+}
+
+inline void adam_span(const AdamCoeffs &k, float *__restrict p, const float *__restrict g, float *__restrict m,
+                      float *__restrict v, int64_t lo, int64_t hi) {
+#pragma omp simd
+    for (int64_t i = lo; i < hi; ++i) {
+        const float gi = g[i];
+        const float mi = m[i] + k.g1 * (gi - m[i]);
+        const float vi = k.b2 * v[i] + k.g2 * gi * gi;
+        m[i] = mi;
+        v[i] = vi;
+        p[i] -= k.step_size * mi / (std::sqrt(vi) / k.bc2_sqrt + k.ep);
+    }
+}
+
+// keep[(r - lo) * w + j] = mask[r] for the rows [lo, hi) of w elements (W = 0: w known at run time)
+template <int W>
+void spread_mask(const uint8_t *__restrict mask, int64_t lo, int64_t hi, int64_t width, uint8_t *__restrict keep) {
+    const int64_t w = W > 0 ? W : width;
+    for (int64_t r = lo; r < hi; ++r) {
+        const uint8_t b = mask[r];
+        uint8_t *out = keep + (r - lo) * w;
+        for (int64_t j = 0; j < w; ++j) out[j] = b;
+    }
+}
+
+// elements [lo, hi) with their gradient taken as zero where keep[i - lo] is 0
+inline void adam_span_masked(const AdamCoeffs &k, float *__restrict p, const float *__restrict g,
+                             float *__restrict m, float *__restrict v, const uint8_t *__restrict keep, int64_t lo,
+                             int64_t hi) {
+#pragma omp simd
+    for (int64_t i = lo; i < hi; ++i) {
+        const float gi = keep[i - lo] ? g[i] : 0.0f;
+        const float mi = m[i] + k.g1 * (gi - m[i]);
+        const float vi = k.b2 * v[i] + k.g2 * gi * gi;
+        m[i] = mi;
+        v[i] = vi;
+        p[i] -= k.step_size * mi / (std::sqrt(vi) / k.bc2_sqrt + k.ep);
+    }
+}
+
+std::vector<double> count_steps(int n, float *const *steps) {
     std::vector<double> step(n);
     for (int t = 0; t < n; ++t) {
         *steps[t] += 1.0f;
         step[t] = double(*steps[t]);
     }
+    return step;
+}
+
+}  // namespace
+
+extern "C" {
+
+void rd_adam_step(int n, float *const *params, const float *const *grads, float *const *exp_avg,
+                  float *const *exp_avg_sq, float *const *steps, const int64_t *sizes, const double *lrs,
+                  double beta1, double beta2, double eps) {
+    const std::vector<double> step = count_steps(n, steps);
     // work items: chunks of 16K elements across all tensors (a thread takes whole chunks)
     constexpr int64_t CHUNK = 16384;
     std::vector<int> chunk_t;
@@ -43,23 +102,49 @@ void rd_adam_step(int n, float *const *params, const float *const *grads, float 
     for (int c = 0; c < n_chunks; ++c) {
         const int t = chunk_t[c];
         const int64_t lo = chunk_lo[c], hi = std::min(sizes[t], lo + CHUNK);
-        const float b2 = float(beta2), ep = float(eps);
-        const float g1 = float(1.0 - beta1), g2 = float(1.0 - beta2);
-        const float step_size = float(lrs[t] / (1.0 - std::pow(beta1, step[t])));
-        const float bc2_sqrt = float(std::sqrt(1.0 - std::pow(beta2, step[t])));
-        float *__restrict p = params[t];
-        const float *__restrict g = grads[t];
-        float *__restrict m = exp_avg[t];
-        float *__restrict v = exp_avg_sq[t];
-#pragma omp simd
-        for (int64_t i = lo; i < hi; ++i) {
-            const float gi = g[i];
-            const float mi = m[i] + g1 * (gi - m[i]);
-            const float vi = b2 * v[i] + g2 * gi * gi;
-            m[i] = mi;
-            v[i] = vi;
-            p[i] -= step_size * mi / (std::sqrt(vi) / bc2_sqrt + ep);
+        adam_span(coeffs(lrs[t], beta1, beta2, eps, step[t]), params[t], grads[t], exp_avg[t], exp_avg_sq[t], lo, hi);
+    }
+}
+
+// The same update with the gradient of the rows whose mask byte is 0 taken as zero (exactly what
+// zeroing them before rd_adam_step gives, without writing them): tensor t holds n_total rows of
+// sizes[t] / n_total elements each.
+void rd_adam_step_masked(int n, float *const *params, const float *const *grads, float *const *exp_avg,
+                         float *const *exp_avg_sq, float *const *steps, const int64_t *sizes, const double *lrs,
+                         double beta1, double beta2, double eps, int64_t n_total, const uint8_t *mask) {
+    const std::vector<double> step = count_steps(n, steps);
+    if (n_total <= 0) return;
+    // work items: runs of about 16K elements of one tensor, in whole rows
+    std::vector<int> item_t;
+    std::vector<int64_t> item_lo;
+    int64_t total = 0;
+    for (int t = 0; t < n; ++t) {
+        const int64_t width = sizes[t] / n_total;
+        const int64_t per = std::max<int64_t>(1, 16384 / std::max<int64_t>(width, 1));
+        for (int64_t lo = 0; lo < n_total && width > 0; lo += per) {
+            item_t.push_back(t);
+            item_lo.push_back(lo);
         }
+        total += sizes[t];
+    }
+    const int n_items = int(item_t.size());
+#pragma omp parallel for num_threads(threads_for(total / 8)) schedule(static)
+    for (int c = 0; c < n_items; ++c) {
+        const int t = item_t[c];
+        const int64_t width = sizes[t] / n_total;
+        const int64_t per = std::max<int64_t>(1, 16384 / width);
+        const int64_t lo = item_lo[c], hi = std::min(n_total, lo + per);
+        const AdamCoeffs k = coeffs(lrs[t], beta1, beta2, eps, step[t]);
+        // the rows' mask bytes spread over their elements (one flat, vectorised pass over them)
+        thread_local std::vector<uint8_t> keep;
+        keep.resize(size_t((hi - lo) * width));
+        switch (width) {  // the trainer's widths unrolled (1: opacities, 3: means, scales, sh0, 4: quats)
+            case 1: spread_mask<1>(mask, lo, hi, 1, keep.data()); break;
+            case 3: spread_mask<3>(mask, lo, hi, 3, keep.data()); break;
+            case 4: spread_mask<4>(mask, lo, hi, 4, keep.data()); break;
+            default: spread_mask<0>(mask, lo, hi, width, keep.data());
+        }
+        adam_span_masked(k, params[t], grads[t], exp_avg[t], exp_avg_sq[t], keep.data(), lo * width, hi * width);
     }
 }
 

@@ -100,7 +100,7 @@ using namespace rd;
 
 extern "C" {
 
-int rd_abi_version() { return 4; }
+int rd_abi_version() { return 5; }
 
 void rd_set_num_threads(int n) { g_threads = n > 0 ? n : 1; }
 
