@@ -40,6 +40,8 @@ from typing import Any, Literal
 import torch
 from torch import Tensor
 
+from radiant.bench.host import cpu_times, steal_share
+
 DEFAULT_SCENE = Path(__file__).resolve().parents[3].parent / "shared" / "data" / "bench-synth48"
 
 #: OpenSplat 1.1.5 ``--cpu`` on bench-synth48, one thread, this project's machine kind (2-core Xeon with
@@ -387,15 +389,18 @@ def main(argv: list[str] | None = None) -> int:
             cmd.append("--quick")
         if args.train_steps is not None:
             cmd += ["--train-steps", str(args.train_steps)]
+        before = cpu_times()
         proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
         if proc.returncode != 0:
             raise RuntimeError(f"benchmark case {name} failed:\n{proc.stderr[-4000:]}")
         res = json.loads(proc.stdout.strip().splitlines()[-1])
         res["load_avg_after"] = list(os.getloadavg())
+        res["steal_share"] = steal_share(before, cpu_times())
         results.append(res)
         if not args.json:
+            steal = "" if res["steal_share"] is None else f", steal {100 * res['steal_share']:.1f} %"
             print(
-                format_case(res) + " (load average {:.2f} {:.2f} {:.2f})".format(*res["load_avg_after"]),
+                format_case(res) + " (load average {:.2f} {:.2f} {:.2f}".format(*res["load_avg_after"]) + steal + ")",
                 flush=True,
             )
     if args.json:

@@ -7,7 +7,8 @@ evaluates the test views. Default scene: the synthetic aerial scene at its defau
 
 Each run is its own subprocess, so its peak memory (``ru_maxrss``) is its own. Reported per run:
 test PSNR / SSIM / LPIPS, train wall time, steps/s, total wall time, Gaussian counts, peak RSS,
-and the host's load average at start and end (other processes on the machine slow a run down;
+and the host's load average at start and end and the share of CPU time the hypervisor stole
+(`radiant.bench.host`; other processes on the machine slow a run down;
 the figures are wall-clock, not CPU time).
 """
 
@@ -24,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from radiant._atomic import atomic_directory
+from radiant.bench.host import cpu_times, steal_share
 
 #: The benchmark's densification on the default synthetic scene (AbsGS; see docs/train.md): applied
 #: when no ``--scene`` is given, under any ``--set`` of the same fields.
@@ -69,6 +71,7 @@ def run_case(
     from radiant.train import TrainConfig, evaluate, set_threads, train_from_images
 
     load_start = os.getloadavg()[0]
+    cpu_start = cpu_times()
     t0 = time.perf_counter()
     scene = load_scene(scene_dir)
     loader = ImageLoader(scene, downscale=downscale)
@@ -131,6 +134,7 @@ def run_case(
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "loadavg_start": load_start,
         "loadavg_end": os.getloadavg()[0],
+        "steal_share": steal_share(cpu_start, cpu_times()),
         "overrides": overrides,
     }
 
@@ -234,13 +238,15 @@ def main(argv: list[str] | None = None) -> int:
         results.append(rec)
         if not args.json:
             lp = "n/a" if rec["test_lpips"] is None else f"{rec['test_lpips']:.4f}"
+            steal = "" if rec["steal_share"] is None else f"  steal {100 * rec['steal_share']:.1f} %"
             print(
                 f"{rec['steps']:>6} steps  {rec['image_size'][0]}x{rec['image_size'][1]}  "
                 f"{rec['train_views']} train / {rec['test_views']} test views  "
                 f"test PSNR {rec['test_psnr']:.2f} dB  SSIM {rec['test_ssim']:.4f}  LPIPS {lp}  "
                 f"train {rec['train_seconds']:.1f} s ({rec['steps_per_s']:.2f} steps/s)  "
                 f"wall {rec['wall_seconds']:.1f} s  N {rec['initial_gaussians']}->{rec['final_gaussians']}  "
-                f"peak RSS {rec['peak_rss_mib']:.0f} MiB  load {rec['loadavg_start']:.1f}->{rec['loadavg_end']:.1f}",
+                f"peak RSS {rec['peak_rss_mib']:.0f} MiB  load {rec['loadavg_start']:.1f}->{rec['loadavg_end']:.1f}"
+                f"{steal}",
                 flush=True,
             )
             if rec["steps"] == 7000:
