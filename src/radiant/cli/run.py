@@ -80,7 +80,7 @@ def run_config_from_args(args: argparse.Namespace, out: Path | None = None) -> A
     return RunConfig(
         scene=Path(args.scene), system=resolve_system_path(args.system), out=run_dir, planner=args.planner,
         steps_scaler=1.0 if args.steps_scaler is None else args.steps_scaler, iters=args.iters,
-        epochs=args.epochs, downscale=args.downscale, sfm_max_size=args.sfm_max_size, sfm_fallback_per_image=args.sfm_fallback_per_image, edge_mode=args.edge_fusion, cloud_mode=args.cloud_fusion,
+        epochs=args.epochs, edge_epochs=args.edge_epochs, cloud_epochs=args.cloud_epochs, downscale=args.downscale, sfm_max_size=args.sfm_max_size, sfm_fallback_per_image=args.sfm_fallback_per_image, edge_mode=args.edge_fusion, cloud_mode=args.cloud_fusion,
         schedule=args.schedule, optimise=args.optimise,
         aggregation=args.aggregation, seed=args.seed, backend=args.backend, num_threads=args.threads,
         with_lpips=not args.no_lpips, progress=not args.no_progress, executor=args.executor, address=args.address,
@@ -150,6 +150,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help=_doc("out"))
     p.add_argument("--resume", default=None, metavar="RUNDIR", help="continue a stopped run in RUNDIR")
     p.add_argument("--epochs", type=int, default=None, help=_doc("epochs"))
+    p.add_argument("--edge-epochs", type=int, default=None, help=_doc("edge_epochs"))
+    p.add_argument("--cloud-epochs", type=int, default=None, help=_doc("cloud_epochs"))
     p.add_argument("--edge-fusion", choices=FUSION_CHOICES, default="aggregate",
                    help=_doc("edge_mode", "aggregate"))
     p.add_argument("--cloud-fusion", choices=FUSION_CHOICES, default=None, help=_doc("cloud_mode"))

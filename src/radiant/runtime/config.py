@@ -113,6 +113,10 @@ class RunConfig:
     """Image counts the calibration measures (default: 1/8, 1/4 and 1/2 times the mean device share)."""
     epochs: int | None = None
     """Aggregation epochs at edges and cloud (default: 10 at edges, the system file's at the cloud)."""
+    edge_epochs: int | None = None
+    """Aggregation epochs at the edges only (default: --epochs, else 10)."""
+    cloud_epochs: int | None = None
+    """Aggregation epochs at the cloud only (default: --epochs, else the system file's cloud.epochs)."""
     downscale: float = 1.0
     """Load images downscaled by this factor (>= 1)."""
     edge_mode: FusionMode = "aggregate"
@@ -166,8 +170,10 @@ class RunConfig:
     def __post_init__(self) -> None:
         if not self.steps_scaler > 0:
             raise ValueError(f"steps_scaler must be positive, got {self.steps_scaler}")
-        if self.epochs is not None and self.epochs < 0:
-            raise ValueError(f"epochs must be >= 0, got {self.epochs}")
+        for name in ("epochs", "edge_epochs", "cloud_epochs"):
+            value = getattr(self, name)
+            if value is not None and value < 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
         if self.executor not in ("ray", "local"):
             raise ValueError(f"unknown executor {self.executor!r} (ray or local)")
         if self.on_device_failure not in ("fail", "skip"):

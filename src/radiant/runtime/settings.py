@@ -45,9 +45,13 @@ class RoleSettings:
         return self.system.cloud.fusion  # type: ignore[return-value]  # validated by load_system
 
     def edge_epochs(self) -> int:
+        if self.cfg.edge_epochs is not None:
+            return self.cfg.edge_epochs
         return 10 if self.cfg.epochs is None else self.cfg.epochs
 
     def cloud_epochs(self) -> int:
+        if self.cfg.cloud_epochs is not None:
+            return self.cfg.cloud_epochs
         return self.system.cloud.epochs if self.cfg.epochs is None else self.cfg.epochs
 
     def threads(self) -> int | None:
