@@ -138,6 +138,49 @@ def test_absgrad_densifies_by_the_absolute_gradient(tiny_scene) -> None:
     assert absolute > plain
 
 
+def test_spatial_order_trains_the_same_gaussians_in_another_row_order(tiny_scene) -> None:
+    """Without densification the Morton order only permutes the rows: each Gaussian ends where the
+    unordered run puts it (the order enters no sum of the step; a Gaussian that moves between a
+    16-lane block and the scalar tail of the SH and projection loops rounds differently, ~1e-6)."""
+    from radiant.gaussians import spatial_order
+
+    model, views, _ = tiny_scene
+    cfg = TrainConfig(iters=60, densify=False, sh_increase_every=20, **BASE)
+    plain = train_gaussians(model, views, replace(cfg, spatial_order=False), scene_extent=_extent(views)).model
+    ordered = train_gaussians(model, views, cfg, scene_extent=_extent(views)).model
+    perm = spatial_order(model.with_sh_degree(1).means)
+    assert not torch.equal(perm, torch.arange(len(model)))
+    for name, value in ordered.tensors().items():
+        torch.testing.assert_close(value, plain.tensors()[name][perm], rtol=1e-4, atol=1e-5)
+
+
+def test_reorder_moves_each_gaussian_with_its_moments_and_statistics() -> None:
+    from radiant.train.densify import reorder
+    from radiant.train.state import make_optimizers
+
+    g = torch.Generator().manual_seed(0)
+    model = GaussianModel.from_points(torch.rand(50, 3, generator=g), torch.rand(50, 3, generator=g), sh_degree=1)
+    params = model.as_params()
+    opts = make_optimizers(params, TrainConfig(**BASE), 1.0)
+    for p in params.values():
+        p.grad = torch.randn(p.shape, generator=g)
+    for o in opts.values():
+        o.step()
+    state = {"grad2d": torch.rand(50, generator=g), "count": torch.arange(50.0), "radii": None, "scene_scale": 1.0}
+    before = {k: (p.detach().clone(), opts[k].state[p]["exp_avg"].clone()) for k, p in params.items()}
+    grad2d = state["grad2d"].clone()
+    perm = torch.randperm(50, generator=g)
+    reorder(params, opts, state, perm)
+    for k, p in params.items():
+        assert torch.equal(p.detach(), before[k][0][perm])
+        assert opts[k].param_groups[0]["params"][0] is p
+        assert torch.equal(opts[k].state[p]["exp_avg"], before[k][1][perm])
+        assert float(opts[k].state[p]["step"]) == 1.0
+        assert len(opts[k].state) == 1
+    assert torch.equal(state["grad2d"], grad2d[perm]) and torch.equal(state["count"], torch.arange(50.0)[perm])
+    assert state["radii"] is None and state["scene_scale"] == 1.0
+
+
 def test_gsplat_default_strategy_reset_condition_is_the_known_bug() -> None:
     # Why RadiantDefaultStrategy performs the reset itself: gsplat 1.5.3's test is always false.
     step, reset_every = 3000, 3000

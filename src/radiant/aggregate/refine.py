@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from radiant.aggregate.retrain import AggregateConfig, retrain_config
-from radiant.gaussians import GaussianModel
+from radiant.gaussians import GaussianModel, spatial_order
 
 
 @dataclass
@@ -56,6 +56,10 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
         return Refinement(model.detach(), 0, 0, stopped="nothing trainable")
     set_threads(config.num_threads)
     tc = retrain_config(config, 1, model.sh_degree)
+    # retrained in Morton order (the visible Gaussians' rows together), handed back in the given order
+    perm = spatial_order(model.means) if config.spatial_order else None
+    if perm is not None:
+        model, trainable = model.select(perm), trainable[perm]
     params = model.detach().as_params()
     optimizers = make_optimizers(params, tc, scene_extent)
     trainable_mask = None if bool(trainable.all()) else trainable.contiguous()
@@ -90,6 +94,8 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
             out.stopped = "converged"
             break
     out.model = GaussianModel.from_params(params).detach()
+    if perm is not None:
+        out.model = out.model.select(torch.argsort(perm))
     out.steps = step
     out.seconds = time.perf_counter() - t0
     return out

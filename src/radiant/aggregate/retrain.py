@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import torch
 
 from radiant.data.camera import Camera
-from radiant.gaussians import GaussianModel
+from radiant.gaussians import GaussianModel, spatial_order
 
 
 @dataclass(frozen=True)
@@ -56,6 +56,8 @@ class AggregateConfig:
     lr_scale: float = 1.0
     """Multiplies every retraining learning rate (1.0 = the trainer's late-stage rates)."""
     num_threads: int | None = None
+    spatial_order: bool = True
+    """Retrain with the Gaussians in Morton order (radiant.train.TrainConfig.spatial_order); the fused model comes back in the order of the concatenation."""
     # --- issue 17 (radiant.aggregate.owned); aggregate_models, the paper's aggregation, ignores them
     ownership: Literal["footprint", "none"] = "footprint"
     """footprint: before retraining, where parts overlap each Gaussian is kept from one part only
@@ -188,6 +190,7 @@ def retrain_config(config: AggregateConfig, steps: int, sh_degree: int = 3):  # 
         sh0_lr=base.sh0_lr * s,
         shN_lr=base.shN_lr_value * s,
         backend=config.backend,
+        spatial_order=config.spatial_order,
     )
     if config.optimise == "appearance":
         kwargs.update(means_lr=0.0, means_lr_final=0.0, scales_lr=0.0, quats_lr=0.0)
@@ -230,9 +233,12 @@ def aggregate_models(
     steps = cfg.epochs * len(train_views)
     all_cams = [c for p in parts for c in p.cameras]
     t0 = time.perf_counter()
-    result = train_gaussians(concat, train_views, retrain_config(cfg, steps, concat.sh_degree),
+    # retrained in Morton order (the trainer's spatial_order), handed back in the concatenation's
+    order = spatial_order(concat.means) if cfg.spatial_order else torch.arange(n_in)
+    result = train_gaussians(concat.select(order), train_views,
+                             replace(retrain_config(cfg, steps, concat.sh_degree), spatial_order=False),
                              scene_extent=scene_extent_of(all_cams), progress=progress)
-    model = result.model.detach()
+    model = result.model.detach().select(torch.argsort(order))
     pruned = 0
     if cfg.prune_opacity > 0:
         keep = model.activated_opacities() >= cfg.prune_opacity

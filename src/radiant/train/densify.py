@@ -7,9 +7,12 @@ from __future__ import annotations
 
 from typing import Any
 
+import torch
 from gsplat.strategy import DefaultStrategy
 from gsplat.strategy.ops import reset_opa
+from torch import Tensor
 
+from radiant.gaussians import spatial_order
 from radiant.train.config import TrainConfig
 
 
@@ -18,15 +21,21 @@ class RadiantDefaultStrategy(DefaultStrategy):
 
     Reset rule (3DGS / gsplat intent): after step ``s`` with ``0 < s < refine_stop_iter`` and
     ``s % reset_every == 0``, clamp every opacity to ``2·prune_opa`` and zero its Adam moments.
-    ``events`` records ``(step, kind, count)`` for kind in clone, split, prune, reset.
+    ``events`` records ``(step, kind, count)`` for kind in clone, split, prune, reset. With
+    ``spatial_order`` the Gaussians are put back in Morton order after every refinement
+    (:func:`reorder`; the clones and splits come appended at the end).
     """
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, *, spatial_order: bool = False, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.events: list[list[Any]] = []
+        self.spatial_order = spatial_order
 
     def step_post_backward(self, params, optimizers, state, step, info, packed=False):  # type: ignore[no-untyped-def]
+        n_events = len(self.events)
         super().step_post_backward(params, optimizers, state, step, info, packed=packed)
+        if self.spatial_order and len(self.events) > n_events:  # a refinement appended and removed rows
+            reorder(params, optimizers, state, spatial_order(params["means"]))
         if step < self.refine_stop_iter and step > 0 and step % self.reset_every == 0:
             reset_opa(params=params, optimizers=optimizers, state=state, value=self.prune_opa * 2.0)
             self.events.append([int(step), "reset", int(len(params["opacities"]))])
@@ -43,6 +52,26 @@ class RadiantDefaultStrategy(DefaultStrategy):
         return n_prune
 
 
+@torch.no_grad()
+def reorder(params: dict[str, torch.nn.Parameter], optimizers: dict[str, torch.optim.Optimizer],
+            state: dict[str, Any], perm: Tensor) -> None:
+    """Permute the Gaussians (rows) of every parameter, its Adam moments and the densification
+    state by ``perm`` [N] (each Gaussian keeps its values, moments and statistics)."""
+    for name, old in list(params.items()):
+        new = torch.nn.Parameter(old.detach()[perm], requires_grad=old.requires_grad)
+        params[name] = new
+        opt = optimizers.get(name)
+        if opt is None:
+            continue
+        moments = opt.state.pop(old, {})
+        opt.state[new] = {k: (v if k == "step" or not isinstance(v, Tensor) else v[perm]) for k, v in moments.items()}
+        for group in opt.param_groups:
+            group["params"] = [new if p is old else p for p in group["params"]]
+    for key, v in state.items():
+        if isinstance(v, Tensor) and v.dim() > 0 and v.shape[0] == perm.shape[0]:
+            state[key] = v[perm]
+
+
 def densification_strategy(config: TrainConfig) -> RadiantDefaultStrategy:
     """The strategy of ``config``'s densification settings and schedule."""
     sched = config.schedule()
@@ -50,7 +79,7 @@ def densification_strategy(config: TrainConfig) -> RadiantDefaultStrategy:
         prune_opa=config.prune_opa, grow_grad2d=config.grow_grad2d, grow_scale3d=config.grow_scale3d,
         prune_scale3d=config.prune_scale3d, absgrad=config.absgrad, refine_start_iter=sched.densify_start,
         refine_stop_iter=sched.densify_stop, reset_every=sched.opacity_reset_every,
-        refine_every=sched.densify_every)
+        refine_every=sched.densify_every, spatial_order=config.spatial_order)
 
 
 def densification_totals(events: list[list[Any]]) -> dict[str, int]:

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from radiant.gaussians import GaussianModel
+from radiant.gaussians import GaussianModel, spatial_order
 from radiant.train.checkpoint import (
     CheckpointError,
     capture_global_rng,
@@ -122,7 +122,7 @@ class TrainState:
               scene_extent: float) -> TrainState:
         """Step 0 of a run of ``config`` from ``model`` on ``views``."""
         initial = model.detach().to("cpu").with_sh_degree(config.sh_degree)
-        params = initial.as_params()
+        params = (initial.select(spatial_order(initial.means)) if config.spatial_order else initial).as_params()
         return cls(
             config=config, scene_extent=scene_extent, initial_model=initial,
             fingerprint=run_fingerprint(initial, views, config, scene_extent),
