@@ -228,3 +228,28 @@ def test_a_shrink_with_receivers_gives_the_strip_to_them_only() -> None:
     t = strips()
     t.shrink(1, 0.2, {1})  # not a neighbour: both neighbours take their strip
     assert t.counts.tolist() == [480, 240, 480]
+
+
+_GRID_XY = [[-2, 1], [1, 8], [0, -2], [4, 9], [-5, 0], [1, -8], [-7, 1], [7, -1], [-3, -5], [-6, 5], [-2, -8],
+            [-8, -3], [2, -4], [8, -4], [4, -5], [4, -8], [-4, 1], [-9, -4], [-6, 8], [-6, -7], [3, -6], [-4, -6],
+            [5, 5], [-9, -4], [1, 3], [6, 1], [8, -3], [8, -1], [-8, 5], [4, 8], [-2, -2], [1, -3], [-2, -4], [-2, 5],
+            [2, 1], [-1, -8], [-8, 3], [-3, -7], [-3, -1], [2, -5], [3, -2], [9, -4], [-9, -5], [-8, 4], [8, -7],
+            [-5, -5], [2, 0], [4, 9], [-4, -4], [6, -1], [-3, -3], [10, -5], [3, -9], [-4, 0], [3, 0], [-2, 10],
+            [-10, 5], [3, 7], [6, -2], [4, -2]]
+
+
+@pytest.mark.xfail(strict=True, raises=ValueError, reason="known limit (docs/plan.md, shedding): on this integer grid every move across "
+                   "the e0/e2 border takes two cameras at once, and caps with no slack need exactly one")
+def test_a_degenerate_grid_with_no_slack_is_planned_within_the_caps() -> None:
+    """Found by test_plan_properties: 60 cameras on an integer grid, caps 44 + 8 + 8 = 60."""
+    classes = {"c0": {"train_s": [0.0, 1.0, 0.0], "init_s": [0.0, 0.0], "model_bytes": [0.0, 132701.0], "max_images": 8},
+               "c1": {"train_s": [0.0, 1.0, 0.0], "init_s": [0.0, 1.0], "model_bytes": [0.0, 1000.0], "max_images": 22}}
+    edges = [{"name": "e0", "position_frac": [0.7737, 0.1165], "uplink": 1e6, "aggregate_s": [0.0, 0.0],
+              "devices": [{"name": "e0-d0", "class": "c1", "uplink": 1e6}, {"name": "e0-d1", "class": "c1", "uplink": 1e6}]},
+             {"name": "e1", "position_frac": [0.9417, 0.4195], "uplink": 1e6, "aggregate_s": [0.0, 0.0],
+              "devices": [{"name": "e1-d0", "class": "c0", "uplink": 1e6}]},
+             {"name": "e2", "position_frac": [0.3122, 0.3118], "uplink": 1e6, "aggregate_s": [0.0, 0.0],
+              "devices": [{"name": "e2-d0", "class": "c0", "uplink": 1e6}]}]
+    system = parse_system(system_doc(edges, classes), "grid.yaml")
+    plan = make_plan(np.array(_GRID_XY, dtype=np.float64), system, "radiant", max_iterations=60)
+    assert [e.cameras.size for e in plan.edges] == [44, 8, 8]
