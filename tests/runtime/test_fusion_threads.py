@@ -25,3 +25,23 @@ def test_fusion_threads(tiny_scene: Path, tiny_system: Path, tmp_path: Path, exe
     setup = pipe.settings.role_setup("aggregate", "aggregate", 1, 1, workdirs=False)
     assert setup.cloud.aggregation.num_threads == cloud
     assert all(e.aggregation.num_threads == edge for e in setup.edges.values())
+
+
+@pytest.mark.parametrize(("epochs", "edge_epochs", "cloud_epochs", "edge", "cloud"),
+                         [(None, None, None, 10, "system"), (4, None, None, 4, 4), (4, 7, None, 7, 4),
+                          (None, None, 2, 10, 2), (None, 0, 3, 0, 3)])
+def test_each_tier_s_epochs(tiny_scene: Path, tiny_system: Path, tmp_path: Path, epochs: int | None,
+                            edge_epochs: int | None, cloud_epochs: int | None, edge: int, cloud: int | str) -> None:
+    cfg = RunConfig(scene=tiny_scene, system=tiny_system, out=tmp_path / "run", executor="local", epochs=epochs,
+                    edge_epochs=edge_epochs, cloud_epochs=cloud_epochs, profile="assumed", progress=False,
+                    with_lpips=False)
+    pipe = Pipeline(cfg, LocalRunner())
+    pipe.prepare()
+    assert pipe.settings.edge_epochs() == edge
+    assert pipe.settings.cloud_epochs() == (pipe.system.cloud.epochs if cloud == "system" else cloud)
+
+
+def test_negative_epochs_are_errors(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    for name in ("epochs", "edge_epochs", "cloud_epochs"):
+        with pytest.raises(ValueError, match=f"{name} must be >= 0"):
+            RunConfig(scene=tiny_scene, system=tiny_system, out=tmp_path / "run", **{name: -1})  # type: ignore[arg-type]
