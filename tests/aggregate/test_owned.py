@@ -123,3 +123,35 @@ def test_aggregation_owns_retrains_the_overlap_and_reads_no_image(no_images: Non
     paper = make_strategy("aggregate", aggregation=AggregateConfig.paper_defaults(epochs=1, backend="native"),
                           merge_policy=None, up=UP).fuse(parts)  # type: ignore[arg-type]
     assert paper.details == {} and paper.gaussians_in == 300
+
+
+def test_gaussians_outside_the_overlap_that_a_retraining_view_sees_are_retrained(no_images: None) -> None:
+    """Every Gaussian a retraining view sees may move, wherever its ground position lies (a floater
+    of one part in front of another part's cameras must give way to that part's views; frozen
+    because it lay outside the overlap it cost a System 2 region 1.7 dB); the ones no retraining
+    view sees stay exactly as their part trained them, and the report counts the seen ones."""
+    import shapely
+
+    from radiant.aggregate.owned import fuse_owned
+    from radiant.aggregate.ownership import ground_xy, ownership
+
+    rng = np.random.default_rng(0)
+    a = ground_model(rng.uniform(-12, 4, (150, 2)), 1)
+    b = ground_model(rng.uniform(-4, 12, (150, 2)), 2)
+    parts = [AggregationPart("a", a, (nadir("a0", -6, 0), nadir("a1", -2, 0))),
+             AggregationPart("b", b, (nadir("b0", 2, 0), nadir("b1", 6, 0)))]
+    cfg = AggregateConfig(epochs=2, backend="native", num_threads=1, compact_tol=0.0, stop_rel=0.0)
+    own = ownership(parts, UP)
+    kept_a = a.select(torch.as_tensor(own.keep[0]))
+    out = fuse_owned(parts, cfg, UP)
+    after_a = out.model.select(torch.arange(len(kept_a)))  # a's kept Gaussians come first, in order
+    moved = (after_a.sh0 != kept_a.sh0).flatten(1).any(dim=1)
+    xy = ground_xy(kept_a, own.frame)
+    outside = torch.as_tensor(~shapely.contains_xy(own.overlap, xy[:, 0], xy[:, 1]))  # a's own ground
+    assert bool(outside.any())
+    assert bool((moved & outside).any())  # retrained although outside the overlap
+    assert bool((~moved).any())  # and some no retraining view sees did not move
+    moved_b = (out.model.select(torch.arange(len(kept_a), len(out.model))).sh0
+               != b.select(torch.as_tensor(own.keep[1])).sh0).flatten(1).any(dim=1)
+    # seen (in a view's frustum) is at least what moved (a seen Gaussian may still get no gradient)
+    assert int(moved.sum() + moved_b.sum()) <= out.trainable < len(out.model)

@@ -2,11 +2,14 @@
 
 1. **Own** (:mod:`radiant.aggregate.ownership`): where parts' cameras overlap on the ground,
    each Gaussian is kept from one part only; nothing another part does not cover is dropped.
-2. **Retrain the overlap** (:mod:`radiant.aggregate.refine`): the Gaussians on ground that two
-   or more parts see are optimised on the synthetic views whose footprints meet that ground,
-   rendered by each part alone at its own cameras (from both sides of every seam); a Gaussian no
-   other part sees stays as its part trained it. Epochs by the stopping rule on the
-   synthetic-view loss, at most ``epochs``.
+2. **Retrain the overlap** (:mod:`radiant.aggregate.refine`): the model is optimised on the
+   synthetic views whose footprints meet the ground two or more parts see, rendered by each part
+   alone at its own cameras (from both sides of every seam). Every Gaussian those views see is
+   trainable, wherever it lies: a floater that one part's training left in front of another
+   part's cameras must give way to that part's views (frozen because its ground position was
+   outside the overlap, it cost a System 2 region 1.7 dB and the global model 4 dB); a Gaussian no
+   retraining view sees gets no gradient and stays as its part trained it. Epochs by the stopping
+   rule on the synthetic-view loss, at most ``epochs``.
 3. **Compact** (:mod:`radiant.aggregate.compact`): remove what no synthetic view needs, within a
    stated per-pixel tolerance, checked on every part's cameras.
 
@@ -25,7 +28,7 @@ import numpy as np
 import torch
 
 from radiant.aggregate.compact import Compaction, compact
-from radiant.aggregate.ownership import Ownership, in_overlap, owned_model, ownership
+from radiant.aggregate.ownership import Ownership, owned_model, ownership
 from radiant.aggregate.refine import Refinement, refine
 from radiant.aggregate.retrain import AggregateConfig, AggregationPart, SyntheticViews, render_synthetic_views
 from radiant.gaussians import GaussianModel
@@ -39,6 +42,7 @@ class OwnedFusion:
     gaussians_in: int
     own: Ownership
     trainable: int
+    """Gaussians the retraining views saw (every Gaussian is trainable; the rest got no gradient)."""
     views: int
     """Synthetic views retraining used."""
     views_total: int
@@ -103,8 +107,7 @@ def fuse_owned(parts: Sequence[AggregationPart], config: AggregateConfig, up: np
     if config.ownership == "none":
         own = Ownership(own.frame, own.coverages, [np.ones(len(p.model), dtype=bool) for p in parts], own.overlap)
     model = owned_model(parts, own)
-    trainable = (torch.as_tensor(in_overlap(model, own)) if config.retrain == "overlap"
-                 else torch.ones(len(model), dtype=torch.bool))
+    trainable = torch.ones(len(model), dtype=torch.bool)  # the views choose what moves (docstring, 2.)
     chosen = retraining_parts(parts, own, config)
     own_s = time.perf_counter() - t0
     n_in = sum(len(p.model) for p in parts)
@@ -120,5 +123,5 @@ def fuse_owned(parts: Sequence[AggregationPart], config: AggregateConfig, up: np
     t1 = time.perf_counter()
     comp = compact(ref.model, all_cams, config.compact_tol, config.backend)
     compact_s = time.perf_counter() - t1
-    return OwnedFusion(comp.model.detach(), n_in, own, int(trainable.sum()), len(train_views), len(all_cams),
+    return OwnedFusion(comp.model.detach(), n_in, own, ref.seen, len(train_views), len(all_cams),
                        ref, comp, render_s, ref.seconds, own_s, compact_s)

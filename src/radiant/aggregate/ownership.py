@@ -35,7 +35,6 @@ from scipy.spatial import cKDTree
 from shapely.geometry.base import BaseGeometry
 
 from radiant.aggregate.coverage import Coverage, GroundFrame, coverages
-from radiant.aggregate.regions import inside_mask
 from radiant.aggregate.retrain import AggregationPart
 from radiant.data.ground import to_ground
 from radiant.gaussians import GaussianModel
@@ -109,7 +108,3 @@ def owned_model(parts: Sequence[AggregationPart], own: Ownership) -> GaussianMod
         return GaussianModel.empty(max((p.model.sh_degree for p in parts), default=3))
     return GaussianModel.concatenate(kept)
 
-
-def in_overlap(model: GaussianModel, own: Ownership) -> np.ndarray:
-    """Bool [N]: Gaussians of ``model`` whose ground position lies where two or more parts overlap."""
-    return inside_mask(ground_xy(model, own.frame), own.overlap)

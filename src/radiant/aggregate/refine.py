@@ -37,6 +37,8 @@ class Refinement:
     stopped: str = "no views"
     """``converged`` (the stopping rule), ``max_epochs``, or ``no views`` / ``nothing trainable``."""
     seconds: float = 0.0
+    seen: int = 0
+    """Trainable Gaussians some retraining view saw (the others got no gradient and did not move)."""
 
 
 def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, config: AggregateConfig, *,
@@ -67,6 +69,7 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
     cams = [(torch.as_tensor(v.camera.viewmat, dtype=torch.float32)[None],
              torch.as_tensor(v.camera.K, dtype=torch.float32)[None]) for v in views]
     rng = np.random.default_rng(config.seed)
+    seen = torch.zeros(len(model), dtype=torch.bool)
     out = Refinement(model, 0, 0)
     out.stopped = "max_epochs"
     step = 0
@@ -75,11 +78,12 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
         for vi in rng.permutation(len(views)):
             view = views[int(vi)]
             viewmat, K = cams[int(vi)]
-            render, _alpha, _info = rasterize(
+            render, _alpha, info = rasterize(
                 params["means"], params["quats"], torch.exp(params["scales"]), torch.sigmoid(params["opacities"]),
                 params["sh0"], viewmat, K, view.camera.width, view.camera.height, sh_degree=model.sh_degree,
                 backgrounds=bg, backend=config.backend,  # type: ignore[arg-type]  # validated by rasterize
                 sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None)
+            seen |= (info["radii"] > 0).all(dim=-1).any(dim=0)
             loss, _l1, _ssim = photometric_loss(render[0], view.image, config.ssim_lambda)
             loss.backward()
             step_and_zero_grad(optimizers.values(), trainable_mask)
@@ -97,5 +101,6 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
     if perm is not None:
         out.model = out.model.select(torch.argsort(perm))
     out.steps = step
+    out.seen = int((seen & trainable).sum())
     out.seconds = time.perf_counter() - t0
     return out

@@ -63,8 +63,8 @@ class AggregateConfig:
     """footprint: before retraining, where parts overlap each Gaussian is kept from one part only
     (radiant.aggregate.ownership); none: plain concatenation, as in the paper."""
     retrain: Literal["overlap", "all"] = "overlap"
-    """overlap: only the Gaussians on ground two or more parts' cameras see are optimised, on the
-    synthetic views that see that ground (from every side); all: every Gaussian on every view."""
+    """overlap: the model is optimised on the synthetic views that see ground two or more parts'
+    cameras see (from every side), every Gaussian they see trainable; all: on every view."""
     view_overlap_share: float = 0.25
     """Under ``retrain="overlap"``, a synthetic view is used when at least this share of its ground
     footprint lies where parts overlap (a view that shows little of it costs a step as any other but
