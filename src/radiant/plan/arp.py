@@ -230,7 +230,8 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
     while not converged and it < max_iterations and it - best[1] < patience:
         it += 1
         finite = np.isfinite(times)
-        if not finite.all():
+        shedding = not finite.all()
+        if shedding:
             over = np.where(finite, -np.inf, tiling.counts - caps)
             # shed the overflow only (the step aims at the cap, t_ref = inf): aiming at the
             # others' mean time overshot tight caps, the cameras shed overflowing a neighbour
@@ -241,13 +242,11 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
             dev = np.where(idle, 0.0, times - t_ref)
             m_star = int(np.argmax(np.abs(dev)))
             direction = -1 if dev[m_star] > 0 else 1
-        shedding = not finite.all()
-        if shedding:
-            pass  # the shedding factor is set after the move, by its outcome
-        elif last_dir[m_star] == -direction:
-            damp[m_star] = max(damp[m_star] * 0.5, MIN_STEP_FRACTION)
-        elif last_dir[m_star] == direction:
-            damp[m_star] = min(damp[m_star] * 2.0, 1.0)
+        if not shedding:  # (the shedding factor is set after the move, by its outcome)
+            if last_dir[m_star] == -direction:
+                damp[m_star] = max(damp[m_star] * 0.5, MIN_STEP_FRACTION)
+            elif last_dir[m_star] == direction:
+                damp[m_star] = min(damp[m_star] * 2.0, 1.0)
         last_dir[m_star] = direction
         factor = shed_factor[m_star] if shedding else damp[m_star]
         if step is None:

@@ -114,8 +114,9 @@ def step_and_zero_grad(optimizers: Iterable[torch.optim.Optimizer], trainable: T
     ``trainable`` (boolean [N], contiguous): the gradients of the rows it leaves out are taken as
     zero; every parameter must then have N rows (the Gaussians)."""
     batches: dict[tuple[float, float, float], _Batch] = {}
+    optimizers = list(optimizers)
     if trainable is not None:
-        _check_mask(optimizers := list(optimizers), trainable)
+        _check_mask(optimizers, trainable)
     for opt in optimizers:
         if not _collect(opt, batches):
             if trainable is not None:

@@ -29,11 +29,13 @@ AdamCoeffs coeffs(double lr, double beta1, double beta2, double eps, double step
             float(lr / (1.0 - std::pow(beta1, step))), float(std::sqrt(1.0 - std::pow(beta2, step)))};
 }
 
+// elements [lo, hi) of one tensor; with KEEP, the gradient taken as zero where keep[i - lo] is 0
+template <bool KEEP>
 inline void adam_span(const AdamCoeffs &k, float *__restrict p, const float *__restrict g, float *__restrict m,
-                      float *__restrict v, int64_t lo, int64_t hi) {
+                      float *__restrict v, const uint8_t *__restrict keep, int64_t lo, int64_t hi) {
 #pragma omp simd
     for (int64_t i = lo; i < hi; ++i) {
-        const float gi = g[i];
+        const float gi = (!KEEP || keep[i - lo]) ? g[i] : 0.0f;
         const float mi = m[i] + k.g1 * (gi - m[i]);
         const float vi = k.b2 * v[i] + k.g2 * gi * gi;
         m[i] = mi;
@@ -50,21 +52,6 @@ void spread_mask(const uint8_t *__restrict mask, int64_t lo, int64_t hi, int64_t
         const uint8_t b = mask[r];
         uint8_t *out = keep + (r - lo) * w;
         for (int64_t j = 0; j < w; ++j) out[j] = b;
-    }
-}
-
-// elements [lo, hi) with their gradient taken as zero where keep[i - lo] is 0
-inline void adam_span_masked(const AdamCoeffs &k, float *__restrict p, const float *__restrict g,
-                             float *__restrict m, float *__restrict v, const uint8_t *__restrict keep, int64_t lo,
-                             int64_t hi) {
-#pragma omp simd
-    for (int64_t i = lo; i < hi; ++i) {
-        const float gi = keep[i - lo] ? g[i] : 0.0f;
-        const float mi = m[i] + k.g1 * (gi - m[i]);
-        const float vi = k.b2 * v[i] + k.g2 * gi * gi;
-        m[i] = mi;
-        v[i] = vi;
-        p[i] -= k.step_size * mi / (std::sqrt(vi) / k.bc2_sqrt + k.ep);
     }
 }
 
@@ -102,7 +89,8 @@ void rd_adam_step(int n, float *const *params, const float *const *grads, float 
     for (int c = 0; c < n_chunks; ++c) {
         const int t = chunk_t[c];
         const int64_t lo = chunk_lo[c], hi = std::min(sizes[t], lo + CHUNK);
-        adam_span(coeffs(lrs[t], beta1, beta2, eps, step[t]), params[t], grads[t], exp_avg[t], exp_avg_sq[t], lo, hi);
+        adam_span<false>(coeffs(lrs[t], beta1, beta2, eps, step[t]), params[t], grads[t], exp_avg[t], exp_avg_sq[t],
+                         nullptr, lo, hi);
     }
 }
 
@@ -144,7 +132,7 @@ void rd_adam_step_masked(int n, float *const *params, const float *const *grads,
             case 4: spread_mask<4>(mask, lo, hi, 4, keep.data()); break;
             default: spread_mask<0>(mask, lo, hi, width, keep.data());
         }
-        adam_span_masked(k, params[t], grads[t], exp_avg[t], exp_avg_sq[t], keep.data(), lo * width, hi * width);
+        adam_span<true>(k, params[t], grads[t], exp_avg[t], exp_avg_sq[t], keep.data(), lo * width, hi * width);
     }
 }
 
