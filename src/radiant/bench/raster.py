@@ -78,15 +78,15 @@ CASES: dict[str, dict[str, Any]] = {
     },  # fmt: skip
     "memory-1m": {"kind": "random", "n": 1_000_000, "width": 640, "height": 480, "repeats": 1},
     "train-synth48-1t": {"kind": "train", "threads": 1, "steps": 60},
-    # alternates one- and two-thread steps: the speed-up from the same minutes of the machine
-    "train-synth48-2t": {"kind": "train", "threads": 2, "thread_counts": (1, 2), "steps": 60},
+    # alternates phases of one- and two-thread steps: the speed-up from the same minutes of the machine
+    "train-synth48-2t": {"kind": "train", "threads": 2, "thread_counts": (1, 2), "steps": 240, "phases": 4},
     # two kernel threads, torch's own ops (loss, Adam) on one: they are too small to split
     "train-synth48-2t-kernel": {"kind": "train", "threads": 2, "torch_threads": 1, "steps": 60},
 }
 QUICK = {
     "random-500k": {"repeats": 1},
     "train-synth48-1t": {"steps": 15},
-    "train-synth48-2t": {"steps": 30},
+    "train-synth48-2t": {"steps": 80, "phases": 2},
     "train-synth48-2t-kernel": {"steps": 15},
 }
 
@@ -233,6 +233,17 @@ def read_colmap_text(scene: Path) -> dict[str, Any]:
     return {"views": views, "xyz": torch.tensor(xyz), "rgb": torch.tensor(rgb)}
 
 
+def thread_phases(counts: tuple[int, ...], steps: int, warm: int, phases: int = 1) -> list[tuple[int, bool]]:
+    """(thread count, timed) of each step: ``phases`` rounds over ``counts``, each count a run of
+    ``warm`` untimed steps and then ``steps // phases`` timed ones (one round for a single count)."""
+    if not counts or steps < 1 or warm < 0 or phases < 1:
+        raise ValueError(f"thread_phases: need counts, steps >= 1, warm >= 0, phases >= 1; "
+                         f"got {counts}, {steps}, {warm}, {phases}")
+    rounds = phases if len(counts) > 1 else 1
+    per = max(1, steps // rounds)
+    return [(t, i >= warm) for _ in range(rounds) for t in counts for i in range(warm + per)]
+
+
 def run_train(spec: dict[str, Any], scene_dir: Path) -> dict[str, Any]:
     """The loop body of ``radiant.train``'s trainer on one view per step, timed part by part."""
     import numpy as np
@@ -275,12 +286,18 @@ def run_train(spec: dict[str, Any], scene_dir: Path) -> dict[str, Any]:
     keys = ("render", "loss", "backward", "adam", "step")
     parts: dict[int, dict[str, list[float]]] = {t: {k: [] for k in keys} for t in counts}
     cpu_parts: dict[int, dict[str, list[float]]] = {t: {k: [] for k in keys} for t in counts}
+    # Thread counts alternate by phases of consecutive steps, as a training run holds one count: each
+    # phase is `warm` untimed steps, then its share of `steps` timed ones. (Alternating every step
+    # measured the switch instead: after torch's set_num_threads and a resized OpenMP team the next
+    # tens of two-thread steps ran 1.5-2x slower than in a run that holds its count.)
     steps, warm = spec["steps"], 5
-    for it in range(warm + steps):
-        threads = counts[it % len(counts)]
-        if len(counts) > 1:
+    schedule = thread_phases(counts, steps, warm, spec.get("phases", 1))
+    current = None
+    for it, (threads, timed) in enumerate(schedule):
+        if len(counts) > 1 and threads != current:
             torch.set_num_threads(spec.get("torch_threads", threads))
             set_num_threads(threads)
+            current = threads
         name, vm, (w, h, K) = sc["views"][it % len(sc["views"])]
         gt = images[it % len(images)]
         c0 = time.process_time()
@@ -297,7 +314,7 @@ def run_train(spec: dict[str, Any], scene_dir: Path) -> dict[str, Any]:
         step_and_zero_grad(opts.values())
         t4 = time.perf_counter()
         c4 = time.process_time()
-        if it >= warm:
+        if timed:
             for k, v in zip(keys, [t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0], strict=True):
                 parts[threads][k].append(v * 1000.0)
             for k, v in zip(keys, [c1 - c0, c2 - c1, c3 - c2, c4 - c3, c4 - c0], strict=True):
@@ -424,7 +441,7 @@ def format_case(r: dict[str, Any]) -> str:
             + ")"
             + (
                 f"; 1 thread {r['by_threads']['1']['step_ms']:.1f} ms (min {r['by_threads']['1']['step_min_ms']:.1f}) in "
-                f"alternating steps: {r['speedup_threads']:.2f}x"
+                f"alternating phases: {r['speedup_threads']:.2f}x"
                 if "speedup_threads" in r
                 else ""
             )
