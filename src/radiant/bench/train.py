@@ -227,9 +227,8 @@ def main(argv: list[str] | None = None) -> int:
         for item in set_items:
             cmd += ["--set", item]
         print(f"[bench train] {scene.name}: steps scaler {s} ...", file=sys.stderr, flush=True)
-        # OpenMP threads that spin while waiting collapse when the machine is busy (measured: 2 threads
-        # 30x slower than 1 on a loaded 2-core box); passive waiting keeps 2 threads ~ as fast as 1 or faster.
-        env = {**os.environ, "OMP_WAIT_POLICY": os.environ.get("OMP_WAIT_POLICY", "PASSIVE")}
+        # the run's OpenMP waiting is this process's (radiant's bounded spin unless the user chose one)
+        env = dict(os.environ)
         proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=False, env=env)
         if proc.returncode != 0:
             print(f"[bench train] run with steps scaler {s} failed (exit {proc.returncode})", file=sys.stderr)
