@@ -148,7 +148,10 @@ def test_a_run_stopped_by_sigint_resumes_without_retraining_finished_devices(tin
            "--threads", "1", "--checkpoint-every", "50", "--profile", "assumed"]
     cmd[:3] = [str(Path(sys.executable).parent / "radiant")]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env, text=True)
+    # SIGINT at its default in the child: a suite started in the background of a shell ignores it, and
+    # Python installs no KeyboardInterrupt handler for a signal ignored at start-up
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, env=env, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 400
     while time.time() < deadline and not list(out.glob("devices/*/result.rdnt")):
         assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""

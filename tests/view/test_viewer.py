@@ -253,7 +253,8 @@ def test_bad_input_errors(run_dir: Path, tmp_path: Path, case: str, capsys: pyte
 def test_view_command_serves_until_stopped(run_dir: Path, stop: signal.Signals) -> None:
     """The command as a user runs it: it prints the address, serves the page, stops on Ctrl-C or kill."""
     proc = subprocess.Popen([sys.executable, "-m", "radiant", "view", str(run_dir), "--port", "0", "--model", "eb"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # (as in test_ray_run)
     try:
         assert proc.stdout is not None
         url = None
