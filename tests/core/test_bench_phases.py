@@ -2,7 +2,7 @@
 
 import pytest
 
-from radiant.bench.raster import thread_phases
+from radiant.bench.train_step import thread_phases
 
 
 def test_thread_counts_alternate_by_phases_each_starting_untimed():

@@ -8,6 +8,7 @@ under steal are not the kernel's; benchmarks print the share beside their figure
 
 from __future__ import annotations
 
+import resource
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,3 +48,8 @@ def steal_share(before: CpuTimes | None, after: CpuTimes | None) -> float | None
     if total <= 0:
         return None
     return (after.steal - before.steal) / total
+
+
+def peak_mib() -> float:
+    """The maximum resident set size of this process so far, MiB (Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
