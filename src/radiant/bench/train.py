@@ -227,9 +227,9 @@ def main(argv: list[str] | None = None) -> int:
         for item in set_items:
             cmd += ["--set", item]
         print(f"[bench train] {scene.name}: steps scaler {s} ...", file=sys.stderr, flush=True)
-        # the run's OpenMP waiting is this process's (radiant's bounded spin unless the user chose one)
-        env = dict(os.environ)
-        proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=False, env=env)
+        # (the run inherits this process's environment, so its OpenMP waiting: radiant's short spin
+        # unless the user chose one)
+        proc = subprocess.run(cmd, stdout=subprocess.PIPE, text=True, check=False)
         if proc.returncode != 0:
             print(f"[bench train] run with steps scaler {s} failed (exit {proc.returncode})", file=sys.stderr)
             return proc.returncode
