@@ -127,8 +127,8 @@ def run_train(spec: dict[str, Any], scene_dir: Path) -> dict[str, Any]:
     cpu_parts: dict[int, dict[str, list[float]]] = {t: {k: [] for k in keys} for t in counts}
     # Thread counts alternate by phases of consecutive steps, as a training run holds one count: each
     # phase is `warm` untimed steps, then its share of `steps` timed ones. (Alternating every step
-    # measured the switch instead: after torch's set_num_threads and a resized OpenMP team the next
-    # tens of two-thread steps ran 1.5-2x slower than in a run that holds its count.)
+    # measured the switch instead: with torch.set_num_threads called before every step, the same
+    # two-thread step took 17.6 ms against 9.2-9.5 ms.)
     steps, warm = spec["steps"], 5
     schedule = thread_phases(counts, steps, warm, spec.get("phases", 1))
     current = None
