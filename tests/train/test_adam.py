@@ -148,3 +148,69 @@ def test_the_mask_is_checked() -> None:
         step_and_zero_grad(opts.values(), torch.ones(699, dtype=torch.bool))
     with pytest.raises(ValueError, match="boolean"):
         step_and_zero_grad(opts.values(), torch.ones(700))
+
+
+def _selective_reference(p: torch.Tensor, m: torch.Tensor, v: torch.Tensor, grad: torch.Tensor, rows: torch.Tensor,
+                         lr: float, step: int, beta1: float = 0.9, beta2: float = 0.999, eps: float = 1e-15) -> None:
+    """gsplat's SelectiveAdam written out in float64: the selected rows take torch's Adam update,
+    the others keep p, m and v; the bias correction counts every step."""
+    sel = rows
+    m[sel] = beta1 * m[sel] + (1 - beta1) * grad[sel]
+    v[sel] = beta2 * v[sel] + (1 - beta2) * grad[sel] ** 2
+    denom = (v[sel] / (1 - beta2**step)).sqrt() + eps
+    p[sel] -= lr / (1 - beta1**step) * m[sel] / denom
+
+
+def test_rows_update_only_the_selected_rows_as_selective_adam() -> None:
+    """``rows=``: the rows left out keep their values and moments bit for bit, the selected ones
+    follow SelectiveAdam (a different row set every step, as a camera's visible set is)."""
+    ours, ours_opt = make(True)
+    lrs = {k: ours_opt[k].param_groups[0]["lr"] for k in SHAPES}
+    ref = {k: ours[k].detach().double().clone() for k in SHAPES}
+    mom = {k: (torch.zeros_like(ref[k]), torch.zeros_like(ref[k])) for k in SHAPES}
+    g = torch.Generator().manual_seed(3)
+    for step in range(1, 9):
+        rows = torch.rand(700, generator=g) < 0.3
+        rows[200 + 10 * step: 260 + 10 * step] = True  # a run of visible rows, as in spatial order
+        before = {k: (ours[k].detach().clone(), *(t.clone() for t in (
+            ours_opt[k].state[ours[k]]["exp_avg"], ours_opt[k].state[ours[k]]["exp_avg_sq"]))
+        ) if ours_opt[k].state else None for k in SHAPES}
+        for k, shape in SHAPES.items():
+            grad = torch.randn(shape, generator=g)
+            ours[k].grad = grad.clone()
+            _selective_reference(ref[k], *mom[k], grad.double(), rows, lrs[k], step)
+        step_and_zero_grad(ours_opt.values(), rows=rows)
+        for k in SHAPES:
+            st = ours_opt[k].state[ours[k]]
+            assert float(st["step"]) == step
+            if before[k] is not None:
+                p0, m0, v0 = before[k]
+                assert torch.equal(ours[k].detach()[~rows], p0[~rows])
+                assert torch.equal(st["exp_avg"][~rows], m0[~rows]) and torch.equal(st["exp_avg_sq"][~rows], v0[~rows])
+    for k in SHAPES:
+        assert ours[k].grad is None
+        torch.testing.assert_close(ours[k].detach().double(), ref[k], rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(ours_opt[k].state[ours[k]]["exp_avg"].double(), mom[k][0], rtol=1e-5, atol=1e-7)
+
+
+def test_rows_with_trainable_update_their_intersection_and_torch_s_path_agrees() -> None:
+    frozen = _frozen_mask()
+    rows = torch.zeros(700, dtype=torch.bool)
+    rows[50:400] = True
+    both, both_opt = make(True)
+    one, one_opt = make(True)
+    for k in SHAPES:
+        both[k].grad = torch.full(SHAPES[k], 0.5)
+        one[k].grad = torch.full(SHAPES[k], 0.5)
+    step_and_zero_grad(both_opt.values(), frozen, rows=rows)
+    step_and_zero_grad(one_opt.values(), rows=(rows & frozen).contiguous())
+    for k in SHAPES:
+        assert torch.equal(both[k].detach(), one[k].detach())
+    # an optimiser the native step does not cover (amsgrad) keeps the rows left out as they were
+    p = torch.nn.Parameter(torch.ones(700, 3))
+    opt = torch.optim.Adam([p], lr=0.1, amsgrad=True)
+    p.grad = torch.full((700, 3), 2.0)
+    step_and_zero_grad([opt], rows=rows)
+    assert torch.equal(p.detach()[~rows], torch.ones(int((~rows).sum()), 3))
+    assert (p.detach()[rows] < 1).all()
+    assert not opt.state[p]["exp_avg"][~rows].any() and opt.state[p]["exp_avg"][rows].all()

@@ -217,7 +217,8 @@ def train_gaussians(
             loss, l1, ssim_val = photometric_loss(pred, gt, config.ssim_lambda)
             loss.backward()
             from radiant.train.adam import step_and_zero_grad  # one native Adam step for all (cached import)
-            step_and_zero_grad(optimizers.values())
+            seen = (info["radii"] > 0).all(dim=-1).any(dim=0).contiguous() if config.visible_adam else None
+            step_and_zero_grad(optimizers.values(), rows=seen)
             if config.densify:
                 strategy.step_post_backward(params, optimizers, state.strategy_state, step, info, packed=False)
 
