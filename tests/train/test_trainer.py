@@ -50,6 +50,8 @@ def test_config_docs_cover_every_field_and_bad_values_are_errors() -> None:
     with pytest.raises(ValueError, match="steps_scaler"):
         TrainConfig(steps_scaler=0)
     assert TrainConfig(background="0.5,0.25,1").background == (0.5, 0.25, 1.0)
+    with pytest.raises(ValueError, match="visible_adam must be true or false"):
+        TrainConfig(visible_adam="False")  # type: ignore[arg-type]  # a truthy string is not a flag
 
 
 def test_loss_decreases_and_psnr_rises(tiny_scene) -> None:

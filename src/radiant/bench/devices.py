@@ -69,13 +69,6 @@ def plan(args: argparse.Namespace) -> dict:
     return out
 
 
-def _value(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
 def train_one(args: argparse.Namespace, p: dict, dev: str, overrides: dict[str, Any]) -> dict:
     """Train device ``dev`` with ``overrides`` and score it (the record written to ``DIR/NAME/DEV.json``)."""
     import shapely
@@ -199,9 +192,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     out = Path(args.out)
     if not args.table:
+        from radiant.bench.train import parse_overrides
         from radiant.train import set_threads
 
-        overrides = {k: _value(v) for k, v in (s.split("=", 1) for s in args.set)}
+        overrides = parse_overrides(args.set)
         args.name = args.name or ("base" if not args.set else ",".join(args.set))
         set_threads(args.threads)
         pl = plan(args)

@@ -139,7 +139,9 @@ def run_case(
     }
 
 
-def _parse_overrides(items: list[str]) -> dict[str, Any]:
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``--set FIELD=VALUE`` items as TrainConfig keyword arguments: numbers and lists as JSON,
+    true / false / null (any case, or None) as such, anything else as the string."""
     from dataclasses import fields
 
     from radiant.train import TrainConfig
@@ -150,7 +152,11 @@ def _parse_overrides(items: list[str]) -> dict[str, Any]:
         key, _, value = item.partition("=")
         if key not in kinds or not value:
             raise ValueError(f"--set {item!r}: expected FIELD=VALUE with a TrainConfig field")
-        out[key] = json.loads(value) if value[:1] in "0123456789-[tfn" else value
+        word = value.lower()
+        if word in ("true", "false", "null", "none"):
+            out[key] = {"true": True, "false": False}.get(word)
+        else:
+            out[key] = json.loads(value) if value[:1] in "0123456789-[" else value
     return out
 
 
@@ -186,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         "--case", action="store_true", help=argparse.SUPPRESS
     )  # internal: one run, in this process
     args = p.parse_args(argv)
-    overrides = _parse_overrides(args.set)
+    overrides = parse_overrides(args.set)
     scalers = args.steps_scaler or [0.35, 1.0]
 
     if args.case:

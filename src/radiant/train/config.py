@@ -101,6 +101,9 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         self.background = parse_background(self.background)  # normalised: a name or an RGB tuple
+        for f in fields(self):  # a string such as "False" would be truthy: flags must be booleans
+            if f.type == "bool" and not isinstance(getattr(self, f.name), bool):
+                raise ValueError(f"{f.name} must be true or false, got {getattr(self, f.name)!r}")
         if self.iters < 0:
             raise ValueError(f"iters must be >= 0, got {self.iters}")
         if not self.steps_scaler > 0:
