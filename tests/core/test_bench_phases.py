@@ -30,9 +30,9 @@ def test_bad_schedules_are_refused(args):
 
 
 def test_bench_train_overrides_parse_flags_in_any_case() -> None:
-    """``--set visible_adam=False`` must turn the flag off (the string "False" is truthy)."""
+    """``--set densify=False`` must turn the flag off (the string "False" is truthy)."""
     from radiant.bench.train import parse_overrides
 
-    assert parse_overrides(["visible_adam=False", "absgrad=true", "grow_grad2d=0.0004", "shN_lr=None"]) == {
-        "visible_adam": False, "absgrad": True, "grow_grad2d": 0.0004, "shN_lr": None}
+    assert parse_overrides(["densify=False", "absgrad=true", "grow_grad2d=0.0004", "shN_lr=None"]) == {
+        "densify": False, "absgrad": True, "grow_grad2d": 0.0004, "shN_lr": None}
     assert parse_overrides(["background=white"]) == {"background": "white"}

@@ -50,8 +50,8 @@ def test_config_docs_cover_every_field_and_bad_values_are_errors() -> None:
     with pytest.raises(ValueError, match="steps_scaler"):
         TrainConfig(steps_scaler=0)
     assert TrainConfig(background="0.5,0.25,1").background == (0.5, 0.25, 1.0)
-    with pytest.raises(ValueError, match="visible_adam must be true or false"):
-        TrainConfig(visible_adam="False")  # type: ignore[arg-type]  # a truthy string is not a flag
+    with pytest.raises(ValueError, match="densify must be true or false"):
+        TrainConfig(densify="False")  # type: ignore[arg-type]  # a truthy string is not a flag
 
 
 def test_loss_decreases_and_psnr_rises(tiny_scene) -> None:
@@ -291,23 +291,3 @@ def test_render_views_and_evaluate_quantise_like_png(tiny_scene) -> None:
         render_views(truth, [cams[0], cams[1].scaled(0.5)])
     with pytest.raises(ValueError, match="2 cameras but 1 images"):
         evaluate(truth, cams[:2], [views[0].image])
-
-
-def test_visible_adam_learns_and_leaves_unseen_gaussians_alone(tiny_scene) -> None:
-    """``visible_adam``: every step updates only the Gaussians its camera saw. It still learns;
-    Gaussians no camera sees keep their values; and it is a different optimiser than torch's Adam,
-    whose moments keep moving a Gaussian in the steps of the views that do not see it."""
-    model, views, _ = tiny_scene
-    far = model.select(torch.arange(4))
-    far = GaussianModel.from_params({**far.as_params(), "means": torch.nn.Parameter(far.means.detach() + 1e4)})
-    both = GaussianModel.concatenate([model, far.detach()])
-    cfg = TrainConfig(iters=120, densify=False, sh_increase_every=40, spatial_order=False, **BASE)
-    before = evaluate(both, [v.camera for v in views], [v.image for v in views], with_lpips=False)
-    vis = train_gaussians(both, views, replace(cfg, visible_adam=True), scene_extent=_extent(views)).model
-    plain = train_gaussians(both, views, cfg, scene_extent=_extent(views)).model
-    after = evaluate(vis, [v.camera for v in views], [v.image for v in views], with_lpips=False)
-    assert after["psnr"] > before["psnr"] + 5.0
-    n = len(model)
-    for name, value in vis.tensors().items():
-        assert torch.equal(value[n:], both.tensors()[name][n:]), name
-    assert not torch.equal(vis.means[:n], plain.means[:n])

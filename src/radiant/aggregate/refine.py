@@ -83,12 +83,10 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
                 params["sh0"], viewmat, K, view.camera.width, view.camera.height, sh_degree=model.sh_degree,
                 backgrounds=bg, backend=config.backend,  # type: ignore[arg-type]  # validated by rasterize
                 sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None)
-            visible = (info["radii"] > 0).all(dim=-1).any(dim=0)
-            seen |= visible
+            seen |= (info["radii"] > 0).all(dim=-1).any(dim=0)
             loss, _l1, _ssim = photometric_loss(render[0], view.image, config.ssim_lambda)
             loss.backward()
-            step_and_zero_grad(optimizers.values(), trainable_mask,
-                               rows=visible.contiguous() if config.visible_adam else None)
+            step_and_zero_grad(optimizers.values(), trainable_mask)
             total += float(loss.detach())
             if progress is not None:
                 progress({"step": step, "loss": float(loss.detach())})

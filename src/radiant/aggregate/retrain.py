@@ -56,8 +56,6 @@ class AggregateConfig:
     lr_scale: float = 1.0
     """Multiplies every retraining learning rate (1.0 = the trainer's late-stage rates)."""
     num_threads: int | None = None
-    visible_adam: bool = False
-    """Each retraining step's Adam updates only the Gaussians its view saw, the others keep their values and moments (gsplat's SelectiveAdam; radiant.train.TrainConfig.visible_adam)."""
     spatial_order: bool = True
     """Retrain with the Gaussians in Morton order (radiant.train.TrainConfig.spatial_order); the fused model comes back in the order of the concatenation."""
     # --- issue 17 (radiant.aggregate.owned); aggregate_models, the paper's aggregation, ignores them
@@ -193,7 +191,6 @@ def retrain_config(config: AggregateConfig, steps: int, sh_degree: int = 3):  # 
         shN_lr=base.shN_lr_value * s,
         backend=config.backend,
         spatial_order=config.spatial_order,
-        visible_adam=config.visible_adam,
     )
     if config.optimise == "appearance":
         kwargs.update(means_lr=0.0, means_lr_final=0.0, scales_lr=0.0, quats_lr=0.0)

@@ -37,8 +37,6 @@ def _library() -> ctypes.CDLL:
         lib.rd_adam_step.restype = None
         lib.rd_adam_step_masked.argtypes = [ctypes.c_int] + [p] * 7 + [d] * 3 + [ctypes.c_int64, p]
         lib.rd_adam_step_masked.restype = None
-        lib.rd_adam_step_rows.argtypes = [ctypes.c_int] + [p] * 7 + [d] * 3 + [ctypes.c_int64, p]
-        lib.rd_adam_step_rows.restype = None
         _bound = lib
     return _bound
 
@@ -54,15 +52,12 @@ class _Batch:
         self.tensors: list[list[Tensor]] = [[], [], [], [], []]  # params, grads, exp_avgs, exp_avg_sqs, steps
         self.lrs: list[float] = []
 
-    def run(self, beta1: float, beta2: float, eps: float, trainable: Tensor | None = None,
-            rows: Tensor | None = None) -> None:
+    def run(self, beta1: float, beta2: float, eps: float, trainable: Tensor | None = None) -> None:
         n = len(self.lrs)
         arrays = [(ctypes.c_void_p * n)(*[t.data_ptr() for t in ts]) for ts in self.tensors]
         sizes = (ctypes.c_int64 * n)(*[t.numel() for t in self.tensors[0]])
         lrs = (ctypes.c_double * n)(*self.lrs)
-        if rows is not None:
-            _library().rd_adam_step_rows(n, *arrays, sizes, lrs, beta1, beta2, eps, rows.numel(), rows.data_ptr())
-        elif trainable is None:
+        if trainable is None:
             _library().rd_adam_step(n, *arrays, sizes, lrs, beta1, beta2, eps)
         else:
             _library().rd_adam_step_masked(n, *arrays, sizes, lrs, beta1, beta2, eps, trainable.numel(),
@@ -113,25 +108,15 @@ def _collect(opt: torch.optim.Optimizer, batches: dict[tuple[float, float, float
 
 
 @torch.no_grad()
-def step_and_zero_grad(optimizers: Iterable[torch.optim.Optimizer], trainable: Tensor | None = None,
-                       rows: Tensor | None = None) -> None:
+def step_and_zero_grad(optimizers: Iterable[torch.optim.Optimizer], trainable: Tensor | None = None) -> None:
     """``opt.step(); opt.zero_grad(set_to_none=True)`` for every optimiser, the Adam ones natively.
 
     ``trainable`` (boolean [N], contiguous): the gradients of the rows it leaves out are taken as
-    zero; every parameter must then have N rows (the Gaussians).
-
-    ``rows`` (boolean [N], contiguous): only these rows are updated; the others keep their values
-    and their Adam moments exactly (gsplat's ``SelectiveAdam``, its "visible Adam": the rows are the
-    Gaussians the step's cameras saw). The step count, and so the bias correction, advances for
-    every row. Given with ``trainable``, the rows updated are those in both (a row outside
-    ``trainable`` whose moments are zero is then left as the zero gradient would leave it)."""
+    zero; every parameter must then have N rows (the Gaussians)."""
     batches: dict[tuple[float, float, float], _Batch] = {}
     optimizers = list(optimizers)
-    for mask in (trainable, rows):
-        if mask is not None:
-            _check_mask(optimizers, mask)
-    if rows is not None and trainable is not None:
-        rows, trainable = (rows & trainable).contiguous(), None
+    if trainable is not None:
+        _check_mask(optimizers, trainable)
     for opt in optimizers:
         if not _collect(opt, batches):
             if trainable is not None:
@@ -139,32 +124,10 @@ def step_and_zero_grad(optimizers: Iterable[torch.optim.Optimizer], trainable: T
                     for p in group["params"]:
                         if p.grad is not None:
                             p.grad[~trainable] = 0.0
-            if rows is None:
-                opt.step()
-            else:
-                _step_rows_with_torch(opt, rows)
+            opt.step()
             opt.zero_grad(set_to_none=True)
     for (beta1, beta2, eps), batch in batches.items():
-        batch.run(beta1, beta2, eps, trainable, rows)
-
-
-def _step_rows_with_torch(opt: torch.optim.Optimizer, rows: Tensor) -> None:
-    """``opt.step()`` with the rows outside ``rows`` restored afterwards (parameters and state)."""
-    keep = ~rows
-    saved = []
-    for group in opt.param_groups:
-        for p in group["params"]:
-            if p.grad is None:
-                continue
-            state = {k: v[keep].clone() for k, v in opt.state[p].items() if isinstance(v, Tensor) and v.dim() > 0}
-            saved.append((p, p.detach()[keep].clone(), state, not opt.state[p]))
-    opt.step()
-    with torch.no_grad():
-        for p, values, state, was_empty in saved:
-            p[keep] = values
-            for k, v in opt.state[p].items():
-                if isinstance(v, Tensor) and v.dim() > 0:
-                    v[keep] = 0.0 if was_empty else state[k]
+        batch.run(beta1, beta2, eps, trainable)
 
 
 def _check_mask(optimizers: list[torch.optim.Optimizer], trainable: Tensor) -> None:

@@ -88,8 +88,6 @@ class TrainConfig:
     """Learning rate of the higher SH bands (default sh0_lr / 20)."""
     spatial_order: bool = True
     """Keep the Gaussians in Morton order of their centres (at the start and after every densification), so that those a view sees are runs of consecutive rows for the per-Gaussian passes (radiant.gaussians.order); False: the order they come in, clones and splits appended."""
-    visible_adam: bool = False
-    """Adam updates only the Gaussians the step's camera saw; the others keep their values and moments (gsplat's SelectiveAdam); False: every Gaussian, as torch's Adam."""
     backend: str = "auto"
     """Rasterizer backend: auto, native, torch or gsplat."""
     checkpoint_every: int = 0

@@ -217,8 +217,7 @@ def train_gaussians(
             loss, l1, ssim_val = photometric_loss(pred, gt, config.ssim_lambda)
             loss.backward()
             from radiant.train.adam import step_and_zero_grad  # one native Adam step for all (cached import)
-            seen = (info["radii"] > 0).all(dim=-1).any(dim=0).contiguous() if config.visible_adam else None
-            step_and_zero_grad(optimizers.values(), rows=seen)
+            step_and_zero_grad(optimizers.values())
             if config.densify:
                 strategy.step_post_backward(params, optimizers, state.strategy_state, step, info, packed=False)
 

@@ -6,11 +6,7 @@
 //   p -= lr / (1 - beta1^s) * m / (sqrt(v) / sqrt(1 - beta2^s) + eps).
 // rd_adam_step_masked takes the gradient of the rows a mask leaves out as zero (the Gaussians an
 // aggregation keeps frozen: from a zero state m = v = 0 and p -= 0, so they keep their values).
-// rd_adam_step_rows updates only the rows a mask selects and leaves the others' p, m and v as they
-// are (gsplat's SelectiveAdam, its "visible Adam": the Gaussians a step's camera saw), with the
-// step count, and so the bias correction, counted for every row.
 
-#include <immintrin.h>
 #include <omp.h>
 
 #include <algorithm>
@@ -56,47 +52,6 @@ void spread_mask(const uint8_t *__restrict mask, int64_t lo, int64_t hi, int64_t
         const uint8_t b = mask[r];
         uint8_t *out = keep + (r - lo) * w;
         for (int64_t j = 0; j < w; ++j) out[j] = b;
-    }
-}
-
-// The update of elements [b, e) of one tensor, one run of selected rows.  With AVX-512 the run's
-// last partial vector is loaded and stored through a lane mask, which reads and writes no element
-// outside the run (so never another thread's); otherwise it is done element by element.
-inline void adam_run(const AdamCoeffs &k, float *__restrict p, const float *__restrict g, float *__restrict m,
-                     float *__restrict v, int64_t b, int64_t e) {
-#ifdef __AVX512F__
-    const __m512 g1 = _mm512_set1_ps(k.g1), b2 = _mm512_set1_ps(k.b2), g2 = _mm512_set1_ps(k.g2);
-    const __m512 ss = _mm512_set1_ps(k.step_size), bc = _mm512_set1_ps(k.bc2_sqrt), ep = _mm512_set1_ps(k.ep);
-    for (; b < e; b += 16) {
-        const __mmask16 on = e - b >= 16 ? __mmask16(0xffff) : __mmask16((1u << (e - b)) - 1u);
-        const __m512 gi = _mm512_maskz_loadu_ps(on, g + b), m0 = _mm512_maskz_loadu_ps(on, m + b);
-        const __m512 v0 = _mm512_maskz_loadu_ps(on, v + b), p0 = _mm512_maskz_loadu_ps(on, p + b);
-        // the same operations, in the same order, as adam_span (its vector loop contracts a*b+c too)
-        const __m512 mi = _mm512_fmadd_ps(g1, _mm512_sub_ps(gi, m0), m0);
-        const __m512 vi = _mm512_fmadd_ps(g2, _mm512_mul_ps(gi, gi), _mm512_mul_ps(b2, v0));
-        const __m512 den = _mm512_add_ps(_mm512_div_ps(_mm512_maskz_sqrt_ps(on, vi), bc), ep);
-        const __m512 pi = _mm512_sub_ps(p0, _mm512_div_ps(_mm512_mul_ps(ss, mi), den));
-        _mm512_mask_storeu_ps(m + b, on, mi);
-        _mm512_mask_storeu_ps(v + b, on, vi);
-        _mm512_mask_storeu_ps(p + b, on, pi);
-    }
-#else
-    adam_span<false>(k, p, g, m, v, nullptr, b, e);
-#endif
-}
-
-// Rows [lo, hi) of width w, the selected ones only, run by run of selected rows: the other rows'
-// memory is not read, so wide rows (the SH bands) and runs of unseen Gaussians (in spatial order)
-// cost nothing.
-inline void adam_rows(const AdamCoeffs &k, float *__restrict p, const float *__restrict g, float *__restrict m,
-                      float *__restrict v, const uint8_t *__restrict mask, int64_t lo, int64_t hi, int64_t w) {
-    int64_t r = lo;
-    while (r < hi) {
-        while (r < hi && !mask[r]) ++r;
-        int64_t e = r;
-        while (e < hi && mask[e]) ++e;
-        if (e > r) adam_run(k, p, g, m, v, r * w, e * w);
-        r = e;
     }
 }
 
@@ -178,37 +133,6 @@ void rd_adam_step_masked(int n, float *const *params, const float *const *grads,
             default: spread_mask<0>(mask, lo, hi, width, keep.data());
         }
         adam_span<true>(k, params[t], grads[t], exp_avg[t], exp_avg_sq[t], keep.data(), lo * width, hi * width);
-    }
-}
-
-// The update of the rows whose mask byte is 1 only: the other rows' parameters and moments are
-// not touched (rd_adam_step_masked instead decays their moments and moves them by them).
-void rd_adam_step_rows(int n, float *const *params, const float *const *grads, float *const *exp_avg,
-                       float *const *exp_avg_sq, float *const *steps, const int64_t *sizes, const double *lrs,
-                       double beta1, double beta2, double eps, int64_t n_total, const uint8_t *mask) {
-    const std::vector<double> step = count_steps(n, steps);
-    if (n_total <= 0) return;
-    std::vector<int> item_t;
-    std::vector<int64_t> item_lo;
-    int64_t total = 0;
-    for (int t = 0; t < n; ++t) {
-        const int64_t width = sizes[t] / n_total;
-        const int64_t per = std::max<int64_t>(1, 16384 / std::max<int64_t>(width, 1));
-        for (int64_t lo = 0; lo < n_total && width > 0; lo += per) {
-            item_t.push_back(t);
-            item_lo.push_back(lo);
-        }
-        total += sizes[t];
-    }
-    const int n_items = int(item_t.size());
-#pragma omp parallel for num_threads(threads_for(total / 8)) schedule(static)
-    for (int c = 0; c < n_items; ++c) {
-        const int t = item_t[c];
-        const int64_t width = sizes[t] / n_total;
-        const int64_t per = std::max<int64_t>(1, 16384 / width);
-        const int64_t lo = item_lo[c], hi = std::min(n_total, lo + per);
-        adam_rows(coeffs(lrs[t], beta1, beta2, eps, step[t]), params[t], grads[t], exp_avg[t], exp_avg_sq[t], mask,
-                  lo, hi, width);
     }
 }
 
