@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from radiant.experiments.scalability import (
+    paired_difference,
     quality_checks_met,
     report_lines,
     scalability_figures,
@@ -187,3 +188,25 @@ def test_the_paper_step_is_kept_and_reused_until_its_sizes_change(tmp_path: Path
     assert any("reusing the finished experiment" in m for m in log)
     scalability.run_for_paper(replace(s, seed=1), log.append)  # another seed: run again
     assert len(calls) == 2
+
+
+def test_paired_difference_and_its_interval_in_the_report() -> None:
+    rows = [{"name": f"v{i}", "group": "new_area", "extension_psnr": 24.0 + d, "full_run_psnr": 24.0}
+            for i, d in enumerate([-1.0, 0.0, -0.5, 0.5])]
+    rows += [{"name": "s0", "group": "seam", "extension_psnr": 22.0, "full_run_psnr": 21.0},
+             {"name": "s1", "group": "seam", "extension_psnr": None, "full_run_psnr": 21.0}]
+    d = paired_difference(rows, "new_area")
+    assert d["n_views"] == 4 and d["mean_db"] == pytest.approx(-0.25)
+    # t(0.975, 3) = 3.182, sd of (-1, 0, -0.5, 0.5) = 0.6455: half-width 3.182 * 0.6455 / 2 = 1.027
+    assert d["ci95_db"] == pytest.approx([-1.277, 0.777], abs=1e-3)
+    one = paired_difference(rows, "seam")
+    assert one == {"n_views": 1, "mean_db": pytest.approx(1.0), "ci95_db": None}
+    assert paired_difference(rows, "old_area") == {"n_views": 0, "mean_db": None, "ci95_db": None}
+    doc = scalability_figures(metrics(25.0, 23.75, 22.0, before_old=25.0), metrics(25.0, 24.0, 21.0),
+                              latency(30.0), latency(100.0))
+    doc["new_area"]["per_view_difference"], doc["seam_views"]["per_view_difference"] = d, one
+    doc.update(config={"cameras": 64, "fraction": 0.5, "steps_scaler": 0.015, "downscale": 2.0, "epochs": 1,
+                       "profile": "assumed"}, seconds=1.0)
+    text = "\n".join(report_lines(doc))
+    assert "new area -0.25 dB (95 % interval -1.28 to +0.78 dB) on 4 views" in text
+    assert "seam +1.00 dB on 1 view." in text

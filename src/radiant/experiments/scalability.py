@@ -33,6 +33,7 @@ results when the experiment is run again with the same options.
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -181,8 +182,11 @@ def run_scalability(out: Path, cfg: ScalabilityConfig = ScalabilityConfig(), log
     full_metrics = ext.area_metrics(load_ply(out / "full_run" / "global.ply"), ext.view_groups())
     doc = scalability_figures(ext_res["metrics"], full_metrics, ext_res["latency"], full_res["latency"])
     doc["work"] = work_figures(ext_res["latency"], full_res["latency"])
+    views = per_view(ext_res["metrics"], full_metrics, ext.view_groups())
+    doc["new_area"]["per_view_difference"] = paired_difference(views, "new_area")
+    doc["seam_views"]["per_view_difference"] = paired_difference(views, "seam")
     doc.update({"config": asdict(cfg), "seconds": time.perf_counter() - t_all, "profile": profile,
-                "per_view": per_view(ext_res["metrics"], full_metrics, ext.view_groups()),
+                "per_view": views,
                 "runs": {k: str(out / k) for k in ("base_run", "extension", "full_run")},
                 "seam": ext_res["latency"]["cloud"].get("seam")})
     plot_plans(json.loads((out / "base_run" / "plan.json").read_text()),
@@ -229,6 +233,25 @@ def per_view(ext: dict[str, Any], full: dict[str, Any], groups: dict[str, list[s
     f = {v["name"]: v for v in full.get("views", [])}
     return [{"name": n, "group": g, "extension_psnr": e.get(n, {}).get("psnr"), "full_run_psnr": f.get(n, {}).get("psnr")}
             for g, names in groups.items() for n in names]
+
+
+def paired_difference(rows: list[dict[str, Any]], group: str) -> dict[str, Any]:
+    """The per-view PSNR differences (extension − full run) of ``group``'s views in ``rows``
+    (:func:`per_view`): their number, mean and the 95 % Student-t interval of the mean (None below two
+    views). With a handful of views the interval says how much of a gap is the views' spread."""
+    import statistics
+
+    from scipy import stats
+
+    d = [float(r["extension_psnr"]) - float(r["full_run_psnr"]) for r in rows
+         if r["group"] == group and r["extension_psnr"] is not None and r["full_run_psnr"] is not None]
+    if not d:
+        return {"n_views": 0, "mean_db": None, "ci95_db": None}
+    mean = statistics.fmean(d)
+    if len(d) < 2:
+        return {"n_views": 1, "mean_db": mean, "ci95_db": None}
+    half = float(stats.t.ppf(0.975, len(d) - 1)) * statistics.stdev(d) / math.sqrt(len(d))
+    return {"n_views": len(d), "mean_db": mean, "ci95_db": [mean - half, mean + half]}
 
 
 def _gap(a: float | None, b: float | None) -> float | None:
@@ -323,6 +346,7 @@ def report_lines(doc: dict[str, Any]) -> list[str]:
         f"{_f(n['gap_db'], signed=True)} dB | at most {n['target_db']} dB below: {_yes(n['met'])} |",
         f"| seam ({s['n_views']}) | {_f(s['extension_psnr'])} dB | {_f(s['full_run_psnr'])} dB (full run) | "
         f"{_f(s['gap_db'], signed=True)} dB | at most {s['target_db']} dB below: {_yes(s['met'])} |", "",
+        *interval_lines(n, s),
         "| emulated end to end | extension | full run | ratio | target |", "|---|---|---|---|---|",
         f"| latency.json `end_to_end.emulated_s` | {_f(lat['extension_emulated_s'], 1)} s | "
         f"{_f(lat['full_run_emulated_s'], 1)} s | {100 * lat['ratio']:.0f} % | ≤ {100 * lat['target_ratio']:.0f} %: "
@@ -330,6 +354,24 @@ def report_lines(doc: dict[str, Any]) -> list[str]:
         *work_lines(doc.get("work")),
         f"Whole experiment: {doc['seconds']:.0f} s host time. Runs: `base_run/`, `extension/`, `full_run/`.", "",
     ]
+
+
+def interval_lines(new_area: dict[str, Any], seam: dict[str, Any]) -> list[str]:
+    """One sentence on the per-view differences and their 95 % intervals (when they were computed)."""
+    parts = []
+    for label, row in (("new area", new_area), ("seam", seam)):
+        d = row.get("per_view_difference")
+        if not d or d["mean_db"] is None:
+            continue
+        ci = d["ci95_db"]
+        span = f" (95 % interval {_f(ci[0], signed=True)} to {_f(ci[1], signed=True)} dB)" if ci else ""
+        views = "view" if d["n_views"] == 1 else "views"
+        parts.append(f"{label} {_f(d['mean_db'], signed=True)} dB{span} on {d['n_views']} {views}")
+    if not parts:
+        return []
+    return ["Per-view PSNR differences, extension − full run, mean of the views: " + "; ".join(parts) +
+            ". The checks above are on the groups' PSNR; the intervals say how much of a gap the views' "
+            "spread alone could make.", ""]
 
 
 def work_lines(work: dict[str, Any] | None) -> list[str]:
