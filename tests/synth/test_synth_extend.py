@@ -84,3 +84,39 @@ def test_a_denser_new_test_split_keeps_bases_views(pair: tuple[Path, Path], tmp_
     assert json.loads((ext4 / "scene.json").read_text())["extension"]["test_every"] == 4
     with pytest.raises(ValueError, match="every must be >= 1"):
         extend_synthetic_scene(base, tmp_path / "bad", test_every=0)
+
+
+def test_test_between_adds_test_only_views_and_changes_no_training_view(pair: tuple[Path, Path],
+                                                                         tmp_path: Path) -> None:
+    """``test_between``: views halfway along each new line, all held out, none seeding a sparse
+    point; every training camera, image and point of the plain extension is the same."""
+    base, plain = pair
+    between = extend_synthetic_scene(base, tmp_path / "between", fraction=0.5, test_between=True)
+    sp, sw = load_scene(plain), load_scene(between)
+    extra = [c for c in sw.cameras if c.name not in set(sp.names)]
+    meta = json.loads((between / "scene.json").read_text())["extension"]
+    assert [c.name for c in extra] == meta["test_between"] and len(extra) >= 4
+    assert {c.name for c in extra} <= sw.test_names and sw.test_names - {c.name for c in extra} == sp.test_names
+    assert [c.name for c in sw.train_cameras] == [c.name for c in sp.train_cameras]
+    for cam in sp.cameras:
+        assert (between / "images" / cam.name).read_bytes() == (plain / "images" / cam.name).read_bytes()
+    np.testing.assert_array_equal(sw.points, sp.points)  # no point from a test-only view
+    # each stands between two cameras of one line: its centre is the mean of two new centres
+    new = [c for c in sp.cameras if c.name in set(meta["new_cameras"])]
+    centres = np.array([c.center for c in new])
+    for cam in extra:
+        d = np.linalg.norm(centres - cam.center, axis=1)
+        a, b = np.argsort(d)[:2]
+        np.testing.assert_allclose(0.5 * (centres[a] + centres[b]), cam.center, atol=1e-9)
+        assert (between / "images" / cam.name).is_file()
+
+
+def test_cli_extends_with_test_between(pair: tuple[Path, Path], tmp_path: Path,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    from radiant.cli import main
+
+    base, _ = pair
+    out = tmp_path / "cli-ext"
+    assert main(["scene", "synth", "--extend-of", str(base), "--out", str(out), "--test-between", "--quiet"]) == 0
+    assert "wrote extended synthetic scene" in capsys.readouterr().out
+    assert json.loads((out / "scene.json").read_text())["extension"]["test_between"]

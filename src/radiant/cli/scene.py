@@ -60,6 +60,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
         default=0.5,
         help="with --extend-of: new area and cameras as a fraction of BASE's (default 0.5)",
     )
+    s.add_argument(
+        "--test-between",
+        action="store_true",
+        help="with --extend-of: also test-only views halfway between the new lines' consecutive cameras",
+    )
     s.add_argument("--quiet", action="store_true", help="no progress output")
     s.set_defaults(func=_run_synth)
     _add_from_images(sub)
@@ -74,7 +79,8 @@ def _run_synth(args: argparse.Namespace) -> int:
         from radiant.data.synth.extend import extend_synthetic_scene
 
         out = extend_synthetic_scene(
-            args.extend_of, args.out, fraction=args.fraction, workers=args.workers, progress=not args.quiet
+            args.extend_of, args.out, fraction=args.fraction, test_between=args.test_between, workers=args.workers,
+            progress=not args.quiet,
         )
         print(f"wrote extended synthetic scene to {out} (BASE {args.extend_of}, {time.perf_counter() - t0:.1f} s)")
         return 0

@@ -97,6 +97,9 @@ class ScalabilityConfig:
     """Aggregation epochs at edges and cloud."""
     new_test_every: int = 4
     """The new survey holds out every this-th camera (BASE's own split, every 8th, is unchanged)."""
+    new_test_between: bool = True
+    """Also score on test-only views halfway between the new lines' consecutive cameras (no training
+    image given up): with every 4th camera alone the new area had 4 test views."""
     seed: int = 0
     profile: str = "calibrate"
     """Cost profile of all three runs' plans: ``calibrate`` (the base run's calibration on this host,
@@ -136,10 +139,21 @@ def _scenes(out: Path, cfg: ScalabilityConfig, log: Log) -> tuple[Path, Path]:
     if not (base / "scene.json").exists():
         log(f"scalability: making the base synthetic survey ({cfg.cameras} cameras) in {base}")
         make_synthetic_scene(base, seed=cfg.seed, cameras=cfg.cameras, progress=False)
-    if not (extended / "scene.json").exists():
+    if not _extension_matches(extended, cfg):
         log(f"scalability: surveying a new area east of it (fraction {cfg.fraction}) in {extended}")
-        extend_synthetic_scene(base, extended, fraction=cfg.fraction, test_every=cfg.new_test_every)
+        extend_synthetic_scene(base, extended, fraction=cfg.fraction, test_every=cfg.new_test_every,
+                               test_between=cfg.new_test_between)
     return base, extended
+
+
+def _extension_matches(extended: Path, cfg: ScalabilityConfig) -> bool:
+    """Whether ``extended`` holds the extension ``cfg`` asks for (a scene of other settings is made again)."""
+    try:
+        ext = json.loads((extended / "scene.json").read_text())["extension"]
+    except (OSError, ValueError, KeyError):
+        return False
+    return (float(ext.get("fraction", -1)) == cfg.fraction and int(ext.get("test_every", -1)) == cfg.new_test_every
+            and bool(ext.get("test_between")) == cfg.new_test_between)
 
 
 def _emulated(latency: dict[str, Any]) -> float:

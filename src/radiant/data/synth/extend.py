@@ -165,6 +165,28 @@ def plan_extension_survey(
     return Survey(cams, S, per, float(altitude), float(tilt_deg), 0.0)
 
 
+def between_views(survey: Survey, first_index: int) -> list[Camera]:
+    """Test-only cameras halfway between consecutive cameras of each flight line (the later one's
+    orientation), named on from ``img_{first_index:05d}.png``. A line's first pair is skipped, as
+    :func:`~radiant.data.synth.survey.held_out_views` skips a line's first camera (it looks over
+    ground outside the survey)."""
+    out: list[Camera] = []
+    idx = first_index
+    start = 0
+    for m in survey.per_strip:
+        line = survey.cameras[start:start + m]
+        start += m
+        for a, b in zip(line[1:-1], line[2:], strict=True):
+            C = 0.5 * (a.center + b.center)
+            R = b.viewmat[:3, :3]
+            V = np.eye(4)
+            V[:3, :3] = R
+            V[:3, 3] = -R @ C
+            out.append(Camera(f"img_{idx:05d}.png", b.K.copy(), V, b.width, b.height))
+            idx += 1
+    return out
+
+
 def _render_new(
     world: ExtendedWorld,
     cameras: list[Camera],
@@ -177,13 +199,15 @@ def _render_new(
     seed: int,
     workers: int,
     report: ProgressFn | None,
+    no_points: frozenset[int] = frozenset(),
 ) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
     """Render the new cameras (``cameras[n_old:]``) with make_synthetic_scene's workers, sample
-    their points; tracks of all points (old and new) in all views: (points, colours, tracks)."""
+    their points (none for the indices in ``no_points``: test-only views, whose pixels must not
+    seed the sparse model); tracks of all points (old and new) in all views: (points, colours, tracks)."""
     import time
 
     t0 = time.perf_counter()
-    jobs = [(i, cameras[i], per_image) for i in range(n_old, len(cameras))]
+    jobs = [(i, cameras[i], 0 if i in no_points else per_image) for i in range(n_old, len(cameras))]
     n_workers = max(1, min(int(workers), len(jobs)))
     pool = None
     if n_workers == 1:
@@ -235,13 +259,17 @@ def extend_synthetic_scene(
     *,
     fraction: float = 0.5,
     test_every: int = TEST_EVERY,
+    test_between: bool = False,
     workers: int = 1,
     progress: bool | ProgressFn = False,
 ) -> Path:
     """Write BASE plus a new survey east of it (``fraction`` times BASE's surveyed area and
     camera count) into ``out_dir`` (replaced once complete) and return it. The new survey holds
     out every ``test_every``-th of its cameras (:func:`~radiant.data.synth.survey.held_out_views`;
-    BASE's rule by default); BASE's cameras, images and split are unchanged whatever it is."""
+    BASE's rule by default); BASE's cameras, images and split are unchanged whatever it is.
+    ``test_between``: also test-only cameras halfway between the new lines' consecutive cameras
+    (:func:`between_views`; no training image is given up for them, and they seed no sparse point),
+    so that the new area is scored on several times as many views."""
     from radiant.data import load_scene
 
     base_root = Path(base_dir)
@@ -277,19 +305,21 @@ def extend_synthetic_scene(
     if taken:
         raise ValueError(f"{base_root}: BASE already has images named like the new ones ({sorted(taken)[:3]})")
     world = extend_world(world0, old, survey.cameras)
+    extra = between_views(survey, len(old) + len(survey.cameras)) if test_between else []
     per_image = max(0, round(int(meta.get("points", 0)) / max(len(old), 1)))
     with atomic_directory(out) as tmp:
         image_dir = tmp / "images"
         image_dir.mkdir(parents=True)
         for cam in old:  # unchanged, names included
             shutil.copy2(base.image_dir / cam.name, image_dir / cam.name)
-        cameras = list(old) + survey.cameras
+        cameras = list(old) + survey.cameras + extra
         report: ProgressFn | None = _print_progress if progress is True else (progress or None)
         pts, cols, tracks = _render_new(world, cameras, len(old), base.points, base.point_colors, image_dir,
-                                        per_image, int(meta.get("supersample", 2)), seed, workers, report)
+                                        per_image, int(meta.get("supersample", 2)), seed, workers, report,
+                                        no_points=frozenset(range(len(cameras) - len(extra), len(cameras))))
         fmt = str(meta.get("format", "txt"))
         write_colmap_model(tmp / "sparse" / "0", cameras, pts, cols, observations=tracks, binary=fmt == "bin")
-        test = sorted(base.test_names) + held_out_views(survey, every=test_every)
+        test = sorted(base.test_names) + held_out_views(survey, every=test_every) + [c.name for c in extra]
         write_json_atomic(tmp / "split.json", {"test": test})
         new_meta = dict(meta)
         new_meta.update(
@@ -300,7 +330,8 @@ def extend_synthetic_scene(
             extension={
                 "base": str(base_root.resolve()), "fraction": fraction, "base_cameras": len(old),
                 "test_every": int(test_every),
-                "new_cameras": [c.name for c in survey.cameras], "camera_x_start": float(hi[0]) + CAMERA_GAP * span,
+                "new_cameras": [c.name for c in survey.cameras], "test_between": [c.name for c in extra],
+                "camera_x_start": float(hi[0]) + CAMERA_GAP * span,
                 "town_x0": world.town_x0, "town_x_max": world.x_max,
                 "survey": {"lines": "north-south", "strips": survey.strips, "per_strip": survey.per_strip},
             })
