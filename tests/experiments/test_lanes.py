@@ -36,7 +36,7 @@ def test_lane_threads_divide_the_cores_unless_asked(tmp_path: Path, monkeypatch:
 
 @pytest.mark.slow
 def test_paper_in_two_lanes_trains_everything_before_its_one_process_pass(
-        tmp_path: Path, tiny_scene: Path, tiny_system: Path) -> None:
+        tmp_path: Path, tiny_scene: Path, tiny_system: Path, capfd: pytest.CaptureFixture[str]) -> None:
     from radiant.experiments.paper import run_paper
 
     settings = ExperimentSettings(scene=tiny_scene, out=tmp_path / "out", scale=TINY_SCALE,
@@ -46,6 +46,11 @@ def test_paper_in_two_lanes_trains_everything_before_its_one_process_pass(
     paper = run_paper(settings, log.append)
     assert any(line.startswith("lane 1/2: centralized") for line in log), log
     assert any(line.startswith(f"lane 2/2: {tiny_system}") for line in log), log
+    # the system lane's first step is its calibration and plan, before any of its runs
+    # (the lanes' own lines go to their stderr, which the spawned processes share with this one)
+    lane2 = [line.removeprefix("[radiant] ") for line in capfd.readouterr().err.splitlines()
+             if line.startswith("[radiant] lane 2: ")]
+    assert lane2 and lane2[0].startswith(f"lane 2: {tiny_system}: calibrating and planning"), lane2
     assert set(paper["lanes_s"]) == {"lane 1", "lane 2"}
     assert all(t["wall_s"] > 0 and t["cpu_s"] > 0 for t in paper["lanes_s"].values())
     assert paper["process_cpu_s"] >= sum(t["cpu_s"] for t in paper["lanes_s"].values())
