@@ -66,13 +66,18 @@ def test_no_views_in_an_area_is_not_a_pass() -> None:
 def test_system_files_share_the_old_edges(tmp_path: Path) -> None:
     from radiant.plan import load_system
 
-    base, extended = system_files(epochs=2)
-    assert extended.startswith(base)
-    (tmp_path / "b.yaml").write_text(base)
-    (tmp_path / "e.yaml").write_text(extended)
-    b, e = load_system(tmp_path / "b.yaml"), load_system(tmp_path / "e.yaml")
-    assert [x.name for x in b.edges] == ["west", "centre"]
-    assert [x.name for x in e.edges] == ["west", "centre", "east-south", "east-north"]
+    for new_edges, names in ((1, ["east"]), (2, ["east-1", "east-2"]), (3, ["east-1", "east-2", "east-3"])):
+        base, extended = system_files(epochs=2, new_edges=new_edges)
+        assert extended.startswith(base)
+        (tmp_path / "b.yaml").write_text(base)
+        (tmp_path / "e.yaml").write_text(extended)
+        b, e = load_system(tmp_path / "b.yaml"), load_system(tmp_path / "e.yaml")
+        assert [x.name for x in b.edges] == ["west", "centre"]
+        assert [x.name for x in e.edges] == ["west", "centre", *names]
+        assert all(len(x.devices) == 2 for x in e.edges)
+        assert len({d.name for x in e.edges for d in x.devices}) == 2 * len(e.edges)
+    with pytest.raises(ValueError, match="at least one edge"):
+        system_files(epochs=2, new_edges=0)
 
 
 def test_cli_rejects_bad_sizes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -80,7 +85,8 @@ def test_cli_rejects_bad_sizes(tmp_path: Path, capsys: pytest.CaptureFixture[str
 
     for bad, message in ((["--cameras", "2"], "--cameras must be at least 8"),
                          (["--fraction", "0"], "--fraction must be positive"),
-                         (["--epochs", "-1"], "--epochs must be at least 0")):
+                         (["--epochs", "-1"], "--epochs must be at least 0"),
+                         (["--new-edges", "0"], "--new-edges must be at least 1")):
         assert main(["experiment", "scalability", "--out", str(tmp_path / "x"), *bad]) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "x").exists()

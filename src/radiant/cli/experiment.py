@@ -139,7 +139,7 @@ def scalability_main(args: argparse.Namespace) -> int:
 
     base = QUICK if args.quick else ScalabilityConfig()
     given = {k: getattr(args, k) for k in ("cameras", "fraction", "steps_per_image", "steps_scaler", "downscale",
-                                           "epochs")
+                                           "epochs", "new_edges")
              if getattr(args, k) is not None}
     if given.get("cameras", base.cameras) < 8:
         raise ValueError(f"--cameras must be at least 8, got {given['cameras']}")
@@ -148,6 +148,8 @@ def scalability_main(args: argparse.Namespace) -> int:
             raise ValueError(f"--{key.replace('_', '-')} must be positive, got {given[key]}")
     if given.get("steps_per_image", base.steps_per_image) < 1:
         raise ValueError(f"--steps-per-image must be at least 1, got {given['steps_per_image']}")
+    if given.get("new_edges", base.new_edges) < 1:
+        raise ValueError(f"--new-edges must be at least 1, got {given['new_edges']}")
     if given.get("epochs", base.epochs) < 0:
         raise ValueError(f"--epochs must be at least 0, got {given['epochs']}")
     cfg = replace(base, **given, seed=args.seed, profile=args.profile, with_lpips=not args.no_lpips)
@@ -174,6 +176,8 @@ def add_scalability_parser(sub: argparse._SubParsersAction) -> None:
                    help="every device's steps x this (default 1; --quick 0.3)")
     c.add_argument("--downscale", type=float, default=None, help="image downscale (default 1: 160x120)")
     c.add_argument("--epochs", type=int, default=None, help="aggregation epochs (default 3)")
+    c.add_argument("--new-edges", type=int, default=None,
+                   help="edges (two devices each) the extended system adds for the new area (default 1)")
     c.add_argument("--profile", default="calibrate", metavar="calibrate|assumed|PATH",
                    help="cost profile of the three plans (default calibrate: the base run measures this host once, "
                         "cached, and the extension and the full run use the same file)")

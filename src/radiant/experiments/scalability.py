@@ -7,9 +7,10 @@ Devices follow the per-image step rule of the other experiments (``radiant.exper
 docs/decisions.md "Step rule"): ``steps_per_image × steps_scaler`` steps per image a device is
 given, so a device's time follows its share and the extension, which trains only the new area's
 images, costs what its share of the work is. At the default size (120 base cameras, fraction 0.5,
-the new area holding out every 4th camera) the three runs have 105 + 45 + 150 training views over
-4 + 4 + 8 devices, 18.75 a device on the mean; 100 steps per image give that mean device 1,875
-steps (the base run's mean device 2,625, the full run's 1,875, the extension's 1,125).
+the new area holding out every 4th camera, one new edge) the three runs have 105 + 45 + 150
+training views over 4 + 2 + 6 devices; 100 steps per image give their mean devices 2,625, 2,250
+and 2,500 steps. A device's held-out quality follows its share as its time does, so the new area
+gets devices of about a full-run device's share (``ScalabilityConfig.new_edges``).
 
 The three plans share one cost profile: by default the base run calibrates this host
 (``profile="calibrate"``, measured once for its configuration and kept in the profile cache) and
@@ -21,7 +22,7 @@ a ``v100``).
 
 In ``DIR``: the synthetic scene ``base_scene`` and its extension east ``extended_scene``
 (``radiant scene synth --extend-of``); the two system files (``base_system.yaml``: two edges;
-``extended_system.yaml``: the same two plus two new ones); ``base_run`` (``radiant run`` of the base
+``extended_system.yaml``: the same two plus ``new_edges`` new ones); ``base_run`` (``radiant run`` of the base
 scene), ``extension`` (``radiant extend`` of it over the new area) and ``full_run`` (``radiant run``
 of the extended scene with the extended system, the reference). The full run's model is scored
 by the extension's own evaluator on the same test views and the same area groups (old area, new
@@ -72,13 +73,26 @@ def _edge(name: str, x: float, y: float, prefix: str) -> str:
 """
 
 
-def system_files(epochs: int) -> tuple[str, str]:
+def new_edge_names(new_edges: int) -> list[tuple[str, str]]:
+    """(edge name, device prefix) of the edges the extended system adds: ``east`` for one, else
+    ``east-1`` ... ``east-N`` (south to north)."""
+    if new_edges < 1:
+        raise ValueError(f"the extended system must add at least one edge, got {new_edges}")
+    if new_edges == 1:
+        return [("east", "e")]
+    return [(f"east-{i + 1}", f"e{i + 1}") for i in range(new_edges)]
+
+
+def system_files(epochs: int, new_edges: int = 1) -> tuple[str, str]:
     """The base system (edges ``west`` and ``centre``) and the extended one (the same two, unused by
-    the extension, plus ``east-south`` and ``east-north``), two devices of unequal speed per edge."""
+    the extension, plus ``new_edges`` edges for the new area, stacked south to north), two devices of
+    unequal speed per edge."""
     head = ("arp: {step: auto, threshold: 0.05, max_iterations: 200}\n"
             f"cloud: {{fusion: aggregate, epochs: {epochs}, aggregate_s: [20.0, 0.6]}}\n" + _CLASSES + "edges:\n")
     base = head + _edge("west", 0.25, 0.30, "west") + _edge("centre", 0.75, 0.70, "centre")
-    return base, base + _edge("east-south", 0.5, 0.25, "es") + _edge("east-north", 0.5, 0.75, "en")
+    added = "".join(_edge(name, 0.5, (i + 0.5) / new_edges, prefix)
+                    for i, (name, prefix) in enumerate(new_edge_names(new_edges)))
+    return base, base + added
 
 
 @dataclass(frozen=True)
@@ -95,6 +109,10 @@ class ScalabilityConfig:
     """Train and evaluate at 1/this of the 160×120 synthetic images."""
     epochs: int = 3
     """Aggregation epochs at edges and cloud."""
+    new_edges: int = 1
+    """Edges the extended system adds for the new area, two devices each. One gives the new area's
+    devices about the share of a full-run device (22 images against 25); two halve it, which halves
+    the extension's latency and costs the new area 1.2 dB (docs/hierarchy.md, session 9)."""
     new_test_every: int = 4
     """The new survey holds out every this-th camera (BASE's own split, every 8th, is unchanged)."""
     new_test_between: bool = True
@@ -170,7 +188,7 @@ def run_scalability(out: Path, cfg: ScalabilityConfig = ScalabilityConfig(), log
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     base_scene, extended_scene = _scenes(out, cfg, log)
-    base_text, extended_text = system_files(cfg.epochs)
+    base_text, extended_text = system_files(cfg.epochs, cfg.new_edges)
     base_system, extended_system = out / "base_system.yaml", out / "extended_system.yaml"
     base_system.write_text(base_text)
     extended_system.write_text(extended_text)
