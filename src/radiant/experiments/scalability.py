@@ -111,8 +111,9 @@ class ScalabilityConfig:
     """Aggregation epochs at edges and cloud."""
     new_edges: int = 1
     """Edges the extended system adds for the new area, two devices each. One gives the new area's
-    devices about the share of a full-run device (22 images against 25); two halve it, which halves
-    the extension's latency and costs the new area 1.2 dB (docs/hierarchy.md, session 9)."""
+    devices about the share of a full-run device (22 images against 25); two halve it, which takes
+    the extension from 66 % to 41 % of the full run's latency and costs the new area 1.2 dB
+    (docs/hierarchy.md, session 9)."""
     new_test_every: int = 4
     """The new survey holds out every this-th camera (BASE's own split, every 8th, is unchanged)."""
     new_test_between: bool = True
