@@ -6,12 +6,12 @@ from pathlib import Path
 
 import pytest
 
-from radiant.experiments.scalability import (
+from radiant.experiments.scalability import system_files
+from radiant.experiments.scalability_report import (
     paired_difference,
     quality_checks_met,
     report_lines,
     scalability_figures,
-    system_files,
 )
 
 
@@ -148,7 +148,7 @@ def test_runs_use_the_per_image_step_rule_and_one_profile(tmp_path: Path) -> Non
 
 
 def test_work_figures_sum_the_devices() -> None:
-    from radiant.experiments.scalability import per_view, work_figures
+    from radiant.experiments.scalability_report import per_view, work_figures
 
     def dev(k: int, init: float, train: float, speed: float, total: float) -> dict:
         return {"cameras": k, "steps": 100 * k, "speed": speed, "total": {"emulated_s": total},

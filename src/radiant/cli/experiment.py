@@ -135,7 +135,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def scalability_main(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from radiant.experiments.scalability import QUICK, ScalabilityConfig, quality_checks_met, run_scalability
+    from radiant.experiments.scalability import QUICK, ScalabilityConfig, run_scalability
+    from radiant.experiments.scalability_report import quality_checks_met
 
     base = QUICK if args.quick else ScalabilityConfig()
     given = {k: getattr(args, k) for k in ("cameras", "fraction", "steps_per_image", "steps_scaler", "downscale",

@@ -42,7 +42,7 @@ def scalability_evidence(out: str | Path) -> Path:
 
 
 def _extension_shown(evidence: Path | None) -> tuple[bool, str]:
-    from radiant.experiments.scalability import quality_checks_met
+    from radiant.experiments.scalability_report import quality_checks_met
 
     if evidence is None or not evidence.is_file():
         where = "" if evidence is None else f" (no {evidence})"
