@@ -66,9 +66,9 @@ def run_lane(settings: ExperimentSettings, units: Sequence[Unit], name: str) -> 
 
     t0, cpu0 = time.perf_counter(), time.process_time()
     # Every system's profile is calibrated first, while the other lanes calibrate or train too: a
-    # profile measured beside a lighter neighbour than the runs it plans will have predicts them
-    # short (System 2 calibrated beside the scalability step's small devices, then predicted 1.40x
-    # its emulated time; System 1, calibrated beside System 2's devices, 1.02x).
+    # profile measured beside a lighter neighbour than its runs will have predicts them too short
+    # (System 2, calibrated beside the scalability step's small devices, ran 1.40x its prediction;
+    # System 1, calibrated beside System 2's devices, 1.02x).
     systems = {u: SystemRuns(settings, u, log) for u in units if u not in ("scalability", "centralized")}
     for unit, runs in systems.items():
         log(f"{unit}: calibrating and planning, {time.perf_counter() - t0:.0f} s so far")
