@@ -30,12 +30,29 @@ def test_linear_beyond_is_the_tangent_past_x0_and_stays_monotone(coeffs: list[fl
     assert q.scaled(2.0).at(2 * x0 + 5) == pytest.approx(2.0 * q.at(2 * x0 + 5))  # scaling keeps x0
 
 
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(0.0, 10.0), min_size=1, max_size=4), st.floats(0.0, 100.0), st.floats(0.0, 1.0))
+def test_a_scaled_slope_past_x0_stays_monotone_and_zero_is_constant(coeffs: list[float], x0: float,
+                                                                    scale: float) -> None:
+    p = Polynomial.of(coeffs)
+    q = p.linear_beyond(x0, scale)
+    k = np.linspace(0.0, 3 * x0 + 10, 301)
+    inside = k <= x0
+    assert np.array_equal(q(k[inside]), p(k[inside]))
+    assert np.allclose(q(k[~inside]), p.at(x0) + scale * p.derivative_at(x0) * (k[~inside] - x0), rtol=1e-9, atol=1e-9)
+    assert np.all(np.diff(q(k)) >= -1e-9 * max(1.0, float(q(k).max())))
+    flat = p.linear_beyond(x0, 0.0).at_least(1.0).scaled(3.0)  # floors and scaling keep the flat tail
+    assert flat.at(x0 + 50) == pytest.approx(flat.at(x0 + 1)) == pytest.approx(3.0 * max(p.at(x0), 1.0))
+    with pytest.raises(AssertionError):
+        p.linear_beyond(x0, -1.0)
+
+
 @settings(max_examples=80, deadline=None)
 @given(st.lists(st.floats(0.0, 1e4), min_size=1, max_size=4), st.one_of(st.none(), st.floats(0.0, 1e3)),
-       st.floats(0.0, 1e6), st.lists(st.floats(0.0, 1e5), min_size=1, max_size=8))
+       st.floats(0.0, 1e6), st.lists(st.floats(0.0, 1e5), min_size=1, max_size=8), st.floats(0.0, 2.0))
 def test_at_is_the_array_evaluation_bit_for_bit(coeffs: list[float], x0: float | None, least: float,
-                                                ks: list[float]) -> None:
-    p = Polynomial.of(coeffs) if x0 is None else Polynomial.of(coeffs).linear_beyond(x0)
+                                                ks: list[float], scale: float) -> None:
+    p = Polynomial.of(coeffs) if x0 is None else Polynomial.of(coeffs).linear_beyond(x0, scale)
     p = p.at_least(least)
     values = p(np.asarray(ks))
     assert [p.at(k) for k in ks] == values.tolist()

@@ -281,7 +281,7 @@ def test_a_count_too_small_to_triangulate_sets_the_least_training_time(tiny_syst
     path = tmp_path / "profile.json"
     path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
     job = SimpleNamespace(aggregation=SimpleNamespace(epochs=1), edge_mode="aggregate", cloud_mode="aggregate",
-                          cloud_epochs=1)
+                          cloud_epochs=1, configuration={"step_rule": {"kind": "per_image"}})
     system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     assert host.train_s.at(6) == pytest.approx(30.0, rel=1e-6)  # the fit, unchanged where it is larger
     if floored:
@@ -292,11 +292,13 @@ def test_a_count_too_small_to_triangulate_sets_the_least_training_time(tiny_syst
         assert host.train_s.at(1) == pytest.approx(5.0, rel=1e-6)
 
 
-def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("rule", ["per_image", "fixed"])
+def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Path, tmp_path: Path, rule: str) -> None:
     """Edges and the cloud aggregate far more views than a calibration count, and devices train on
     more images than the largest count: past it the fitted aggregation and training continue along
     their tangents (a view costs about the same once a part is larger than a view's footprint; the
-    Gaussians per image level off)."""
+    Gaussians per image level off). Under a fixed step count the training time stays where the
+    largest count left it (the steps do not grow with the images)."""
     from types import SimpleNamespace
 
     from radiant.plan import load_system
@@ -308,7 +310,7 @@ def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Pa
     path = tmp_path / "profile.json"
     path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
     job = SimpleNamespace(aggregation=SimpleNamespace(epochs=4), edge_mode="aggregate", cloud_mode="aggregate",
-                          cloud_epochs=2)
+                          cloud_epochs=2, configuration={"step_rule": {"kind": rule}})
     system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     cloud, edge = system.cloud.aggregate_s, system.edges[0].aggregate_s
     assert host.aggregate_s is not None
@@ -320,7 +322,11 @@ def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Pa
     assert cloud.at(200) < fitted.at(200) / 3
     train = host.train_s
     assert train.at(10) == pytest.approx(0.05 * 100, rel=1e-6)  # inside: the quadratic fit
-    assert train.at(40) == pytest.approx(0.05 * 400 + 0.1 * 20 * 20, rel=1e-6)  # beyond: p(20) + p'(20) * 20
-    assert train.at(40) < 0.05 * 1600
+    if rule == "per_image":
+        assert train.at(40) == pytest.approx(0.05 * 400 + 0.1 * 20 * 20, rel=1e-6)  # beyond: p(20) + p'(20) * 20
+        assert train.at(40) < 0.05 * 1600
+    else:
+        assert train.at(40) == pytest.approx(train.at(20)) and train.at(400) == pytest.approx(train.at(20))
+        assert cloud.at(200) == pytest.approx(fitted.at(20) + slope * 180)  # aggregation keeps its tangent
     device = system.edges[0].devices[0]
     assert device.cls.train_s.at(40) == pytest.approx(train.at(40) / device.cls.speed, rel=1e-6)

@@ -30,9 +30,10 @@ BYTES_PER_GAUSSIAN = 62 * 4
 class Polynomial:
     """``p(k) = sum_i coeffs[i] * k**i`` with non-negative, finite coefficients.
 
-    ``linear_from``: where given, beyond it ``p`` continues along its tangent there,
-    ``p(k) = p(x0) + p'(x0) (k - x0)`` for ``k > x0`` (still non-decreasing: ``p' >= 0``); for a
-    cost fitted on small counts whose growth is known to become linear past them.
+    ``linear_from``: where given, beyond it ``p`` continues along its tangent there scaled by
+    ``slope_scale``, ``p(k) = p(x0) + slope_scale p'(x0) (k - x0)`` for ``k > x0`` (still
+    non-decreasing: ``p' >= 0``); for a cost fitted on small counts whose growth is known to become
+    linear past them (``slope_scale`` 1) or to stop there (0).
 
     ``least``: for ``k > 0`` the value is at least this, ``max(p(k), least)`` (still
     non-decreasing); for a job whose smallest sizes cost more than the fit says (a device too
@@ -42,12 +43,14 @@ class Polynomial:
     coeffs: tuple[float, ...]
     linear_from: float | None = None
     least: float = 0.0
+    slope_scale: float = 1.0
 
     def __post_init__(self) -> None:
         assert len(self.coeffs) >= 1, "a polynomial needs at least one coefficient"
         assert all(math.isfinite(c) and c >= 0.0 for c in self.coeffs), self.coeffs
         assert self.linear_from is None or (math.isfinite(self.linear_from) and self.linear_from >= 0.0)
         assert math.isfinite(self.least) and self.least >= 0.0, self.least
+        assert math.isfinite(self.slope_scale) and self.slope_scale >= 0.0, self.slope_scale
 
     @classmethod
     def of(cls, coeffs: Sequence[float]) -> Polynomial:
@@ -79,7 +82,7 @@ class Polynomial:
             beyond = x > x0
             if np.any(beyond):
                 p0 = float(self._horner(np.asarray(x0, dtype=np.float64)))
-                acc = np.where(beyond, p0 + self.derivative_at(x0) * (x - x0), acc)
+                acc = np.where(beyond, p0 + self.slope_scale * self.derivative_at(x0) * (x - x0), acc)
         if self.least > 0.0:
             acc = np.where(x > 0, np.maximum(acc, self.least), acc)
         return acc
@@ -90,7 +93,7 @@ class Polynomial:
         x = float(k)
         x0 = self.linear_from
         if x0 is not None and x > x0:
-            acc = self._horner_at(x0) + self.derivative_at(x0) * (x - x0)
+            acc = self._horner_at(x0) + self.slope_scale * self.derivative_at(x0) * (x - x0)
         else:
             acc = self._horner_at(x)
         if self.least > 0.0 and x > 0:
@@ -100,15 +103,17 @@ class Polynomial:
     def scaled(self, factor: float) -> Polynomial:
         """``factor * p`` (factor > 0)."""
         assert factor > 0.0 and math.isfinite(factor), factor
-        return Polynomial(tuple(c * factor for c in self.coeffs), self.linear_from, self.least * factor)
+        return Polynomial(tuple(c * factor for c in self.coeffs), self.linear_from, self.least * factor,
+                          self.slope_scale)
 
-    def linear_beyond(self, x0: float) -> Polynomial:
-        """This polynomial, continued along its tangent past ``x0``."""
-        return Polynomial(self.coeffs, float(x0), self.least)
+    def linear_beyond(self, x0: float, slope_scale: float = 1.0) -> Polynomial:
+        """This polynomial, continued past ``x0`` along its tangent there with the slope times
+        ``slope_scale`` (0: constant past ``x0``)."""
+        return Polynomial(self.coeffs, float(x0), self.least, float(slope_scale))
 
     def at_least(self, value: float) -> Polynomial:
         """This polynomial, at least ``value`` for every ``k > 0``."""
-        return Polynomial(self.coeffs, self.linear_from, float(value))
+        return Polynomial(self.coeffs, self.linear_from, float(value), self.slope_scale)
 
     def as_list(self) -> list[float]:
         return list(self.coeffs)

@@ -126,8 +126,9 @@ def default_counts(n_train: int, n_devices: int) -> tuple[int, ...]:
 
     Small, so that profiling stays a small part of the run (issue 12: counts up to a whole share took
     18-27 % of a default-scale run, these 4.6-6.2 %); the training and aggregation fits continue
-    along their tangents past the largest count (:func:`apply_profile`), which is what makes the
-    extrapolation to a device's or an edge's count sound."""
+    along their tangents past the largest count, the training flat under a fixed step count
+    (:func:`apply_profile`), which is what makes the extrapolation to a device's or an edge's count
+    sound."""
     share = n_train / max(n_devices, 1)
     counts: list[int] = []
     for frac in (1 / 8, 1 / 4, 1 / 2):
@@ -290,9 +291,14 @@ def _fallback_floor(entry: Mapping[str, Any], smallest_fitted: float) -> float:
     return max((float(t) for k, t in pairs if float(k) < smallest_fitted), default=0.0)
 
 
-def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0) -> Polynomial:
-    """The training time: the fit up to the largest measured count, its tangent beyond it, and at
-    least ``floor`` for any job (:func:`_fallback_floor`).
+def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0, fixed_steps: bool = False) -> Polynomial:
+    """The training time: the fit up to the largest measured count, its tangent beyond it (constant
+    there under a fixed step count), and at least ``floor`` for any job (:func:`_fallback_floor`).
+
+    Under the fixed step rule the steps do not grow with the images, and a step renders one view
+    of a bounded footprint: the demo's 2,000-step devices trained in 28.7 and 33.2 s CPU on 3 and 6
+    images and in 30.2-32.2 s on 23-24, where the tangent of the line through the first two said
+    59 s (docs/hierarchy.md, "radiant demo", session 9).
 
     Training costs steps x Gaussians. Steps grow with the images (the per-image rule), and the
     Gaussians per image grow with a small patch and then level off (the default-scale profiles:
@@ -300,7 +306,7 @@ def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0) -> Pol
     small counts holds curvature that stops: fitted on 3, 6, 12 images it said 62 s at 26 images
     where 26 measured 39 s (the tangent: 44 s), and fast devices given 28-30 images trained in
     0.59-0.64x its prediction (docs/plan.md)."""
-    return train_s.linear_beyond(largest_count).at_least(max(floor, train_s.least))
+    return train_s.linear_beyond(largest_count, 0.0 if fixed_steps else 1.0).at_least(max(floor, train_s.least))
 
 
 def _aggregate(host: DeviceClass, measured_epochs: float, epochs: int, mode: FusionMode,
@@ -328,7 +334,8 @@ def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[
     ks = entry.get("points", {}).get("k") or []
     largest = float(max(ks)) if ks else None
     if largest is not None:
-        host = replace(host, train_s=_train(host.train_s, largest, _fallback_floor(entry, min(ks))))
+        fixed = (job.configuration.get("step_rule") or {}).get("kind") == "fixed"
+        host = replace(host, train_s=_train(host.train_s, largest, _fallback_floor(entry, min(ks)), fixed))
     edge = _aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest)
     cloud = _aggregate(host, measured, job.cloud_epochs, job.cloud_mode, largest)
     return system_with_profile(system, host, edge, cloud), host, dict(profiles.document)
