@@ -45,7 +45,7 @@ from radiant.data.synth.scene import (
     _sample_points,
     _worker_init,
 )
-from radiant.data.synth.survey import TEST_EVERY, Survey, held_out_views
+from radiant.data.synth.survey import TEST_EVERY, Survey, held_out_views, view_matrix
 from radiant.data.synth.world import TOWN, SyntheticWorld
 
 CAMERA_GAP = 0.05
@@ -156,11 +156,8 @@ def plan_extension_survey(
             th = tilt + rng.uniform(-0.03, 0.03)
             fwd = np.array([math.sin(th) * math.cos(psi), math.sin(th) * math.sin(psi), -math.cos(th)])
             right = np.array([math.sin(psi), -math.cos(psi), 0.0])
-            Rm = np.stack([right, np.cross(fwd, right), fwd])
-            V = np.eye(4)
-            V[:3, :3] = Rm
-            V[:3, 3] = -Rm @ C
-            cams.append(Camera(f"img_{idx:05d}.png", like.K.copy(), V, like.width, like.height))
+            R = np.stack([right, np.cross(fwd, right), fwd])
+            cams.append(Camera(f"img_{idx:05d}.png", like.K.copy(), view_matrix(R, C), like.width, like.height))
             idx += 1
     return Survey(cams, S, per, float(altitude), float(tilt_deg), 0.0)
 
@@ -177,12 +174,8 @@ def between_views(survey: Survey, first_index: int) -> list[Camera]:
         line = survey.cameras[start:start + m]
         start += m
         for a, b in zip(line[1:-1], line[2:], strict=True):
-            C = 0.5 * (a.center + b.center)
-            R = b.viewmat[:3, :3]
-            V = np.eye(4)
-            V[:3, :3] = R
-            V[:3, 3] = -R @ C
-            out.append(Camera(f"img_{idx:05d}.png", b.K.copy(), V, b.width, b.height))
+            out.append(Camera(f"img_{idx:05d}.png", b.K.copy(), view_matrix(b.R, 0.5 * (a.center + b.center)),
+                              b.width, b.height))
             idx += 1
     return out
 

@@ -111,13 +111,18 @@ def plan_survey(
             fwd = np.array([math.sin(th) * math.cos(psi), math.sin(th) * math.sin(psi), -math.cos(th)])
             right = np.array([math.sin(psi), -math.cos(psi), 0.0])
             down = np.cross(fwd, right)
-            Rm = np.stack([right, down, fwd])
-            V = np.eye(4)
-            V[:3, :3] = Rm
-            V[:3, 3] = -Rm @ C
-            cams.append(Camera(f"img_{idx:05d}.png", K.copy(), V, width, height))
+            cams.append(Camera(f"img_{idx:05d}.png", K.copy(), view_matrix(np.stack([right, down, fwd]), C),
+                               width, height))
             idx += 1
     return Survey(cams, S, per, float(altitude), float(tilt_deg), float(hfov_deg))
+
+
+def view_matrix(R: np.ndarray, center: np.ndarray) -> np.ndarray:
+    """[4, 4] world -> camera matrix of a camera at ``center`` with world -> camera rotation ``R``."""
+    V = np.eye(4)
+    V[:3, :3] = R
+    V[:3, 3] = -R @ center
+    return V
 
 
 TEST_EVERY = 8
