@@ -210,10 +210,11 @@ def run_scalability(out: Path, cfg: ScalabilityConfig = ScalabilityConfig(), log
     finally:
         full.runner.shutdown()
     # the full run's model on the extension's test views and area groups: view for view
-    full_metrics = ext.area_metrics(load_ply(out / "full_run" / "global.ply"), ext.view_groups())
+    groups = ext.view_groups()
+    full_metrics = ext.area_metrics(load_ply(out / "full_run" / "global.ply"), groups)
     doc = scalability_figures(ext_res["metrics"], full_metrics, ext_res["latency"], full_res["latency"])
     doc["work"] = work_figures(ext_res["latency"], full_res["latency"])
-    views = per_view(ext_res["metrics"], full_metrics, ext.view_groups())
+    views = per_view(ext_res["metrics"], full_metrics, groups)
     doc["new_area"]["per_view_difference"] = paired_difference(views, "new_area")
     doc["seam_views"]["per_view_difference"] = paired_difference(views, "seam")
     doc.update({"config": asdict(cfg), "seconds": time.perf_counter() - t_all, "profile": profile,
