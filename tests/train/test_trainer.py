@@ -218,6 +218,25 @@ def test_resume_is_bit_exact(tiny_scene, tmp_path: Path) -> None:
     assert load_checkpoint(tmp_path)["step"] == 60
 
 
+def test_until_trains_the_first_steps_of_the_full_schedule(tiny_scene, tmp_path: Path) -> None:
+    """``until`` stops the run after that many steps of its schedule, unchanged: the same steps as
+    the whole run's first ones, and its checkpoint resumes to the whole run."""
+    start, views, cfg = _densify_setup(tiny_scene)
+    full = train_gaussians(start, views, cfg, scene_extent=_extent(views))
+    ck = replace(cfg, checkpoint_dir=str(tmp_path))
+    part = train_gaussians(start, views, ck, scene_extent=_extent(views), until=90)
+    assert part.steps == 90 and len(part.history) == 90
+    assert [h["loss"] for h in part.history] == [h["loss"] for h in full.history[:90]]
+    assert len(part.model) == full.history[89]["n_gaussians"]
+    assert part.stats["densification_events"] == [e for e in full.stats["densification_events"] if e[0] < 90]
+    resumed = train_gaussians(start, views, ck, scene_extent=_extent(views), resume=tmp_path / "checkpoint.pt")
+    for name, a in full.model.tensors().items():
+        assert torch.equal(a, getattr(resumed.model, name)), name
+    assert train_gaussians(start, views, cfg, scene_extent=_extent(views), until=500).steps == 120  # at most the run
+    with pytest.raises(ValueError, match="until"):
+        train_gaussians(start, views, cfg, scene_extent=_extent(views), until=-1)
+
+
 def test_mismatched_or_corrupt_checkpoints_are_clear_errors(tiny_scene, tmp_path: Path) -> None:
     model, views, _ = tiny_scene
     cfg = TrainConfig(iters=10, densify=False, checkpoint_dir=str(tmp_path), **BASE)

@@ -100,6 +100,7 @@ def train_from_images(
     scene_extent: float | None = None,
     progress: bool | ProgressFn = False,
     resume: Path | str | None = None,
+    until: int | None = None,
 ) -> TrainedModel:
     """Initialise and train one model on ``images`` taken by ``cameras`` (each [H, W, 3], float32
     in [0, 1] or uint8).
@@ -113,7 +114,7 @@ def train_from_images(
     the camera frusta (seeded by ``config.seed``) at depths estimated from ``points`` if given,
     else from the cameras. ``scene_extent``: default :func:`scene_extent_of` the cameras.
     ``resume``: a checkpoint of this same run; its saved initial model is used and no
-    initialisation runs. ``progress`` and ``resume`` as in :func:`train_gaussians`.
+    initialisation runs. ``progress``, ``resume`` and ``until`` as in :func:`train_gaussians`.
 
     No cameras, or an initialisation that gives no points, is not an error: the result holds an
     empty model and ``message`` says why (a device that fails still reports).
@@ -167,7 +168,8 @@ def train_from_images(
         model = GaussianModel.from_points(pts, cols, sh_degree=config.sh_degree)
     init_s = time.perf_counter() - t0
     views = [TrainView(c, _as_float_image(im)) for c, im in zip(cameras, images, strict=True)]
-    result = train_gaussians(model, views, config, scene_extent=extent, progress=progress, resume=resume)
+    result = train_gaussians(model, views, config, scene_extent=extent, progress=progress, resume=resume,
+                             until=until)
     trained = result.model.detach()
     return TrainedModel(trained, method, n_points, init_s, float(result.seconds), int(result.steps), init_message,
                         extent, "" if len(trained) else "training left no Gaussians", result, init_result)

@@ -149,6 +149,7 @@ def train_gaussians(
     scene_extent: float,
     progress: bool | ProgressFn = False,
     resume: Path | str | None = None,
+    until: int | None = None,
 ) -> TrainResult:
     """Optimise ``model`` on ``views``; returns the trained model (``model`` itself is not modified).
 
@@ -157,8 +158,10 @@ def train_gaussians(
     a callable receiving each step's record (raising from it interrupts the run, after that step's
     checkpoint). ``resume``: a checkpoint file (or its folder) of this same run (same configuration,
     views and initial model, else :class:`CheckpointError`); the run continues from its step and ends
-    with the same model as an uninterrupted run (bit-exact with one thread). Seeds the global torch,
-    numpy and python RNGs from ``config.seed``.
+    with the same model as an uninterrupted run (bit-exact with one thread). ``until``: stop after
+    that many steps of ``config``'s schedule, which is otherwise unchanged (the first ``until`` steps
+    of the full run: a calibration times part of a run, ``radiant.runtime.calibration``). Seeds the
+    global torch, numpy and python RNGs from ``config.seed``.
     """
     from radiant.render import rasterize
     from radiant.train.losses import photometric_loss
@@ -168,6 +171,8 @@ def train_gaussians(
         raise ValueError("the initial model has no Gaussians to train")
     if not (scene_extent > 0 and math.isfinite(scene_extent)):
         raise ValueError(f"scene_extent must be positive and finite, got {scene_extent}")
+    if until is not None and until < 0:
+        raise ValueError(f"until must be >= 0, got {until}")
     set_threads(config.num_threads)
     retain_freed_memory()  # each step reallocates its gradients: reuse the heap, not fresh pages
     sched = config.schedule()
@@ -181,6 +186,7 @@ def train_gaussians(
             model.detach().to("cpu").with_sh_degree(config.sh_degree), views, config, scene_extent))
         state.config = config  # equal but for runtime-only fields (threads, checkpointing): use today's
     start, seconds_before = state.step, state.seconds
+    end = sched.total if until is None else max(min(until, sched.total), start)
     strategy = densification_strategy(config)
     strategy.events = state.events
     params, optimizers = state.params, state.optimizers
@@ -194,7 +200,7 @@ def train_gaussians(
     t0 = time.perf_counter()
     loss_avg = psnr_avg = None
     try:
-        for step in range(start, sched.total):
+        for step in range(start, end):
             if state.order_pos >= len(state.order):
                 state.order = [int(i) for i in state.order_rng.permutation(len(views))]
                 state.order_pos = 0
@@ -204,13 +210,16 @@ def train_gaussians(
             sh_deg = active_sh_degree(step, sched, config.sh_degree)
             bg = _background_tensor(background, state.background_rng)
             optimizers["means"].param_groups[0]["lr"] = means_lr_at(step, sched.total, config, scene_extent)
+            # the screen-space statistics feed densification only: past its last step the backward
+            # need not compute |dL/dmeans2d| (the parameters' gradients are the same either way)
+            densifying = config.densify and step < sched.densify_stop
 
             render, _alpha, info = rasterize(
                 params["means"], params["quats"], torch.exp(params["scales"]), torch.sigmoid(params["opacities"]),
                 params["sh0"], viewmats[vi][None], Ks[vi][None], view.camera.width, view.camera.height,
                 sh_degree=sh_deg, backgrounds=bg[None], backend=config.backend,  # type: ignore[arg-type]  # validated by rasterize
-                sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None, absgrad=config.densify and config.absgrad)
-            if config.densify:
+                sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None, absgrad=densifying and config.absgrad)
+            if densifying:
                 strategy.step_pre_backward(params, optimizers, state.strategy_state, step, info)
             pred = render[0]  # [H, W, 3]
             gt = view.image
@@ -218,7 +227,7 @@ def train_gaussians(
             loss.backward()
             from radiant.train.adam import step_and_zero_grad  # one native Adam step for all (cached import)
             step_and_zero_grad(optimizers.values())
-            if config.densify:
+            if densifying:
                 strategy.step_post_backward(params, optimizers, state.strategy_state, step, info, packed=False)
 
             with torch.no_grad():
@@ -243,7 +252,7 @@ def train_gaussians(
                         "steps_per_s": (done - start) / max(elapsed, 1e-9)})
     finally:
         bar.close()
-    state.step = sched.total
+    state.step = end
     state.seconds = seconds_before + (time.perf_counter() - t0)
     if ckpt_path is not None:
         state.to_checkpoint(ckpt_path)
@@ -259,4 +268,4 @@ def train_gaussians(
         "resumed_from_step": start if resume is not None else None,
         "scene_extent": scene_extent,
     }
-    return TrainResult(model=trained, steps=sched.total, seconds=state.seconds, history=state.history, stats=stats)
+    return TrainResult(model=trained, steps=end, seconds=state.seconds, history=state.history, stats=stats)
