@@ -39,13 +39,55 @@ def test_step_rule_gives_more_steps_to_more_images() -> None:
 
 
 def test_default_counts_stay_small_and_increasing() -> None:
-    assert calibration.default_counts(175, 7) == (3, 6, 12)  # 1/8, 1/4, 1/2 of a 25-image share
-    assert calibration.default_counts(175, 9) == (2, 5, 10)
-    assert calibration.default_counts(16, 7) == (1, 2, 3)
+    assert calibration.default_counts(175, 7) == (3, 6, 12, 19)  # 1/8, 1/4, 1/2, 3/4 of a 25-image share
+    assert calibration.default_counts(175, 9) == (2, 5, 10, 15)
+    assert calibration.default_counts(16, 7) == (1, 2, 3, 4)
     assert calibration.default_counts(2, 9) == (1, 2)
     for n, d in ((200, 3), (40, 9), (1000, 64)):
-        c = calibration.default_counts(n, d)
-        assert list(c) == sorted(set(c)) and c[-1] <= n
+        for fixed in (False, True):
+            c = calibration.default_counts(n, d, fixed)
+            assert list(c) == sorted(set(c)) and c[-1] <= n
+    # under a fixed step count: two counts (1/2 and 1 share), none that SfM cannot triangulate
+    assert calibration.default_counts(105, 9, fixed_steps=True) == (6, 12)  # a 12-image share
+    assert calibration.default_counts(16, 7, fixed_steps=True) == (2, 3)
+    assert calibration.default_counts(1, 9, fixed_steps=True) == (1,)  # a one-image scene: all it has
+
+
+def test_a_calibration_times_the_steps_after_the_model_stops_changing() -> None:
+    """The truncated calibration run trains until densification has stopped and the SH degree is
+    full, plus a window of 5 % of the run; too short a tail is trained whole."""
+    from radiant.runtime.config import short_schedule
+    from radiant.train import TrainConfig
+
+    demo = TrainConfig(iters=20_000, steps_scaler=0.1, **short_schedule(20_000, 0.1))  # 2,000 steps
+    assert calibration.timed_steps(demo) == (1400, 1500)  # densification stops at 70 %
+    paper = TrainConfig(iters=20_000, steps_scaler=0.1)  # 2,000 steps, densify until 1,500, SH full at 300
+    assert calibration.timed_steps(paper) == (1500, 1600)
+    plain = TrainConfig(iters=1000, densify=False, sh_increase_every=0)
+    assert calibration.timed_steps(plain) == (50, 100)  # past the first window's one-time costs
+    late = TrainConfig(iters=1000, densify_stop=930)
+    assert calibration.timed_steps(late) is None  # 70 steps left: less than two windows
+    assert calibration.timed_steps(TrainConfig(iters=30)) is None
+
+
+def test_a_truncated_calibration_measures_the_final_model(tiny_scene: Path, tiny_system: Path, tmp_path: Path,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """Trained to its timed window, a count has the Gaussians (and bytes) of the whole run, since
+    nothing is added or pruned after densification; its time covers the untrained steps too."""
+    ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", profile="assumed",
+                              num_threads=1, step_rule="fixed", iters=240))
+    ex.prepare()
+    job = calibration.CalibrationJob(
+        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config,
+        ex.settings.sfm_options(), ex.settings.aggregation(1), "aggregate", "aggregate", 1, {})
+    cut = calibration.timed_steps(job.train_for(6))
+    assert cut == (168, 188)  # densified until 70 % of 240 steps, then a 20-step window
+    logged: list[str] = []
+    truncated = calibration.measure_costs(job, [6], log=logged.append)
+    monkeypatch.setattr(calibration, "timed_steps", lambda train: None)
+    whole = calibration.measure_costs(job, [6])
+    assert truncated["gaussians"] == whole["gaussians"] and truncated["model_bytes"] == whole["model_bytes"]
+    assert truncated["train_s"][0] > 0 and "188 trained and the rest continued" in logged[0]
 
 
 @pytest.mark.slow
@@ -154,7 +196,7 @@ def test_profile_cache_is_reused_and_invalidated(tiny_scene: Path, tiny_system: 
     # the default counts follow the system's mean share and are part of the key: a system whose share
     # gives other counts does not reuse a profile fitted below its devices' sizes
     with monkeypatch.context() as m:
-        m.setattr(calibration, "default_counts", lambda n, d: (1, 2, 5))
+        m.setattr(calibration, "default_counts", lambda n, d, fixed=False: (1, 2, 5))
         other = prepare()
     assert other.profile_choice.source == "calibrated" and calls[-1] == (1, 2, 5) and len(calls) == 2
     calls.pop()

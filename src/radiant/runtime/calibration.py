@@ -121,21 +121,67 @@ def cache_dir(configured: Path | None) -> Path:
     return Path(env) if env else Path.home() / ".cache" / "radiant" / "profiles"
 
 
-def default_counts(n_train: int, n_devices: int) -> tuple[int, ...]:
-    """1/8, 1/4 and 1/2 times the mean device share (each at least one more than the last), within the scene.
+def default_counts(n_train: int, n_devices: int, fixed_steps: bool = False) -> tuple[int, ...]:
+    """1/8, 1/4, 1/2 and 3/4 times the mean device share (each at least one more than the last),
+    within the scene; under a fixed step count (``fixed_steps``) 1/2 and 1 times it, from two images.
 
-    Small, so that profiling stays a small part of the run (issue 12: counts up to a whole share took
-    18-27 % of a default-scale run, these 4.6-6.2 %); the training and aggregation fits continue
-    along their tangents past the largest count, the training flat under a fixed step count
-    (:func:`apply_profile`), which is what makes the extrapolation to a device's or an edge's count
-    sound."""
+    The fits continue along their tangents past the largest count (the training flat under a
+    fixed step count, :func:`apply_profile`), which is sound only where a device's Gaussians per
+    image have stopped growing with its count. Under the per-image rule a larger count also trains
+    more steps and so densifies more rounds: in the demo (170 steps per image, 12-image share) the
+    counts 3 and 6 grew 298 and 765 Gaussians per image and its devices of 9-17 images 1,070-1,960,
+    and a profile fitted up to half a share priced them at 0.39x what they took; fitted up to 3/4
+    (9 images) at 0.83-1.09x, and up to a whole share at 0.86-1.26x for 1.6x the calibration time
+    (31.7 s against 20.4 s: 12 % of that run). So 3/4 of a share: a short extrapolation to the
+    shares the plan gives, for about 0.6 of a share's cost (the per-image cost grows about as k^1.8).
+    Measured at once on the run's lanes, largest first, the smaller counts fit beside it, and each is
+    trained only to its timed window (:func:`timed_steps`). One image (which SfM cannot triangulate)
+    measures the floor of a device that trains from random points (:func:`_fallback_floor`).
+
+    Under a fixed step count every count trains the whole run, whatever its images, and the
+    training time hardly moves with them (the demo: 28.9 and 29.0 s at 3 and 6 images, 36.5 s at
+    53): two counts, at once on two cores in one count's time, so the larger can be a whole share.
+    No one-image count there: its fallback (37.8 s) set a floor above every device's time, and they
+    ran at 0.73-0.80 of their predictions."""
     share = n_train / max(n_devices, 1)
+    fractions = (1 / 2, 1.0) if fixed_steps else (1 / 8, 1 / 4, 1 / 2, 3 / 4)
+    smallest = 2 if fixed_steps else 1
     counts: list[int] = []
-    for frac in (1 / 8, 1 / 4, 1 / 2):
-        c = max(int(round(share * frac)), counts[-1] + 1 if counts else 1)
+    for frac in fractions:
+        c = max(int(round(share * frac)), counts[-1] + 1 if counts else smallest)
         if c <= n_train:
             counts.append(c)
-    return tuple(counts)
+    return tuple(counts) or (n_train,)
+
+
+#: The timed window of a truncated calibration run (:func:`timed_steps`): this fraction of the run's
+#: steps, at least WINDOW_MIN_STEPS.
+WINDOW_FRACTION = 0.05
+WINDOW_MIN_STEPS = 20
+
+
+def timed_steps(train: TrainConfig) -> tuple[int, int] | None:
+    """``(settle, until)``: a calibration trains the first ``until`` steps of ``train``'s schedule and
+    continues the rest at the time per step of steps ``settle..until``; None: it trains them all.
+
+    ``settle`` is the first step from which the model's size and a step's work stay put: after the
+    last densification (no Gaussian is added or pruned after it, and neither the opacity reset nor
+    the screen-space statistics run) and once the SH degree is full. A step then renders one view
+    of a model of fixed size, so the time per step is stationary up to the Gaussians' slow change
+    of footprint (the demo's 6-image device: 21.3, 22.8, 24.2, 23.8, 25.0 ms per step in the five
+    100-step blocks after step 1,400 of 2,000, against 3.9-22.9 ms while it grew from 329 to 14,950
+    Gaussians); the steps after ``settle`` are the run's costliest (47 % of that device's time for
+    the last 30 % of its steps). Truncated only where it saves at least one more window."""
+    s = train.schedule()
+    window = max(WINDOW_MIN_STEPS, int(round(WINDOW_FRACTION * s.total)))
+    settle = window  # the first steps pay one-time costs
+    if train.densify:
+        settle = max(settle, s.densify_stop)
+    if s.sh_increase_every > 0:
+        settle = max(settle, s.sh_increase_every * train.sh_degree)
+    if settle + 2 * window > s.total:
+        return None
+    return settle, settle + window
 
 
 def nested_patches(xy: npt.NDArray[np.float64], counts: Sequence[int]) -> list[npt.NDArray[np.int64]]:
@@ -162,26 +208,44 @@ class CountTask:
 
 
 def measure_count(task: CountTask) -> dict[str, Any]:
-    """Train (and fuse) one count's device job; its costs in CPU seconds per thread of this process."""
+    """Train (and fuse) one count's device job; its costs in CPU seconds per thread of this process.
+
+    The training runs to :func:`timed_steps`' ``until`` and is continued from there at the time per
+    step of its timed window (its model has the run's final size already, so the model's bytes and
+    the fusion are measured on it as they are)."""
     from radiant.aggregate.retrain import AggregationPart, aggregate_models
     from radiant.train import train_from_images
 
+    cut = timed_steps(task.train)
+    marks: dict[int, float] = {}
+
+    def mark(record: Mapping[str, Any]) -> None:
+        done = int(record["step"]) + 1
+        if cut is not None and done in cut:
+            marks[done] = time.perf_counter()
+
     cpu0 = time.process_time()
     res = train_from_images(task.cameras, task.images, task.train, init="sfm", sfm_options=dict(task.sfm_options),
-                            initializer=task.initializer, **task.sfm_inputs)
+                            initializer=task.initializer, **task.sfm_inputs,
+                            until=None if cut is None else cut[1], progress=mark if cut is not None else False)
     # CPU time per thread (capped at the wall time), split over init and train as the latency clock does
     wall = res.init_s + res.train_s
     cpu = (time.process_time() - cpu0) / max(_threads(task.train.num_threads), 1)
     share = min(1.0, cpu / wall) if wall > 0 and cpu > 0 else 1.0
+    train_wall, total = res.train_s, task.train.schedule().total
+    if cut is not None and len(marks) == 2 and res.steps == cut[1]:
+        per_step = (marks[cut[1]] - marks[cut[0]]) / (cut[1] - cut[0])
+        train_wall += (total - cut[1]) * per_step
     model = res.model
     agg_s = 0.0
     if len(model) and task.aggregation is not None:
         t0 = time.process_time()
         aggregate_models([AggregationPart("calibration", model, tuple(task.cameras))], task.aggregation)
         agg_s = (time.process_time() - t0) / max(_threads(task.aggregation.num_threads), 1)
-    return {"k": task.k, "train_s": res.train_s * share, "init_s": res.init_s * share,
+    return {"k": task.k, "train_s": train_wall * share, "init_s": res.init_s * share,
             "model_bytes": float(model.nbytes()), "gaussians": float(len(model)), "aggregate_s": agg_s,
-            "sfm": 1.0 if res.init_method == "sfm" else 0.0, "init_method": res.init_method, "steps": res.steps}
+            "sfm": 1.0 if res.init_method == "sfm" else 0.0, "init_method": res.init_method,
+            "steps": total if res.steps else 0, "timed_steps": res.steps}
 
 
 def warm_up(task: CountTask) -> None:
@@ -240,8 +304,10 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
                                    for key in ("k", "train_s", "init_s", "model_bytes", "gaussians", "aggregate_s", "sfm")}
     for r in results:
         if log is not None:
+            trained = f"{r['steps']} steps" + ("" if r["timed_steps"] == r["steps"] else
+                                                 f", {r['timed_steps']} trained and the rest continued")
             log(f"calibration k={r['k']}: init {r['init_s']:.1f} s ({r['init_method']}), train "
-                f"{r['train_s']:.1f} s CPU per thread ({r['steps']} steps), {int(r['gaussians'])} Gaussians, "
+                f"{r['train_s']:.1f} s CPU per thread ({trained}), {int(r['gaussians'])} Gaussians, "
                 f"aggregate {r['aggregate_s']:.1f} s ({agg_epochs} epochs)"
                 + ("" if lanes <= 1 else f", {min(lanes, len(ks))} at once"))
     out["aggregate_epochs"] = [float(agg_epochs)] * len(ks)
@@ -334,11 +400,15 @@ def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[
     ks = entry.get("points", {}).get("k") or []
     largest = float(max(ks)) if ks else None
     if largest is not None:
-        fixed = (job.configuration.get("step_rule") or {}).get("kind") == "fixed"
-        host = replace(host, train_s=_train(host.train_s, largest, _fallback_floor(entry, min(ks)), fixed))
+        host = replace(host, train_s=_train(host.train_s, largest, _fallback_floor(entry, min(ks)), _fixed_steps(job)))
     edge = _aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest)
     cloud = _aggregate(host, measured, job.cloud_epochs, job.cloud_mode, largest)
     return system_with_profile(system, host, edge, cloud), host, dict(profiles.document)
+
+
+def _fixed_steps(job: CalibrationJob) -> bool:
+    """Whether the run trains a fixed step count whatever a device's images (its step rule)."""
+    return (job.configuration.get("step_rule") or {}).get("kind") == "fixed"
 
 
 def _host_entry(doc: Mapping[str, Any]) -> Mapping[str, Any]:
@@ -381,7 +451,7 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
         except ValueError as exc:  # a damaged cache entry is measured again, not trusted
             if log is not None:
                 log(f"profile: cached {path} unusable ({exc}); measuring again")
-    ks = tuple(counts) or default_counts(len(job.cameras), n_devices)
+    ks = tuple(counts) or default_counts(len(job.cameras), n_devices, _fixed_steps(job))
     if log is not None:
         log(f"profile: calibrating this host for this run's configuration on {list(ks)} images")
     t0 = time.perf_counter()

@@ -110,7 +110,7 @@ class RunConfig:
     profile_cache: Path | None = None
     """Folder of cached calibrated profiles (default $RADIANT_PROFILE_CACHE, else ~/.cache/radiant/profiles)."""
     profile_counts: tuple[int, ...] = ()
-    """Image counts the calibration measures (default: 1/8, 1/4 and 1/2 times the mean device share)."""
+    """Image counts the calibration measures (default: 1/8, 1/4, 1/2 and 3/4 times the mean device share; under the fixed step rule 1/2 and 1 times it)."""
     epochs: int | None = None
     """Aggregation epochs at edges and cloud (default: 10 at edges, the system file's at the cloud)."""
     edge_epochs: int | None = None
