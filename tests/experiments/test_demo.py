@@ -13,7 +13,7 @@ def test_demo_writes_report_with_comparison(tmp_path: Path) -> None:
     from radiant.cli import main
 
     out = tmp_path / "demo"
-    rc = main(["demo", "--out", str(out), "--cameras", "16", "--steps-scaler", "0.001", "--epochs", "1",
+    rc = main(["demo", "--out", str(out), "--cameras", "16", "--steps-per-image", "10", "--epochs", "1",
                "--downscale", "4", "--threads", "2", "--no-progress", "--executor", "local"])
     # (the Ray path of the same pipeline is tested on a multi-node cluster in tests/runtime/test_ray_run.py;
     # a Ray instance another test left running in this process would not offer System 2's resources)

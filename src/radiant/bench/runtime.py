@@ -1,7 +1,7 @@
 """Benchmark: the same run through the Ray executor and the local one.
 
     python -m radiant.bench runtime [--scene DIR] [--system system2] [--repeats 1] [--json]
-                                    [--steps-scaler S] [--downscale D] [--epochs E]
+                                    [--steps-per-image N] [--steps-scaler S] [--downscale D] [--epochs E]
 
 On the default synthetic scene (made in a cache folder when no scene is given) with the demo's
 sizes unless given (and the system file's assumed profile, so both plan alike and neither pays a calibration),
@@ -43,7 +43,8 @@ def _run(scene: Path, system: str, executor: str, out: Path, sizes: argparse.Nam
     from radiant.runtime.config import RunConfig
     from radiant.runtime.executor import make_executor
 
-    cfg = RunConfig(scene=scene, system=resolve_system_path(system), out=out, steps_scaler=sizes.steps_scaler,
+    cfg = RunConfig(scene=scene, system=resolve_system_path(system), out=out, step_rule="per_image",
+                    steps_per_image=sizes.steps_per_image, steps_scaler=sizes.steps_scaler,
                     epochs=sizes.epochs, downscale=sizes.downscale, schedule="short", progress=False,
                     with_lpips=False, executor=executor, profile="assumed")  # type: ignore[arg-type]
     t0 = time.perf_counter()

@@ -14,11 +14,14 @@ def demo_main(args: argparse.Namespace) -> int:
     if args.executor == "ray":  # the local Ray instance listens on loopback only
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
 
+    if args.steps_per_image < 1:
+        raise ValueError(f"--steps-per-image must be at least 1, got {args.steps_per_image}")
     if not args.steps_scaler > 0:
         raise ValueError(f"--steps-scaler must be positive, got {args.steps_scaler}")
     if args.cameras < 16:
         raise ValueError(f"--cameras must be at least 16, got {args.cameras}")
-    run_demo(Path(args.out), cameras=args.cameras, steps_scaler=args.steps_scaler, epochs=args.epochs,
+    run_demo(Path(args.out), cameras=args.cameras, steps_per_image=args.steps_per_image,
+             steps_scaler=args.steps_scaler, epochs=args.epochs,
              downscale=args.downscale,
              system=args.system, seed=args.seed, num_threads=args.threads, progress=not args.no_progress,
              executor=args.executor)

@@ -14,26 +14,32 @@ from radiant.runtime.report import fmt, metrics_table, write_run_report
 from radiant.runtime.store import write_json
 
 #: Demo sizes: devices trained as a reconstruction needs, not a thumbnail (issue 16: at least
-#: 160×120 and 2,000 steps), within minutes on 2 cores (measured figures: docs/hierarchy.md).
+#: 160×120 and 2,000 steps for a mean device), within minutes on 2 cores (measured figures:
+#: docs/hierarchy.md). The steps follow each device's images, as ``radiant run``'s default
+#: rule: under a fixed count a device's time hardly grows with its images, and the fastest plan
+#: gave the two fastest devices every image and left three of the four edges empty.
 DEMO_CAMERAS = 120
-DEMO_STEPS_SCALER = 0.1  # 20,000 × 0.1 = 2,000 steps per device
+DEMO_STEPS_PER_IMAGE = 170  # the mean share of System 2 (105 training images over 9 devices): ~2,000 steps
+DEMO_STEPS_SCALER = 1.0
 DEMO_EPOCHS = 3
 DEMO_DOWNSCALE = 1.0  # the synthetic images at their own 160×120
 
 
 def add_size_options(p: argparse.ArgumentParser) -> None:
-    """``--steps-scaler``, ``--epochs`` and ``--downscale`` at the demo's sizes (``radiant demo``
-    and ``python -m radiant.bench runtime``, which times the demo's run)."""
+    """``--steps-per-image``, ``--steps-scaler``, ``--epochs`` and ``--downscale`` at the demo's sizes
+    (``radiant demo`` and ``python -m radiant.bench runtime``, which times the demo's run)."""
+    p.add_argument("--steps-per-image", type=int, default=DEMO_STEPS_PER_IMAGE,
+                   help=f"device training steps per image of its share (default {DEMO_STEPS_PER_IMAGE})")
     p.add_argument("--steps-scaler", type=float, default=DEMO_STEPS_SCALER,
-                   help=f"device training steps = 20000 × this (default {DEMO_STEPS_SCALER})")
+                   help=f"every device step count × this (default {DEMO_STEPS_SCALER:g})")
     p.add_argument("--epochs", type=int, default=DEMO_EPOCHS,
                    help=f"aggregation epochs at edges and cloud (default {DEMO_EPOCHS})")
     p.add_argument("--downscale", type=float, default=DEMO_DOWNSCALE,
                    help=f"train and evaluate on images downscaled by this factor (default {DEMO_DOWNSCALE:g})")
 
 
-def run_demo(out: Path, *, cameras: int = DEMO_CAMERAS, steps_scaler: float = DEMO_STEPS_SCALER,
-             epochs: int = DEMO_EPOCHS, downscale: float = DEMO_DOWNSCALE, system: str = "system2", seed: int = 0, num_threads: int | None = None,
+def run_demo(out: Path, *, cameras: int = DEMO_CAMERAS, steps_per_image: int = DEMO_STEPS_PER_IMAGE,
+             steps_scaler: float = DEMO_STEPS_SCALER, epochs: int = DEMO_EPOCHS, downscale: float = DEMO_DOWNSCALE, system: str = "system2", seed: int = 0, num_threads: int | None = None,
              progress: bool = True, log=print_log, executor: str = "ray") -> dict:
     from radiant.data.synth import make_synthetic_scene
 
@@ -46,8 +52,8 @@ def run_demo(out: Path, *, cameras: int = DEMO_CAMERAS, steps_scaler: float = DE
     else:
         log(f"making the synthetic aerial scene ({cameras} cameras) in {scene_dir}")
         make_synthetic_scene(scene_dir, seed=seed, cameras=cameras, progress=progress)
-    cfg = RunConfig(scene=scene_dir, system=resolve_system_path(system), out=out, steps_scaler=steps_scaler,
-                    epochs=epochs, downscale=downscale, seed=seed, num_threads=num_threads,
+    cfg = RunConfig(scene=scene_dir, system=resolve_system_path(system), out=out, step_rule="per_image",
+                    steps_per_image=steps_per_image, steps_scaler=steps_scaler, epochs=epochs, downscale=downscale, seed=seed, num_threads=num_threads,
                     progress=progress and executor == "local", schedule="short",
                     executor=executor)  # type: ignore[arg-type]
     ex = make_executor(cfg, log)
