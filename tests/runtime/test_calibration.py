@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from radiant.runtime import calibration
+from radiant.runtime import calibration, cost_measurement
 from radiant.runtime.config import RunConfig, StepRule
 from radiant.runtime.executor import LocalExecutor
 
@@ -39,18 +39,18 @@ def test_step_rule_gives_more_steps_to_more_images() -> None:
 
 
 def test_default_counts_stay_small_and_increasing() -> None:
-    assert calibration.default_counts(175, 7) == (3, 6, 12, 19)  # 1/8, 1/4, 1/2, 3/4 of a 25-image share
-    assert calibration.default_counts(175, 9) == (2, 5, 10, 15)
-    assert calibration.default_counts(16, 7) == (1, 2, 3, 4)
-    assert calibration.default_counts(2, 9) == (1, 2)
+    assert cost_measurement.default_counts(175, 7) == (3, 6, 12, 19)  # 1/8, 1/4, 1/2, 3/4 of a 25-image share
+    assert cost_measurement.default_counts(175, 9) == (2, 5, 10, 15)
+    assert cost_measurement.default_counts(16, 7) == (1, 2, 3)  # a 2-image share: no further than three
+    assert cost_measurement.default_counts(2, 9) == (1, 2)
     for n, d in ((200, 3), (40, 9), (1000, 64)):
         for fixed in (False, True):
-            c = calibration.default_counts(n, d, fixed)
+            c = cost_measurement.default_counts(n, d, fixed)
             assert list(c) == sorted(set(c)) and c[-1] <= n
     # under a fixed step count: two counts (1/2 and 1 share), none that SfM cannot triangulate
-    assert calibration.default_counts(105, 9, fixed_steps=True) == (6, 12)  # a 12-image share
-    assert calibration.default_counts(16, 7, fixed_steps=True) == (2, 3)
-    assert calibration.default_counts(1, 9, fixed_steps=True) == (1,)  # a one-image scene: all it has
+    assert cost_measurement.default_counts(105, 9, fixed_steps=True) == (6, 12)  # a 12-image share
+    assert cost_measurement.default_counts(16, 7, fixed_steps=True) == (2, 3)
+    assert cost_measurement.default_counts(1, 9, fixed_steps=True) == (1,)  # a one-image scene: all it has
 
 
 def test_a_calibration_times_the_steps_after_the_model_stops_changing() -> None:
@@ -60,14 +60,14 @@ def test_a_calibration_times_the_steps_after_the_model_stops_changing() -> None:
     from radiant.train import TrainConfig
 
     demo = TrainConfig(iters=20_000, steps_scaler=0.1, **short_schedule(20_000, 0.1))  # 2,000 steps
-    assert calibration.timed_steps(demo) == (1400, 1500)  # densification stops at 70 %
+    assert cost_measurement.timed_steps(demo) == (1400, 1500)  # densification stops at 70 %
     paper = TrainConfig(iters=20_000, steps_scaler=0.1)  # 2,000 steps, densify until 1,500, SH full at 300
-    assert calibration.timed_steps(paper) == (1500, 1600)
+    assert cost_measurement.timed_steps(paper) == (1500, 1600)
     plain = TrainConfig(iters=1000, densify=False, sh_increase_every=0)
-    assert calibration.timed_steps(plain) == (50, 100)  # past the first window's one-time costs
+    assert cost_measurement.timed_steps(plain) == (50, 100)  # past the first window's one-time costs
     late = TrainConfig(iters=1000, densify_stop=930)
-    assert calibration.timed_steps(late) is None  # 70 steps left: less than two windows
-    assert calibration.timed_steps(TrainConfig(iters=30)) is None
+    assert cost_measurement.timed_steps(late) is None  # 70 steps left: less than two windows
+    assert cost_measurement.timed_steps(TrainConfig(iters=30)) is None
 
 
 def test_a_truncated_calibration_measures_the_final_model(tiny_scene: Path, tiny_system: Path, tmp_path: Path,
@@ -77,15 +77,15 @@ def test_a_truncated_calibration_measures_the_final_model(tiny_scene: Path, tiny
     ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", profile="assumed",
                               num_threads=1, step_rule="fixed", iters=240))
     ex.prepare()
-    job = calibration.CalibrationJob(
+    job = cost_measurement.CalibrationJob(
         [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config,
         ex.settings.sfm_options(), ex.settings.aggregation(1), "aggregate", "aggregate", 1, {})
-    cut = calibration.timed_steps(job.train_for(6))
+    cut = cost_measurement.timed_steps(job.train_for(6))
     assert cut == (168, 188)  # densified until 70 % of 240 steps, then a 20-step window
     logged: list[str] = []
-    truncated = calibration.measure_costs(job, [6], log=logged.append)
-    monkeypatch.setattr(calibration, "timed_steps", lambda train: None)
-    whole = calibration.measure_costs(job, [6])
+    truncated = cost_measurement.measure_costs(job, [6], log=logged.append)
+    monkeypatch.setattr(cost_measurement, "timed_steps", lambda train: None)
+    whole = cost_measurement.measure_costs(job, [6])
     assert truncated["gaussians"] == whole["gaussians"] and truncated["model_bytes"] == whole["model_bytes"]
     assert truncated["train_s"][0] > 0 and "188 trained and the rest continued" in logged[0]
 
@@ -100,16 +100,16 @@ def test_profile_predicts_a_held_out_count(tiny_scene: Path, tiny_system: Path, 
     ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", profile="assumed",
                               steps_per_image=25))
     ex.prepare()
-    job = calibration.CalibrationJob(
+    job = cost_measurement.CalibrationJob(
         [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config, ex.settings.sfm_options(),
         ex.settings.aggregation(1), "aggregate", "aggregate", 1, {})
-    pts = calibration.measure_costs(job, [2, 4, 8])
+    pts = cost_measurement.measure_costs(job, [2, 4, 8])
     entry = fit_profile({k: v for k, v in pts.items() if k not in ("gaussians", "aggregate_epochs")},
                         degrees=calibration.CALIBRATION_DEGREES)
     k = np.linspace(0, 50, 101)
     for key in ("train_s", "init_s", "model_bytes", "aggregate_s"):
         assert np.all(np.diff(Polynomial.of(entry[key])(k)) >= 0), key  # monotone in k
-    held = calibration.measure_costs(job, [6])
+    held = cost_measurement.measure_costs(job, [6])
     # The held-out check uses the model size: deterministic on one thread, so the test cannot fail
     # because the machine is busy. How well the fitted *times* predict a run is measured by the runs
     # themselves (latency.json's predicted/emulated ratios; docs/plan.md), never by a timed test.
@@ -127,12 +127,12 @@ def test_parallel_lanes_measure_the_same_work(tiny_scene: Path, tiny_system: Pat
     ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", profile="assumed",
                               num_threads=1, steps_per_image=10))
     ex.prepare()
-    job = calibration.CalibrationJob(
+    job = cost_measurement.CalibrationJob(
         [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config, ex.settings.sfm_options(),
         ex.settings.aggregation(1), "aggregate", "aggregate", 1, {})
     logged: list[str] = []
-    serial = calibration.measure_costs(job, [2, 5], lanes=1)
-    parallel = calibration.measure_costs(job, [2, 5], log=logged.append, lanes=2)
+    serial = cost_measurement.measure_costs(job, [2, 5], lanes=1)
+    parallel = cost_measurement.measure_costs(job, [2, 5], log=logged.append, lanes=2)
     for key in ("k", "model_bytes", "gaussians", "sfm"):
         assert parallel[key] == serial[key], key
     assert all(t > 0 for t in parallel["train_s"]) and all(t > 0 for t in parallel["aggregate_s"])
@@ -196,7 +196,7 @@ def test_profile_cache_is_reused_and_invalidated(tiny_scene: Path, tiny_system: 
     # the default counts follow the system's mean share and are part of the key: a system whose share
     # gives other counts does not reuse a profile fitted below its devices' sizes
     with monkeypatch.context() as m:
-        m.setattr(calibration, "default_counts", lambda n, d, fixed=False: (1, 2, 5))
+        m.setattr(cost_measurement, "default_counts", lambda n, d, fixed=False: (1, 2, 5))
         other = prepare()
     assert other.profile_choice.source == "calibrated" and calls[-1] == (1, 2, 5) and len(calls) == 2
     calls.pop()
@@ -295,10 +295,10 @@ def test_calibration_runs_sfm_at_the_devices_sfm_size(tiny_scene: Path, tiny_sys
                               downscale=2.0, steps_per_image=2))
     ex.prepare()
     full = ex.scene.camera(ex.train_names[0])
-    job = calibration.CalibrationJob(
+    job = cost_measurement.CalibrationJob(
         [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config, ex.settings.sfm_options(),
         ex.settings.aggregation(0), "aggregate", "aggregate", 0, {}, initializer=initializer, sfm_view=ex.sfm_view())
-    calibration.measure_costs(job, [2, 3])
+    cost_measurement.measure_costs(job, [2, 3])
     assert seen and set(seen) == {(full.width, full.height)}  # warm-up and both counts, at full size
     ex1 = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run1", tmp_path / "cache", profile="assumed"))
     ex1.prepare()

@@ -1,7 +1,7 @@
 """Measured cost points for planning profiles: device init/train time and model size against the
 number of images k, and the edge aggregation time for k cameras (on this host).
 
-For each k a device-like job runs for real (``radiant.runtime.calibration.measure_costs``): the
+For each k a device-like job runs for real (``radiant.runtime.cost_measurement.measure_costs``): the
 k training images of the scene nearest to a fixed spot (a compact patch, as a device's run of
 cameras is) are initialised with SfM (``radiant.sfm.initialize_points``) and trained with the
 real trainer; the model's bytes are its parameter bytes; then the edge aggregation of that model
@@ -32,7 +32,7 @@ def measure_points(
     and ``radiant demo`` train devices; see ``radiant.runtime.config.short_schedule``) or
     ``"paper"`` (every 3DGS step count scaled by ``steps_scaler``). Every count trains ``iters``
     steps (the fixed step rule); ``radiant run`` measures its own step rule through
-    :func:`radiant.runtime.calibration.measure_costs`, which this calls.
+    :func:`radiant.runtime.cost_measurement.measure_costs`, which this calls.
 
     ``{"k": [...], "train_s": [...], "init_s": [...], "model_bytes": [...], "aggregate_s": [...]}``,
     one entry per count in ``counts`` (ValueError if a count exceeds the scene's training images);
@@ -40,8 +40,8 @@ def measure_points(
     from radiant.aggregate.retrain import AggregateConfig
     from radiant.data import load_scene
     from radiant.data.images import ImageLoader
-    from radiant.runtime.calibration import CalibrationJob, measure_costs
     from radiant.runtime.config import StepRule
+    from radiant.runtime.cost_measurement import CalibrationJob, measure_costs
     from radiant.train import TrainConfig
 
     if schedule not in ("short", "paper"):

@@ -142,7 +142,8 @@ class Pipeline:
 
     def calibrate(self, system: System) -> tuple[System, ProfileChoice]:
         """The system on the cost profile ``cfg.profile`` names (``runtime.calibration``)."""
-        from radiant.runtime.calibration import CalibrationJob, default_counts, resolve_profile
+        from radiant.runtime.calibration import resolve_profile
+        from radiant.runtime.cost_measurement import CalibrationJob, default_counts
         from radiant.train.config import RUNTIME_ONLY_FIELDS
 
         cfg = self.cfg

@@ -160,7 +160,7 @@ def train_gaussians(
     views and initial model, else :class:`CheckpointError`); the run continues from its step and ends
     with the same model as an uninterrupted run (bit-exact with one thread). ``until``: stop after
     that many steps of ``config``'s schedule, which is otherwise unchanged (the first ``until`` steps
-    of the full run: a calibration times part of a run, ``radiant.runtime.calibration``). Seeds the
+    of the full run: a calibration times part of a run, ``radiant.runtime.cost_measurement``). Seeds the
     global torch, numpy and python RNGs from ``config.seed``.
     """
     from radiant.render import rasterize
