@@ -26,3 +26,36 @@ def test_demo_writes_report_with_comparison(tmp_path: Path) -> None:
     assert cmp["aggregate"]["gaussians"] == m["gaussians"]
     report = (out / "report.md").read_text()
     assert "Merge against aggregate" in report and "Privacy audit" in report
+
+
+def test_demo_cli_rejects_bad_sizes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from radiant.cli import main
+
+    for bad, message in ((["--steps-per-image", "0"], "--steps-per-image must be at least 1"),
+                         (["--steps-scaler", "0"], "--steps-scaler must be positive"),
+                         (["--cameras", "8"], "--cameras must be at least 16")):
+        assert main(["demo", "--out", str(tmp_path / "x"), *bad]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+def test_demo_trains_every_device_by_its_share(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The demo runs radiant run's per-image step rule at its defaults (a mean System 2 share ~2,000 steps)."""
+    from radiant.experiments import demo
+
+    seen: list = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_executor(cfg, log):
+        seen.append(cfg)
+        raise Stop
+
+    monkeypatch.setattr(demo, "make_executor", fake_executor)
+    monkeypatch.setattr("radiant.data.synth.make_synthetic_scene", lambda out, **kw: out)
+    with pytest.raises(Stop):
+        demo.run_demo(tmp_path / "d", progress=False)
+    cfg = seen[0]
+    assert cfg.step_rule == "per_image" and cfg.steps_per_image == demo.DEMO_STEPS_PER_IMAGE
+    assert round(cfg.steps_per_image * cfg.steps_scaler * 105 / 9) >= 1_900  # 105 train images, 9 devices
