@@ -35,7 +35,7 @@ from radiant.plan import fit_profile, load_profiles
 from radiant.plan.calibrated import system_with_profile
 from radiant.plan.costs import ZERO, DeviceClass, Polynomial
 from radiant.plan.system import System
-from radiant.runtime.cost_measurement import CalibrationJob, Log, default_counts, measure_costs
+from radiant.runtime.cost_measurement import CalibrationJob, Log, measure_costs
 from radiant.runtime.store import fingerprint
 
 ProfileSource = Literal["calibrated", "cached", "file", "assumed"]
@@ -186,10 +186,12 @@ def _choice(source: ProfileSource, path: Path, doc: Mapping[str, Any], seconds: 
 
 
 def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache: Path | None = None,
-                    counts: Sequence[int] = (), n_devices: int = 1, lanes: int = 1,
+                    counts: Sequence[int], lanes: int = 1,
                     log: Log | None = None) -> tuple[System, ProfileChoice]:
-    """The system the plan uses and which profile it is on (see the module docstring); ``lanes``
-    as in :func:`measure_costs` (part of the key through ``job.configuration``)."""
+    """The system the plan uses and which profile it is on (see the module docstring); a
+    calibration measures ``counts`` (:func:`radiant.runtime.cost_measurement.default_counts` unless
+    the run names them; part of the key through ``job.configuration``, as ``lanes`` is, which is as
+    in :func:`measure_costs`)."""
     if profile == "assumed":
         return system, ProfileChoice("assumed", system.source)
     if profile != "calibrate":
@@ -210,7 +212,7 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
         except ValueError as exc:  # a damaged cache entry is measured again, not trusted
             if log is not None:
                 log(f"profile: cached {path} unusable ({exc}); measuring again")
-    ks = tuple(counts) or default_counts(len(job.cameras), n_devices, _fixed_steps(job))
+    ks = tuple(counts)
     if log is not None:
         log(f"profile: calibrating this host for this run's configuration on {list(ks)} images")
     t0 = time.perf_counter()

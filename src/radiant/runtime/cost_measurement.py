@@ -162,7 +162,7 @@ def measure_count(task: CountTask) -> dict[str, Any]:
     from radiant.train import train_from_images
 
     cut = timed_steps(task.train)
-    marks: dict[int, float] = {}
+    marks: dict[int, float] = {}  # step -> wall time once that many steps are done (cut's two)
 
     def mark(record: Mapping[str, Any]) -> None:
         done = int(record["step"]) + 1
@@ -178,7 +178,7 @@ def measure_count(task: CountTask) -> dict[str, Any]:
     cpu = (time.process_time() - cpu0) / max(_threads(task.train.num_threads), 1)
     share = min(1.0, cpu / wall) if wall > 0 and cpu > 0 else 1.0
     train_wall, total = res.train_s, task.train.schedule().total
-    if cut is not None and len(marks) == 2 and res.steps == cut[1]:
+    if cut is not None and res.steps == cut[1]:  # trained to the window's end (not an empty model)
         per_step = (marks[cut[1]] - marks[cut[0]]) / (cut[1] - cut[0])
         train_wall += (total - cut[1]) * per_step
     model = res.model

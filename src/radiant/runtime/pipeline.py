@@ -170,7 +170,7 @@ class Pipeline:
                              configuration,  # the real SfM, not a test's initializer
                              sfm_view=self.sfm_view())
         return resolve_profile(cfg.profile, system, job, cache=cfg.profile_cache, counts=counts,
-                               n_devices=n_devices, lanes=lanes, log=self.log)
+                               lanes=lanes, log=self.log)
 
     def calibration_lanes(self) -> int:
         """How many device jobs run at once on this host: a local Ray instance runs a device per
