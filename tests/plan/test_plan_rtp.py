@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from radiant.plan.costs import DeviceClass, Polynomial, device_times
-from radiant.plan.rtp import RtpSolver, even_allocate, rtp_allocate, sub_regions
+from radiant.plan.rtp import MIN_DEVICE_IMAGES, RtpSolver, even_allocate, rtp_allocate, sub_regions
 from radiant.plan.system import Device
 
 coeff = st.floats(0, 10, allow_nan=False)
@@ -27,22 +27,34 @@ def devices(draw: st.DrawFn) -> list[Device]:
     return out
 
 
-def brute_force(devs: list[Device], k: int) -> float:
+def brute_force(devs: list[Device], k: int, min_images: int = 1) -> float:
+    """The least max time over every allocation whose used devices take at least ``min_images``
+    each; where none does, over every allocation (the solver's fallback)."""
     best = math.inf
     for counts in itertools.product(range(k + 1), repeat=len(devs)):
         if sum(counts) != k:
             continue
         if any(d.cls.max_images is not None and c > d.cls.max_images for d, c in zip(devs, counts, strict=True)):
             continue
+        if any(0 < c < min_images for c in counts):
+            continue
         best = min(best, max(device_times(d.cls, d.uplink, c).total for d, c in zip(devs, counts, strict=True)))
+    if math.isinf(best) and min_images > 1:
+        return brute_force(devs, k)
     return best
 
 
-@settings(max_examples=150, deadline=None)
-@given(devices(), st.integers(0, 10))
-def test_rtp_equals_brute_force(devs: list[Device], k: int) -> None:
-    alloc = rtp_allocate(devs, k)
-    expected = brute_force(devs, k)
+def _meets_minimum_somehow(devs: list[Device], k: int, min_images: int) -> bool:
+    caps = [k if d.cls.max_images is None else d.cls.max_images for d in devs]
+    return any(sum(c) == k and all(c_n == 0 or c_n >= min_images for c_n in c)
+               for c in itertools.product(*(range(cap + 1) for cap in caps)))
+
+
+@settings(max_examples=300, deadline=None)
+@given(devices(), st.integers(0, 10), st.sampled_from([1, MIN_DEVICE_IMAGES, 3]))
+def test_rtp_equals_brute_force(devs: list[Device], k: int, min_images: int) -> None:
+    alloc = RtpSolver(devs, min_images).allocate(k)
+    expected = brute_force(devs, k, min_images)
     if math.isinf(expected):
         assert alloc is None
         return
@@ -50,9 +62,22 @@ def test_rtp_equals_brute_force(devs: list[Device], k: int) -> None:
     assert int(alloc.counts.sum()) == k
     for d, c in zip(devs, alloc.counts, strict=True):
         assert c >= 0 and (d.cls.max_images is None or c <= d.cls.max_images)
+    if _meets_minimum_somehow(devs, k, min_images):  # then no used device takes fewer
+        assert all(c == 0 or c >= min_images for c in alloc.counts)
     achieved = max(device_times(d.cls, d.uplink, int(c)).total for d, c in zip(devs, alloc.counts, strict=True))
     assert math.isclose(achieved, expected, rel_tol=1e-12, abs_tol=1e-12)
     assert math.isclose(alloc.time, expected, rel_tol=1e-12, abs_tol=1e-12)
+    assert math.isclose(RtpSolver(devs, min_images).optimum(k), expected, rel_tol=1e-12, abs_tol=1e-12)
+
+
+def test_no_device_is_given_a_single_image_where_another_split_exists() -> None:
+    cls = DeviceClass(name="c", train_s=Polynomial.of([1.0, 1.0]), init_s=Polynomial.of([0.0]),
+                      model_bytes=Polynomial.of([0.0]))
+    devs = [Device("a", cls, 1e9), Device("b", cls, 1e9)]
+    assert RtpSolver(devs, 1).allocate(3).counts.tolist() in ([2, 1], [1, 2])  # the paper's RTP
+    assert sorted(rtp_allocate(devs, 3).counts.tolist()) == [0, 3]  # radiant's default: two at least
+    assert rtp_allocate(devs, 4).counts.tolist() == [2, 2]
+    assert sorted(rtp_allocate(devs, 1).counts.tolist()) == [0, 1]  # one camera: one device, whatever the rule
 
 
 @settings(max_examples=50, deadline=None)

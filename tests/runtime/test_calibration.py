@@ -41,13 +41,15 @@ def test_step_rule_gives_more_steps_to_more_images() -> None:
 def test_default_counts_stay_small_and_increasing() -> None:
     assert cost_measurement.default_counts(175, 7) == (3, 6, 12, 19)  # 1/8, 1/4, 1/2, 3/4 of a 25-image share
     assert cost_measurement.default_counts(175, 9) == (2, 5, 10, 15)
-    assert cost_measurement.default_counts(16, 7) == (1, 2, 3)  # a 2-image share: no further than three
-    assert cost_measurement.default_counts(2, 9) == (1, 2)
-    for n, d in ((200, 3), (40, 9), (1000, 64)):
+    assert cost_measurement.default_counts(16, 7) == (2, 3)  # a 2-image share: no further than three
+    assert cost_measurement.default_counts(2, 9) == (2,)
+    assert cost_measurement.default_counts(1, 9) == (1,)  # a one-image scene: all it has
+    for n, d in ((200, 3), (40, 9), (1000, 64), (30, 40)):
         for fixed in (False, True):
             c = cost_measurement.default_counts(n, d, fixed)
-            assert list(c) == sorted(set(c)) and c[-1] <= n
-    # under a fixed step count: two counts (1/2 and 1 share), none that SfM cannot triangulate
+            # no count that RTP never gives a device (one image, which SfM cannot triangulate)
+            assert list(c) == sorted(set(c)) and c[-1] <= n and c[0] >= 2
+    # under a fixed step count: two counts (1/2 and 1 share)
     assert cost_measurement.default_counts(105, 9, fixed_steps=True) == (6, 12)  # a 12-image share
     assert cost_measurement.default_counts(16, 7, fixed_steps=True) == (2, 3)
     assert cost_measurement.default_counts(1, 9, fixed_steps=True) == (1,)  # a one-image scene: all it has

@@ -12,6 +12,15 @@ merged sorted cost tables instead of found by floating-point bisection. Every de
 ``a_n(T*)`` cameras (the most it can finish by ``T*``), and the surplus from ties at
 ``T*`` is handed back starting from the last-listed device.
 
+Fewest images per device (radiant's departure from the paper, docs/decisions.md): a device that
+gets any camera gets at least ``min_images`` (:data:`MIN_DEVICE_IMAGES`, two: one image cannot be
+triangulated, so its device would train from random points, at their cost, a model of one view).
+Then device n may take ``0`` or ``m..a_n(T)`` cameras, and ``k`` cameras fit in a budget ``T``
+exactly when the ``p = min(k // m, #{n : a_n(T) >= m})`` devices that can take the most hold
+``k`` together (every ``p``-device subset holds any count from ``m p`` to its sum); that test is
+monotone in ``T``, so ``T*`` is found by bisection over the table values. Where no allocation
+meets the minimum (one camera, or too few devices), the unconstrained problem is solved.
+
 Sub-regions (Fig. 7): the edge's cameras sorted along the longer axis of their bounding
 rectangle; device n gets the next ``k_n`` of them, in the device order of the system file.
 """
@@ -46,16 +55,24 @@ class Allocation:
     time: float  # max_n T^n(counts[n]) (Eqn. 17), seconds
 
 
+#: The fewest cameras RTP gives a device that gets any (see the module docstring).
+MIN_DEVICE_IMAGES = 2
+
+
 class RtpSolver:
     """RTP for one edge's devices, answering any camera count from cached cost tables.
 
     Keeps, per device, ``T^n(j)`` and ``H(j)`` for ``j = 1..L_n`` (``L_n`` grown by doubling
-    up to the device's cap) and their merged sorted values, so that the optimum for ``k``
-    cameras is the lookup ``merged[k-1]`` and the allocation ``n_lookups = N`` bisections.
+    up to the device's cap) and their merged sorted values, so that the unconstrained optimum for
+    ``k`` cameras is the lookup ``merged[k-1]`` and the allocation ``n_lookups = N`` bisections;
+    under ``min_images`` > 1 the optimum is a bisection over the merged values.
     """
 
-    def __init__(self, devices: Sequence[Device]) -> None:
+    def __init__(self, devices: Sequence[Device], min_images: int = MIN_DEVICE_IMAGES) -> None:
         assert len(devices) >= 1
+        if min_images < 1:
+            raise ValueError(f"min_images must be at least 1, got {min_images}")
+        self.min_images = int(min_images)
         self.devices = list(devices)
         caps = [d.cls.image_cap() for d in self.devices]
         self.caps = [math.inf if c is None else int(c) for c in caps]
@@ -84,13 +101,50 @@ class RtpSolver:
         if k > self.capacity:
             return math.inf
         self._ensure(k)
-        return float(self._merged[k - 1])
+        t = self._constrained_optimum(k)
+        return float(self._merged[k - 1]) if t is None else t
+
+    def _takes(self, budget: float) -> npt.NDArray[np.int64]:
+        """``a_n``: the most cameras each device finishes within ``budget``, 0 below the minimum."""
+        a = np.array([np.searchsorted(t, budget, side="right") for t in self.times], dtype=np.int64)
+        a[a < self.min_images] = 0
+        return a
+
+    def _holders(self, a: npt.NDArray[np.int64], k: int) -> npt.NDArray[np.int64]:
+        """The devices that take ``k`` cameras under ``a`` (the ``p`` that can take the most, ties to
+        the first listed), or an empty array if they cannot hold them."""
+        able = np.flatnonzero(a >= self.min_images)
+        p = min(k // self.min_images, able.size)
+        chosen = able[np.argsort(-a[able], kind="stable")[:p]]
+        return chosen if int(a[chosen].sum()) >= k else np.zeros(0, dtype=np.int64)
+
+    def _constrained_optimum(self, k: int) -> float | None:
+        """The optimum under ``min_images`` (module docstring), or None where none meets it."""
+        if self.min_images <= 1 or k < self.min_images:
+            return None
+        values = self._merged
+        if not self._holders(self._takes(float(values[-1])), k).size:
+            return None
+        lo, hi = 0, values.size - 1  # values[hi] is feasible; find the first feasible value
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if self._holders(self._takes(float(values[mid])), k).size:
+                hi = mid
+            else:
+                lo = mid + 1
+        return float(values[hi])
 
     def allocate(self, k: int) -> Allocation | None:
         """The optimal integer allocation for k cameras, or None if the caps cannot hold them."""
         n = len(self.devices)
         if k <= 0:
             return Allocation(np.zeros(n, dtype=np.int64), 0.0)
+        if k > self.capacity:
+            return None
+        self._ensure(k)
+        t_min = self._constrained_optimum(k)
+        if t_min is not None:
+            return self._allocate_at_least(k, t_min)
         t_star = self.optimum(k)
         if not math.isfinite(t_star):
             return None
@@ -105,6 +159,23 @@ class RtpSolver:
             counts[i] -= give
             surplus -= give
         assert surplus == 0 and int(counts.sum()) == k
+        return Allocation(counts, t_star)
+
+    def _allocate_at_least(self, k: int, t_star: float) -> Allocation:
+        """The holders at ``t_star`` take what they can; the surplus is handed back one camera at a
+        time by the device whose time is largest (ties: the last listed), none below the minimum."""
+        a = self._takes(t_star)
+        holders = self._holders(a, k)
+        counts = np.zeros(len(self.devices), dtype=np.int64)
+        counts[holders] = a[holders]
+        surplus = int(counts.sum()) - k
+        while surplus > 0:
+            can = [i for i in holders.tolist() if counts[i] > self.min_images]
+            # p <= k // m holders at the minimum each hold at most k, so one above it remains
+            i = max(reversed(can), key=lambda j: self.times[j][counts[j] - 1])
+            counts[i] -= 1
+            surplus -= 1
+        assert int(counts.sum()) == k
         return Allocation(counts, t_star)
 
     def model_bytes(self, counts: IntArray) -> float:

@@ -109,8 +109,10 @@ def _fallback_floor(entry: Mapping[str, Any], smallest_fitted: float) -> float:
     per step than the SfM points of the counts above it: on brighton-beach-aerial at full size one
     image took 16.0 s against 10.4 s for two and 16.9 s for three (fitted on two and three, the
     line said 3.9 s), and the plan gave the slowest devices one image each, which then trained 2.9x
-    their prediction. A count inside the fitted range that fell back is a failure of that patch's
-    SfM, not a size effect, and sets no floor."""
+    their prediction. (RTP now gives no device a single image, :data:`radiant.plan.rtp.MIN_DEVICE_IMAGES`,
+    and the default counts start at two; a floor is left where a small count's SfM still fails.)
+    A count inside the fitted range that fell back is a failure of that patch's SfM, not a size
+    effect, and sets no floor."""
     excluded = entry.get("excluded_fallback") or {}
     pairs = zip(excluded.get("k", []), excluded.get("train_s", []), strict=False)
     return max((float(t) for k, t in pairs if float(k) < smallest_fitted), default=0.0)
