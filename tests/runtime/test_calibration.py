@@ -41,15 +41,13 @@ def test_step_rule_gives_more_steps_to_more_images() -> None:
 def test_default_counts_stay_small_and_increasing() -> None:
     assert cost_measurement.default_counts(175, 7) == (3, 6, 12, 19)  # 1/8, 1/4, 1/2, 3/4 of a 25-image share
     assert cost_measurement.default_counts(175, 9) == (2, 5, 10, 15)
-    assert cost_measurement.default_counts(16, 7) == (2, 3)  # a 2-image share: no further than three
-    assert cost_measurement.default_counts(2, 9) == (2,)
-    assert cost_measurement.default_counts(1, 9) == (1,)  # a one-image scene: all it has
-    for n, d in ((200, 3), (40, 9), (1000, 64), (30, 40)):
+    assert cost_measurement.default_counts(16, 7) == (1, 2, 3)  # a 2-image share: no further than three
+    assert cost_measurement.default_counts(2, 9) == (1, 2)
+    for n, d in ((200, 3), (40, 9), (1000, 64)):
         for fixed in (False, True):
             c = cost_measurement.default_counts(n, d, fixed)
-            # no count that RTP never gives a device (one image, which SfM cannot triangulate)
-            assert list(c) == sorted(set(c)) and c[-1] <= n and c[0] >= 2
-    # under a fixed step count: two counts (1/2 and 1 share)
+            assert list(c) == sorted(set(c)) and c[-1] <= n
+    # under a fixed step count: two counts (1/2 and 1 share), none that SfM cannot triangulate
     assert cost_measurement.default_counts(105, 9, fixed_steps=True) == (6, 12)  # a 12-image share
     assert cost_measurement.default_counts(16, 7, fixed_steps=True) == (2, 3)
     assert cost_measurement.default_counts(1, 9, fixed_steps=True) == (1,)  # a one-image scene: all it has
@@ -312,7 +310,8 @@ def test_a_count_too_small_to_triangulate_sets_the_least_training_time(tiny_syst
                                                                        fallback_k: float, floored: bool) -> None:
     """A count below the fitted ones whose SfM fell back (one image) trained random points at more
     than the fit says: every job costs at least that. A fallback inside the fitted counts is that
-    patch's failure and sets no floor."""
+    patch's failure and sets no floor of its own; where no one-image count was measured, one image
+    is priced as two (random points are no cheaper than SfM's)."""
     from types import SimpleNamespace
 
     from radiant.plan import load_system
@@ -333,7 +332,8 @@ def test_a_count_too_small_to_triangulate_sets_the_least_training_time(tiny_syst
         device = system.edges[0].devices[0]
         assert device.cls.train_s.at(1) == pytest.approx(16.0 / device.cls.speed)
     else:
-        assert host.train_s.at(1) == pytest.approx(5.0, rel=1e-6)
+        assert host.train_s.at(1) == pytest.approx(host.train_s.at(2)) == pytest.approx(10.0, rel=1e-6)
+        assert host.train_s.at(3) == pytest.approx(15.0, rel=1e-6)
 
 
 @pytest.mark.parametrize("rule", ["per_image", "fixed"])

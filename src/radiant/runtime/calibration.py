@@ -34,6 +34,7 @@ from radiant.aggregate.strategy import FusionMode
 from radiant.plan import fit_profile, load_profiles
 from radiant.plan.calibrated import system_with_profile
 from radiant.plan.costs import ZERO, DeviceClass, Polynomial
+from radiant.plan.rtp import MIN_DEVICE_IMAGES
 from radiant.plan.system import System
 from radiant.runtime.cost_measurement import CalibrationJob, Log, measure_costs
 from radiant.runtime.store import fingerprint
@@ -109,13 +110,31 @@ def _fallback_floor(entry: Mapping[str, Any], smallest_fitted: float) -> float:
     per step than the SfM points of the counts above it: on brighton-beach-aerial at full size one
     image took 16.0 s against 10.4 s for two and 16.9 s for three (fitted on two and three, the
     line said 3.9 s), and the plan gave the slowest devices one image each, which then trained 2.9x
-    their prediction. (RTP now gives no device a single image, :data:`radiant.plan.rtp.MIN_DEVICE_IMAGES`,
-    and the default counts start at two; a floor is left where a small count's SfM still fails.)
-    A count inside the fitted range that fell back is a failure of that patch's SfM, not a size
-    effect, and sets no floor."""
+    their prediction. (RTP now gives a device one image only where its edge holds one camera,
+    :data:`radiant.plan.rtp.MIN_DEVICE_IMAGES`, and ARP may still give an edge one; the even
+    baseline gives them freely.) A count inside the fitted range that fell back is a failure of
+    that patch's SfM, not a size effect, and sets no floor."""
     excluded = entry.get("excluded_fallback") or {}
     pairs = zip(excluded.get("k", []), excluded.get("train_s", []), strict=False)
     return max((float(t) for k, t in pairs if float(k) < smallest_fitted), default=0.0)
+
+
+def _one_image_floor(train_s: Polynomial, entry: Mapping[str, Any]) -> float:
+    """Where no one-image count was measured (the counts of a share of 12 images or more start at
+    two): the fitted time of two images (``MIN_DEVICE_IMAGES``), a lower bound.
+
+    A device given one image (an edge of one camera, or the even baseline's split) trains from
+    random points, which are no cheaper than two images' SfM points and often dearer: on
+    brighton-beach-aerial at full size 25.0-25.8 s for one image against 14.5-15.7 s for two on
+    the same class. The fit extrapolated to one image says less than two cost. A measured one-image
+    count (:func:`_fallback_floor`) is what prices that job: with it dropped from brighton's counts
+    and one image priced as two, ARP gave a slow edge one camera, whose device trained 1.55x
+    its price (docs/plan.md, round eight)."""
+    excluded = (entry.get("excluded_fallback") or {}).get("k", [])
+    measured = [float(k) for k in list(entry.get("points", {}).get("k") or []) + list(excluded)]
+    if not measured or min(measured) < MIN_DEVICE_IMAGES:
+        return 0.0
+    return float(train_s.at(MIN_DEVICE_IMAGES))
 
 
 def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0, fixed_steps: bool = False) -> Polynomial:
@@ -161,7 +180,8 @@ def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[
     ks = entry.get("points", {}).get("k") or []
     largest = float(max(ks)) if ks else None
     if largest is not None:
-        host = replace(host, train_s=_train(host.train_s, largest, _fallback_floor(entry, min(ks)), _fixed_steps(job)))
+        floor = max(_fallback_floor(entry, min(ks)), _one_image_floor(host.train_s, entry))
+        host = replace(host, train_s=_train(host.train_s, largest, floor, _fixed_steps(job)))
     edge = _aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest)
     cloud = _aggregate(host, measured, job.cloud_epochs, job.cloud_mode, largest)
     return system_with_profile(system, host, edge, cloud), host, dict(profiles.document)

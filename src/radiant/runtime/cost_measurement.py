@@ -23,7 +23,6 @@ import numpy.typing as npt
 from radiant.aggregate.retrain import AggregateConfig
 from radiant.aggregate.strategy import FusionMode
 from radiant.data.camera import Camera
-from radiant.plan.rtp import MIN_DEVICE_IMAGES
 
 if TYPE_CHECKING:
     from radiant.train import TrainConfig
@@ -65,7 +64,7 @@ class CalibrationJob:
 
 def default_counts(n_train: int, n_devices: int, fixed_steps: bool = False) -> tuple[int, ...]:
     """1/8, 1/4, 1/2 and 3/4 times the mean device share (each at least one more than the last),
-    within the scene, from two images; under a fixed step count (``fixed_steps``) 1/2 and 1 times it.
+    within the scene; under a fixed step count (``fixed_steps``) 1/2 and 1 times it, from two images.
 
     The fits continue along their tangents past the largest count (the training flat under a
     fixed step count, :func:`apply_profile`), which is sound only where a device's Gaussians per
@@ -77,21 +76,20 @@ def default_counts(n_train: int, n_devices: int, fixed_steps: bool = False) -> t
     (31.7 s against 20.4 s: 12 % of that run). So 3/4 of a share: a short extrapolation to the
     shares the plan gives, for about 0.6 of a share's cost (the per-image cost grows about as k^1.8).
     Measured at once on the run's lanes, largest first, the smaller counts fit beside it, and each is
-    trained only to its timed window (:func:`timed_steps`). No count is below two images: RTP gives
-    no device a single image (:data:`radiant.plan.rtp.MIN_DEVICE_IMAGES`; SfM cannot triangulate
-    one), so the one-image count that used to price that case (a random-point model, on
-    brighton-beach-aerial at full size 26 s, as dear as three images and 35 % of the calibration)
-    measured a job no plan gives.
+    trained only to its timed window (:func:`timed_steps`). One image (which SfM cannot triangulate)
+    measures the floor of a device that trains from random points (:func:`_fallback_floor`).
 
     Under a fixed step count every count trains the whole run, whatever its images, and the
     training time hardly moves with them (the demo: 28.9 and 29.0 s at 3 and 6 images, 36.5 s at
-    53): two counts, at once on two cores in one count's time, so the larger can be a whole share."""
+    53): two counts, at once on two cores in one count's time, so the larger can be a whole share.
+    No one-image count there: its fallback (37.8 s) set a floor above every device's time, and they
+    ran at 0.73-0.80 of their predictions."""
     share = n_train / max(n_devices, 1)
     fractions = (1 / 2, 1.0) if fixed_steps else (1 / 8, 1 / 4, 1 / 2, 3 / 4)
-    smallest = MIN_DEVICE_IMAGES
-    # On a share of a few images the one-image steps push the counts past the largest fraction's;
-    # they go no further than three there: brighton-beach-aerial's 2-image share measured 1-4
-    # images at 40 % of its run where 1-3 cost 27 %
+    smallest = 2 if fixed_steps else 1
+    # On a share of a few images the steps of one image push the counts past the largest fraction's;
+    # they go no further than three (a quadratic's worth) there: brighton-beach-aerial's 2-image
+    # share measured 1-4 images at 40 % of its run where 1-3 cost 27 %
     cap = max(3, int(round(share * fractions[-1])))
     counts: list[int] = []
     for frac in fractions:

@@ -229,8 +229,9 @@ class Pipeline:
         self.plan_json["scene"] = str(Path(self.cfg.scene).resolve())  # where `radiant view RUNDIR` finds the cameras
         self.timings["plan_s"] = time.perf_counter() - t0
         self.log(f"plan ({rp.planner}): {len(rp.regions)} regions, {len(self.tasks)} devices, "
-                 f"imbalance {rp.imbalance[-1] if rp.imbalance else float('nan'):.3f} after {rp.iterations} "
-                 f"iterations, predicted latency {rp.predicted_latency:.1f} s")
+                 f"predicted imbalance {self.plan_obj.final_imbalance:.3f} (the best of {rp.iterations} ARP "
+                 f"iterations{'' if rp.converged else ', short of its threshold'}), predicted latency "
+                 f"{rp.predicted_latency:.1f} s")
         return self.plan_json
 
     def write_plan(self, out: Path) -> None:
