@@ -151,8 +151,12 @@ struct SimdAvx2 {
         const __m256i l = _mm256_loadu_si256(reinterpret_cast<const __m256i *>(last));
         return _mm256_castsi256_ps(_mm256_cmpgt_epi32(l, _mm256_set1_epi32(k)));
     }
+    // a blend and a full-width store: AMD's vpmaskmovd store is microcoded (Zen 2/3: ~12 cycles
+    // each), and the next entry reads these lanes again
     static void store_idx(int32_t *p, M m, int v) {
-        _mm256_maskstore_epi32(p, _mm256_castps_si256(m), _mm256_set1_epi32(v));
+        const __m256 old = _mm256_loadu_ps(reinterpret_cast<const float *>(p));
+        const __m256 idx = _mm256_castsi256_ps(_mm256_set1_epi32(v));
+        _mm256_storeu_ps(reinterpret_cast<float *>(p), _mm256_blendv_ps(old, idx, m));
     }
     static float hsum(V v) {
         const __m128 a = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
