@@ -120,6 +120,34 @@ def test_profile_predicts_a_held_out_count(tiny_scene: Path, tiny_system: Path, 
     assert pts["train_s"][2] > pts["train_s"][0]  # 8 images train 4x the steps of 2
 
 
+def test_the_aggregation_is_timed_on_enough_epochs_and_continued() -> None:
+    """A count's aggregation retrains at least AGGREGATION_MIN_STEPS steps (or every epoch) and
+    continues the rest at an epoch's time."""
+    m = cost_measurement.AGGREGATION_MIN_STEPS
+    assert cost_measurement.aggregation_epochs(10, 19) == 3  # 57 steps of 190
+    assert cost_measurement.aggregation_epochs(10, 3) == 10  # 30 steps: all of them
+    assert cost_measurement.aggregation_epochs(0, 5) == 0
+    for epochs in (1, 3, 10, 25):
+        for views in (1, 2, 7, 40, 200):
+            timed = cost_measurement.aggregation_epochs(epochs, views)
+            assert 1 <= timed <= epochs and timed * views >= min(m, epochs * views)
+            assert timed == epochs or (timed - 1) * views < m  # no more than needed
+
+
+def test_a_count_times_part_of_the_aggregation_and_reports_it(tiny_scene: Path, tiny_system: Path,
+                                                              tmp_path: Path) -> None:
+    ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", profile="assumed",
+                              num_threads=1, steps_per_image=10))
+    ex.prepare()
+    job = cost_measurement.CalibrationJob(
+        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config, ex.settings.sfm_options(),
+        ex.settings.aggregation(40), "aggregate", "aggregate", 40, {})
+    logged: list[str] = []
+    pts = cost_measurement.measure_costs(job, [4], log=logged.append)
+    assert pts["aggregate_epochs"] == [40.0] and pts["aggregate_s"][0] > 0
+    assert "aggregate" in logged[0] and "(40 epochs, 10 timed and the rest continued)" in logged[0], logged
+
+
 @pytest.mark.slow
 def test_parallel_lanes_measure_the_same_work(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
     """Two counts measured at once in two worker processes train exactly the models they train one

@@ -12,6 +12,7 @@ nothing crosses a tier.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -129,6 +130,25 @@ def timed_steps(train: TrainConfig) -> tuple[int, int] | None:
     return settle, settle + window
 
 
+#: A calibration times at least this many of the aggregation's retraining steps (or all its epochs).
+AGGREGATION_MIN_STEPS = 40
+
+
+def aggregation_epochs(epochs: int, views: int) -> int:
+    """How many of the aggregation's ``epochs`` a calibration count of ``views`` views retrains; the
+    rest are continued at their time per epoch.
+
+    The calibration times the paper's aggregation of one count's model (``aggregate_models``: every
+    view, every epoch, no stopping rule): its synthetic views are rendered once and each epoch
+    retrains a model of fixed size on all of them, so its time is the rendering plus ``epochs``
+    times an epoch's. Timed whole, the edges' ten epochs were 14 % of System 1's calibration at the
+    default scale (6.9 of 49.6 s; 4.1 s for its 19-image count alone). At least
+    :data:`AGGREGATION_MIN_STEPS` steps keep an epoch's time well above the timer's noise."""
+    if epochs <= 0:
+        return epochs
+    return min(epochs, max(1, math.ceil(AGGREGATION_MIN_STEPS / max(views, 1))))
+
+
 def nested_patches(xy: npt.NDArray[np.float64], counts: Sequence[int]) -> list[npt.NDArray[np.int64]]:
     """For each count k, the k cameras nearest the median camera position (compact, nested)."""
     centre = np.median(xy, axis=0)
@@ -182,15 +202,23 @@ def measure_count(task: CountTask) -> dict[str, Any]:
         per_step = (marks[cut[1]] - marks[cut[0]]) / (cut[1] - cut[0])
         train_wall += (total - cut[1]) * per_step
     model = res.model
-    agg_s = 0.0
+    agg_s, agg_timed = 0.0, 0
     if len(model) and task.aggregation is not None:
-        t0 = time.process_time()
-        aggregate_models([AggregationPart("calibration", model, tuple(task.cameras))], task.aggregation)
-        agg_s = (time.process_time() - t0) / max(_threads(task.aggregation.num_threads), 1)
+        epochs = task.aggregation.epochs
+        timed = aggregation_epochs(epochs, len(task.cameras))
+        c0, w0 = time.process_time(), time.perf_counter()
+        agg = aggregate_models([AggregationPart("calibration", model, tuple(task.cameras))],
+                               replace(task.aggregation, epochs=timed))
+        agg_wall = time.perf_counter() - w0
+        agg_cpu = (time.process_time() - c0) / max(_threads(task.aggregation.num_threads), 1)
+        agg_share = min(1.0, agg_cpu / agg_wall) if agg_wall > 0 and agg_cpu > 0 else 1.0
+        # the views are rendered once; every epoch retrains the same model on them
+        agg_s = (agg.render_s + agg.retrain_s * epochs / max(timed, 1)) * agg_share
+        agg_timed = timed
     return {"k": task.k, "train_s": train_wall * share, "init_s": res.init_s * share,
             "model_bytes": float(model.nbytes()), "gaussians": float(len(model)), "aggregate_s": agg_s,
             "sfm": 1.0 if res.init_method == "sfm" else 0.0, "init_method": res.init_method,
-            "steps": total if res.steps else 0, "timed_steps": res.steps}
+            "steps": total if res.steps else 0, "timed_steps": res.steps, "aggregate_timed_epochs": agg_timed}
 
 
 def warm_up(task: CountTask) -> None:
@@ -253,7 +281,9 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
                                                  f", {r['timed_steps']} trained and the rest continued")
             log(f"calibration k={r['k']}: init {r['init_s']:.1f} s ({r['init_method']}), train "
                 f"{r['train_s']:.1f} s CPU per thread ({trained}), {int(r['gaussians'])} Gaussians, "
-                f"aggregate {r['aggregate_s']:.1f} s ({agg_epochs} epochs)"
+                f"aggregate {r['aggregate_s']:.1f} s ({agg_epochs} epochs"
+                + ("" if r["aggregate_timed_epochs"] in (0, agg_epochs) else
+                   f", {r['aggregate_timed_epochs']} timed and the rest continued") + ")"
                 + ("" if lanes <= 1 else f", {min(lanes, len(ks))} at once"))
     out["aggregate_epochs"] = [float(agg_epochs)] * len(ks)
     return out

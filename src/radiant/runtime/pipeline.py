@@ -158,7 +158,7 @@ class Pipeline:
         # 30 (System 1 reused it and was predicted 0.69x its emulated time)
         counts = tuple(cfg.profile_counts) or default_counts(len(cams), n_devices, cfg.step_rule == "fixed")
         configuration = {
-            "calibration": 5, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
+            "calibration": 6, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
             "image_size": [cams[0].width, cams[0].height], "downscale": cfg.downscale,
             "step_rule": asdict(cfg.step_rule_of()), "train": train, "threads": s.threads(),
             "backend": cfg.backend, "sfm": {k: v for k, v in s.sfm_options().items() if k not in ("num_threads", "seed")},
