@@ -229,8 +229,8 @@ class Pipeline:
         self.plan_json["scene"] = str(Path(self.cfg.scene).resolve())  # where `radiant view RUNDIR` finds the cameras
         self.timings["plan_s"] = time.perf_counter() - t0
         self.log(f"plan ({rp.planner}): {len(rp.regions)} regions, {len(self.tasks)} devices, "
-                 f"predicted imbalance {self.plan_obj.final_imbalance:.3f} (the best of {rp.iterations} ARP "
-                 f"iterations{'' if rp.converged else ', short of its threshold'}), predicted latency "
+                 f"predicted imbalance {self.plan_obj.final_imbalance:.3f} after {rp.iterations} ARP iterations"
+                 f"{'' if rp.converged else ' (the best plan seen; short of its threshold)'}, predicted latency "
                  f"{rp.predicted_latency:.1f} s")
         return self.plan_json
 
