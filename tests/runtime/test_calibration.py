@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -90,6 +91,17 @@ def test_a_truncated_calibration_measures_the_final_model(tiny_scene: Path, tiny
     assert truncated["train_s"][0] > 0 and "188 trained and the rest continued" in logged[0]
 
 
+def calibration_job(tiny_scene: Path, tiny_system: Path, tmp_path: Path, *, epochs: int = 1,
+                    **overrides: Any) -> cost_measurement.CalibrationJob:
+    """The calibration job of a run of the tiny scene (its edges and cloud aggregating ``epochs``)."""
+    ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", profile="assumed",
+                              **overrides))
+    ex.prepare()
+    return cost_measurement.CalibrationJob(
+        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config,
+        ex.settings.sfm_options(), ex.settings.aggregation(epochs), "aggregate", "aggregate", epochs, {})
+
+
 @pytest.mark.slow
 def test_profile_predicts_a_held_out_count(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
     """Fitted on 2, 4 and 8 images, the costs are monotone and the profile predicts 6 images' model
@@ -97,12 +109,7 @@ def test_profile_predicts_a_held_out_count(tiny_scene: Path, tiny_system: Path, 
     from radiant.plan import fit_profile
     from radiant.plan.costs import Polynomial
 
-    ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", profile="assumed",
-                              steps_per_image=25))
-    ex.prepare()
-    job = cost_measurement.CalibrationJob(
-        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config, ex.settings.sfm_options(),
-        ex.settings.aggregation(1), "aggregate", "aggregate", 1, {})
+    job = calibration_job(tiny_scene, tiny_system, tmp_path, steps_per_image=25)
     pts = cost_measurement.measure_costs(job, [2, 4, 8])
     entry = fit_profile({k: v for k, v in pts.items() if k not in ("gaussians", "aggregate_epochs")},
                         degrees=calibration.CALIBRATION_DEGREES)
@@ -136,12 +143,7 @@ def test_the_aggregation_is_timed_on_enough_epochs_and_continued() -> None:
 
 def test_a_count_times_part_of_the_aggregation_and_reports_it(tiny_scene: Path, tiny_system: Path,
                                                               tmp_path: Path) -> None:
-    ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", profile="assumed",
-                              num_threads=1, steps_per_image=10))
-    ex.prepare()
-    job = cost_measurement.CalibrationJob(
-        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config, ex.settings.sfm_options(),
-        ex.settings.aggregation(40), "aggregate", "aggregate", 40, {})
+    job = calibration_job(tiny_scene, tiny_system, tmp_path, epochs=40, num_threads=1, steps_per_image=10)
     logged: list[str] = []
     pts = cost_measurement.measure_costs(job, [4], log=logged.append)
     assert pts["aggregate_epochs"] == [40.0] and pts["aggregate_s"][0] > 0
@@ -152,12 +154,7 @@ def test_a_count_times_part_of_the_aggregation_and_reports_it(tiny_scene: Path, 
 def test_parallel_lanes_measure_the_same_work(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
     """Two counts measured at once in two worker processes train exactly the models they train one
     after another here (one thread each: deterministic), and each is timed."""
-    ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", profile="assumed",
-                              num_threads=1, steps_per_image=10))
-    ex.prepare()
-    job = cost_measurement.CalibrationJob(
-        [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config, ex.settings.sfm_options(),
-        ex.settings.aggregation(1), "aggregate", "aggregate", 1, {})
+    job = calibration_job(tiny_scene, tiny_system, tmp_path, num_threads=1, steps_per_image=10)
     logged: list[str] = []
     serial = cost_measurement.measure_costs(job, [2, 5], lanes=1)
     parallel = cost_measurement.measure_costs(job, [2, 5], log=logged.append, lanes=2)
