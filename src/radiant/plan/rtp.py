@@ -145,9 +145,7 @@ class RtpSolver:
         t_min = self._constrained_optimum(k)
         if t_min is not None:
             return self._allocate_at_least(k, t_min)
-        t_star = self.optimum(k)
-        if not math.isfinite(t_star):
-            return None
+        t_star = float(self._merged[k - 1])  # the unconstrained optimum (k is within the caps)
         counts = np.array([np.searchsorted(t, t_star, side="right") for t in self.times], dtype=np.int64)
         surplus = int(counts.sum()) - k
         # entries strictly below T* number fewer than k, so the surplus is made of ties at T*
