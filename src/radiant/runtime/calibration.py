@@ -3,10 +3,11 @@
 Before planning, :func:`resolve_profile` gives the plan the cost functions of the run it is about
 to make: the device init (SfM), training and model size and the aggregation time, for the run's
 own configuration (image size, step rule, schedule, threads, backend, fusion). It measures them
-on a few image counts drawn from the scene (:mod:`radiant.runtime.cost_measurement`), fits them as ``radiant profile`` does (:func:`radiant.plan.fit_profile`) and derives every
-device class of the system file from the host profile by the class's relative speed
-(:mod:`radiant.plan.calibrated`). The measured profile is cached, keyed by configuration and
-host, and reused by the next run with the same key.
+on a few image counts drawn from the scene (:mod:`radiant.runtime.cost_measurement`), fits them
+as ``radiant profile`` does (:func:`radiant.plan.fit_profile`) and derives every device class of
+the system file from the host profile by the class's relative speed
+(:mod:`radiant.plan.calibrated`). The measured profile is cached, keyed by configuration and host,
+and reused by the next run with the same key.
 
 ``RunConfig.profile``: ``calibrate`` (default: cached profile, else measure), ``assumed`` (the
 system file's classes as written), or a profiles.json path. The choice, the file and the seconds
