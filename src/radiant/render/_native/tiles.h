@@ -41,11 +41,17 @@ struct TileFrame {
     // x interval gets one pixel of slack, so a skipped row never holds a contributing pixel despite
     // rounding.  Forward and backward use this same test, so they walk the same pixels.
     // Also writes dy = my - py and qc dy^2 of every row (the per-row terms of the exponent).
-    unsigned live_rows(const Rec &g, float *dy_out, float *qc_out) const {
+    // SPLIT (two vectors per row, AVX2): the same test for each vector's own x range, bit r of
+    // half[h] for vector h of row r; the row's bit is their union.  A vector that fails it holds
+    // no lane with alpha >= 1/255, so skipping it changes nothing (bit-identical).
+    static constexpr bool SPLIT = CH == 2;
+    unsigned live_rows(const Rec &g, float *dy_out, float *qc_out, unsigned *half) const {
         typedef typename S::V V;
+        typedef typename S::M M;
         unsigned rows = 0;
         const V my = S::set1(g.my), hs = S::set1(g.hs), toa = S::set1(g.toa), boa = S::set1(g.boa);
         const V slim = S::set1(g.slim), mx = S::set1(g.mx), qc = S::set1(g.qc), one = S::set1(1.0f);
+        if (SPLIT) half[0] = half[1] = 0;
         for (int h = 0; h < CH; ++h) {
             const V dy = S::sub(my, pyv[h]);
             const V dy2 = S::mul(dy, dy);
@@ -54,11 +60,21 @@ struct TileFrame {
             const V s_min = S::mul(dy2, hs);
             const V hw2 = S::mul(S::sub(slim, s_min), toa);  // squared half-width of the live x range
             const V cx = S::fma(boa, dy, mx);                 // x where sigma is least on the row
-            const V gap = S::sub(S::max(S::sub(S::set1(x_lo), cx), S::sub(cx, S::set1(x_hi))), one);
-            const typename S::M inside = S::lor(S::le(gap, S::zero()), S::le(S::mul(gap, gap), hw2));
-            rows |= S::bits(S::land(S::le(s_min, slim), inside)) << (h * W);
+            const M s_ok = S::le(s_min, slim);
+            if (SPLIT) {
+                for (int c = 0; c < 2; ++c) {
+                    const float lo = x_lo + float(c * W), hi = lo + float(W - 1);
+                    const V gap = S::sub(S::max(S::sub(S::set1(lo), cx), S::sub(cx, S::set1(hi))), one);
+                    const M inside = S::lor(S::le(gap, S::zero()), S::le(S::mul(gap, gap), hw2));
+                    half[c] |= S::bits(S::land(s_ok, inside)) << (h * W);
+                }
+            } else {
+                const V gap = S::sub(S::max(S::sub(S::set1(x_lo), cx), S::sub(cx, S::set1(x_hi))), one);
+                const M inside = S::lor(S::le(gap, S::zero()), S::le(S::mul(gap, gap), hw2));
+                rows |= S::bits(S::land(s_ok, inside)) << (h * W);
+            }
         }
-        return rows;
+        return SPLIT ? half[0] | half[1] : rows;
     }
 };
 
@@ -80,13 +96,21 @@ void tile_fwd(int tile, const TileArgs &a) {
     for (int r = 0; r < TILE; ++r)
         for (int h = 0; h < CH; ++h) active[r * CH + h] = r < f.nrow ? f.cols[h] : S::none();
     unsigned rows_active = f.nrow >= TILE ? 0xffffu : (1u << f.nrow) - 1u;
+    constexpr bool SPLIT = TileFrame<S>::SPLIT;
+    unsigned vec_active[2] = {rows_active, rows_active};  // SPLIT: rows whose vector h has an active lane
     const V thr = S::set1(ALPHA_THRESHOLD), amax = S::set1(ALPHA_MAX), tstop = S::set1(T_STOP);
     const int kb = a.tile_off[tile], ke = a.tile_off[tile + 1];
     for (int k = kb; k < ke && rows_active; ++k) {
         if (k + PREFETCH < ke) __builtin_prefetch(a.rec + a.tile_rec[k + PREFETCH]);
         const Rec &g = a.rec[a.tile_rec[k]];
         alignas(64) float dyr[TILE], qcr[TILE];
-        unsigned rows = f.live_rows(g, dyr, qcr) & rows_active;
+        unsigned half[2];
+        unsigned rows = f.live_rows(g, dyr, qcr, half) & rows_active;
+        if (SPLIT) {
+            half[0] &= vec_active[0];
+            half[1] &= vec_active[1];
+            rows = half[0] | half[1];
+        }
         if (!rows) continue;
         // exponent t = log2 o - sigma log2 e = (lop - qa dx^2) - qc dy^2 - qb dx dy
         const V lop = S::set1(g.lop), qa = S::set1(g.qa), qb = S::set1(g.qb);
@@ -104,6 +128,7 @@ void tile_fwd(int tile, const TileArgs &a) {
             const V dyv = S::bcast(dyr + r), qc2 = S::bcast(qcr + r);
             bool stopped = false;
             for (int h = 0; h < CH; ++h) {
+                if (SPLIT && !((half[h & 1] >> r) & 1u)) continue;
                 const int o = r * TILE + h * W, q = r * CH + h;
                 const V t = S::fnma(qbdx[h], dyv, S::sub(base[h], qc2));
                 // sigma >= 0 <=> t <= lop
@@ -122,6 +147,7 @@ void tile_fwd(int tile, const TileArgs &a) {
                 S::store_idx(last + o, use, idx1);
                 if (S::any(stop)) {
                     active[q] = S::landnot(active[q], stop);
+                    if (SPLIT && !S::any(active[q])) vec_active[h & 1] &= ~(1u << r);
                     stopped = true;
                 }
             }
@@ -169,6 +195,8 @@ void tile_bwd(int tile, const TileArgs &a) {
     alignas(64) float T[TILE * TILE], Tfva[TILE * TILE], bv[TILE * TILE], vr[D][TILE * TILE];
     alignas(64) int32_t last[TILE * TILE];
     int row_last[TILE];
+    constexpr bool SPLIT = TileFrame<S>::SPLIT;
+    int vec_last[SPLIT ? 2 * TILE : 1];  // SPLIT: the longest walk of vector h of row r, at 2 r + h
     for (int r = 0; r < TILE; ++r) {
         row_last[r] = 0;
         for (int i = 0; i < TILE; ++i) {
@@ -189,6 +217,12 @@ void tile_bwd(int tile, const TileArgs &a) {
             Tfva[o] = T[o] * va;
             bv[o] = 0.0f;
         }
+        if (SPLIT)
+            for (int h = 0; h < 2; ++h) {
+                int m = 0;
+                for (int i = h * W; i < h * W + W; ++i) m = m > last[r * TILE + i] ? m : last[r * TILE + i];
+                vec_last[SPLIT ? 2 * r + h : 0] = m;
+            }
     }
     // rows in decreasing order of their longest walk: as k falls, rows join the walked set
     int order[TILE];
@@ -217,7 +251,8 @@ void tile_bwd(int tile, const TileArgs &a) {
         if (k - PREFETCH >= kb) __builtin_prefetch(a.rec + a.tile_rec[k - PREFETCH]);
         const Rec &g = a.rec[a.tile_rec[k]];
         alignas(64) float dyr[TILE], qcr[TILE], dy2r[TILE];
-        unsigned rows = f.live_rows(g, dyr, qcr) & walked;
+        unsigned half[2];
+        unsigned rows = f.live_rows(g, dyr, qcr, half) & walked;
         if (!rows) {
             for (int q = 0; q < SS; ++q) s[q] = 0.0f;
             continue;
@@ -245,6 +280,8 @@ void tile_bwd(int tile, const TileArgs &a) {
             rows &= rows - 1;
             const V dyv = S::bcast(dyr + r), dy2v = S::bcast(dy2r + r), qc2 = S::bcast(qcr + r);
             for (int h = 0; h < CH; ++h) {
+                // a vector no lane of which walks this entry, or outside its x range: nothing changes
+                if (SPLIT && (!((half[h & 1] >> r) & 1u) || kk >= vec_last[SPLIT ? 2 * r + (h & 1) : 0])) continue;
                 const int o = r * TILE + h * W;
                 const V t = S::fnma(qbdx[h], dyv, S::sub(base[h], qc2));
                 const M live = S::le(S::lt_idx(kk, last + o), t, lop);
