@@ -132,7 +132,10 @@ struct SimdAvx2 {
     static V mask_fma(V acc, M m, V a, V b) { return _mm256_fmadd_ps(_mm256_and_ps(m, a), b, acc); }
     static V maskz_mul(M m, V a, V b) { return _mm256_and_ps(m, _mm256_mul_ps(a, b)); }
     static V exp2(V t) {
-        t = _mm256_min_ps(_mm256_max_ps(t, set1(-126.0f)), set1(126.0f));  // 2^n stays a normal float
+        // t <= log2 o <= 0 wherever the result is used (sigma >= 0; other lanes are masked off
+        // before any use, and an overflowed lane is at worst a NaN or an infinity there), so only
+        // the lower end is clamped: 2^n stays a normal float where it counts
+        t = _mm256_max_ps(t, set1(-126.0f));
         const V n = _mm256_round_ps(t, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC);
         const V r = _mm256_sub_ps(t, n);
         const V r2 = _mm256_mul_ps(r, r);
