@@ -140,6 +140,20 @@ def test_absgrad_densifies_by_the_absolute_gradient(tiny_scene) -> None:
     assert absolute > plain
 
 
+def test_opacity_reg_lowers_the_opacities_and_bad_weights_are_errors(tiny_scene) -> None:
+    model, views, _truth = tiny_scene
+    cfg = TrainConfig(iters=60, densify=False, **BASE)
+
+    def mean_opacity(config: TrainConfig) -> float:
+        res = train_gaussians(model, views, config, scene_extent=_extent(views))
+        return float(res.model.activated_opacities().mean())
+
+    plain, regularised = mean_opacity(cfg), mean_opacity(replace(cfg, opacity_reg=0.5))
+    assert regularised < plain - 0.02
+    with pytest.raises(ValueError, match="opacity_reg"):
+        TrainConfig(opacity_reg=-0.1)
+
+
 def test_spatial_order_trains_the_same_gaussians_in_another_row_order(tiny_scene) -> None:
     """Without densification the Morton order only permutes the rows: each Gaussian ends where the
     unordered run puts it (the order enters no sum of the step; a Gaussian that moves between a

@@ -72,6 +72,8 @@ class TrainConfig:
     """Prune Gaussians whose opacity falls below this."""
     prune_scale3d: float = 0.1
     """After the first opacity reset, prune Gaussians larger than this fraction of the scene extent."""
+    opacity_reg: float = 0.0
+    """Weight of the mean opacity added to the loss (gsplat's ``opacity_reg``): Gaussians that no view needs opaque fade and are pruned, so fewer floaters stand in front of the views a model was not trained on (0: none)."""
     means_lr: float = 1.6e-4
     """Initial learning rate of the positions, times the scene extent."""
     means_lr_final: float = 1.6e-6
@@ -110,6 +112,8 @@ class TrainConfig:
             raise ValueError(f"sh_degree must be 0..3, got {self.sh_degree}")
         if not 0.0 <= self.ssim_lambda <= 1.0:
             raise ValueError(f"ssim_lambda must be in [0, 1], got {self.ssim_lambda}")
+        if not self.opacity_reg >= 0:
+            raise ValueError(f"opacity_reg must be >= 0, got {self.opacity_reg}")
         for name in ("densify_start", "sh_increase_every", "checkpoint_every"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")

@@ -224,6 +224,8 @@ def train_gaussians(
             pred = render[0]  # [H, W, 3]
             gt = view.image
             loss, l1, ssim_val = photometric_loss(pred, gt, config.ssim_lambda)
+            if config.opacity_reg > 0:
+                loss = loss + config.opacity_reg * torch.sigmoid(params["opacities"]).mean()
             loss.backward()
             from radiant.train.adam import step_and_zero_grad  # one native Adam step for all (cached import)
             step_and_zero_grad(optimizers.values())
