@@ -51,7 +51,7 @@ struct TileFrame {
         unsigned rows = 0;
         const V my = S::set1(g.my), hs = S::set1(g.hs), toa = S::set1(g.toa), boa = S::set1(g.boa);
         const V slim = S::set1(g.slim), mx = S::set1(g.mx), qc = S::set1(g.qc), one = S::set1(1.0f);
-        if (SPLIT) half[0] = half[1] = 0;
+        if constexpr (SPLIT) half[0] = half[1] = 0;
         for (int h = 0; h < CH; ++h) {
             const V dy = S::sub(my, pyv[h]);
             const V dy2 = S::mul(dy, dy);
@@ -61,20 +61,20 @@ struct TileFrame {
             const V hw2 = S::mul(S::sub(slim, s_min), toa);  // squared half-width of the live x range
             const V cx = S::fma(boa, dy, mx);                 // x where sigma is least on the row
             const M s_ok = S::le(s_min, slim);
-            if (SPLIT) {
-                for (int c = 0; c < 2; ++c) {
-                    const float lo = x_lo + float(c * W), hi = lo + float(W - 1);
-                    const V gap = S::sub(S::max(S::sub(S::set1(lo), cx), S::sub(cx, S::set1(hi))), one);
-                    const M inside = S::lor(S::le(gap, S::zero()), S::le(S::mul(gap, gap), hw2));
-                    half[c] |= S::bits(S::land(s_ok, inside)) << (h * W);
-                }
-            } else {
-                const V gap = S::sub(S::max(S::sub(S::set1(x_lo), cx), S::sub(cx, S::set1(x_hi))), one);
+            // rows of this group that may hold a live pixel with its x centre in [lo, hi]
+            auto live_in = [&](float lo, float hi) {
+                const V gap = S::sub(S::max(S::sub(S::set1(lo), cx), S::sub(cx, S::set1(hi))), one);
                 const M inside = S::lor(S::le(gap, S::zero()), S::le(S::mul(gap, gap), hw2));
-                rows |= S::bits(S::land(s_ok, inside)) << (h * W);
+                return S::bits(S::land(s_ok, inside)) << (h * W);
+            };
+            if constexpr (SPLIT) {
+                for (int c = 0; c < 2; ++c) half[c] |= live_in(x_lo + float(c * W), x_lo + float(c * W + W - 1));
+            } else {
+                rows |= live_in(x_lo, x_hi);
             }
         }
-        return SPLIT ? half[0] | half[1] : rows;
+        if constexpr (SPLIT) rows = half[0] | half[1];
+        return rows;
     }
 };
 
@@ -106,7 +106,7 @@ void tile_fwd(int tile, const TileArgs &a) {
         alignas(64) float dyr[TILE], qcr[TILE];
         unsigned half[2];
         unsigned rows = f.live_rows(g, dyr, qcr, half) & rows_active;
-        if (SPLIT) {
+        if constexpr (SPLIT) {
             half[0] &= vec_active[0];
             half[1] &= vec_active[1];
             rows = half[0] | half[1];
@@ -128,7 +128,8 @@ void tile_fwd(int tile, const TileArgs &a) {
             const V dyv = S::bcast(dyr + r), qc2 = S::bcast(qcr + r);
             bool stopped = false;
             for (int h = 0; h < CH; ++h) {
-                if (SPLIT && !((half[h & 1] >> r) & 1u)) continue;
+                if constexpr (SPLIT)
+                    if (!((half[h] >> r) & 1u)) continue;
                 const int o = r * TILE + h * W, q = r * CH + h;
                 const V t = S::fnma(qbdx[h], dyv, S::sub(base[h], qc2));
                 // sigma >= 0 <=> t <= lop
@@ -147,7 +148,8 @@ void tile_fwd(int tile, const TileArgs &a) {
                 S::store_idx(last + o, use, idx1);
                 if (S::any(stop)) {
                     active[q] = S::landnot(active[q], stop);
-                    if (SPLIT && !S::any(active[q])) vec_active[h & 1] &= ~(1u << r);
+                    if constexpr (SPLIT)
+                        if (!S::any(active[q])) vec_active[h] &= ~(1u << r);
                     stopped = true;
                 }
             }
@@ -217,11 +219,11 @@ void tile_bwd(int tile, const TileArgs &a) {
             Tfva[o] = T[o] * va;
             bv[o] = 0.0f;
         }
-        if (SPLIT)
+        if constexpr (SPLIT)
             for (int h = 0; h < 2; ++h) {
                 int m = 0;
                 for (int i = h * W; i < h * W + W; ++i) m = m > last[r * TILE + i] ? m : last[r * TILE + i];
-                vec_last[SPLIT ? 2 * r + h : 0] = m;
+                vec_last[2 * r + h] = m;
             }
     }
     // rows in decreasing order of their longest walk: as k falls, rows join the walked set
@@ -281,7 +283,8 @@ void tile_bwd(int tile, const TileArgs &a) {
             const V dyv = S::bcast(dyr + r), dy2v = S::bcast(dy2r + r), qc2 = S::bcast(qcr + r);
             for (int h = 0; h < CH; ++h) {
                 // a vector no lane of which walks this entry, or outside its x range: nothing changes
-                if (SPLIT && (!((half[h & 1] >> r) & 1u) || kk >= vec_last[SPLIT ? 2 * r + (h & 1) : 0])) continue;
+                if constexpr (SPLIT)
+                    if (!((half[h] >> r) & 1u) || kk >= vec_last[2 * r + h]) continue;
                 const int o = r * TILE + h * W;
                 const V t = S::fnma(qbdx[h], dyv, S::sub(base[h], qc2));
                 const M live = S::le(S::lt_idx(kk, last + o), t, lop);
