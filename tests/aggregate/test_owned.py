@@ -92,6 +92,42 @@ def test_refine_keeps_frozen_gaussians_exactly_and_stops_by_its_rule() -> None:
     assert stopped.stopped == "converged" and stopped.epochs == 2
 
 
+def test_refine_decays_its_learning_rates_from_lr_scale_to_lr_final_scale() -> None:
+    rng = np.random.default_rng(0)
+    cams = [nadir(f"c{i}", x, 0) for i, x in enumerate((-3, -1, 1, 3))]
+    target = ground_model(rng.uniform(-6, 6, (60, 2)), 1)
+    start = target.detach()
+    start = GaussianModel(start.means + 0.2, start.scales, start.quats, start.opacities, start.sh0 * 0.5, start.shN)
+    views = _views(target, cams)
+    trainable = torch.ones(len(start), dtype=torch.bool)
+
+    def scales(cfg: AggregateConfig) -> tuple[list[float], object]:
+        seen: list[float] = []
+        r = refine(start, views, trainable, cfg, scene_extent=5.0, progress=lambda rec: seen.append(rec["lr_scale"]))
+        return seen, r
+
+    decayed, r = scales(AggregateConfig(epochs=3, stop_rel=0.0, lr_scale=8.0, lr_final_scale=1.0, backend="native",
+                                        num_threads=1))
+    assert len(decayed) == 3 * len(views) == r.steps  # type: ignore[attr-defined]
+    assert decayed[0] == pytest.approx(8.0) and decayed[-1] == pytest.approx(1.0)
+    ratios = np.diff(np.log(decayed))  # exponential: the same factor every step
+    assert np.all(ratios < 0) and np.allclose(ratios, ratios[0])
+    constant, _ = scales(AggregateConfig(epochs=1, stop_rel=0.0, lr_scale=2.0, lr_final_scale=None, backend="native",
+                                         num_threads=1))
+    assert constant == [2.0] * len(views)
+    # the steps differ: a schedule that did not reach the optimiser would leave the same model
+    _, r1 = scales(AggregateConfig(epochs=3, stop_rel=0.0, lr_scale=8.0, lr_final_scale=8.0, backend="native",
+                                            num_threads=1))
+    assert not torch.equal(r.model.means, r1.model.means)  # type: ignore[attr-defined]
+    # the paper's aggregation keeps its constant late-stage rates
+    paper = AggregateConfig.paper_defaults(epochs=2)
+    assert paper.paper and paper.lr_scale == 1.0 and paper.lr_final_scale is None
+    assert not AggregateConfig().paper
+    for bad in ({"lr_scale": 0.0}, {"lr_final_scale": -1.0}):
+        with pytest.raises(ValueError, match="lr_scale and lr_final_scale"):
+            AggregateConfig(**bad)  # type: ignore[arg-type]
+
+
 @pytest.fixture
 def no_images(monkeypatch: pytest.MonkeyPatch) -> None:
     from radiant.data.images import ImageLoader

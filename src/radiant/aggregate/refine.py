@@ -9,9 +9,15 @@ order) the epoch's mean loss is compared with the previous epoch's, and retraini
 fell by less than ``stop_rel`` of it, or at ``max_epochs``. The losses and why it stopped are
 returned, so they can be reported.
 
+The learning rates start at ``lr_scale`` times the trainer's late-stage rates and decay
+exponentially to ``lr_final_scale`` times them at the last step ``epochs`` allows (8 → 1 by
+default): the parts are converged models, but their concatenation is not, and at a constant ×1 the
+loss was still falling 2–3 % per epoch after ten epochs; starting higher and ending at the
+late-stage rates reaches in four epochs what ten at ×1 did (docs/hierarchy.md, session 13).
+
 Everything else is the paper's retraining (:func:`radiant.aggregate.retrain.retrain_config`):
-the Eqn. 4 loss, a fresh Adam at the trainer's late-stage learning rates, the full SH degree, no
-densification. The targets are renderings of models; no image is read.
+the Eqn. 4 loss, a fresh Adam, the full SH degree, no densification. The targets are renderings
+of models; no image is read.
 """
 
 from __future__ import annotations
@@ -68,6 +74,9 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
     bg = torch.tensor(config.background, dtype=torch.float32)[None]
     cams = [(torch.as_tensor(v.camera.viewmat, dtype=torch.float32)[None],
              torch.as_tensor(v.camera.K, dtype=torch.float32)[None]) for v in views]
+    base_lrs = {name: [g["lr"] for g in opt.param_groups] for name, opt in optimizers.items()}
+    max_steps = max(config.epochs * len(views) - 1, 1)
+    decay = None if config.lr_final_scale is None else config.lr_final_scale / config.lr_scale
     rng = np.random.default_rng(config.seed)
     seen = torch.zeros(len(model), dtype=torch.bool)
     out = Refinement(model, 0, 0)
@@ -78,6 +87,11 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
         for vi in rng.permutation(len(views)):
             view = views[int(vi)]
             viewmat, K = cams[int(vi)]
+            f = 1.0 if decay is None else decay ** (step / max_steps)
+            if decay is not None:
+                for name, opt in optimizers.items():
+                    for g, lr in zip(opt.param_groups, base_lrs[name], strict=True):
+                        g["lr"] = lr * f
             render, _alpha, info = rasterize(
                 params["means"], params["quats"], torch.exp(params["scales"]), torch.sigmoid(params["opacities"]),
                 params["sh0"], viewmat, K, view.camera.width, view.camera.height, sh_degree=model.sh_degree,
@@ -89,7 +103,7 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
             step_and_zero_grad(optimizers.values(), trainable_mask)
             total += float(loss.detach())
             if progress is not None:
-                progress({"step": step, "loss": float(loss.detach())})
+                progress({"step": step, "loss": float(loss.detach()), "lr_scale": config.lr_scale * f})
             step += 1
         out.epoch_losses.append(total / len(views))
         out.epochs += 1

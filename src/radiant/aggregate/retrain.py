@@ -53,8 +53,14 @@ class AggregateConfig:
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)
     backend: str = "auto"
     seed: int = 0
-    lr_scale: float = 1.0
-    """Multiplies every retraining learning rate (1.0 = the trainer's late-stage rates)."""
+    lr_scale: float = 8.0
+    """Multiplies every retraining learning rate (1.0 = the trainer's late-stage rates); with
+    ``lr_final_scale``, the multiple at the first step. The paper's aggregation: 1.0."""
+    lr_final_scale: float | None = 1.0
+    """Under the owned aggregation (radiant.aggregate.refine), every learning rate decays
+    exponentially from ``lr_scale`` times the late-stage rate at the first step to this multiple at
+    the last step ``epochs`` allows (None: ``lr_scale`` throughout; the paper's aggregation keeps
+    ``lr_scale`` constant). 8 → 1 retrains in 4 epochs what 10 at a constant 1 did (docs/hierarchy.md)."""
     num_threads: int | None = None
     spatial_order: bool = True
     """Retrain with the Gaussians in Morton order (radiant.train.TrainConfig.spatial_order); the fused model comes back in the order of the concatenation."""
@@ -87,18 +93,22 @@ class AggregateConfig:
             raise ValueError(f"aggregation retrain must be 'overlap' or 'all', got {self.retrain!r}")
         if not 0.0 <= self.view_overlap_share <= 1.0:
             raise ValueError(f"view_overlap_share must be in [0, 1], got {self.view_overlap_share}")
+        if self.lr_scale <= 0 or (self.lr_final_scale is not None and self.lr_final_scale <= 0):
+            raise ValueError(f"lr_scale and lr_final_scale must be > 0, got {self.lr_scale}, {self.lr_final_scale}")
         if not 0.0 <= self.stop_rel < 1.0 or not 0.0 <= self.compact_tol < 1.0:
             raise ValueError(f"stop_rel and compact_tol must be in [0, 1), got {self.stop_rel}, {self.compact_tol}")
 
     @property
     def paper(self) -> bool:
         """True when every issue-17 refinement is off: the paper's aggregation (aggregate_models)."""
-        return self.ownership == "none" and self.retrain == "all" and self.stop_rel == 0 and self.compact_tol == 0
+        return (self.ownership == "none" and self.retrain == "all" and self.stop_rel == 0 and self.compact_tol == 0
+                and self.lr_final_scale is None)
 
     @classmethod
     def paper_defaults(cls, **kw) -> AggregateConfig:
         """The paper's aggregation: plain concatenation, every Gaussian on every view for ``epochs``."""
-        return cls(ownership="none", retrain="all", stop_rel=0.0, compact_tol=0.0, **kw)
+        return cls(**{"ownership": "none", "retrain": "all", "stop_rel": 0.0, "compact_tol": 0.0, "lr_scale": 1.0,
+                      "lr_final_scale": None, **kw})
 
 
 @dataclass
@@ -216,7 +226,7 @@ def aggregate_models(
     """
     from radiant.train import TrainView, scene_extent_of, train_gaussians
 
-    cfg = config or AggregateConfig()
+    cfg = config or AggregateConfig.paper_defaults()
     if not parts:
         raise ValueError("aggregate: no parts to fuse")
     nonempty = [p.model for p in parts if len(p.model) > 0]
