@@ -106,6 +106,25 @@ def test_rerun_reuses_every_finished_run(tiny_paper) -> None:
     assert [r["psnr"] for r in again["quality"]["rows"]] == [r["psnr"] for r in paper["quality"]["rows"]]
 
 
+@pytest.mark.slow
+def test_a_stage_that_fuses_another_runs_devices_is_redone_when_that_run_was(tiny_paper) -> None:
+    import json
+
+    from radiant.experiments.paper import run_paper
+
+    settings, paper, _log = tiny_paper
+    system_dir = next(p for p in (Path(settings.out) / "runs").iterdir() if (p / "radiant" / "result.json").is_file())
+    kept = system_dir / "radiant" / "result.json"
+    doc = json.loads(kept.read_text())
+    doc["result"]["redone"] = True  # as if the radiant run had been redone (on another plan, other devices)
+    kept.write_text(json.dumps(doc))
+    log: list[str] = []
+    run_paper(settings, log.append)
+    ran = {line.rsplit(" ", 2)[-2].rstrip(":") for line in log if line.endswith(": running")}
+    assert {"merge-camera", "merge-footprint", "aggregate-0"} <= ran, log  # they fuse the radiant run's devices
+    assert not {"radiant", "even", "fed3dgs"} & ran, log  # fed3dgs fuses the even run's, unchanged
+
+
 def _blob(n: int, offset: float, seed: int):
     from radiant.gaussians import GaussianModel
 

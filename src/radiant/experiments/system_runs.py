@@ -12,6 +12,7 @@ boundary views, so all rows of a system are compared on the same views.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, cast
@@ -95,6 +96,13 @@ class SystemRuns:
     def key(self, method: str, **extra: Any) -> str:
         return stage_key(method=method, **self._base, **extra)
 
+    def source(self, planner: Planner) -> str:
+        """The identity of the ``planner`` run whose device models a derived stage fuses (a merge,
+        another epoch count, the Fed3DGS-style update): the digest of its kept result, so a derived
+        stage kept from other device models (that run redone on another plan) is not reused."""
+        self.hierarchy(planner)
+        return hashlib.sha256((self.dir / planner / "result.json").read_bytes()).hexdigest()[:24]
+
     def _stage(self, method: str, key: str, make: Callable[[Path], dict]) -> dict:
         d = self.dir / method
         kept = load_kept(d, key)
@@ -157,7 +165,8 @@ class SystemRuns:
             return self._row(method, self.evaluate(o.model), latency, o.model, d, epochs=epochs,
                              fusion_host_s=sum(e.aggregate_s for e in o.edge_results.values()) + o.cloud.aggregate_s)
 
-        return self._stage(method, self.key(method, edge=edge_mode, cloud=cloud_mode, epochs=epochs), make)
+        key = self.key(method, edge=edge_mode, cloud=cloud_mode, epochs=epochs, devices=self.source("radiant"))
+        return self._stage(method, key, make)
 
     def merge_camera(self) -> dict:
         """Merge by the regions' camera-position boundaries (RTP strips at edges, ARP regions at the cloud)."""
@@ -196,7 +205,7 @@ class SystemRuns:
             return self._row("fed3dgs", self.evaluate(out.model), out.latency, out.model, d,
                              updates=len(out.latency["updates"]), order=out.latency["order"])
 
-        return self._stage("fed3dgs", self.key("fed3dgs", config=cfg.__dict__), make)
+        return self._stage("fed3dgs", self.key("fed3dgs", config=cfg.__dict__, devices=self.source("even")), make)
 
     def method(self, method: str) -> dict:
         """The row of one of the system's methods (radiant, even, fed3dgs, merge-camera, merge-footprint)."""
