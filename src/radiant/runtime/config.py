@@ -116,7 +116,9 @@ class RunConfig:
     edge_epochs: int | None = None
     """Aggregation epochs at the edges only (default: --epochs, else 10)."""
     cloud_epochs: int | None = None
-    """Aggregation epochs at the cloud only (default: --epochs, else the system file's cloud.epochs)."""
+    """Aggregation epochs at the cloud only (default: --epochs, else the system file's cloud.epochs).
+    The retraining's rates decay over the epochs given, so fewer cost less and lose little: 4 in
+    place of 10 put the cloud at a sixth of the end to end for 0.3 dB (docs/hierarchy.md)."""
     downscale: float = 1.0
     """Load images downscaled by this factor (>= 1)."""
     edge_mode: FusionMode = "aggregate"
