@@ -72,15 +72,19 @@ def _views(model: GaussianModel, cams: list[Camera]) -> list[TrainView]:
                                                                           strict=True)]
 
 
-def test_refine_keeps_frozen_gaussians_exactly_and_stops_by_its_rule() -> None:
+def _displaced(n: int, shift: float) -> tuple[GaussianModel, list[TrainView]]:
+    """A model moved by ``shift`` and darkened, and the views of where it belongs (four nadir cameras)."""
     rng = np.random.default_rng(0)
     cams = [nadir(f"c{i}", x, 0) for i, x in enumerate((-3, -1, 1, 3))]
-    target = ground_model(rng.uniform(-6, 6, (80, 2)), 1)
-    start = target.detach()
-    start = GaussianModel(start.means + 0.3, start.scales, start.quats, start.opacities, start.sh0 * 0.5, start.shN)
+    target = ground_model(rng.uniform(-6, 6, (n, 2)), 1)
+    t = target.detach()
+    return GaussianModel(t.means + shift, t.scales, t.quats, t.opacities, t.sh0 * 0.5, t.shN), _views(target, cams)
+
+
+def test_refine_keeps_frozen_gaussians_exactly_and_stops_by_its_rule() -> None:
+    start, views = _displaced(80, 0.3)
     trainable = torch.zeros(len(start), dtype=torch.bool)
     trainable[::2] = True
-    views = _views(target, cams)
     cfg = AggregateConfig(epochs=6, stop_rel=0.0, backend="native", num_threads=1)
     r = refine(start, views, trainable, cfg, scene_extent=5.0)
     assert r.epochs == 6 and r.stopped == "max_epochs" and len(r.epoch_losses) == 6
@@ -93,12 +97,7 @@ def test_refine_keeps_frozen_gaussians_exactly_and_stops_by_its_rule() -> None:
 
 
 def test_refine_decays_its_learning_rates_from_lr_scale_to_lr_final_scale() -> None:
-    rng = np.random.default_rng(0)
-    cams = [nadir(f"c{i}", x, 0) for i, x in enumerate((-3, -1, 1, 3))]
-    target = ground_model(rng.uniform(-6, 6, (60, 2)), 1)
-    start = target.detach()
-    start = GaussianModel(start.means + 0.2, start.scales, start.quats, start.opacities, start.sh0 * 0.5, start.shN)
-    views = _views(target, cams)
+    start, views = _displaced(60, 0.2)
     trainable = torch.ones(len(start), dtype=torch.bool)
 
     def scales(cfg: AggregateConfig) -> tuple[list[float], object]:
