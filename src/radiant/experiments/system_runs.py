@@ -19,7 +19,7 @@ from typing import Any, cast
 
 from radiant.experiments.baselines.fed3dgs import Fed3DGSConfig
 from radiant.experiments.columns import privacy_of, scalability_of
-from radiant.experiments.kept import keep, load_kept, stage_key, system_identity
+from radiant.experiments.kept import RESULT, keep, load_kept, stage_key, system_identity
 from radiant.experiments.scale import ExperimentSettings, Planner
 from radiant.runtime.pipeline import FusionOutcome, Pipeline
 from radiant.runtime.store import write_json
@@ -68,6 +68,7 @@ class SystemRuns:
         self.dir = Path(settings.out) / "runs" / self.name
         self.log = log
         self._ex: dict[str, Pipeline] = {}
+        self._sources: dict[str, str] = {}
         self.stages: dict[str, str] = {}
         """method -> "reused" (a kept result read back) or "ran" (computed by this invocation)."""
         self._base = {**settings.identity(), **system_identity(self.system_path)}
@@ -99,9 +100,12 @@ class SystemRuns:
     def source(self, planner: Planner) -> str:
         """The identity of the ``planner`` run whose device models a derived stage fuses (a merge,
         another epoch count, the Fed3DGS-style update): the digest of its kept result, so a derived
-        stage kept from other device models (that run redone on another plan) is not reused."""
-        self.hierarchy(planner)
-        return hashlib.sha256((self.dir / planner / "result.json").read_bytes()).hexdigest()[:24]
+        stage kept from other device models (that run redone on another plan) is not reused. Read
+        once per planner: its kept result does not change after this object has run or found it."""
+        if planner not in self._sources:
+            self.hierarchy(planner)
+            self._sources[planner] = hashlib.sha256((self.dir / planner / RESULT).read_bytes()).hexdigest()[:24]
+        return self._sources[planner]
 
     def _stage(self, method: str, key: str, make: Callable[[Path], dict]) -> dict:
         d = self.dir / method
