@@ -9,7 +9,7 @@ from shapely.geometry import box
 
 from radiant.plan import InfeasibleSystemError, LocalEdge, load_system, make_plan, parse_system, run_arp
 from radiant.plan.arp import voronoi_plan
-from radiant.plan.geometry import Tiling
+from radiant.plan.tiling import Tiling
 
 _SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -253,3 +253,70 @@ def test_a_degenerate_grid_with_no_slack_is_planned_within_the_caps() -> None:
     system = parse_system(system_doc(edges, classes), "grid.yaml")
     plan = make_plan(np.array(_GRID_XY, dtype=np.float64), system, "radiant", max_iterations=60)
     assert [e.cameras.size for e in plan.edges] == [44, 8, 8]
+
+
+def test_crossing_distance_moves_the_border_past_the_cameras_asked_for() -> None:
+    """Three strips of a 60 x 20 camera grid (columns 0.05 apart): the distance at which k cameras
+    cross region 1's border, grown or shrunk, and a move by it takes exactly those cameras."""
+    gx, gy = np.meshgrid((np.arange(60) + 0.5) / 20.0, (np.arange(20) + 0.5) / 20.0)
+    xy = np.column_stack([gx.ravel(), gy.ravel()])
+
+    def strips() -> Tiling:
+        return Tiling([box(0, 0, 1, 1), box(1, 0, 2, 1), box(2, 0, 3, 1)], xy, (0.0, 0.0, 3.0, 1.0), 1e-9)
+
+    t = strips()
+    d = t.crossing_distance(1, 40, True, reach=1.0, margin=0.01)  # one column on each side
+    assert d is not None and 0.025 < d < 0.0351
+    t.grow(1, d, (1.5, 0.5))
+    assert t.counts.tolist() == [380, 440, 380]
+    t = strips()
+    d = t.crossing_distance(1, 80, False, reach=1.0, margin=0.01)  # two columns on each side
+    assert d is not None and 0.075 < d < 0.0851
+    t.shrink(1, d)
+    assert t.counts.tolist() == [440, 320, 440]
+    assert strips().crossing_distance(1, 40, True, reach=0.01, margin=0.01) is None  # none within reach
+
+
+#: Ground positions of a courtyard survey (the 21 training cameras of strecha-herzjesu-P25, metres):
+#: a walk along two sides of a square, which leaves most of the scene's bounding box without cameras.
+_COURTYARD_XY = [[4.4, -3.8], [5.8, -1.8], [4.1, 0.9], [4.6, 2.7], [6.0, 5.4], [5.5, 8.2], [7.3, 10.9], [12.4, 16.3],
+                 [16.6, 16.3], [20.3, 17.4], [23.4, 16.7], [26.4, 15.7], [3.3, -3.6], [3.6, 0.4], [6.3, 6.4], [5.8, 9.1],
+                 [7.2, 10.2], [10.8, 14.0], [12.0, 15.4], [16.1, 14.5], [20.0, 14.9]]
+
+
+@pytest.mark.parametrize("per_camera", [(1.0, 0.5, 2.5), (1.0, 0.6, 2.0), (1.0, 0.4, 3.0)])
+def test_arp_balances_cameras_that_fill_a_corner_of_their_regions(per_camera: tuple[float, float, float]) -> None:
+    """System 1's three edges over the courtyard: the fast edge's Voronoi region is large and holds
+    three cameras in a corner. A step from its mean camera density grew it over the whole scene and
+    left the other two regions without a border to take any back (found by ``radiant run`` on
+    strecha-herzjesu-P25: imbalance 49 % after 101 moves, two devices idle); the step by the
+    cameras that must cross balances it to the nearest integer split."""
+    xy = np.array(_COURTYARD_XY, dtype=np.float64)
+    with resources.as_file(resources.files("radiant") / "systems" / "system1.yaml") as p:
+        system = load_system(p)
+    oracles = [_LinearEdge(f"e{i}", a) for i, a in enumerate(per_camera)]
+    res = run_arp(xy, system.edge_positions(xy), oracles)
+    counts = np.bincount(res.labels, minlength=3)
+    assert (counts > 0).all() and not any(r.is_empty for r in res.regions)
+    assert min(res.imbalance) <= 0.15 < res.imbalance[0]
+    assert res.times.max() <= 0.6 * res.start_times.max()
+    assert_tiling(res.regions, res.bounds)
+
+
+def test_a_region_with_no_neighbour_left_gives_way_to_the_nearest_emptied_region() -> None:
+    """Region 1 grown over the whole survey leaves regions 0 and 2 empty, polygons and all, so a
+    shrink has no border to give; the emptied region whose edge is nearest restarts from a disc
+    around its edge and takes its cameras from region 1."""
+    from radiant.plan.arp import _regrow_empty
+
+    gx, gy = np.meshgrid((np.arange(60) + 0.5) / 20.0, (np.arange(20) + 0.5) / 20.0)
+    xy = np.column_stack([gx.ravel(), gy.ravel()])
+    t = Tiling([box(0, 0, 1, 1), box(1, 0, 2, 1), box(2, 0, 3, 1)], xy, (0.0, 0.0, 3.0, 1.0), 1e-9)
+    t.grow(1, 5.0, (1.5, 0.5))
+    assert t.counts.tolist() == [0, 1200, 0] and t.regions[0].is_empty and t.regions[2].is_empty
+    assert t.shrink(1, 0.3) == []
+    edges = np.array([[0.5, 0.5], [1.5, 0.5], [2.8, 0.5]])
+    changed = _regrow_empty(t, 1, 0.3, edges)
+    assert sorted(changed) == [0, 1]
+    assert t.counts[0] > 0 and t.counts[2] == 0 and t.counts.sum() == 1200
+    assert_tiling(t.regions, (0.0, 0.0, 3.0, 1.0))

@@ -10,7 +10,8 @@ shrinking it when slow, growing it when fast — and re-estimates the changed re
 Step ``d``: given, it is the paper's constant step; automatic (``step=None``), it is how far
 m*'s boundary must move for m* to meet T̄ — the count k* meeting T̄ found by asking the edge
 for its time at trial counts, turned into a distance by the region's camera density and
-perimeter — clipped to [s/256, 32 s] with s the median nearest-neighbour camera spacing.
+perimeter, or, where that density is not trusted, by where that many cameras cross the border —
+clipped to [s/256, 32 s] with s the median nearest-neighbour camera spacing.
 Either way each region's step is halved whenever its move flips direction (it oscillates
 around its balance point) and doubled back (up to the full step) when it repeats.
 
@@ -31,8 +32,9 @@ from shapely.geometry import box
 from shapely.geometry.base import BaseGeometry
 
 from radiant.plan.edge import EdgeOracle
-from radiant.plan.geometry import Tiling, grid_size_for, scene_bounds, voronoi_regions
+from radiant.plan.geometry import grid_size_for, scene_bounds, voronoi_regions
 from radiant.plan.neighbours import median_nn_distance
+from radiant.plan.tiling import Tiling
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -41,6 +43,11 @@ IntArray = npt.NDArray[np.int64]
 MIN_STEP_FRACTION = 1.0 / 256
 #: The automatic step is at most this many camera spacings.
 MAX_STEP_FACTOR = 32.0
+#: The automatic step looks for the cameras that must cross a border within this many times the
+#: density step (at least a camera spacing) of it.
+CROSSING_REACH = 4.0
+#: ... and moves the border at most this many camera spacings past the last of them.
+CROSSING_MARGIN = 0.25
 
 
 class InfeasibleSystemError(ValueError):
@@ -145,8 +152,28 @@ def _target_count(oracle: EdgeOracle, t_ref: float, k_now: int, hi: int) -> int:
     return lo
 
 
+@dataclass(frozen=True)
+class AutoStep:
+    """One automatic step (:func:`_newton_step`)."""
+
+    distance: float
+    cameras: int
+    """The count change it aims at, ``|k* - k_m|`` (at least one)."""
+    by_density: bool
+    """Whether the distance came from the region's mean camera density (else from the cameras
+    that must cross, :meth:`Tiling.crossing_distance`)."""
+    density_agrees: bool
+    """Whether the density step was within a factor 2 of the crossing one (when both were formed)."""
+
+
+#: A density step within this factor of the crossing one (or moving within it of the cameras aimed
+#: at) is trusted for the region's next moves.
+DENSITY_TRUST = 2.0
+
+
 def _newton_step(tiling: Tiling, oracle: EdgeOracle, m: int, t_ref: float, cap: float, n_total: int,
-                 density_all: float, d0: float) -> float:
+                 density_all: float, d0: float, direction: int = 0, receivers: set[int] | None = None,
+                 trust_density: bool = True) -> AutoStep:
     """The automatic step: how far region m's boundary must move to reach ``T^m = t_ref``.
 
     The edge is asked for its completion time at trial counts to find the count ``k*``
@@ -158,6 +185,17 @@ def _newton_step(tiling: Tiling, oracle: EdgeOracle, m: int, t_ref: float, cap: 
     quarter of the outline (a region that touches others only at a corner would otherwise take
     an unbounded step); the whole outline made the steps of a region on the bounds 1.3-4x too
     short (100k cameras on 16 edges: 111 moves instead of 158).
+
+    The density assumes the region's cameras spread evenly over it. Regions tile the scene's
+    bounding box and a survey need not fill it: on a 21-camera courtyard (strecha-herzjesu-P25,
+    System 1) the fast edge's region held three cameras in one corner of a large polygon, one grow of
+    18 m took every camera of the other two regions, and they had no border left to take any back
+    (imbalance 49 % after 101 moves). So where the density is not trusted (``trust_density``
+    False, and a ``direction``: +1 grow, -1 shrink towards ``receivers``), the distance is the one at
+    which that many cameras cross the border (:meth:`Tiling.crossing_distance`; the cloud knows
+    the camera positions), looked for within a few density steps of it; the run keeps whether the
+    density would have agreed. (Always taking the crossing distance cost the 100k-camera plan
+    1.5 s against 0.95 s.)
     """
     k_m = int(tiling.counts[m])
     hi = int(min(n_total, cap))
@@ -172,8 +210,33 @@ def _newton_step(tiling: Tiling, oracle: EdgeOracle, m: int, t_ref: float, cap: 
         # only the border shared with other regions moves (the scene's bounds stay put)
         outer = region.boundary.intersection(tiling.bounds_poly.boundary).length
         perimeter = max(region.length - outer, 0.25 * region.length)
-    d = delta / max(density * perimeter, 1e-300)
-    return float(min(max(d, d0 * MIN_STEP_FRACTION), d0 * MAX_STEP_FACTOR))
+
+    def clip(d: float) -> float:
+        return float(min(max(d, d0 * MIN_STEP_FRACTION), d0 * MAX_STEP_FACTOR))
+
+    d = clip(delta / max(density * perimeter, 1e-300))
+    if trust_density or direction == 0:
+        return AutoStep(d, delta, True, True)
+    # looked for within a few density steps (and camera spacings) of the border: distances to a
+    # many-vertex outline cost; an estimate far too short falls back to the density step
+    reach = min(d0 * MAX_STEP_FACTOR, CROSSING_REACH * max(d, d0))
+    crossing = tiling.crossing_distance(m, delta, direction > 0, reach, CROSSING_MARGIN * d0, receivers)
+    if crossing is None:
+        return AutoStep(d, delta, True, False)
+    c = clip(crossing)
+    return AutoStep(c, delta, False, c / DENSITY_TRUST <= d <= c * DENSITY_TRUST)
+
+
+def _regrow_empty(tiling: Tiling, m: int, d: float, edge_xy: FloatArray) -> list[int]:
+    """A region that must shrink but borders no other region (they were emptied, polygons and all):
+    the emptied region whose edge is nearest m's restarts from a disc of radius d around its edge,
+    taking its area from m (:meth:`Tiling.grow`). Returns the changed regions (none if no region is
+    empty: then m covers nothing it can give)."""
+    empty = [j for j, r in enumerate(tiling.regions) if j != m and r.is_empty]
+    if not empty:
+        return []
+    j = min(empty, key=lambda i: float(np.linalg.norm(edge_xy[i] - edge_xy[m])))
+    return tiling.grow(j, d, (float(edge_xy[j, 0]), float(edge_xy[j, 1])))
 
 
 #: ARP stops when this many moves in a row found no better plan (below the threshold it is met
@@ -220,6 +283,8 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
     start = (rank(history[0]), 0, list(tiling.regions), tiling.labels.copy(), times.copy())
     best = start
     damp = np.ones(m_count)  # per-region step factor, halved when the region's move flips
+    # whether a region's mean camera density gives its steps (else the cameras that must cross)
+    trust_density = np.zeros(m_count, dtype=np.bool_)
     last_dir = np.zeros(m_count, dtype=np.int64)
     shed_factor = np.ones(m_count)  # the same for the moves that shed an edge's overflow
     overshot = np.zeros(m_count, dtype=np.bool_)
@@ -249,16 +314,21 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
                 damp[m_star] = min(damp[m_star] * 2.0, 1.0)
         last_dir[m_star] = direction
         factor = shed_factor[m_star] if shedding else damp[m_star]
+        # an overflowing region sheds to the neighbours with room if it has any (shed to a full
+        # one, its cameras only move the overflow on: tight caps cycled without this)
+        room = set(np.flatnonzero(tiling.counts < caps).tolist()) if shedding and direction < 0 else None
+        auto = None
         if step is None:
-            d = factor * _newton_step(tiling, oracles[m_star], m_star, t_ref, caps[m_star], n_total,
-                                            density_all, d0)
+            auto = _newton_step(tiling, oracles[m_star], m_star, t_ref, caps[m_star], n_total, density_all,
+                                d0, direction, room, bool(trust_density[m_star]))
+            d = factor * auto.distance
         else:
             d = factor * d0
+        before = int(tiling.counts[m_star])
         if direction < 0:
-            # an overflowing region sheds to the neighbours with room if it has any (shed to a
-            # full one, its cameras only move the overflow on: tight caps cycled without this)
-            room = set(np.flatnonzero(tiling.counts < caps).tolist()) if shedding else None
             changed = tiling.shrink(m_star, float(d), room)
+            if not changed:
+                changed = _regrow_empty(tiling, m_star, float(d), exy)
         else:
             changed = tiling.grow(m_star, float(d), (float(exy[m_star, 0]), float(exy[m_star, 1])))
         if shedding:
@@ -272,6 +342,12 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
             elif tiling.counts[m_star] > caps[m_star]:
                 grow = 1.25 if overshot[m_star] else 2.0
                 shed_factor[m_star] = min(shed_factor[m_star] * grow, MAX_STEP_FACTOR)
+        if auto is not None:
+            if auto.by_density:  # trusted while it moves about the cameras it aims at
+                moved = abs(int(tiling.counts[m_star]) - before) / factor
+                trust_density[m_star] = auto.cameras / DENSITY_TRUST <= moved <= auto.cameras * DENSITY_TRUST
+            else:
+                trust_density[m_star] = auto.density_agrees
         for j in changed:
             times[j] = oracles[j].completion_time(int(tiling.counts[j]))
         idle = idle_edges(times, tiling.counts, first_camera)

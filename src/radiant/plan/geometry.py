@@ -1,17 +1,9 @@
-"""Region geometry for ARP: scene bounds, Voronoi regions, boundary moves, camera lookup.
+"""Region geometry for ARP: scene bounds, Voronoi regions, camera lookup and assignment.
 
 Regions are shapely polygons (possibly multi-part) that tile the scene bounds: their
 union is the bounds and their interiors are disjoint (Eqns. 10-11). Every overlay runs on
 one fixed precision grid (``grid_size``) so that shared boundaries are bit-identical and
-the tiling stays exact under repeated moves.
-
-Moving region m's boundary by d along its normal (the paper's Move_boundary):
-
-* grow:   ``R_m' = (R_m ⊕ d) ∩ bounds`` and every other ``R_j' = R_j − R_m'``
-  (⊕ d is the Minkowski buffer, mitred joins);
-* shrink: the neighbours ``j`` (regions touching ``R_m``) each take, in index order,
-  ``piece_j = R_m_left ∩ (R_j ⊕ d)`` — the part of m within d of j — so the shared
-  boundaries move inward by d while the outer boundary stays on the bounds.
+the tiling stays exact under repeated moves (:mod:`radiant.plan.tiling` moves them).
 
 Cameras are assigned by point-in-polygon (closed polygons, ``shapely.intersects_xy``);
 a camera on a shared boundary belongs to the lowest-index region at the start and keeps
@@ -26,7 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 import shapely
-from shapely.geometry import MultiPoint, Point, Polygon, box
+from shapely.geometry import MultiPoint, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from radiant.plan.neighbours import nearest_sites
@@ -36,7 +28,6 @@ IntArray = npt.NDArray[np.int64]
 
 #: Margin added around the cameras' (and edges') bounding box, as a fraction of its extent.
 BOUNDS_MARGIN = 0.02
-_MITRE = {"join_style": "mitre", "mitre_limit": 2.0}
 
 
 def scene_bounds(camera_xy: FloatArray, edge_xy: FloatArray | None = None,
@@ -133,7 +124,7 @@ class CameraGrid:
         return self.order[np.arange(total, dtype=np.int64) + shift]
 
 
-def _covers_xy(geom: BaseGeometry, xy: FloatArray) -> npt.NDArray[np.bool_]:
+def covers_xy(geom: BaseGeometry, xy: FloatArray) -> npt.NDArray[np.bool_]:
     if geom.is_empty or xy.shape[0] == 0:
         return np.zeros(xy.shape[0], dtype=bool)
     return np.asarray(shapely.intersects_xy(geom, xy[:, 0], xy[:, 1]), dtype=bool)
@@ -151,9 +142,9 @@ def assign_cameras(regions: Sequence[BaseGeometry], xy: FloatArray) -> IntArray:
         todo = np.flatnonzero(labels < 0)
         if todo.size == 0:
             break
-        hit = _covers_xy(r, xy[todo])
+        hit = covers_xy(r, xy[todo])
         labels[todo[hit]] = i
-    _assign_nearest(regions, xy, labels, range(len(regions)))
+    assign_nearest(regions, xy, labels, range(len(regions)))
     return labels
 
 
@@ -173,7 +164,7 @@ def assign_voronoi(regions: Sequence[BaseGeometry], sites: FloatArray, xy: Float
     return labels
 
 
-def _assign_nearest(regions: Sequence[BaseGeometry], xy: FloatArray, labels: IntArray,
+def assign_nearest(regions: Sequence[BaseGeometry], xy: FloatArray, labels: IntArray,
                     allowed: Sequence[int] | range) -> None:
     left = np.flatnonzero(labels < 0)
     if left.size == 0:
@@ -183,170 +174,6 @@ def _assign_nearest(regions: Sequence[BaseGeometry], xy: FloatArray, labels: Int
     dist = np.stack([shapely.distance(pts, regions[j]) if not regions[j].is_empty
                      else np.full(left.size, np.inf) for j in allowed], axis=1)
     labels[left] = np.asarray(allowed, dtype=np.int64)[np.argmin(dist, axis=1)]
-
-
-class Tiling:
-    """Regions tiling the bounds, with the cameras' region labels kept up to date."""
-
-    def __init__(self, regions: Sequence[BaseGeometry], xy: FloatArray,
-                 bounds: tuple[float, float, float, float], grid: float,
-                 voronoi_sites: FloatArray | None = None) -> None:
-        self.regions: list[BaseGeometry] = list(regions)
-        self.xy = xy
-        self.bounds_poly = box(*bounds)
-        self.grid = grid
-        if voronoi_sites is not None and len(self.regions) > 1:
-            self.labels = assign_voronoi(self.regions, voronoi_sites, xy, bounds)
-        else:
-            self.labels = assign_cameras(self.regions, xy)
-        self.counts = np.bincount(self.labels, minlength=len(self.regions)).astype(np.int64)
-        self.index = CameraGrid(xy, bounds)
-
-    def _neighbours(self, geom: BaseGeometry, skip: int) -> list[int]:
-        if geom.is_empty:
-            return []
-        regions = np.array(self.regions, dtype=object)
-        hits = shapely.intersects(shapely.envelope(regions), shapely.envelope(geom))
-        hits[hits] = shapely.intersects(regions[hits], geom)
-        return [j for j in np.flatnonzero(hits).tolist() if j != skip and not self.regions[j].is_empty]
-
-    def grow(self, m: int, d: float, seed_xy: tuple[float, float]) -> list[int]:
-        """Expand region m by d (taking from its neighbours); returns the changed regions."""
-        old = self.regions[m]
-        if old.is_empty:  # a region emptied earlier restarts from a disc around its edge
-            grown = Point(seed_xy).buffer(d, quad_segs=4)
-        else:
-            grown = shapely.buffer(old, d, **_MITRE)
-        new_m = polygonal(shapely.intersection(grown, self.bounds_poly, grid_size=self.grid))
-        new_m = polygonal(shapely.union(new_m, old, grid_size=self.grid))
-        changed = {m: new_m}
-        for j in self._neighbours(new_m, m):
-            changed[j] = polygonal(shapely.difference(self.regions[j], new_m, grid_size=self.grid))
-        strip = polygonal(shapely.difference(new_m, old, grid_size=self.grid))
-        return self._apply(changed, strip, losers=set(changed) - {m})
-
-    def shrink(self, m: int, d: float, receivers: set[int] | None = None) -> list[int]:
-        """Shrink region m by d, its neighbours taking the strip; returns the changed regions.
-
-        With ``receivers``, only those of m's neighbours take a share (the strip along the
-        others stays with m), unless none of them borders m: then every neighbour does."""
-        old = self.regions[m]
-        left = old
-        changed: dict[int, BaseGeometry] = {}
-        # only the parts of a neighbour within reach of m matter for its buffer: clip them to
-        # m's envelope grown by 3d (more than the 2d a mitred corner can reach)
-        minx, miny, maxx, maxy = old.bounds
-        neighbours = self._neighbours(old, m)
-        if receivers is not None and any(j in receivers for j in neighbours):
-            neighbours = [j for j in neighbours if j in receivers]
-        for j in neighbours:
-            near = shapely.clip_by_rect(self.regions[j], minx - 3 * d, miny - 3 * d, maxx + 3 * d, maxy + 3 * d)
-            reach = shapely.buffer(near, d, **_MITRE)
-            piece = polygonal(shapely.intersection(left, reach, grid_size=self.grid))
-            if piece.is_empty or piece.area == 0.0:
-                continue
-            changed[j] = polygonal(shapely.union(self.regions[j], piece, grid_size=self.grid))
-            left = polygonal(shapely.difference(left, piece, grid_size=self.grid))
-        if not changed:
-            return []
-        changed[m] = left
-        strip = polygonal(shapely.difference(old, left, grid_size=self.grid))
-        return self._apply(changed, strip, losers={m})
-
-    def _defragment(self, changed: dict[int, BaseGeometry], losers: set[int]) -> list[BaseGeometry]:
-        """Keep each changed region connected: its largest part stays, every other part
-        goes to the region sharing the longest border with it. Returns the moved parts and adds
-        the regions they left to ``losers``."""
-        moved: list[BaseGeometry] = []
-        for j in sorted(changed):
-            g = changed[j]
-            if g.geom_type != "MultiPolygon":
-                continue
-            parts = list(shapely.get_parts(g))
-            main = int(np.argmax([p.area for p in parts]))
-            changed[j] = parts[main]
-            for i, frag in enumerate(parts):
-                if i == main:
-                    continue
-                border = frag.boundary
-                best, best_len = j, 0.0
-                for k in range(len(self.regions)):
-                    if k == j:
-                        continue
-                    rk = changed.get(k, self.regions[k])
-                    if rk.is_empty or not shapely.intersects(rk, frag):
-                        continue
-                    length = shapely.intersection(border, rk).length
-                    if length > best_len:
-                        best, best_len = k, length
-                if best == j:  # touches no other region along a line: leave it in place
-                    changed[j] = polygonal(shapely.union(changed[j], frag, grid_size=self.grid))
-                    continue
-                rb = changed.get(best, self.regions[best])
-                changed[best] = polygonal(shapely.union(rb, frag, grid_size=self.grid))
-                moved.append(frag)
-                losers.add(j)
-        return moved
-
-    def _apply(self, changed: dict[int, BaseGeometry], strip: BaseGeometry, losers: set[int]) -> list[int]:
-        """Install the changed regions and relabel the cameras that left theirs.
-
-        ``losers``: the changed regions that gave area away (a shrunk region, a grown one's
-        neighbours); the others only gained, so their cameras stay, and only the cameras of
-        the losers inside the strip are tested (half the candidates near a boundary)."""
-        changed = {j: polygonal(g) for j, g in changed.items()}
-        losers = set(losers)
-        fragments = self._defragment(changed, losers)
-        if fragments:
-            strip = shapely.union_all([strip, *fragments])
-        for j, g in changed.items():
-            shapely.prepare(g)
-            self.regions[j] = g
-        keys = sorted(changed)
-        # only cameras in the changed strip can change region (the regions differ nowhere else),
-        # and of those only the losers' cameras: a loser's camera near the strip (in a grid cell
-        # that meets it) that its new region no longer covers is one the strip took (cameras
-        # on the closed polygons' outlines stay where a region still covers them)
-        if strip.is_empty:
-            return keys
-        cand = self.index.query(strip)
-        if cand.size == 0:
-            return keys
-        old_labels = self.labels[cand]
-        in_changed = np.isin(old_labels, sorted(losers))
-        cand, old_labels = cand[in_changed], old_labels[in_changed]
-        if cand.size == 0:
-            return keys
-        pts = self.xy[cand]
-        keep = np.zeros(cand.size, dtype=bool)
-        for j in sorted(losers):
-            sel = old_labels == j
-            if sel.any():
-                keep[sel] = _covers_xy(self.regions[j], pts[sel])
-        moved = cand[~keep]
-        if moved.size:
-            new = np.full(moved.size, -1, dtype=np.int64)
-            moved_xy = self.xy[moved]
-            for j in keys:
-                if self.regions[j].is_empty:
-                    continue
-                # only points inside the region's (closed) bounding box can be covered by it
-                minx, miny, maxx, maxy = self.regions[j].bounds
-                todo = np.flatnonzero((new < 0) & (moved_xy[:, 0] >= minx) & (moved_xy[:, 0] <= maxx)
-                                      & (moved_xy[:, 1] >= miny) & (moved_xy[:, 1] <= maxy))
-                if todo.size:
-                    hit = _covers_xy(self.regions[j], moved_xy[todo])
-                    new[todo[hit]] = j
-                if not (new < 0).any():
-                    break
-            if (new < 0).any():
-                sub = new.copy()
-                _assign_nearest(self.regions, self.xy[moved], sub, keys)
-                new = sub
-            np.subtract.at(self.counts, self.labels[moved], 1)
-            np.add.at(self.counts, new, 1)
-            self.labels[moved] = new
-        return keys
 
 
 def polygonal(geom: BaseGeometry) -> BaseGeometry:
