@@ -107,6 +107,12 @@ def test_errors_name_the_folder_and_leave_nothing(tmp_path: Path) -> None:
     (photos / "notes.txt").write_text("no photos here")
     with pytest.raises(SceneError, match=r"photos: no images found"):
         scene_from_images(photos, out)
+    (tmp_path / "survey" / "images").mkdir(parents=True)
+    _noise(tmp_path / "survey" / "images" / "a.jpg")  # a scene-like folder: the photos one level down
+    with pytest.raises(SceneError, match=r"survey: no images found .*subfolder images/ holds photos: "
+                                         r"pass --images .*survey/images"):
+        scene_from_images(tmp_path / "survey", out)
+    assert not out.exists()
     _noise(photos / "a.jpg")
     with pytest.raises(SceneError, match=r"only one image \(a.jpg\)"):
         scene_from_images(photos, out)

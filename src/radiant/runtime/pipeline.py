@@ -406,8 +406,9 @@ class Pipeline:
         write_run_report(out, self, outcome, metrics, latency)
         for role, node in sorted(latency["nodes"].items()):
             self.log(f"{role}: ran on node {node}")
-        self.log(f"PSNR {metrics['overall']['psnr']:.2f} dB overall, "
-                 f"{metrics['boundary']['psnr'] if metrics['boundary']['psnr'] is not None else float('nan'):.2f} dB "
-                 f"on {metrics['boundary']['n_views']} boundary views; emulated end-to-end "
+        boundary = metrics["boundary"]
+        on_boundary = (f"{boundary['psnr']:.2f} dB on {boundary['n_views']} boundary views"
+                       if boundary["psnr"] is not None and boundary["n_views"] else "no boundary views")
+        self.log(f"PSNR {metrics['overall']['psnr']:.2f} dB overall, {on_boundary}; emulated end-to-end "
                  f"{latency['end_to_end']['emulated_s']:.1f} s; wrote {out}")
         return {"metrics": metrics, "latency": latency, "plan": self.plan_json}

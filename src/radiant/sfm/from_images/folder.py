@@ -37,8 +37,14 @@ def list_photos(folder: Path) -> list[Photo]:
         raise SceneError(folder, "image folder does not exist" if not folder.exists() else "not a folder")
     files = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in PHOTO_EXTENSIONS)
     if not files:
+        # a scene-like folder holds its photos one level down (images/, as COLMAP lays them out)
+        inside = sorted(d.name for d in folder.iterdir() if d.is_dir()
+                        and any(f.is_file() and f.suffix.lower() in PHOTO_EXTENSIONS for f in d.iterdir()))
+        hint = ""
+        if inside:
+            hint = f"; its subfolder {inside[0]}/ holds photos: pass --images {folder / inside[0]}"
         raise SceneError(folder, f"no images found (looked for {', '.join(sorted(PHOTO_EXTENSIONS))} files "
-                                 "directly in the folder)")
+                                 f"directly in the folder){hint}")
     photos: list[Photo] = []
     bad: list[str] = []
     for path in files:
