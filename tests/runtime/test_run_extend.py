@@ -131,3 +131,24 @@ def test_no_new_edge_or_no_new_camera_is_a_clear_error(extension: dict, tiny_sce
     with pytest.raises(ExtensionError, match="plan.json"):
         ExtensionPipeline(config(extension["scene"], extension["system"], tmp_path / "c"), tmp_path)
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+@pytest.mark.slow
+def test_the_extend_command_reaches_the_extension_and_its_errors(extension: dict, tiny_system: Path,
+                                                                 tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """``radiant extend`` builds its configuration from its own options (it once read run's
+    --edge-epochs, which it did not define, and crashed on every call) and reports the pipeline's
+    errors as a command's: a system that adds no edge exits 2 with the reason, writing nothing."""
+    from radiant.cli import build_parser, main
+    from radiant.cli.run import run_config_from_args
+
+    base = ["extend", "--run", str(extension["base_run"]), "--scene", str(extension["scene"])]
+    args = build_parser(["extend"]).parse_args(
+        [*base, "--system", str(extension["system"]), "--out", str(tmp_path / "x"), "--edge-epochs", "2",
+         "--cloud-epochs", "3", "--profile", "assumed"])
+    cfg = run_config_from_args(args, tmp_path / "x")
+    assert (cfg.edge_epochs, cfg.cloud_epochs, cfg.executor, cfg.profile) == (2, 3, "local", "assumed")
+    code = main([*base, "--system", str(tiny_system), "--out", str(tmp_path / "y"), "--profile", "assumed",
+                 "--no-lpips"])
+    assert code == 2 and "adds no edge" in capsys.readouterr().err
+    assert not (tmp_path / "y").exists()

@@ -22,7 +22,7 @@ def extend_main(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    from radiant.cli.run import _doc, add_profile_options, add_run_options
+    from radiant.cli.run import _doc, add_epoch_options, add_profile_options, add_run_options
 
     p = subparsers.add_parser(
         "extend", help=HELP,
@@ -35,7 +35,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--scene", required=True, help="the extended scene (the run's cameras plus new ones)")
     p.add_argument("--system", required=True, help="system file: the old edges (may stay, unused) plus new ones")
     p.add_argument("--out", required=True, metavar="NEWRUN", help="the new run folder")
-    p.add_argument("--epochs", type=int, default=None, help=_doc("epochs"))
+    add_epoch_options(p)
     p.add_argument("--profile", default="calibrate", metavar="calibrate|assumed|PATH",
                    help=_doc("profile", "calibrate"))
     add_profile_options(p)

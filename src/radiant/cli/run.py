@@ -105,6 +105,13 @@ def parse_counts(text: str | None) -> tuple[int, ...]:
     return counts
 
 
+def add_epoch_options(p: argparse.ArgumentParser) -> None:
+    """The aggregation epochs at the edges and the cloud (``radiant run`` and ``radiant extend``)."""
+    p.add_argument("--epochs", type=int, default=None, help=_doc("epochs"))
+    p.add_argument("--edge-epochs", type=int, default=None, help=_doc("edge_epochs"))
+    p.add_argument("--cloud-epochs", type=int, default=None, help=_doc("cloud_epochs"))
+
+
 def add_profile_options(p: argparse._ActionsContainer) -> None:
     """The step rule and the cost profile (shared by ``radiant run`` and ``radiant plan --calibrate``)."""
     p.add_argument("--step-rule", choices=("fixed", "per_image"), default="per_image",
@@ -149,9 +156,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--system", required=True, help=_doc("system"))
     p.add_argument("--out", default=None, help=_doc("out"))
     p.add_argument("--resume", default=None, metavar="RUNDIR", help="continue a stopped run in RUNDIR")
-    p.add_argument("--epochs", type=int, default=None, help=_doc("epochs"))
-    p.add_argument("--edge-epochs", type=int, default=None, help=_doc("edge_epochs"))
-    p.add_argument("--cloud-epochs", type=int, default=None, help=_doc("cloud_epochs"))
+    add_epoch_options(p)
     p.add_argument("--edge-fusion", choices=FUSION_CHOICES, default="aggregate",
                    help=_doc("edge_mode", "aggregate"))
     p.add_argument("--cloud-fusion", choices=FUSION_CHOICES, default=None, help=_doc("cloud_mode"))
