@@ -320,3 +320,13 @@ def test_a_region_with_no_neighbour_left_gives_way_to_the_nearest_emptied_region
     assert sorted(changed) == [0, 1]
     assert t.counts[0] > 0 and t.counts[2] == 0 and t.counts.sum() == 1200
     assert_tiling(t.regions, (0.0, 0.0, 3.0, 1.0))
+
+
+def test_system2_balances_a_single_flight_line() -> None:
+    """60 cameras on one line leave the regions' polygons almost empty; System 2's plan stopped at
+    14.2 % after 102 moves with the density step, and converges with the cameras that cross."""
+    xy = np.column_stack([np.arange(60) * 2.0, np.zeros(60)])
+    with resources.as_file(resources.files("radiant") / "systems" / "system2.yaml") as p:
+        system = load_system(p)
+    plan = make_plan(xy, system, "radiant")
+    assert plan.converged and plan.final_imbalance <= 0.05
