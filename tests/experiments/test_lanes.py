@@ -36,19 +36,31 @@ def test_lane_threads_divide_the_cores_unless_asked(tmp_path: Path, monkeypatch:
 
 @pytest.mark.slow
 def test_paper_in_two_lanes_trains_everything_before_its_one_process_pass(
-        tmp_path: Path, tiny_scene: Path, tiny_system: Path, capfd: pytest.CaptureFixture[str]) -> None:
+        tmp_path: Path, tiny_scene: Path, tiny_system: Path) -> None:
     from radiant.experiments.paper import run_paper
 
     settings = ExperimentSettings(scene=tiny_scene, out=tmp_path / "out", scale=TINY_SCALE,
                                   systems=(str(tiny_system),), with_lpips=False, progress=False,
                                   profile="assumed", jobs=2)
     log: list[str] = []
-    paper = run_paper(settings, log.append)
+    # The lanes' own lines go to their stderr, which the spawned processes share with this one. Into
+    # a file opened for appending: pytest's capture file is not, and two lanes' first lines, written
+    # at the same moment through the one shared offset, could overwrite each other (a CI run lost
+    # lane 2's first line so).
+    err_path = tmp_path / "stderr.txt"
+    fd = os.open(err_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+    saved = os.dup(2)
+    os.dup2(fd, 2)
+    try:
+        paper = run_paper(settings, log.append)
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(fd)
     assert any(line.startswith("lane 1/2: centralized") for line in log), log
     assert any(line.startswith(f"lane 2/2: {tiny_system}") for line in log), log
     # the system lane's first step is its calibration and plan, before any of its runs
-    # (the lanes' own lines go to their stderr, which the spawned processes share with this one)
-    lane2 = [line.removeprefix("[radiant] ") for line in capfd.readouterr().err.splitlines()
+    lane2 = [line.removeprefix("[radiant] ") for line in err_path.read_text().splitlines()
              if line.startswith("[radiant] lane 2: ")]
     assert lane2 and lane2[0].startswith(f"lane 2: {tiny_system}: calibrating and planning"), lane2
     assert set(paper["lanes_s"]) == {"lane 1", "lane 2"}
