@@ -330,3 +330,40 @@ def test_system2_balances_a_single_flight_line() -> None:
         system = load_system(p)
     plan = make_plan(xy, system, "radiant")
     assert plan.converged and plan.final_imbalance <= 0.05
+
+
+
+#: System 2 over strecha-herzjesu-P25's 25 camera positions: the edges' positions and their completion
+#: times for 0..25 cameras under the calibrated profile of a `radiant run` there (full size, counts 1-3).
+_COURTYARD25_XY = [[1.929, -5.323], [4.392, -3.8], [5.815, -1.753], [4.061, 0.948], [4.628, 2.744], [6.002, 5.406], [5.513, 8.215], [7.302, 10.911], [9.723, 13.591], [12.384, 16.33], [16.577, 16.335], [20.349, 17.433], [23.424, 16.655], [26.376, 15.65], [3.287, -3.551], [3.575, 0.365], [4.565, 3.446], [6.28, 6.428], [5.848, 9.095], [7.218, 10.229], [10.813, 14.041], [12.002, 15.389], [16.102, 14.456], [20.028, 14.902], [23.506, 15.774]]
+_COURTYARD25_EDGES = [[6.819, 0.366], [19.531, -1.227], [9.263, 12.427], [21.486, 10.606]]
+_COURTYARD25_TIMES = [
+    [0.0, 3.48, 4.131, 6.196, 4.48, 6.546, 6.721, 8.786, 8.961, 11.026, 11.201, 13.267, 13.441, 15.507, 15.682, 17.747, 17.922, 19.987, 20.162, 22.228, 22.402, 24.468, 24.643, 26.708, 26.883, 28.948],
+    [0.0, 3.486, 4.143, 6.215, 4.493, 6.564, 6.739, 8.033, 8.207, 9.161, 9.336, 11.407, 11.582, 12.486, 13.828, 14.003, 16.075, 16.25, 16.765, 18.496, 18.671, 20.694, 20.918, 21.092, 23.164, 23.339],
+    [0.0, 8.016, 9.297, 13.946, 11.154, 14.296, 16.731, 19.12, 22.308, 23.943, 27.885, 28.767, 33.415, 33.637, 38.239, 39.214, 43.063, 44.791, 47.886, 50.368, 52.71, 55.945, 57.533, 61.522, 62.357, 67.006],
+    [0.0, 6.154, 7.165, 10.747, 9.647, 11.097, 14.471, 14.854, 18.436, 19.469, 22.194, 24.293, 25.951, 29.117, 29.708, 33.29, 34.115, 37.048, 38.939, 40.805, 43.762, 44.562, 48.145, 48.761, 51.902, 53.584]]
+
+
+class _TableEdge:
+    """An edge answering from a table of completion times by camera count."""
+
+    def __init__(self, times: list[float]) -> None:
+        self.times = times
+
+    def capacity(self) -> float:
+        return float(len(self.times) - 1)
+
+    def completion_time(self, n_cameras: int) -> float:
+        return self.times[n_cameras]
+
+
+def test_a_long_density_step_is_checked_against_the_cameras_that_cross() -> None:
+    """A density step trusted once is not trusted when it is long: region 2's density came from the
+    whole survey while it was empty, agreed then, and later grew it 7.3 m over every camera of the
+    other three regions (the plan ended at 32 % imbalance, the slowest edge at 0.65 of the start's
+    time; the density step alone: 64 %, 0.75)."""
+    oracles = [_TableEdge(t) for t in _COURTYARD25_TIMES]
+    res = run_arp(np.array(_COURTYARD25_XY), np.array(_COURTYARD25_EDGES), oracles)
+    assert (np.bincount(res.labels, minlength=4) > 0).all()
+    assert min(res.imbalance) <= 0.15
+    assert res.times.max() <= 0.55 * res.start_times.max()

@@ -167,8 +167,12 @@ class AutoStep:
 
 
 #: A density step within this factor of the crossing one (or moving within it of the cameras aimed
-#: at) is trusted for the region's next moves.
+#: at) is trusted for the region's next moves ...
 DENSITY_TRUST = 2.0
+#: ... while it is at most this many camera spacings (a longer one is checked against the cameras
+#: that cross each time: a region's density changes as it grows, and one trusted long step took
+#: every camera of three regions).
+TRUSTED_STEP_MAX = 4.0
 
 
 def _newton_step(tiling: Tiling, oracle: EdgeOracle, m: int, t_ref: float, cap: float, n_total: int,
@@ -215,14 +219,16 @@ def _newton_step(tiling: Tiling, oracle: EdgeOracle, m: int, t_ref: float, cap: 
         return float(min(max(d, d0 * MIN_STEP_FRACTION), d0 * MAX_STEP_FACTOR))
 
     d = clip(delta / max(density * perimeter, 1e-300))
-    if trust_density or direction == 0:
+    if direction == 0 or (trust_density and d <= TRUSTED_STEP_MAX * d0):
         return AutoStep(d, delta, True, True)
     # looked for within a few density steps (and camera spacings) of the border: distances to a
-    # many-vertex outline cost; an estimate far too short falls back to the density step
+    # many-vertex outline cost
     reach = min(d0 * MAX_STEP_FACTOR, CROSSING_REACH * max(d, d0))
     crossing = tiling.crossing_distance(m, delta, direction > 0, reach, CROSSING_MARGIN * d0, receivers)
     if crossing is None:
-        return AutoStep(d, delta, True, False)
+        # fewer cameras than wanted lie within reach: moving by the reach takes them all and no
+        # more (the density step, longer, had taken whole regions)
+        return AutoStep(clip(min(d, reach)), delta, False, False)
     c = clip(crossing)
     return AutoStep(c, delta, False, c / DENSITY_TRUST <= d <= c * DENSITY_TRUST)
 

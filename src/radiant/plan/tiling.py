@@ -38,8 +38,10 @@ IntArray = npt.NDArray[np.int64]
 
 _MITRE = {"join_style": "mitre", "mitre_limit": 2.0}
 
-#: :meth:`Tiling.crossing_distance` first looks within this fraction of its reach of the border.
+#: :meth:`Tiling.crossing_distance` first looks within this fraction of its reach of the border ...
 CROSSING_BANDS = 2.5
+#: ... and samples the candidates when more than this many cameras must cross.
+CROSSING_SAMPLE = 128
 
 
 class Tiling:
@@ -115,9 +117,13 @@ class Tiling:
         # the cameras of the right side within a band along the border that moves (prepared
         # point-in-polygon, cheap), widened until it holds k of them, get exact distances
         width = min(reach, max(reach / CROSSING_BANDS, margin))
+        # for many cameras, every s-th candidate and the (k/s)-th distance: the same distance to
+        # within the spread of a sample of CROSSING_SAMPLE cameras, at 1/s of the cost
+        stride = max(1, k // CROSSING_SAMPLE)
+        k = -(-k // stride)
         while True:
             band = shapely.buffer(target, width + margin, quad_segs=2)
-            near = self.index.query(band)
+            near = self.index.query(band)[::stride]
             near = near[(self.labels[near] != m) if grow else (self.labels[near] == m)]
             shapely.prepare(band)
             cand = near[shapely.intersects_xy(band, self.xy[near, 0], self.xy[near, 1])]
