@@ -195,11 +195,11 @@ def _newton_step(tiling: Tiling, oracle: EdgeOracle, m: int, t_ref: float, cap: 
     System 1) the fast edge's region held three cameras in one corner of a large polygon, one grow of
     18 m took every camera of the other two regions, and they had no border left to take any back
     (imbalance 49 % after 101 moves). So where the density is not trusted (``trust_density``
-    False, and a ``direction``: +1 grow, -1 shrink towards ``receivers``), the distance is the one at
-    which that many cameras cross the border (:meth:`Tiling.crossing_distance`; the cloud knows
-    the camera positions), looked for within a few density steps of it; the run keeps whether the
-    density would have agreed. (Always taking the crossing distance cost the 100k-camera plan
-    1.5 s against 0.95 s.)
+    False), or its step is longer than ``TRUSTED_STEP_MAX`` camera spacings, and a ``direction`` is
+    given (+1 grow, -1 shrink towards ``receivers``), the distance is the one at which that many
+    cameras cross the border (:meth:`Tiling.crossing_distance`; the cloud knows the camera
+    positions), looked for within a few density steps of it; the run keeps whether the density would
+    have agreed. (Always taking the crossing distance cost the 100k-camera plan 1.5 s against 0.95 s.)
     """
     k_m = int(tiling.counts[m])
     hi = int(min(n_total, cap))
@@ -226,9 +226,9 @@ def _newton_step(tiling: Tiling, oracle: EdgeOracle, m: int, t_ref: float, cap: 
     reach = min(d0 * MAX_STEP_FACTOR, CROSSING_REACH * max(d, d0))
     crossing = tiling.crossing_distance(m, delta, direction > 0, reach, CROSSING_MARGIN * d0, receivers)
     if crossing is None:
-        # fewer cameras than wanted lie within reach: moving by the reach takes them all and no
-        # more (the density step, longer, had taken whole regions)
-        return AutoStep(clip(min(d, reach)), delta, False, False)
+        # fewer cameras than wanted lie within reach (which is at least the density step): the
+        # density step, left untrusted, so the region's next move checks again
+        return AutoStep(d, delta, False, False)
     c = clip(crossing)
     return AutoStep(c, delta, False, c / DENSITY_TRUST <= d <= c * DENSITY_TRUST)
 

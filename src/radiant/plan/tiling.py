@@ -69,6 +69,14 @@ class Tiling:
         hits[hits] = shapely.intersects(regions[hits], geom)
         return [j for j in np.flatnonzero(hits).tolist() if j != skip and not self.regions[j].is_empty]
 
+    def _receiving_neighbours(self, m: int, receivers: set[int] | None) -> list[int]:
+        """The neighbours of region m that take what it sheds: those in ``receivers`` when any of
+        them borders m, else every neighbour (:meth:`shrink`)."""
+        neighbours = self._neighbours(self.regions[m], m)
+        if receivers is not None and any(j in receivers for j in neighbours):
+            return [j for j in neighbours if j in receivers]
+        return neighbours
+
     def grow(self, m: int, d: float, seed_xy: tuple[float, float]) -> list[int]:
         """Expand region m by d (taking from its neighbours); returns the changed regions."""
         old = self.regions[m]
@@ -105,9 +113,7 @@ class Tiling:
         if grow:
             target = own
         else:  # from inside m, a neighbour is as far as the part of m's outline they share
-            neighbours = self._neighbours(region, m)
-            if receivers is not None and any(j in receivers for j in neighbours):
-                neighbours = [j for j in neighbours if j in receivers]
+            neighbours = self._receiving_neighbours(m, receivers)
             if not neighbours:
                 return None
             others = shapely.union_all([outline(self.regions[j]) for j in neighbours])
@@ -152,10 +158,7 @@ class Tiling:
         # only the parts of a neighbour within reach of m matter for its buffer: clip them to
         # m's envelope grown by 3d (more than the 2d a mitred corner can reach)
         minx, miny, maxx, maxy = old.bounds
-        neighbours = self._neighbours(old, m)
-        if receivers is not None and any(j in receivers for j in neighbours):
-            neighbours = [j for j in neighbours if j in receivers]
-        for j in neighbours:
+        for j in self._receiving_neighbours(m, receivers):
             near = shapely.clip_by_rect(self.regions[j], minx - 3 * d, miny - 3 * d, maxx + 3 * d, maxy + 3 * d)
             reach = shapely.buffer(near, d, **_MITRE)
             piece = polygonal(shapely.intersection(left, reach, grid_size=self.grid))
