@@ -18,3 +18,12 @@ class SceneError(ValueError):
         self.problem = problem
         self.line = line
         super().__init__(f"{path}: {problem}" if line is None else f"{path}:{line}: {problem}")
+
+    def __reduce__(self) -> tuple:
+        # pickled with its own fields (the default passes only the message to __init__): a device's
+        # SceneError must reach the driver of a Ray run as itself, not as an UnserializableException
+        return (_scene_error, (str(self.path), self.problem, self.line))
+
+
+def _scene_error(path: str, problem: str, line: int | None) -> SceneError:
+    return SceneError(path, problem, line=line)

@@ -29,7 +29,11 @@ class PlyFormatError(ValueError):
 
     def __init__(self, path: str | Path, problem: str) -> None:
         self.path = Path(path)
+        self.problem = problem
         super().__init__(f"{path}: {problem}")
+
+    def __reduce__(self) -> tuple:  # its own fields (the default would call __init__ with the message only)
+        return (PlyFormatError, (str(self.path), self.problem))
 
 
 def property_names(sh_degree: int) -> list[str]:
@@ -91,6 +95,9 @@ def load_ply(path: str | Path, device: torch.device | str = "cpu") -> GaussianMo
     from plyfile import PlyData
 
     path = Path(path)
+    if path.is_dir():
+        hint = f" (a run folder's model is {path / 'global.ply'})" if (path / "global.ply").is_file() else ""
+        raise PlyFormatError(path, f"is a folder, not a PLY file{hint}")
     if not path.is_file():
         raise PlyFormatError(path, "PLY file is missing")
     try:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import shlex
+import socket
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -16,6 +17,36 @@ from typing import Any
 from radiant.plan.system import System
 
 HEAD_PORT = 6379
+#: Seconds to wait for a cluster's head to accept a connection before saying it is not there.
+PROBE_TIMEOUT_S = 5.0
+
+
+class ClusterUnreachable(ConnectionError):
+    """No Ray head answers at the address given."""
+
+
+def probe_head(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:
+    """Raise :class:`ClusterUnreachable` unless something accepts a TCP connection at ``address``
+    (``HOST:PORT``; ``auto`` and ``ray://`` client addresses are left to Ray).
+
+    ``ray.init(address=...)`` retries a head that is not there for minutes, and in this Ray version
+    it ignores SIGTERM while it does; a connection attempt answers in at most ``timeout`` seconds."""
+    if address == "auto" or "://" in address:
+        return
+    host, sep, port_text = address.rpartition(":")
+    if not sep or not host:
+        host, port_text = address, str(HEAD_PORT)
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ClusterUnreachable(f"--address {address}: expected HOST:PORT") from None
+    try:
+        with socket.create_connection((host.strip("[]"), port), timeout=timeout):
+            pass
+    except OSError as exc:
+        raise ClusterUnreachable(f"no Ray cluster answers at {address} ({exc.strerror or exc}); start its head "
+                                 f"with the line `radiant cluster commands` prints, or leave out --address "
+                                 f"to run on a local instance") from None
 
 
 def resource_name(tier: str, name: str) -> str:

@@ -184,6 +184,8 @@ class RunConfig:
             raise ValueError(f"sfm_fallback_per_image must be a positive point count, got {self.sfm_fallback_per_image}")
         if self.sfm_max_size < 1:
             raise ValueError(f"sfm_max_size must be a positive pixel count, got {self.sfm_max_size}")
+        if self.checkpoint_every is not None and self.checkpoint_every < 0:
+            raise ValueError(f"checkpoint_every must be >= 0 steps (0: no checkpoints), got {self.checkpoint_every}")
         if self.retries < 0:
             raise ValueError(f"retries must be >= 0, got {self.retries}")
         if self.step_rule not in ("fixed", "per_image"):

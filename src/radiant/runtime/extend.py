@@ -87,6 +87,7 @@ class ExtensionPipeline(Pipeline):
         self.train_names = [c.name for c in self.scene.train_cameras if c.name not in old_cams]
         if not self.train_names:
             raise ExtensionError(f"{cfg.scene}: no new training cameras beyond those of {self.run_dir / 'plan.json'}")
+        self.check_inputs()
         self.train_xy = self.scene.ground_xy(self.scene.select(self.train_names))
         old_union = shapely.union_all(list(self.old_regions.values()))
         inside = shapely.contains_xy(old_union, self.train_xy[:, 0], self.train_xy[:, 1])

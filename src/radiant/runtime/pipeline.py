@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from radiant.aggregate.strategy import FusionMode
+from radiant.errors import RunFailure
 from radiant.gaussians import GaussianModel
 from radiant.plan.system import System
 from radiant.runtime.calibration import ProfileChoice
@@ -72,10 +73,19 @@ class FusionOutcome:
         return self.cloud.model
 
 
+#: What :meth:`Pipeline.run` writes at the top of its run folder, besides plan.json.
+RESULT_FILES = ("global.ply", "metrics.json", "latency.json", "report.md", "plan.png", "convergence.png",
+                "edge_models")
+
+
 class Pipeline:
     """Runs the hierarchy with a :class:`RoleRunner`. :meth:`run` for the whole pipeline, or the
     stages (:meth:`setup`, :meth:`plan`, :meth:`train_devices`, :meth:`fuse`, :meth:`evaluate`);
     what each role is given is :attr:`settings` (``runtime.settings``)."""
+
+    scores_test_views: bool = True
+    """Whether this pipeline will evaluate on the scene's test views (so a scene without any is
+    refused before any work); a plan-only use sets it False."""
 
     def __init__(self, config: RunConfig, runner: RoleRunner, log: Log = print_log) -> None:
         self.cfg = config
@@ -111,8 +121,7 @@ class Pipeline:
         self.loader = ImageLoader(self.scene, cfg.downscale)  # the experimenter's: test views only
         self.up = np.asarray(self.scene.up, dtype=np.float64)
         self.train_names = [c.name for c in self.scene.train_cameras]
-        if not self.train_names:
-            raise ValueError(f"{cfg.scene}: the scene has no training views")
+        self.check_inputs()
         self.train_xy = self.scene.ground_xy(self.scene.train_cameras)
         t_cal = time.perf_counter()
         self.system, self.profile_choice = self.calibrate(self.system)
@@ -125,6 +134,35 @@ class Pipeline:
             names = self.device_specs if f.role == "device" else {e.name for e in self.system.edges}
             if f.name not in names:
                 raise ValueError(f"--inject-fault: no {f.role} named {f.name!r} in {self.system.source}")
+
+    def check_inputs(self) -> None:
+        """What would otherwise fail only after every device had trained (or inside each device, as
+        a failure past its retries): no views to train or evaluate on, images too small for the
+        loss at this downscale, an image folder or a backend this machine does not have."""
+        cfg = self.cfg
+        if not self.train_names:
+            raise ValueError(f"{cfg.scene}: the scene has no training views")
+        if self.scores_test_views and not self.scene.test_cameras:
+            raise ValueError(f"{cfg.scene}: the scene has no test views to evaluate on (its split holds "
+                             f"none); a run scores its global model on them")
+        from radiant.metrics.image import SSIM_WIN_SIZE
+
+        small = min((self.loader.camera(c.name) for c in self.scene.cameras), key=lambda c: min(c.width, c.height))
+        if min(small.width, small.height) < SSIM_WIN_SIZE:
+            raise ValueError(f"{cfg.scene}: at --downscale {cfg.downscale:g} image {small.name} is {small.width}x"
+                             f"{small.height} px; training and evaluation need at least {SSIM_WIN_SIZE}x"
+                             f"{SSIM_WIN_SIZE} (the SSIM window): use a smaller --downscale")
+        if cfg.executor == "ray" and cfg.address is not None:
+            return  # the devices' folders and GPUs are on their own machines
+        for device, folder in cfg.image_roots.items():
+            if not folder.is_dir():
+                raise ValueError(f"--images-root {device}={folder}: no such folder on this machine")
+        if cfg.backend == "gsplat":
+            import torch
+
+            if not torch.cuda.is_available():
+                raise ValueError("--backend gsplat needs a CUDA GPU, and this machine has none "
+                                 "(use --backend native or auto)")
 
     def start_roles(self) -> None:
         """Build every role on the runner, with the transport between them."""
@@ -228,9 +266,10 @@ class Pipeline:
         self.plan_json = self.plan_obj.to_json(self.train_names)
         self.plan_json["scene"] = str(Path(self.cfg.scene).resolve())  # where `radiant view RUNDIR` finds the cameras
         self.timings["plan_s"] = time.perf_counter() - t0
+        how = ("no ARP: the even split" if rp.planner == "even" else f"after {rp.iterations} ARP iterations"
+               f"{'' if rp.converged else ' (the best plan seen; short of its threshold)'}")
         self.log(f"plan ({rp.planner}): {len(rp.regions)} regions, {len(self.tasks)} devices, "
-                 f"predicted imbalance {self.plan_obj.final_imbalance:.3f} after {rp.iterations} ARP iterations"
-                 f"{'' if rp.converged else ' (the best plan seen; short of its threshold)'}, predicted latency "
+                 f"predicted imbalance {self.plan_obj.final_imbalance:.3f} ({how}), predicted latency "
                  f"{rp.predicted_latency:.1f} s")
         return self.plan_json
 
@@ -287,15 +326,15 @@ class Pipeline:
                 err = r.error(h)
                 if err is not None:
                     r.cancel_all()
-                    raise RuntimeError(f"device {name} failed past its {self.cfg.retries} retries: {err}") from None
+                    retried = f" past its {self.cfg.retries} retries" if self.cfg.executor == "ray" else ""
+                    raise RunFailure(f"device {name} failed{retried}: {err}; {self._kept()}") from None
         try:
             cloud_result: CloudResult = r.get(cloud)
         except RuntimeError as exc:  # the cloud's failure often follows from its edges': say theirs
             edge_errors = {n: err for n, h in edge_handles.items() if (err := r.error(h)) is not None}
-            if not edge_errors:
-                raise
-            raise RuntimeError(f"{exc}; failed edges: "
-                               + "; ".join(f"{n}: {err}" for n, err in edge_errors.items())) from None
+            edges_said = "; failed edges: " + "; ".join(f"{n}: {err}" for n, err in edge_errors.items()) \
+                if edge_errors else ""
+            raise RunFailure(f"{exc}{edges_said}; {self._kept()}") from None
         r.flush()
         devices: dict[str, DeviceResult] = {}
         for name in device_handles:
@@ -318,6 +357,27 @@ class Pipeline:
             if msg not in self.notes:
                 self.notes.append(msg)
         return FusionOutcome(edges, cloud_result, r.transport, devices, failed)  # type: ignore[arg-type]
+
+    def clear_results(self, out: Path) -> None:
+        """Remove what an earlier run wrote at the top of ``out`` (global.ply, metrics.json, ...), which
+        this run writes again: otherwise a rerun with other settings that stops early would leave
+        the earlier run's results beside this run's plan, looking like its own. The roles' finished
+        work (devices/, edges/, cloud/) stays: it is kept by task and reused where it still fits."""
+        import shutil
+
+        stale = [n for n in RESULT_FILES if (out / n).exists()]
+        if not stale:
+            return
+        self.log(f"{out}: replacing the results of the run there before ({', '.join(stale)})")
+        for n in stale:
+            if (out / n).is_dir():
+                shutil.rmtree(out / n)
+            else:
+                (out / n).unlink()
+
+    def _kept(self) -> str:
+        return (f"the work finished so far is kept in {self.cfg.out}: the same command again continues it "
+                f"once the cause is fixed")
 
     def fuse(self, edge_mode: FusionMode, cloud_mode: FusionMode, edge_epochs: int, cloud_epochs: int) -> FusionOutcome:
         """The trained devices' models fused again another way, by fresh edge and cloud roles."""
@@ -366,6 +426,7 @@ class Pipeline:
         out = Path(self.cfg.out)
         out.mkdir(parents=True, exist_ok=True)
         t_start = time.perf_counter()
+        self.clear_results(out)
         try:
             self.setup()
             self.plan()

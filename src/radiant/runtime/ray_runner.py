@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from radiant.runtime.cluster import placements, resource_name, system_roles
+from radiant.runtime.cluster import placements, probe_head, resource_name, system_roles
 from radiant.runtime.codec import MAGIC
 from radiant.runtime.config import RunConfig
 from radiant.runtime.messages import Message, PlanAnswer, RegionAssignment, RegionPlan, decode_message
@@ -120,6 +120,7 @@ class RayRunner:
         self._nodes: dict[str, str] = {}
         self._watchers: list[threading.Thread] = []
         self._lock = threading.Lock()
+        self._cancelled = False
 
     # ------------------------------------------------------------------ start
     def _init_ray(self, setup: RoleSetup) -> None:
@@ -128,6 +129,7 @@ class RayRunner:
         if ray.is_initialized():
             return
         if self.cfg.address:
+            probe_head(self.cfg.address)
             ray.init(address=self.cfg.address, include_dashboard=False, log_to_driver=False)
             return
         needed = {r: 1.0 for _, r in system_roles(setup.cloud.system).values()}
@@ -213,7 +215,8 @@ class RayRunner:
                 ray.get(ref)
                 self.log(f"device {name}: done on node {self._node(name)}")
             except Exception as exc:
-                self.log(f"device {name}: failed past its retries: {_short(exc)}")
+                if not self._cancelled:  # (after cancel_all every unfinished device dies: not its failure)
+                    self.log(f"device {name}: failed past its retries: {_short(exc)}")
             actor = self.actors.get(name)
             if actor is not None:
                 ray.kill(actor, no_restart=True)
@@ -280,6 +283,7 @@ class RayRunner:
     def cancel_all(self) -> None:
         import ray
 
+        self._cancelled = True
         for actor in self.actors.values():
             try:
                 ray.kill(actor, no_restart=True)

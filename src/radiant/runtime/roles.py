@@ -226,11 +226,16 @@ class Device:
             train_cfg = replace(train_cfg, checkpoint_every=cfg.checkpoint_every, checkpoint_dir=str(ckpt_dir))
             if (ckpt_dir / CKPT).is_file():
                 resume = ckpt_dir / CKPT
-        resumed_step = 0
+        resumed_step, cpu_before = 0, 0.0
         if resume is not None:
             from radiant.train.checkpoint import load_checkpoint
 
-            resumed_step = int(load_checkpoint(resume)["step"])
+            ckpt = load_checkpoint(resume)
+            # the training CPU time up to the checkpoint: this attempt's clock starts after it, and the
+            # latency must count the work once, as an uninterrupted run would (work after the last
+            # checkpoint is redone and counted in this attempt)
+            resumed_step, cpu_before = int(ckpt["step"]), float(ckpt.get("cpu_seconds", 0.0))
+            del ckpt
         initializer = store.cached_initializer(wd / f"init-{key}.npz", self._initializer) if wd is not None \
             else self._initializer
         fault = _fault("device", self.name, wd, cfg.fault_step)
@@ -260,12 +265,14 @@ class Device:
         if resume is not None:  # the initial points were made before the crash: report them as they were
             kept = store.kept_init(wd / f"init-{key}.npz") if wd is not None else None
             if kept is not None:
-                init_s, init_method, n_points = kept
+                init_s, init_method, n_points = kept.seconds, kept.method, kept.points
+                # (an initialisation kept before its CPU time was recorded: its wall time stands in)
+                cpu_before += kept.seconds if kept.cpu_seconds is None else kept.cpu_seconds
             self.log.append(f"device {self.name}: resumed from its checkpoint at step {resumed_step}")
         threads = _threads(train_cfg.num_threads)
         msg = job.message
         return DeviceResult(self.name, cfg.edge, job.model, tuple(cameras), float(init_s), float(job.train_s),
-                            cpu_s=cpu.seconds(), threads=threads, steps=int(job.steps),
+                            cpu_s=cpu.seconds() + cpu_before, threads=threads, steps=int(job.steps),
                             init_method=str(init_method), n_points=int(n_points), n_verified_pairs=pairs,
                             sfm_long_side=sfm_long_side,
                             message=msg and f"device {self.name}: {msg}", node_id=self.node_id,

@@ -149,6 +149,9 @@ class RoleSettings:
 def settings_line(d: dict[str, Any]) -> str:
     """One log line of :meth:`RoleSettings.device_settings`."""
     start, stop, every = d["densify_from_to_every"]
-    return (f"device training ({d['step_rule']} step rule): {d['mean_share_steps']} steps for a mean share of "
-            f"{d['mean_share_images']} images, schedule {d['schedule']}, densify steps {start}-{stop} every {every}, "
-            f"absgrad {d['absgrad']}, grow_grad2d {d['grow_grad2d']}")
+    steps = d["mean_share_steps"]
+    # the paper schedule densifies from a fixed step: a short run never gets there
+    none = f" (none within the mean share's {steps} steps: --schedule short scales them)" if steps <= start else ""
+    return (f"device training ({d['step_rule']} step rule): {steps} steps for a mean share of "
+            f"{d['mean_share_images']} images, schedule {d['schedule']}, densify steps {start}-{stop} every {every}"
+            f"{none}, absgrad {d['absgrad']}, grow_grad2d {d['grow_grad2d']}")

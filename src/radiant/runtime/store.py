@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
@@ -75,10 +77,12 @@ def cached_initializer(path: Path, initializer: Callable[..., Any] | None) -> Ca
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
                 return InitResult(points=np.array(z["points"]), colors=np.array(z["colors"]), **meta)
+        c0 = time.process_time()
         res = (initializer or initialize_points)(cameras, images, **kw)
         meta = {k: getattr(res, k) for k in ("seconds", "method", "message", "n_images", "n_features", "n_matches",
                                               "n_verified_pairs", "n_triangulated", "n_sfm_points",
                                               "n_fallback_points", "matcher", "matching") if hasattr(res, k)}
+        meta["cpu_seconds"] = time.process_time() - c0  # the process's, as the roles' clock counts
         import io
 
         buf = io.BytesIO()
@@ -90,13 +94,26 @@ def cached_initializer(path: Path, initializer: Callable[..., Any] | None) -> Ca
     return init
 
 
-def kept_init(path: Path) -> tuple[float, str, int] | None:
-    """(seconds, method, points) of the initialisation kept at ``path`` by :func:`cached_initializer`."""
+@dataclass(frozen=True)
+class KeptInit:
+    """What :func:`cached_initializer` kept of an initialisation (a resumed device reports it)."""
+
+    seconds: float
+    method: str
+    points: int
+    cpu_seconds: float | None
+    """The process's CPU time it took (None: kept before this was recorded)."""
+
+
+def kept_init(path: Path) -> KeptInit | None:
+    """The initialisation kept at ``path`` by :func:`cached_initializer`, or None."""
     if not path.is_file():
         return None
     with np.load(path, allow_pickle=False) as z:
         meta = json.loads(str(z["meta"]))
-        return float(meta.get("seconds", 0.0)), str(meta.get("method", "")), int(z["points"].shape[0])
+        cpu = meta.get("cpu_seconds")
+        return KeptInit(float(meta.get("seconds", 0.0)), str(meta.get("method", "")), int(z["points"].shape[0]),
+                        None if cpu is None else float(cpu))
 
 
 class Inbox(Generic[M]):

@@ -72,7 +72,11 @@ def load_checkpoint(path: Path | str) -> dict[str, Any]:
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many kinds (zip, pickle, EOF, runtime) for a damaged file
-        raise CheckpointError(f"{path}: not a readable training checkpoint (corrupt or truncated?): {exc}") from None
+        # (only the first line of torch's message: the rest advises weights_only=False, which would
+        # let a crafted file run code)
+        first = (str(exc).strip().splitlines() or [""])[0]
+        raise CheckpointError(f"{path}: not a readable training checkpoint (corrupt or truncated?): "
+                              f"{type(exc).__name__}: {first}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a Radiant training checkpoint")
     if data.get("version") != VERSION:

@@ -115,6 +115,9 @@ class TrainState:
     global_rng: dict[str, Any]
     """The torch / numpy / python global RNG states the loop starts from (libraries such as gsplat
     draw from the globals): seeded from ``config.seed`` when fresh, saved ones when loaded."""
+    cpu_seconds: float = 0.0
+    """The process's CPU time in the loop so far (summed over resumed segments, every thread): what a
+    resumed device reports as its training's compute (radiant.runtime.roles)."""
     _installed: bool = field(default=False, init=False, repr=False)
 
     @classmethod
@@ -158,7 +161,8 @@ class TrainState:
             order_rng=order_rng, background_rng=background_rng,
             order=[int(i) for i in data["order"]], order_pos=int(data["order_pos"]), step=int(data["step"]),
             history=list(data["history"]), seconds=float(data["seconds"]),
-            global_rng={k: rng[k] for k in ("torch", "numpy", "python")})
+            global_rng={k: rng[k] for k in ("torch", "numpy", "python")},
+            cpu_seconds=float(data.get("cpu_seconds", 0.0)))  # (absent from checkpoints before 2026-12-24)
 
     def install_global_rng(self) -> None:
         """Set the process's global RNGs to :attr:`global_rng`; from then on they are the state's
@@ -185,4 +189,5 @@ class TrainState:
             "initial_model": self.initial_model.tensors(),
             "history": self.history,
             "seconds": self.seconds,
+            "cpu_seconds": self.cpu_seconds,
         })

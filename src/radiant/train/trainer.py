@@ -47,6 +47,8 @@ class TrainResult:
     """Optimisation steps done in all (including those before a resume)."""
     seconds: float
     """Wall time of the optimisation loop (summed over resumed segments)."""
+    cpu_seconds: float = 0.0
+    """The process's CPU time in the loop, every thread (summed over resumed segments)."""
     history: list[dict[str, Any]] = field(default_factory=list)
     """One record per step: step (0-based), loss, l1, ssim, psnr (of that training view), n_gaussians, sh_degree."""
     stats: dict[str, Any] = field(default_factory=dict)
@@ -185,7 +187,7 @@ def train_gaussians(
         check_fingerprint(Path(resume), state.fingerprint, run_fingerprint(
             model.detach().to("cpu").with_sh_degree(config.sh_degree), views, config, scene_extent))
         state.config = config  # equal but for runtime-only fields (threads, checkpointing): use today's
-    start, seconds_before = state.step, state.seconds
+    start, seconds_before, cpu_before = state.step, state.seconds, state.cpu_seconds
     end = sched.total if until is None else max(min(until, sched.total), start)
     strategy = densification_strategy(config)
     strategy.events = state.events
@@ -197,7 +199,7 @@ def train_gaussians(
     Ks = [torch.as_tensor(v.camera.K, dtype=torch.float32) for v in views]
 
     bar = _Progress(progress, sched.total, start)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     loss_avg = psnr_avg = None
     try:
         for step in range(start, end):
@@ -248,6 +250,7 @@ def train_gaussians(
             if ckpt_path is not None and config.checkpoint_every and done % config.checkpoint_every == 0 \
                     and done < sched.total:
                 state.seconds = seconds_before + elapsed
+                state.cpu_seconds = cpu_before + (time.process_time() - c0)
                 state.to_checkpoint(ckpt_path)
             bar.update({"step": step, "total": sched.total, "loss": lv, "loss_avg": loss_avg, "psnr": psnr,
                         "psnr_avg": psnr_avg, "n_gaussians": n, "sh_degree": sh_deg,
@@ -256,6 +259,7 @@ def train_gaussians(
         bar.close()
     state.step = end
     state.seconds = seconds_before + (time.perf_counter() - t0)
+    state.cpu_seconds = cpu_before + (time.process_time() - c0)
     if ckpt_path is not None:
         state.to_checkpoint(ckpt_path)
 
@@ -270,4 +274,5 @@ def train_gaussians(
         "resumed_from_step": start if resume is not None else None,
         "scene_extent": scene_extent,
     }
-    return TrainResult(model=trained, steps=end, seconds=state.seconds, history=state.history, stats=stats)
+    return TrainResult(model=trained, steps=end, seconds=state.seconds, cpu_seconds=state.cpu_seconds,
+                       history=state.history, stats=stats)

@@ -1,0 +1,154 @@
+"""What `radiant run` refuses before any work, how it stops, and what a resumed device reports."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import shutil
+import socket
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from radiant.runtime.executor import LocalExecutor, RunConfig
+
+FEW_STEPS = dict(iters=30, steps_scaler=1.0, train_overrides={"densify_start": 10, "densify_every": 10,
+                                                              "densify_stop": 20, "sh_increase_every": 10})
+
+
+def config(scene: Path, system: Path, out: Path, **kw) -> RunConfig:
+    return RunConfig(scene=scene, system=system, out=out, with_lpips=False, progress=False, num_threads=1,
+                     sfm_overrides={"fallback_points": 400, "max_features": 512},
+                     **{"epochs": 1, "profile": "assumed", "executor": "local", **FEW_STEPS, **kw})
+
+
+def _no_test_views(scene: Path, tmp_path: Path) -> Path:
+    copy = tmp_path / "scene"
+    shutil.copytree(scene, copy)
+    (copy / "split.json").write_text(json.dumps({"test": []}))
+    return copy
+
+
+@pytest.mark.parametrize("case", ["no test views", "downscale", "images root", "gsplat"])
+def test_inputs_a_run_cannot_use_are_refused_before_any_device_trains(
+        case: str, tiny_scene: Path, tiny_system: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch
+
+    from radiant.runtime.roles import Device
+
+    def no_training(*a, **k):
+        raise AssertionError("a device trained")
+
+    monkeypatch.setattr(Device, "run", no_training)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    scene, kw, match = tiny_scene, {}, ""
+    if case == "no test views":
+        scene, match = _no_test_views(tiny_scene, tmp_path), "no test views"
+    elif case == "downscale":  # 48x36 at 1/4: 12x9, under the SSIM window
+        kw, match = {"downscale": 4.0}, r"at --downscale 4 image .* is 12x9 px.*at least 11x11"
+    elif case == "images root":
+        kw, match = {"image_roots": {"ea-d0": tmp_path / "nowhere"}}, r"--images-root ea-d0=.*nowhere: no such folder"
+    else:
+        kw, match = {"backend": "gsplat"}, "gsplat needs a CUDA GPU"
+    out = tmp_path / "run"
+    with pytest.raises(ValueError, match=match):
+        LocalExecutor(config(scene, tiny_system, out, **kw), log=lambda m: None).run()
+    assert not (out / "plan.json").exists()
+
+
+def test_a_rerun_replaces_the_earlier_results_and_keeps_the_roles_work(tiny_system: Path, tmp_path: Path) -> None:
+    from radiant.runtime.runner import LocalRunner
+
+    out = tmp_path / "run"
+    (out / "edge_models").mkdir(parents=True)
+    for name in ("global.ply", "metrics.json", "report.md", "edge_models/old-edge.ply"):
+        (out / name).write_text("from the run before")
+    (out / "devices" / "d0").mkdir(parents=True)
+    (out / "devices" / "d0" / "result.rdnt").write_text("finished work")
+    logs: list[str] = []
+    from radiant.runtime.pipeline import Pipeline
+
+    Pipeline(config(tmp_path, tiny_system, out), LocalRunner(), log=logs.append).clear_results(out)
+    assert sorted(p.name for p in out.iterdir()) == ["devices"]
+    assert (out / "devices" / "d0" / "result.rdnt").read_text() == "finished work"
+    assert any("replacing the results of the run there before" in m and "global.ply" in m for m in logs)
+
+
+@pytest.mark.slow
+def test_a_resumed_device_reports_the_compute_of_its_whole_training(
+        tiny_scene: Path, tiny_system: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Interrupted after its checkpoint at step 10 and resumed, a device's CPU time (and so its emulated
+    time) counts the SfM and the steps before the checkpoint too, as the uninterrupted run's does."""
+    import radiant.runtime.roles as roles
+    from radiant.errors import RunFailure
+
+    clean = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "clean", checkpoint_every=10),
+                          log=lambda m: None).run()
+
+    class Stop(Exception):
+        pass
+
+    def stop_once(kind, name, workdir, at_step):
+        if name != "ea-d0":
+            return None
+
+        def hook(step: int) -> None:
+            if step >= 15 and not (workdir / "stopped").exists():
+                (workdir / "stopped").write_text("")
+                raise Stop("stopped at step 15")
+        return hook
+
+    out = tmp_path / "run"
+    with monkeypatch.context() as m:
+        m.setattr(roles, "_fault", stop_once)
+        with pytest.raises(RunFailure, match="device ea-d0 failed: .*stopped at step 15.*same command again"):
+            LocalExecutor(config(tiny_scene, tiny_system, out, checkpoint_every=10), log=lambda m: None).run()
+    resumed = LocalExecutor(config(tiny_scene, tiny_system, out, checkpoint_every=10), log=lambda m: None).run()
+    d, ref = resumed["latency"]["devices"]["ea-d0"], clean["latency"]["devices"]["ea-d0"]
+    assert d["resumed_from_step"] == 10
+    cpu = d["stages"]["init"]["cpu_s"] + d["stages"]["train"]["cpu_s"]
+    ref_cpu = ref["stages"]["init"]["cpu_s"] + ref["stages"]["train"]["cpu_s"]
+    # (before: the resumed attempt's own CPU only, with neither the SfM nor the first ten steps)
+    assert cpu == pytest.approx(ref_cpu, rel=0.5)
+
+
+def test_errors_a_device_raises_reach_the_driver_as_themselves() -> None:
+    from radiant.data.errors import SceneError
+    from radiant.gaussians.ply import PlyFormatError
+
+    for err in (SceneError("a/b.jpg", "not a readable image", line=3), PlyFormatError("m.ply", "truncated")):
+        back = pickle.loads(pickle.dumps(err))
+        assert type(back) is type(err) and str(back) == str(err) and back.path == err.path
+    assert pickle.loads(pickle.dumps(SceneError("x", "y", line=7))).line == 7
+
+
+def test_an_address_with_no_cluster_behind_it_is_an_error_at_once() -> None:
+    from radiant.runtime.cluster import ClusterUnreachable, probe_head
+
+    with socket.socket() as s:  # a port nothing listens on: bound, never listening
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        with pytest.raises(ClusterUnreachable, match=f"no Ray cluster answers at 127.0.0.1:{port}"):
+            probe_head(f"127.0.0.1:{port}", timeout=2.0)
+    with pytest.raises(ClusterUnreachable, match="expected HOST:PORT"):
+        probe_head("127.0.0.1:port")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        probe_head(f"127.0.0.1:{s.getsockname()[1]}")  # something answers: Ray takes it from there
+    probe_head("auto")
+
+
+def test_up_of_a_single_flight_line_is_not_a_tilted_plane() -> None:
+    from radiant.data.ground import estimate_up
+
+    rng = np.random.default_rng(0)
+    x = np.linspace(0.0, 300.0, 40)
+    centres = np.stack([x, rng.normal(0, 3.0, 40), 50.0 + rng.normal(0, 2.0, 40)], 1)  # drift either way
+    down = np.array([0.0, 0.2, -1.0])  # a little oblique, looking down
+    forwards = np.tile(down / np.linalg.norm(down), (40, 1))
+    up = estimate_up(centres, forwards)
+    assert abs(up @ [1.0, 0.0, 0.0]) < 0.01  # square to the (fitted) line
+    assert up @ [0.0, 0.0, 1.0] > 0.97  # against the view, not the fitted plane's normal
+    np.testing.assert_allclose(estimate_up(centres), [0.0, 0.0, 1.0])
