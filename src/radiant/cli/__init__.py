@@ -12,7 +12,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
+import threading
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -88,11 +91,55 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 1
+    from radiant.errors import RunFailure, Terminated
+
+    terminate_as_interrupt()
     try:
         return int(args.func(args) or 0)
-    except (CLIError, ValueError, FileNotFoundError) as exc:
+    except (CLIError, ValueError, OSError, RunFailure) as exc:
+        # OSError: a path that is a folder, a file where a folder must go, no permission, ...
+        if os.environ.get(DEBUG_ENV):
+            raise
         print(f"radiant {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:
+        how = "SIGTERM" if isinstance(exc, Terminated) else "Ctrl-C"
+        print(f"radiant {args.command}: interrupted ({how}){INTERRUPTED_HINT.get(args.command, '')}",
+              file=sys.stderr)
+        return 143 if isinstance(exc, Terminated) else 130
+
+
+#: Set (to anything) to get the traceback of an error the command would print as one line.
+DEBUG_ENV = "RADIANT_DEBUG"
+
+#: What an interrupted subcommand leaves, where it can be continued.
+INTERRUPTED_HINT = {
+    "run": "; the finished work is kept in the run folder: the same command again continues it",
+    "extend": "; the finished work is kept in the output folder: the same command again continues it",
+    "train": "; with --checkpoint-every, --resume continues from the last checkpoint",
+    "experiment": "; finished runs are kept: the same command again reuses them",
+    "demo": "; the same command again reuses the finished devices",
+}
+
+
+def terminate_as_interrupt() -> None:
+    """SIGTERM (what ``timeout``, schedulers and systemd send) ends a command as Ctrl-C does.
+
+    pycolmap installs glog's failure-signal handler when it is imported, which turns SIGTERM into a
+    native stack dump and leaves no chance to clean up; importing it first and installing ours after
+    keeps ours. A native call that is running when the signal arrives finishes first (as with Ctrl-C)."""
+    from radiant.errors import Terminated
+
+    try:
+        import pycolmap  # noqa: F401  (see above: its handler must be installed before ours)
+    except ImportError:  # pragma: no cover - pycolmap is a dependency
+        pass
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise Terminated()
+
+    if threading.current_thread() is threading.main_thread():  # (signal.signal is main-thread only)
+        signal.signal(signal.SIGTERM, interrupt)
 
 
 if __name__ == "__main__":

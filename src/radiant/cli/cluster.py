@@ -33,9 +33,10 @@ def check_main(args: argparse.Namespace) -> int:
     import ray
 
     from radiant.plan.system import load_system, resolve_system_path
-    from radiant.runtime.cluster import placements
+    from radiant.runtime.cluster import placements, probe_head
 
     system = load_system(resolve_system_path(args.system))
+    probe_head(args.address)
     ray.init(address=args.address, include_dashboard=False, log_to_driver=False)
     try:
         rows = placements(system, ray.nodes())

@@ -135,7 +135,14 @@ def read_scene_ground(scene: str | Path, up: str = "0,0,1") -> tuple[list[str], 
         return read_positions_csv(p)
     if not p.is_dir():
         raise FileNotFoundError(f"scene {p} not found")
-    names, centres = read_colmap_centres(p)
+    if (p / "transforms.json").is_file() and not any(
+            (d / f"images.{ext}").exists() for d in (p / "sparse" / "0", p / "sparse", p) for ext in ("bin", "txt")):
+        from radiant.data import load_scene  # a transforms.json scene (nerfstudio / instant-ngp layout)
+
+        cams = load_scene(p).cameras
+        names, centres = [c.name for c in cams], np.stack([c.center for c in cams]).astype(np.float64)
+    else:
+        names, centres = read_colmap_centres(p)
     up_vec = _parse_up(up)
     if up_vec is None:
         up_vec = estimate_up(centres)
@@ -152,6 +159,9 @@ def calibrated_system(args: argparse.Namespace):  # -> radiant.plan.System
 
     if args.calibrate and args.profile is not None:
         raise ValueError("give --calibrate or --profile PATH, not both")
+    if Path(args.scene).is_file():
+        raise ValueError(f"--scene {args.scene}: --calibrate and --profile plan a run of a scene folder (its images "
+                         f"and cameras set the configuration), not a CSV of positions")
     cfg = RunConfig(scene=Path(args.scene), system=resolve_system_path(args.system), out=Path(args.out).parent,
                     planner=args.planner, steps_scaler=args.steps_scaler, iters=args.iters, epochs=args.epochs,
                     downscale=args.downscale, schedule=args.schedule, backend=args.backend, num_threads=args.threads,
@@ -160,6 +170,7 @@ def calibrated_system(args: argparse.Namespace):  # -> radiant.plan.System
                     profile_cache=None if args.profile_cache is None else Path(args.profile_cache),
                     profile_counts=parse_counts(args.profile_counts), progress=False, seed=args.seed)
     ex = LocalExecutor(cfg)
+    ex.scores_test_views = False  # only planned: a scene without test views is fine
     ex.prepare()
     print(f"cost profile: {ex.profile_choice.source} ({ex.profile_choice.path}), measured in "
           f"{ex.profile_choice.host_s:.1f} s")
@@ -181,13 +192,15 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
     from radiant.plan.arp import PATIENCE
     from radiant.plan.system import resolve_system_path
 
+    out = Path(args.out)
+    if out.is_dir():  # (checked first: the figures go beside it, and would land one folder up)
+        raise ValueError(f"--out {out}: is a folder; give the plan file to write, e.g. {out / 'plan.json'}")
     names, xy = read_scene_ground(args.scene, args.up)
     system = load_system(resolve_system_path(args.system))
     if args.calibrate or args.profile is not None:
         system = calibrated_system(args)
     plan = make_plan(xy, system, args.planner, seed=args.seed, step=args.step, threshold=args.threshold,
                      max_iterations=args.max_iterations)
-    out = Path(args.out)
     if figures is not None:
         from radiant.plan.figures import plot_convergence, plot_plan  # no matplotlib until they draw
 

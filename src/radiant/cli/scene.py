@@ -57,7 +57,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     s.add_argument(
         "--fraction",
         type=float,
-        default=0.5,
+        default=None,
         help="with --extend-of: new area and cameras as a fraction of BASE's (default 0.5)",
     )
     s.add_argument(
@@ -75,11 +75,13 @@ def _run_synth(args: argparse.Namespace) -> int:
     from radiant.data.synth import make_synthetic_scene
 
     t0 = time.perf_counter()
+    if args.extend_of is None and (args.fraction is not None or args.test_between):
+        raise ValueError("--fraction and --test-between describe an extension: give --extend-of BASE with them")
     if args.extend_of is not None:
         from radiant.data.synth.extend import extend_synthetic_scene
 
         out = extend_synthetic_scene(
-            args.extend_of, args.out, fraction=args.fraction, test_between=args.test_between, workers=args.workers,
+            args.extend_of, args.out, fraction=0.5 if args.fraction is None else args.fraction, test_between=args.test_between, workers=args.workers,
             progress=not args.quiet,
         )
         print(f"wrote extended synthetic scene to {out} (BASE {args.extend_of}, {time.perf_counter() - t0:.1f} s)")

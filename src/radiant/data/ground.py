@@ -35,22 +35,43 @@ def to_ground(points: np.ndarray, up: np.ndarray) -> np.ndarray:
     return np.asarray(points, dtype=np.float64) @ ground_basis(up).T
 
 
+#: The camera centres span a plane only when their spread across it (the second singular value of
+#: the centred positions) is at least this many times their spread off it (the third). A single
+#: flight line with a few metres of drift either way (singular values 97.8, 3.3 and 2.3) fits any
+#: plane through the line about as well, and its fitted normal was 22 degrees off vertical.
+PLANE_SPREAD = 2.0
+
+
 def estimate_up(centers: np.ndarray, forwards: np.ndarray | None = None) -> np.ndarray:
     """Up for an aerial capture: the normal of the plane fitted to camera centres [N, 3].
 
     Sign: with viewing directions ``forwards`` [N, 3], the one the cameras look against on
-    average (they look down); without, the one with a non-negative z. With fewer than 3
-    non-collinear centres we return +z.
+    average (they look down); without, the one with a non-negative z. Where the centres span no
+    plane (fewer than 3, or along one line: :data:`PLANE_SPREAD`), up is the direction the cameras
+    look against on average, made square to the line, with ``forwards``; +z without.
     """
     c = np.asarray(centers, dtype=np.float64)
     if len(c) < 3:
-        return np.array([0.0, 0.0, 1.0])
+        return _up_without_plane(None, forwards)
     _, s, vt = np.linalg.svd(c - c.mean(0), full_matrices=False)
-    if s[1] < 1e-9 * max(s[0], 1e-12):  # collinear: the plane is undetermined
-        return np.array([0.0, 0.0, 1.0])
+    if s[1] < 1e-9 * max(s[0], 1e-12) or s[1] < PLANE_SPREAD * s[2]:  # the plane is undetermined
+        return _up_without_plane(vt[0] if s[0] > 0 else None, forwards)
     n = vt[2]
     if forwards is not None:
         mean_forward = np.asarray(forwards, dtype=np.float64).reshape(-1, 3).mean(0)
         if abs(float(mean_forward @ n)) > 1e-12:
             return -n if float(mean_forward @ n) > 0 else n
     return n if n[2] >= 0 else -n
+
+
+def _up_without_plane(line: np.ndarray | None, forwards: np.ndarray | None) -> np.ndarray:
+    """Up where the cameras span no plane: against their mean viewing direction, square to the
+    flight ``line`` (a survey line is flown level); +z when that is undetermined too."""
+    z = np.array([0.0, 0.0, 1.0])
+    if forwards is None:
+        return z
+    u = -np.asarray(forwards, dtype=np.float64).reshape(-1, 3).mean(0)
+    if line is not None:
+        u = u - float(u @ line) * line
+    norm = float(np.linalg.norm(u))
+    return u / norm if norm > 1e-9 else z

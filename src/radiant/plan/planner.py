@@ -20,7 +20,14 @@ import numpy as np
 import numpy.typing as npt
 from shapely.geometry.base import BaseGeometry
 
-from radiant.plan.arp import ArpResult, check_feasible, imbalance, run_arp, voronoi_plan
+from radiant.plan.arp import (
+    ArpResult,
+    InfeasibleSystemError,
+    check_feasible,
+    imbalance,
+    run_arp,
+    voronoi_plan,
+)
 from radiant.plan.edge import EdgeOracle, EdgePlan, LocalEdge
 from radiant.plan.geometry import polygon_rings
 from radiant.plan.system import System
@@ -148,6 +155,10 @@ def plan_regions(camera_xy: npt.ArrayLike, system: System, oracles: Sequence[Edg
     if len(oracles) != len(system.edges):
         raise ValueError(f"{system.source}: {len(oracles)} edge oracles for {len(system.edges)} edges")
     edge_xy = system.edge_positions(xy)
+    try:
+        check_feasible(oracles, xy.shape[0])
+    except InfeasibleSystemError as exc:
+        raise InfeasibleSystemError(f"{system.source}: {exc}") from None
     if planner == "radiant":
         res: ArpResult = run_arp(
             xy, edge_xy, oracles,
@@ -158,7 +169,6 @@ def plan_regions(camera_xy: npt.ArrayLike, system: System, oracles: Sequence[Edg
         history, d0, iterations, converged = res.imbalance, res.step, res.iterations, res.converged
         start = res.start_times
     elif planner == "even":
-        check_feasible(oracles, xy.shape[0])
         tiling = voronoi_plan(xy, edge_xy)
         regions, labels = tiling.regions, tiling.labels
         bounds = tiling.bounds_poly.bounds  # type: ignore[assignment]

@@ -323,12 +323,36 @@ def resolve_system_path(text: str | Path) -> Path:
 def load_system(path: str | Path) -> System:
     """Read and validate a system file (YAML)."""
     p = Path(path)
+    if p.is_dir():
+        raise SystemFileError(f"{p}: is a folder, not a system file")
     try:
         text = p.read_text()
     except FileNotFoundError:
         raise SystemFileError(f"{p}: system file not found") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except _DuplicateKey as exc:
+        raise SystemFileError(f"{p}:{exc.line}: {exc.key!r} is given twice in one mapping") from None
     except yaml.YAMLError as exc:
         raise SystemFileError(f"{p}: not valid YAML: {exc}") from None
     return parse_system(data, source=str(p), base_dir=p.parent)
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key given twice in one mapping (plain YAML keeps the last:
+    a second ``edges:`` would silently replace the whole edge list, a second ``class:`` a device's class)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: set = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)  # type: ignore[no-untyped-call]
+            if key in seen:
+                raise _DuplicateKey(key, key_node.start_mark.line + 1)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+class _DuplicateKey(yaml.YAMLError):
+    def __init__(self, key: object, line: int) -> None:
+        super().__init__(f"key {key!r} twice, line {line}")
+        self.key, self.line = key, line

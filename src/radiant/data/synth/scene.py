@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from radiant._atomic import atomic_path, write_json_atomic
+from radiant._atomic import atomic_directory, atomic_path, write_json_atomic
 from radiant.data.camera import Camera
 from radiant.data.colmap import write_colmap_model
 from radiant.data.synth.raycast import covisible_observations, render_image, trace_views
@@ -93,6 +93,16 @@ def _covis_job(
     return covisible_observations(world, [c for _, c in cams], pts, source, [i for i, _ in cams])
 
 
+def _is_synthetic_scene(folder: Path) -> bool:
+    """Whether ``folder`` holds a scene this module wrote (its scene.json says so)."""
+    import json
+
+    try:
+        return json.loads((folder / "scene.json").read_text()).get("generator") == "radiant.data.synth"
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def make_synthetic_scene(
     out_dir: str | Path,
     *,
@@ -126,6 +136,9 @@ def make_synthetic_scene(
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: output path exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not _is_synthetic_scene(out):
+        raise ValueError(f"{out}: the folder is not empty and holds no synthetic scene to replace; "
+                         f"give a new or empty folder")
     report: ProgressFn | None = _print_progress if progress is True else (progress or None)
     t0 = time.perf_counter()
     world = SyntheticWorld.generate(seed, extent)
@@ -140,103 +153,107 @@ def make_synthetic_scene(
         min_altitude=min_altitude,
         seed=seed,
     )
-    image_dir = out / "images"
-    image_dir.mkdir(parents=True, exist_ok=True)
-    per_image = [points // cameras + (1 if i < points % cameras else 0) for i in range(cameras)]
-    jobs = [(i, cam, per_image[i]) for i, cam in enumerate(survey.cameras)]
-    rendered_uv: list[tuple[int, np.ndarray]] = []
-    n_workers = max(1, min(int(workers), cameras))
-    pool = None
-    if n_workers == 1:
-        _worker_init(world, image_dir, supersample, seed)
-    else:
-        import multiprocessing as mp
+    final = out
+    # rendered into a fresh folder beside it, which replaces it when done: an interrupted run leaves
+    # nothing half-written, and a rerun replaces the earlier scene whole
+    with atomic_directory(final) as out:
+        image_dir = out / "images"
+        image_dir.mkdir(parents=True, exist_ok=True)
+        per_image = [points // cameras + (1 if i < points % cameras else 0) for i in range(cameras)]
+        jobs = [(i, cam, per_image[i]) for i, cam in enumerate(survey.cameras)]
+        rendered_uv: list[tuple[int, np.ndarray]] = []
+        n_workers = max(1, min(int(workers), cameras))
+        pool = None
+        if n_workers == 1:
+            _worker_init(world, image_dir, supersample, seed)
+        else:
+            import multiprocessing as mp
 
-        # spawn, not fork: the parent may hold OpenMP/torch threads that a fork would break
-        pool = mp.get_context("spawn").Pool(
-            n_workers, initializer=_worker_init, initargs=(world, image_dir, supersample, seed)
-        )
-    try:
-        rendered = (
-            map(_render_job, jobs) if pool is None else pool.imap_unordered(_render_job, jobs, chunksize=4)
-        )
-        for k, res in enumerate(rendered):
-            rendered_uv.append(res)
-            if report is not None:
-                report(k + 1, cameras, time.perf_counter() - t0)
-        rendered_uv.sort(key=lambda r: r[0])
-        results = _sample_points(world, [(i, survey.cameras[i], uv) for i, uv in rendered_uv])
-        names = {c.name for c in survey.cameras}
-        for stale in image_dir.glob("img_*.png"):  # left over from an earlier, larger run
-            if stale.name not in names:
-                stale.unlink()
-        all_pts: list[np.ndarray] = []
-        all_cols: list[np.ndarray] = []
-        observations: list[tuple[int, np.ndarray, np.ndarray]] = []
-        next_id = 0
-        for i, uv, pts_i, cols_i in results:
-            ids = np.arange(next_id, next_id + len(pts_i))
-            next_id += len(ids)
-            all_pts.append(pts_i)
-            all_cols.append(cols_i)
-            observations.append((i, uv, ids))
-        pts = np.concatenate(all_pts) if all_pts else np.zeros((0, 3))
-        cols = np.concatenate(all_cols) if all_cols else np.zeros((0, 3), np.uint8)
-        source = np.concatenate([np.full(len(ids), i) for i, _, ids in observations])
-        # the other views that see each point, in chunks of cameras
-        chunk = max(1, math.ceil(cameras / (4 * n_workers)))
-        covis_jobs = [
-            ([(i, survey.cameras[i]) for i in range(c0, min(cameras, c0 + chunk))], pts, source)
-            for c0 in range(0, cameras, chunk)
+            # spawn, not fork: the parent may hold OpenMP/torch threads that a fork would break
+            pool = mp.get_context("spawn").Pool(
+                n_workers, initializer=_worker_init, initargs=(world, image_dir, supersample, seed)
+            )
+        try:
+            rendered = (
+                map(_render_job, jobs) if pool is None else pool.imap_unordered(_render_job, jobs, chunksize=4)
+            )
+            for k, res in enumerate(rendered):
+                rendered_uv.append(res)
+                if report is not None:
+                    report(k + 1, cameras, time.perf_counter() - t0)
+            rendered_uv.sort(key=lambda r: r[0])
+            results = _sample_points(world, [(i, survey.cameras[i], uv) for i, uv in rendered_uv])
+            names = {c.name for c in survey.cameras}
+            for stale in image_dir.glob("img_*.png"):  # left over from an earlier, larger run
+                if stale.name not in names:
+                    stale.unlink()
+            all_pts: list[np.ndarray] = []
+            all_cols: list[np.ndarray] = []
+            observations: list[tuple[int, np.ndarray, np.ndarray]] = []
+            next_id = 0
+            for i, uv, pts_i, cols_i in results:
+                ids = np.arange(next_id, next_id + len(pts_i))
+                next_id += len(ids)
+                all_pts.append(pts_i)
+                all_cols.append(cols_i)
+                observations.append((i, uv, ids))
+            pts = np.concatenate(all_pts) if all_pts else np.zeros((0, 3))
+            cols = np.concatenate(all_cols) if all_cols else np.zeros((0, 3), np.uint8)
+            source = np.concatenate([np.full(len(ids), i) for i, _, ids in observations])
+            # the other views that see each point, in chunks of cameras
+            chunk = max(1, math.ceil(cameras / (4 * n_workers)))
+            covis_jobs = [
+                ([(i, survey.cameras[i]) for i in range(c0, min(cameras, c0 + chunk))], pts, source)
+                for c0 in range(0, cameras, chunk)
+            ]
+            covis_parts = map(_covis_job, covis_jobs) if pool is None else pool.imap(_covis_job, covis_jobs)
+            covis = [entry for part in covis_parts for entry in part]
+        finally:
+            if pool is not None:
+                pool.terminate()
+                pool.join()
+        # per camera (results are in camera order): its own samples, then the other points it sees
+        tracks = [
+            (np.concatenate([uv, uv_more]), np.concatenate([ids, ids_more]))
+            for (_, uv, ids), (uv_more, ids_more) in zip(observations, covis, strict=True)
         ]
-        covis_parts = map(_covis_job, covis_jobs) if pool is None else pool.imap(_covis_job, covis_jobs)
-        covis = [entry for part in covis_parts for entry in part]
-    finally:
-        if pool is not None:
-            pool.terminate()
-            pool.join()
-    # per camera (results are in camera order): its own samples, then the other points it sees
-    tracks = [
-        (np.concatenate([uv, uv_more]), np.concatenate([ids, ids_more]))
-        for (_, uv, ids), (uv_more, ids_more) in zip(observations, covis, strict=True)
-    ]
-    write_colmap_model(out / "sparse" / "0", survey.cameras, pts, cols, observations=tracks, binary=binary)
-    meta = {
-        "generator": "radiant.data.synth",
-        "generator_version": GENERATOR_VERSION,
-        "seed": seed,
-        "extent": extent,
-        "bounds": {
-            "min": [-extent, -extent, round(world.h_min, 4)],
-            "max": [
-                extent,
-                extent,
-                round(max([world.h_max] + [b.z_top + b.ridge for b in world.buildings]), 4),
-            ],
-        },
-        "up": [0.0, 0.0, 1.0],
-        "background": [0.0, 0.0, 0.0],
-        "sky": "none visible (all rays hit the ground); a ray that escaped would get a gradient from "
-        f"{SKY_HORIZON.tolist()} (horizon) to {SKY_ZENITH.tolist()} (zenith)",
-        "test_split": f"split.json: every {TEST_EVERY}th camera in capture order, a flight line's first camera "
-        "replaced by its second (radiant.data.synth.held_out_views)",
-        "cameras": cameras,
-        "width": width,
-        "height": height,
-        "supersample": supersample,
-        "survey": {
-            "strips": survey.strips,
-            "per_strip": survey.per_strip,
-            "altitude_above_terrain_max": survey.altitude,
-            "tilt_deg": survey.tilt_deg,
-            "hfov_deg": survey.hfov_deg,
-        },
-        "buildings": len(world.buildings),
-        "points": int(len(pts)),
-        "sun_direction": SUN_DIRECTION.tolist(),
-        "ambient": AMBIENT,
-        "format": "bin" if binary else "txt",
-    }
-    write_json_atomic(out / "split.json", {"test": held_out_views(survey)})
-    write_json_atomic(out / "scene.json", meta)
-    return out
+        write_colmap_model(out / "sparse" / "0", survey.cameras, pts, cols, observations=tracks, binary=binary)
+        meta = {
+            "generator": "radiant.data.synth",
+            "generator_version": GENERATOR_VERSION,
+            "seed": seed,
+            "extent": extent,
+            "bounds": {
+                "min": [-extent, -extent, round(world.h_min, 4)],
+                "max": [
+                    extent,
+                    extent,
+                    round(max([world.h_max] + [b.z_top + b.ridge for b in world.buildings]), 4),
+                ],
+            },
+            "up": [0.0, 0.0, 1.0],
+            "background": [0.0, 0.0, 0.0],
+            "sky": "none visible (all rays hit the ground); a ray that escaped would get a gradient from "
+            f"{SKY_HORIZON.tolist()} (horizon) to {SKY_ZENITH.tolist()} (zenith)",
+            "test_split": f"split.json: every {TEST_EVERY}th camera in capture order, a flight line's first camera "
+            "replaced by its second (radiant.data.synth.held_out_views)",
+            "cameras": cameras,
+            "width": width,
+            "height": height,
+            "supersample": supersample,
+            "survey": {
+                "strips": survey.strips,
+                "per_strip": survey.per_strip,
+                "altitude_above_terrain_max": survey.altitude,
+                "tilt_deg": survey.tilt_deg,
+                "hfov_deg": survey.hfov_deg,
+            },
+            "buildings": len(world.buildings),
+            "points": int(len(pts)),
+            "sun_direction": SUN_DIRECTION.tolist(),
+            "ambient": AMBIENT,
+            "format": "bin" if binary else "txt",
+        }
+        write_json_atomic(out / "split.json", {"test": held_out_views(survey)})
+        write_json_atomic(out / "scene.json", meta)
+    return final

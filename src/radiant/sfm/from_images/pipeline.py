@@ -141,7 +141,8 @@ def scene_from_images(
                                      f"needed): registered {_names(registered)}; not registered {_names(missing)}{split}")
         if missing:
             msg = f"{len(missing)} of {len(names)} photos not registered, left out of the scene: {_names(missing)}"
-            log.warning("%s: %s", images, msg)
+            if progress is None:  # (with progress output the line below says it; logging would say it twice)
+                log.warning("%s: %s", images, msg)
             say(f"[4/6 map] warning: {msg}")
         shutil.rmtree(work / "mapper")
 

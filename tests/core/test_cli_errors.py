@@ -1,0 +1,72 @@
+"""The command's errors: one line naming the file and the problem, no traceback; stops are clean."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from radiant.cli import main
+
+
+def test_paths_of_the_wrong_kind_are_one_line_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sys").mkdir()
+    csv = tmp_path / "cams.csv"
+    csv.write_text("a,0,0\nb,10,0\nc,0,10\nd,10,10\n")
+    assert main(["plan", "--scene", str(csv), "--system", "sys", "--out", "p.json"]) == 2
+    assert "sys: is a folder, not a system file" in capsys.readouterr().err
+    (tmp_path / "plans").mkdir()
+    assert main(["plan", "--scene", str(csv), "--system", "system1", "--out", "plans"]) == 2
+    assert "--out plans: is a folder" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cams.csv", "plans", "sys"]  # no figure landed here
+    (tmp_path / "afile").write_text("x")
+    assert main(["scene", "synth", "--out", "afile/scene", "--cameras", "4", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("radiant scene: error: ") and "Traceback" not in err
+    assert main(["plan", "--scene", str(csv), "--system", "system1", "--out", "p.json", "--calibrate"]) == 2
+    assert "not a CSV of positions" in capsys.readouterr().err
+    assert main(["scene", "synth", "--out", "s", "--fraction", "0.3"]) == 2
+    assert "give --extend-of BASE" in capsys.readouterr().err
+
+
+def test_a_key_given_twice_in_a_system_file_is_refused(tmp_path: Path) -> None:
+    from radiant.plan.system import SHIPPED_SYSTEMS, SystemFileError, load_system, resolve_system_path
+
+    text = resolve_system_path(SHIPPED_SYSTEMS[0]).read_text()
+    twice = tmp_path / "twice.yaml"
+    twice.write_text(text.replace("class: rtx4090, uplink: 7.5e6}", "class: rtx4090, uplink: 7.5e6, class: v100}", 1))
+    with pytest.raises(SystemFileError, match=r"twice.yaml:\d+: 'class' is given twice in one mapping"):
+        load_system(twice)
+    edges = tmp_path / "edges.yaml"
+    edges.write_text(text + "\nedges: []\n")
+    with pytest.raises(SystemFileError, match=r"edges.yaml:\d+: 'edges' is given twice"):
+        load_system(edges)
+    load_system(resolve_system_path(SHIPPED_SYSTEMS[0]))  # the shipped file itself is fine
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig, code, how", [(signal.SIGTERM, 143, "SIGTERM"), (signal.SIGINT, 130, "Ctrl-C")])
+def test_a_stopped_command_says_so_in_one_line(sig: int, code: int, how: str, tmp_path: Path) -> None:
+    """SIGTERM (timeout, a scheduler) ends a command as Ctrl-C does: no crash dump from pycolmap's
+    signal handler, no traceback, and an atomic output is not left half-written."""
+    out = tmp_path / "scene"
+    proc = subprocess.Popen([sys.executable, "-m", "radiant", "scene", "synth", "--out", str(out), "--cameras",
+                             "600", "--width", "320", "--height", "240", "--workers", "1"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    assert proc.stderr is not None
+    first = proc.stderr.readline()  # it has rendered its first images
+    time.sleep(0.5)
+    proc.send_signal(sig)
+    out_text, rest = proc.communicate(timeout=120)
+    err = first + rest
+    assert proc.returncode == code, err
+    assert f"radiant scene: interrupted ({how})" in err
+    assert "Traceback" not in err and "*** Aborted" not in err and "stack trace" not in err
+    assert not out.exists()
