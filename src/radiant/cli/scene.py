@@ -131,7 +131,8 @@ def _add_from_images(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
     f.add_argument("--max-image-size", type=_positive_int, default=DEFAULT_SFM_MAX_IMAGE_SIZE,
                    help=f"long side SIFT sees, px (default {DEFAULT_SFM_MAX_IMAGE_SIZE}; the photos are "
                    "undistorted at full size)")
-    f.add_argument("--max-features", type=_positive_int, default=8192, help="SIFT keypoints per photo (default 8192)")
+    f.add_argument("--max-features", type=_positive_int, default=8192, help="SIFT points per photo (default 8192; COLMAP keeps a point once per dominant "
+                                                                   "orientation, so a photo may hold somewhat more keypoints)")
     f.add_argument("--min-registered", type=float, default=0.5,
                    help="fraction of the photos that must register, else an error (default 0.5)")
     f.add_argument("--no-gps", action="store_true", help="do not align to EXIF GPS (estimate up instead)")
