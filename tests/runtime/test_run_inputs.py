@@ -54,7 +54,7 @@ def test_inputs_a_run_cannot_use_are_refused_before_any_device_trains(
     out = tmp_path / "run"
     with pytest.raises(ValueError, match=match):
         LocalExecutor(config(scene, tiny_system, out, **kw), log=lambda m: None).run()
-    assert not (out / "plan.json").exists()
+    assert not out.exists()  # nothing written, not even the folder
 
 
 def test_a_rerun_replaces_the_earlier_results_and_keeps_the_roles_work(tiny_system: Path, tmp_path: Path) -> None:

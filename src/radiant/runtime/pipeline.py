@@ -424,11 +424,11 @@ class Pipeline:
         from radiant.runtime.report import write_run_report
 
         out = Path(self.cfg.out)
-        out.mkdir(parents=True, exist_ok=True)
         t_start = time.perf_counter()
-        self.clear_results(out)
         try:
-            self.setup()
+            self.setup()  # (first: a run refused for its inputs leaves no folder behind)
+            out.mkdir(parents=True, exist_ok=True)
+            self.clear_results(out)
             self.plan()
             self.write_plan(out)
             t0 = time.perf_counter()
