@@ -152,3 +152,27 @@ def test_up_of_a_single_flight_line_is_not_a_tilted_plane() -> None:
     assert abs(up @ [1.0, 0.0, 0.0]) < 0.01  # square to the (fitted) line
     assert up @ [0.0, 0.0, 1.0] > 0.97  # against the view, not the fitted plane's normal
     np.testing.assert_allclose(estimate_up(centres), [0.0, 0.0, 1.0])
+
+
+def test_a_kept_initialisation_comes_back_as_it_was_with_its_cpu_time(tmp_path: Path) -> None:
+    """A restarted device reads its SfM back from the run folder (the role's CPU record beside it)."""
+    from radiant.runtime import store
+    from radiant.sfm.result import InitResult
+
+    calls: list[int] = []
+
+    def sfm(cameras: list, images: list, **kw) -> InitResult:
+        calls.append(1)
+        sum(i * i for i in range(200_000))  # some CPU time
+        return InitResult(points=np.ones((5, 3), np.float32), colors=np.zeros((5, 3), np.uint8), seconds=0.25,
+                          method="sfm", message="ok", n_images=2)
+
+    path = tmp_path / "init-key.npz"
+    first = store.cached_initializer(path, sfm)([], [])
+    again = store.cached_initializer(path, sfm)([], [])
+    assert calls == [1] and isinstance(again, InitResult)
+    assert again.seconds == first.seconds and again.method == "sfm" and again.n_images == 2
+    np.testing.assert_array_equal(again.points, first.points)
+    kept = store.kept_init(path)
+    assert kept is not None and kept.points == 5 and kept.seconds == 0.25
+    assert kept.cpu_seconds is not None and kept.cpu_seconds > 0

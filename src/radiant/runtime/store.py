@@ -76,6 +76,7 @@ def cached_initializer(path: Path, initializer: Callable[..., Any] | None) -> Ca
         if path.is_file():
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
+                meta.pop("cpu_seconds", None)  # the role's record (kept_init), not the result's
                 return InitResult(points=np.array(z["points"]), colors=np.array(z["colors"]), **meta)
         c0 = time.process_time()
         res = (initializer or initialize_points)(cameras, images, **kw)
