@@ -87,7 +87,9 @@ def test_no_role_assigns_another_roles_attributes() -> None:
     import radiant.runtime as rt
 
     private_state = {"_results", "_assignment", "_plan", "assignment", "results", "region_plan", "edge_plan"}
-    for path in Path(rt.__file__).parent.glob("*.py"):
+    paths = sorted(Path(rt.__file__).parent.rglob("*.py"))
+    assert any(p.parent.name == "roles" for p in paths)  # (the roles' own modules are checked too)
+    for path in paths:
         tree = ast.parse(path.read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.Assign | ast.AnnAssign | ast.AugAssign):

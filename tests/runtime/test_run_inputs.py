@@ -80,7 +80,7 @@ def test_a_resumed_device_reports_the_compute_of_its_whole_training(
         tiny_scene: Path, tiny_system: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Interrupted after its checkpoint at step 10 and resumed, a device's CPU time (and so its emulated
     time) counts the SfM and the steps before the checkpoint too, as the uninterrupted run's does."""
-    import radiant.runtime.roles as roles
+    import radiant.runtime.roles.device as device_role
     from radiant.errors import RunFailure
 
     clean = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "clean", checkpoint_every=10),
@@ -101,7 +101,7 @@ def test_a_resumed_device_reports_the_compute_of_its_whole_training(
 
     out = tmp_path / "run"
     with monkeypatch.context() as m:
-        m.setattr(roles, "_fault", stop_once)
+        m.setattr(device_role, "fault_hook", stop_once)
         with pytest.raises(RunFailure, match="device ea-d0 failed: .*stopped at step 15.*same command again"):
             LocalExecutor(config(tiny_scene, tiny_system, out, checkpoint_every=10), log=lambda m: None).run()
     resumed = LocalExecutor(config(tiny_scene, tiny_system, out, checkpoint_every=10), log=lambda m: None).run()
