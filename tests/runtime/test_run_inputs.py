@@ -72,7 +72,7 @@ def test_a_rerun_replaces_the_earlier_results_and_keeps_the_roles_work(tiny_syst
     Pipeline(config(tmp_path, tiny_system, out), LocalRunner(), log=logs.append).clear_results(out)
     assert sorted(p.name for p in out.iterdir()) == ["devices"]
     assert (out / "devices" / "d0" / "result.rdnt").read_text() == "finished work"
-    assert any("replacing the results of the run there before" in m and "global.ply" in m for m in logs)
+    assert any("replaced the results of the run there before" in m and "global.ply" in m for m in logs)
 
 
 @pytest.mark.slow

@@ -34,6 +34,7 @@ from radiant.plan.system import System
 from radiant.runtime.calibration import ProfileChoice
 from radiant.runtime.config import RunConfig
 from radiant.runtime.evaluation import Evaluator
+from radiant.runtime.inputs import check_run_inputs
 from radiant.runtime.messages import (
     CloudResult,
     DeviceResult,
@@ -44,7 +45,7 @@ from radiant.runtime.messages import (
 )
 from radiant.runtime.runner import Handle, RoleRunner
 from radiant.runtime.settings import RoleSettings, role_threads, settings_line
-from radiant.runtime.store import write_json
+from radiant.runtime.store import clear_run_results, write_json
 from radiant.runtime.transport import Link, Transport
 
 if TYPE_CHECKING:
@@ -136,33 +137,8 @@ class Pipeline:
                 raise ValueError(f"--inject-fault: no {f.role} named {f.name!r} in {self.system.source}")
 
     def check_inputs(self) -> None:
-        """What would otherwise fail only after every device had trained (or inside each device, as
-        a failure past its retries): no views to train or evaluate on, images too small for the
-        loss at this downscale, an image folder or a backend this machine does not have."""
-        cfg = self.cfg
-        if not self.train_names:
-            raise ValueError(f"{cfg.scene}: the scene has no training views")
-        if self.scores_test_views and not self.scene.test_cameras:
-            raise ValueError(f"{cfg.scene}: the scene has no test views to evaluate on (its split holds "
-                             f"none); a run scores its global model on them")
-        from radiant.metrics.image import SSIM_WIN_SIZE
-
-        small = min((self.loader.camera(c.name) for c in self.scene.cameras), key=lambda c: min(c.width, c.height))
-        if min(small.width, small.height) < SSIM_WIN_SIZE:
-            raise ValueError(f"{cfg.scene}: at --downscale {cfg.downscale:g} image {small.name} is {small.width}x"
-                             f"{small.height} px; training and evaluation need at least {SSIM_WIN_SIZE}x"
-                             f"{SSIM_WIN_SIZE} (the SSIM window): use a smaller --downscale")
-        if cfg.executor == "ray" and cfg.address is not None:
-            return  # the devices' folders and GPUs are on their own machines
-        for device, folder in cfg.image_roots.items():
-            if not folder.is_dir():
-                raise ValueError(f"--images-root {device}={folder}: no such folder on this machine")
-        if cfg.backend == "gsplat":
-            import torch
-
-            if not torch.cuda.is_available():
-                raise ValueError("--backend gsplat needs a CUDA GPU, and this machine has none "
-                                 "(use --backend native or auto)")
+        """Refuse, before any work, what the run could not use (``runtime.inputs``)."""
+        check_run_inputs(self.cfg, self.scene, self.loader, self.train_names, test_views=self.scores_test_views)
 
     def start_roles(self) -> None:
         """Build every role on the runner, with the transport between them."""
@@ -359,21 +335,10 @@ class Pipeline:
         return FusionOutcome(edges, cloud_result, r.transport, devices, failed)  # type: ignore[arg-type]
 
     def clear_results(self, out: Path) -> None:
-        """Remove what an earlier run wrote at the top of ``out`` (global.ply, metrics.json, ...), which
-        this run writes again: otherwise a rerun with other settings that stops early would leave
-        the earlier run's results beside this run's plan, looking like its own. The roles' finished
-        work (devices/, edges/, cloud/) stays: it is kept by task and reused where it still fits."""
-        import shutil
-
-        stale = [n for n in RESULT_FILES if (out / n).exists()]
-        if not stale:
-            return
-        self.log(f"{out}: replacing the results of the run there before ({', '.join(stale)})")
-        for n in stale:
-            if (out / n).is_dir():
-                shutil.rmtree(out / n)
-            else:
-                (out / n).unlink()
+        """Remove the earlier run's top-level results from ``out`` (``store.clear_run_results``), saying which."""
+        stale = clear_run_results(out, RESULT_FILES)
+        if stale:
+            self.log(f"{out}: replaced the results of the run there before ({', '.join(stale)})")
 
     def _kept(self) -> str:
         return (f"the work finished so far is kept in {self.cfg.out}: the same command again continues it "

@@ -146,3 +146,21 @@ class Inbox(Generic[M]):
                 if kept is not None:
                     self._got[name] = kept
         return [self._got[n] for n in self.order if n in self._got]
+
+
+def clear_run_results(out: Path, names: Sequence[str]) -> list[str]:
+    """Remove the files and folders ``names`` at the top of the run folder ``out``; the names removed.
+
+    A run writes them again (global.ply, metrics.json, ...): left from an earlier run, a rerun with
+    other settings that stopped early would show them beside its own plan, looking like its own. The
+    roles' finished work (devices/, edges/, cloud/) is not among them: it is kept by task and reused
+    where it still fits."""
+    import shutil
+
+    stale = [n for n in names if (out / n).exists()]
+    for n in stale:
+        if (out / n).is_dir():
+            shutil.rmtree(out / n)
+        else:
+            (out / n).unlink()
+    return stale
