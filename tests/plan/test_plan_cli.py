@@ -202,3 +202,28 @@ def test_csv_errors_name_the_line(tmp_path: Path, text: str, message: str) -> No
     path.write_text(text)
     with pytest.raises(ValueError, match=message):
         read_positions_csv(path)
+
+
+def test_plan_of_a_scene_plans_what_a_run_trains(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """A scene folder's test views are left out, as `radiant run` leaves them out (its split file, else
+    every 8th image by name); --all-cameras plans them too."""
+    import json
+
+    xy = lawnmower(6, 20.0)
+    centres = np.concatenate([xy, np.full((xy.shape[0], 1), 30.0)], axis=1)
+    scene = tmp_path / "scene"
+    _write_colmap(scene, centres)
+    n = xy.shape[0]
+
+    def planned(*extra: str) -> list[str]:
+        out = tmp_path / "p.json"
+        assert main(["plan", "--scene", str(scene), "--system", "system1", "--out", str(out), "--no-figures",
+                     *extra]) == 0
+        return [c for r in json.loads(out.read_text())["regions"] for c in r["cameras"]]
+
+    every_8th = {f"img_{i:04d}.png" for i in range(0, n, 8)}  # names sort as their indices here
+    assert sorted(planned()) == sorted({f"img_{i:04d}.png" for i in range(n)} - every_8th)
+    assert f"({len(every_8th)} test views left out" in capsys.readouterr().out
+    assert len(planned("--all-cameras")) == n
+    (scene / "split.json").write_text(json.dumps({"test": ["img_0001.png", "img_0002.png"]}))
+    assert len(planned()) == n - 2 and "img_0001.png" not in planned()

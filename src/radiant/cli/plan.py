@@ -135,8 +135,7 @@ def read_scene_ground(scene: str | Path, up: str = "0,0,1") -> tuple[list[str], 
         return read_positions_csv(p)
     if not p.is_dir():
         raise FileNotFoundError(f"scene {p} not found")
-    if (p / "transforms.json").is_file() and not any(
-            (d / f"images.{ext}").exists() for d in (p / "sparse" / "0", p / "sparse", p) for ext in ("bin", "txt")):
+    if _transforms_only(p):
         from radiant.data import load_scene  # a transforms.json scene (nerfstudio / instant-ngp layout)
 
         cams = load_scene(p).cameras
@@ -147,6 +146,33 @@ def read_scene_ground(scene: str | Path, up: str = "0,0,1") -> tuple[list[str], 
     if up_vec is None:
         up_vec = estimate_up(centres)
     return names, to_ground(centres, up_vec)
+
+
+def _transforms_only(scene: Path) -> bool:
+    """A transforms.json scene (nerfstudio / instant-ngp layout) with no COLMAP model beside it."""
+    return (scene / "transforms.json").is_file() and not any(
+        (d / f"images.{ext}").exists() for d in (scene / "sparse" / "0", scene / "sparse", scene) for ext in ("bin", "txt"))
+
+
+def training_views(scene: Path, names: list[str], xy: FloatArray) -> tuple[list[str], FloatArray, int]:
+    """The cameras a ``radiant run`` of ``scene`` plans: all but its test views (``split.json`` or
+    ``test.txt``, else every 8th by name, as ``radiant.data.load_scene`` splits); and how many left."""
+    from radiant.data.load import read_split_file
+    from radiant.data.scene import default_test_names
+
+    test: frozenset[str] | None = None
+    if _transforms_only(scene):
+        from radiant.data import load_scene
+
+        test = frozenset(load_scene(scene).test_names)  # its own split (val_filenames), if any
+    else:
+        test = read_split_file(scene, set(names))
+        if test is None:
+            test = default_test_names(names, 8)
+    keep = np.array([n not in test for n in names], dtype=bool)
+    if not keep.any():
+        raise ValueError(f"{scene}: every camera is a test view; --all-cameras plans them anyway")
+    return [n for n, k in zip(names, keep, strict=True) if k], xy[keep], int((~keep).sum())
 
 
 def calibrated_system(args: argparse.Namespace):  # -> radiant.plan.System
@@ -196,6 +222,11 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
     if out.is_dir():  # (checked first: the figures go beside it, and would land one folder up)
         raise ValueError(f"--out {out}: is a folder; give the plan file to write, e.g. {out / 'plan.json'}")
     names, xy = read_scene_ground(args.scene, args.up)
+    if Path(args.scene).is_dir() and not args.all_cameras:
+        names, xy, held_out = training_views(Path(args.scene), names, xy)
+        if held_out:
+            print(f"planning the scene's {len(names)} training views ({held_out} test views left out, as "
+                  f"radiant run does; --all-cameras plans them too)")
     system = load_system(resolve_system_path(args.system))
     if args.calibrate or args.profile is not None:
         system = calibrated_system(args)
@@ -246,6 +277,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--threshold", type=float, default=None, help="ARP threshold (default: the system file's)")
     p.add_argument("--max-iterations", type=int, default=None, help="ARP iteration cap (default: the system file's)")
     p.add_argument("--no-figures", action="store_true", help="do not write plan.png and convergence.png")
+    p.add_argument("--all-cameras", action="store_true",
+                   help="of a scene folder, plan every camera, its test views too (default: the training views, "
+                        "which radiant run plans)")
     g = p.add_argument_group("calibration", "plan on this host's measured costs for a run's configuration "
                              "(the options of radiant run; needs a scene with images)")
     g.add_argument("--calibrate", action="store_true",
