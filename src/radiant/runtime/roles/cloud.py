@@ -27,9 +27,9 @@ from radiant.runtime.messages import (
 )
 from radiant.runtime.roles.common import (
     CpuClock,
+    FusionRole,
     RoleFailure,
     compute_threads,
-    warm_up_role,
 )
 
 
@@ -59,9 +59,11 @@ class EdgeOracle:
         return float(self._ask(PlanQuery(self.name, 0, "capacity")).value)
 
 
-class Cloud:
+class Cloud(FusionRole):
     """The cloud: plans regions with the edges' completion-time answers (ARP or the even
     baseline), receives edge models, fuses them into the global model. No image access."""
+
+    config: CloudConfig
 
     def __init__(self, config: CloudConfig, *, views_cache: ViewsCache | None = None) -> None:
         if config.planner not in ("radiant", "even"):
@@ -72,14 +74,6 @@ class Cloud:
         self._plan: RegionPlan | None = None
         self._inbox = store.Inbox(self._path("received"), EdgeResult, [e.name for e in config.system.edges])
         self.node_id = "local"
-
-    def _path(self, *parts: str) -> Path | None:
-        return None if self.config.workdir is None else Path(self.config.workdir, *parts)
-
-    def prepare(self) -> None:
-        """Warm the fusion's software before edge models arrive (:func:`_warm`); a merge needs none."""
-        if self.config.fusion == "aggregate":
-            warm_up_role(self.config.aggregation.num_threads)
 
     def plan(self, camera_xy: np.ndarray, oracles: Sequence[EdgeOracle]) -> RegionPlan:
         """Regions over the training cameras' ground positions [N, 2], from the edges' answers."""

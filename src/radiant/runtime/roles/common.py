@@ -7,7 +7,10 @@ import os
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
+
+from radiant.aggregate.retrain import AggregateConfig
+from radiant.aggregate.strategy import FusionMode
 
 Initializer = Callable[..., Any]  # radiant.sfm.initialize_points-compatible
 
@@ -71,3 +74,28 @@ def warm_up_role(asked_threads: int | None) -> None:
     threads = compute_threads(asked_threads)
     set_threads(threads)  # also loads the native kernel
     warm_up(threads)
+
+
+class FusionConfig(Protocol):
+    """What :class:`FusionRole` reads of an edge's or the cloud's config."""
+
+    @property
+    def workdir(self) -> Path | None: ...
+    @property
+    def fusion(self) -> FusionMode: ...
+    @property
+    def aggregation(self) -> AggregateConfig: ...
+
+
+class FusionRole:
+    """What an edge and the cloud share: their folder in the run, and warming the fusion up."""
+
+    config: FusionConfig
+
+    def _path(self, *parts: str) -> Path | None:
+        return None if self.config.workdir is None else Path(self.config.workdir, *parts)
+
+    def prepare(self) -> None:
+        """Warm the fusion's software before models arrive (:func:`warm_up_role`); a merge needs none."""
+        if self.config.fusion == "aggregate":
+            warm_up_role(self.config.aggregation.num_threads)

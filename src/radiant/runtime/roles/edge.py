@@ -25,10 +25,10 @@ from radiant.runtime.messages import (
 )
 from radiant.runtime.roles.common import (
     CpuClock,
+    FusionRole,
     RoleFailure,
     compute_threads,
     fault_hook,
-    warm_up_role,
 )
 
 
@@ -46,9 +46,11 @@ class EdgeConfig:
     (fault injection)."""
 
 
-class Edge:
+class Edge(FusionRole):
     """An edge server: answers planning queries with RTP over its devices, splits its region into
     device tasks, receives device models and fuses them. No image access."""
+
+    config: EdgeConfig
 
     def __init__(self, config: EdgeConfig, *, views_cache: ViewsCache | None = None) -> None:
         self.config = config
@@ -59,14 +61,6 @@ class Edge:
         self._assignment: RegionAssignment | None = None
         self._inbox = store.Inbox(self._path("received"), DeviceResult, [d.name for d in config.spec.devices])
         self.node_id = "local"
-
-    def _path(self, *parts: str) -> Path | None:
-        return None if self.config.workdir is None else Path(self.config.workdir, *parts)
-
-    def prepare(self) -> None:
-        """Warm the fusion's software before device models arrive (:func:`_warm`); a merge needs none."""
-        if self.config.fusion == "aggregate":
-            warm_up_role(self.config.aggregation.num_threads)
 
     def answer(self, query: PlanQuery) -> PlanAnswer:
         """The only thing the cloud asks while planning: T^m for a camera count, or the capacity."""
