@@ -367,3 +367,28 @@ def test_a_long_density_step_is_checked_against_the_cameras_that_cross() -> None
     assert (np.bincount(res.labels, minlength=4) > 0).all()
     assert min(res.imbalance) <= 0.15
     assert res.times.max() <= 0.55 * res.start_times.max()
+
+
+@pytest.mark.parametrize("planner", ["radiant", "even"])
+def test_capacity_is_asked_once_and_its_error_names_the_system_file(planner: str) -> None:
+    """At run time each capacity question is a message to an edge: one per edge and plan."""
+    from radiant.plan.planner import plan_regions
+
+    doc = system_doc([{"name": "e0", "position_frac": [0.5, 0.5], "uplink": 1e7,
+                       "devices": [{"name": "d0", "class": "tiny", "uplink": 1e6}]}],
+                     {"tiny": {"train_s": [1.0], "init_s": [1.0], "model_bytes": [1.0], "max_images": 10}})
+    system = parse_system(doc, "tiny.yaml")
+    asked: list[int] = []
+
+    class Counting(LocalEdge):
+        def capacity(self) -> float:
+            asked.append(1)
+            return super().capacity()
+
+    with pytest.raises(InfeasibleSystemError, match=r"^tiny.yaml: the system cannot hold the scene"):
+        plan_regions(lawnmower(), system, [Counting(e) for e in system.edges], planner)
+    assert len(asked) == 1
+    asked.clear()
+    xy = lawnmower()[:8]  # within the 10 cameras the device takes
+    plan_regions(xy, system, [Counting(e) for e in system.edges], planner, max_iterations=5)
+    assert len(asked) == len(system.edges)

@@ -107,7 +107,10 @@ class ArpResult:
 
 def check_feasible(oracles: Sequence[EdgeOracle], n: int) -> None:
     """InfeasibleSystemError unless the edges' devices can hold ``n`` cameras in all."""
-    total = sum(o.capacity() for o in oracles)
+    _check_total_capacity(sum(o.capacity() for o in oracles), n)
+
+
+def _check_total_capacity(total: float, n: int) -> None:
     if total < n:
         raise InfeasibleSystemError(
             f"the system cannot hold the scene: its devices can take {total:g} cameras in all "
@@ -263,7 +266,9 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
     exy = np.ascontiguousarray(edge_xy, dtype=np.float64)
     m_count = exy.shape[0]
     assert len(oracles) == m_count
-    check_feasible(oracles, xy.shape[0])
+    # each edge's capacity asked once (at run time a question is a message to the edge)
+    caps = np.array([o.capacity() for o in oracles], dtype=np.float64)
+    _check_total_capacity(float(caps.sum()), xy.shape[0])
     d0 = camera_spacing(xy, seed) if step is None else float(step)
     if not (d0 > 0 and math.isfinite(d0)):
         raise ValueError(f"ARP step d must be a positive number (got {d0})")
@@ -276,7 +281,6 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
     first_camera = np.array([o.completion_time(1) for o in oracles], dtype=np.float64)
     idle = idle_edges(times, tiling.counts, first_camera)
     history = [working_imbalance(times, idle)]
-    caps = np.array([o.capacity() for o in oracles], dtype=np.float64)
 
     def rank(imb: float) -> tuple[int, float, float, float]:
         # plans rank by (misses the threshold, cameras over the edges' caps, slowest edge,

@@ -12,7 +12,8 @@ already includes its upload to the cloud) followed by the cloud aggregation.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -144,6 +145,15 @@ def check_camera_xy(camera_xy: npt.ArrayLike) -> FloatArray:
     return xy
 
 
+@contextmanager
+def _named(system: System) -> Iterator[None]:
+    """An InfeasibleSystemError raised inside names the system file."""
+    try:
+        yield
+    except InfeasibleSystemError as exc:
+        raise InfeasibleSystemError(f"{system.source}: {exc}") from None
+
+
 def plan_regions(camera_xy: npt.ArrayLike, system: System, oracles: Sequence[EdgeOracle],
                  planner: Planner = "radiant", *, seed: int = 0, step: float | None = None,
                  threshold: float | None = None, max_iterations: int | None = None) -> RegionTiling:
@@ -155,20 +165,19 @@ def plan_regions(camera_xy: npt.ArrayLike, system: System, oracles: Sequence[Edg
     if len(oracles) != len(system.edges):
         raise ValueError(f"{system.source}: {len(oracles)} edge oracles for {len(system.edges)} edges")
     edge_xy = system.edge_positions(xy)
-    try:
-        check_feasible(oracles, xy.shape[0])
-    except InfeasibleSystemError as exc:
-        raise InfeasibleSystemError(f"{system.source}: {exc}") from None
     if planner == "radiant":
-        res: ArpResult = run_arp(
-            xy, edge_xy, oracles,
-            threshold=system.arp.threshold if threshold is None else threshold,
-            max_iterations=system.arp.max_iterations if max_iterations is None else max_iterations,
-            step=system.arp.step if step is None else step, seed=seed)
+        with _named(system):  # (run_arp checks the capacities itself)
+            res: ArpResult = run_arp(
+                xy, edge_xy, oracles,
+                threshold=system.arp.threshold if threshold is None else threshold,
+                max_iterations=system.arp.max_iterations if max_iterations is None else max_iterations,
+                step=system.arp.step if step is None else step, seed=seed)
         regions, labels, bounds, times = res.regions, res.labels, res.bounds, res.times
         history, d0, iterations, converged = res.imbalance, res.step, res.iterations, res.converged
         start = res.start_times
     elif planner == "even":
+        with _named(system):
+            check_feasible(oracles, xy.shape[0])
         tiling = voronoi_plan(xy, edge_xy)
         regions, labels = tiling.regions, tiling.labels
         bounds = tiling.bounds_poly.bounds  # type: ignore[assignment]
