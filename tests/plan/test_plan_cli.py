@@ -73,11 +73,11 @@ def test_colmap_scene_ground_positions(tmp_path: Path) -> None:
     xy = lawnmower(6, 20.0)
     centres = np.concatenate([xy, np.full((xy.shape[0], 1), 30.0)], axis=1)
     _write_colmap(tmp_path / "scene", centres)
-    names, got = read_scene_ground(tmp_path / "scene")
+    names, got, _ = read_scene_ground(tmp_path / "scene")
     assert names == sorted(names) and len(names) == xy.shape[0]
     order = [int(n[4:8]) for n in names]
     np.testing.assert_allclose(got, xy[order], atol=1e-9)
-    names2, got2 = read_scene_ground(tmp_path / "scene", up="auto")
+    names2, got2, _ = read_scene_ground(tmp_path / "scene", up="auto")
     np.testing.assert_allclose(got2, xy[order], atol=1e-6)
     rc = main(["plan", "--scene", str(tmp_path / "scene"), "--system", "system1", "--out",
                str(tmp_path / "p.json"), "--no-figures"])

@@ -12,7 +12,7 @@ import csv
 import io
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -128,51 +128,43 @@ def _parse_csv_rows(path: Path, text: str) -> tuple[list[str], FloatArray]:
     return names, np.asarray(xy, dtype=np.float64).reshape(-1, 2)
 
 
-def read_scene_ground(scene: str | Path, up: str = "0,0,1") -> tuple[list[str], FloatArray]:
-    """Camera names and ground positions (N, 2) from a COLMAP directory or a CSV file."""
+class SceneGround(NamedTuple):
+    """The cameras a plan partitions: names, ground positions (N, 2), and how many test views of the
+    scene were left out."""
+
+    names: list[str]
+    xy: FloatArray
+    held_out: int = 0
+
+
+def read_scene_ground(scene: str | Path, up: str = "0,0,1", *, training_only: bool = False) -> SceneGround:
+    """Camera names and ground positions from a scene folder (COLMAP, transforms.json, Mega-NeRF) or a
+    CSV file. ``training_only``: of a scene folder, only the views a ``radiant run`` trains (its test
+    views left out, split as ``radiant.data.load_scene`` splits them)."""
+    from radiant.data.load import detect_layout, test_split
+
     p = Path(scene)
     if p.is_file():
-        return read_positions_csv(p)
+        return SceneGround(*read_positions_csv(p))
     if not p.is_dir():
         raise FileNotFoundError(f"scene {p} not found")
-    if _transforms_only(p):
-        from radiant.data import load_scene  # a transforms.json scene (nerfstudio / instant-ngp layout)
-
-        cams = load_scene(p).cameras
-        names, centres = [c.name for c in cams], np.stack([c.center for c in cams]).astype(np.float64)
-    else:
+    if detect_layout(p) == "colmap":  # poses only: no image need be present
         names, centres = read_colmap_centres(p)
+        test = test_split(p, names) if training_only else frozenset()
+    else:
+        from radiant.data import load_scene
+
+        sc = load_scene(p)
+        names, centres = [c.name for c in sc.cameras], np.stack([c.center for c in sc.cameras]).astype(np.float64)
+        test = sc.test_names if training_only else frozenset()
+    keep = np.array([n not in test for n in names], dtype=bool)
+    if not keep.any():
+        raise ValueError(f"{p}: every camera is a test view; --all-cameras plans them anyway")
     up_vec = _parse_up(up)
     if up_vec is None:
         up_vec = estimate_up(centres)
-    return names, to_ground(centres, up_vec)
-
-
-def _transforms_only(scene: Path) -> bool:
-    """A transforms.json scene (nerfstudio / instant-ngp layout) with no COLMAP model beside it."""
-    return (scene / "transforms.json").is_file() and not any(
-        (d / f"images.{ext}").exists() for d in (scene / "sparse" / "0", scene / "sparse", scene) for ext in ("bin", "txt"))
-
-
-def training_views(scene: Path, names: list[str], xy: FloatArray) -> tuple[list[str], FloatArray, int]:
-    """The cameras a ``radiant run`` of ``scene`` plans: all but its test views (``split.json`` or
-    ``test.txt``, else every 8th by name, as ``radiant.data.load_scene`` splits); and how many left."""
-    from radiant.data.load import read_split_file
-    from radiant.data.scene import default_test_names
-
-    test: frozenset[str] | None = None
-    if _transforms_only(scene):
-        from radiant.data import load_scene
-
-        test = frozenset(load_scene(scene).test_names)  # its own split (val_filenames), if any
-    else:
-        test = read_split_file(scene, set(names))
-        if test is None:
-            test = default_test_names(names, 8)
-    keep = np.array([n not in test for n in names], dtype=bool)
-    if not keep.any():
-        raise ValueError(f"{scene}: every camera is a test view; --all-cameras plans them anyway")
-    return [n for n, k in zip(names, keep, strict=True) if k], xy[keep], int((~keep).sum())
+    return SceneGround([n for n, k in zip(names, keep, strict=True) if k], to_ground(centres[keep], up_vec),
+                       int((~keep).sum()))
 
 
 def calibrated_system(args: argparse.Namespace):  # -> radiant.plan.System
@@ -221,12 +213,10 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
     out = Path(args.out)
     if out.is_dir():  # (checked first: the figures go beside it, and would land one folder up)
         raise ValueError(f"--out {out}: is a folder; give the plan file to write, e.g. {out / 'plan.json'}")
-    names, xy = read_scene_ground(args.scene, args.up)
-    if Path(args.scene).is_dir() and not args.all_cameras:
-        names, xy, held_out = training_views(Path(args.scene), names, xy)
-        if held_out:
-            print(f"planning the scene's {len(names)} training views ({held_out} test views left out, as "
-                  f"radiant run does; --all-cameras plans them too)")
+    names, xy, held_out = read_scene_ground(args.scene, args.up, training_only=not args.all_cameras)
+    if held_out:
+        print(f"planning the scene's {len(names)} training views ({held_out} test views left out, as "
+              f"radiant run does; --all-cameras plans them too)")
     system = load_system(resolve_system_path(args.system))
     if args.calibrate or args.profile is not None:
         system = calibrated_system(args)

@@ -128,9 +128,7 @@ def load_scene(
         raise SceneError(source, f"duplicate image names: {dup[:5]}")
     check_images(cameras, image_dir)
 
-    test = read_split_file(root, set(names))
-    if test is None:
-        test = own_test if own_test is not None else default_test_names(names, test_every) if test_every else frozenset()
+    test = test_split(root, names, own_test, test_every)
     return Scene(root=root, cameras=cameras, image_dir=image_dir, points=points, point_colors=colors,
                  up=resolve_up(up, cameras, default_up), test_names=test)
 
@@ -155,6 +153,19 @@ def estimate_aerial_up(cameras: list[Camera]) -> np.ndarray:
     """Normal of the plane through the camera centres, signed so the mean viewing direction
     points against it (cameras look down)."""
     return estimate_up(np.stack([c.center for c in cameras]), np.stack([c.forward for c in cameras]))
+
+
+def test_split(root: Path, names: Sequence[str], own_test: frozenset[str] | None = None,
+               test_every: int = 8) -> frozenset[str]:
+    """The test views of the scene at ``root`` with images ``names``: its ``split.json`` or
+    ``test.txt``, else the layout's own split (``own_test``), else every ``test_every``-th image by
+    name (none for 0)."""
+    test = read_split_file(root, set(names))
+    if test is not None:
+        return test
+    if own_test is not None:
+        return own_test
+    return default_test_names(list(names), test_every) if test_every else frozenset()
 
 
 def read_split_file(root: Path, names: set[str]) -> frozenset[str] | None:
