@@ -70,3 +70,18 @@ def test_a_stopped_command_says_so_in_one_line(sig: int, code: int, how: str, tm
     assert f"radiant scene: interrupted ({how})" in err
     assert "Traceback" not in err and "*** Aborted" not in err and "stack trace" not in err
     assert not out.exists()
+
+
+def test_a_reader_that_stops_reading_is_not_an_error(tmp_path: Path) -> None:
+    """`radiant plan ... | head -1`: the closed pipe ends the command quietly (exit 141, as a shell's
+    SIGPIPE would), not with an error line."""
+    csv = tmp_path / "cams.csv"
+    csv.write_text("".join(f"c{i},{i % 10},{i // 10}\n" for i in range(100)))
+    proc = subprocess.Popen([sys.executable, "-m", "radiant", "plan", "--scene", str(csv), "--system", "system2",
+                             "--out", str(tmp_path / "p.json"), "--no-figures"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # before the command has written anything
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert "error" not in err and "Traceback" not in err

@@ -96,6 +96,9 @@ def main(argv: list[str] | None = None) -> int:
     terminate_as_interrupt()
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # (stdout closed by the reader, e.g. `| head`): not the user's error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so the exit's flush stays quiet
+        return 141
     except (CLIError, ValueError, OSError, RunFailure) as exc:
         # OSError: a path that is a folder, a file where a folder must go, no permission, ...
         if os.environ.get(DEBUG_ENV):
