@@ -39,11 +39,11 @@ from radiant.data.synth.noise import hash01
 from radiant.data.synth.raycast import pixel_rays
 from radiant.data.synth.scene import (
     ProgressFn,
-    _covis_job,
     _print_progress,
     _render_job,
     _sample_points,
     _worker_init,
+    covisible_points,
 )
 from radiant.data.synth.survey import TEST_EVERY, Survey, held_out_views, view_matrix
 from radiant.data.synth.world import TOWN, SyntheticWorld
@@ -229,11 +229,7 @@ def _render_new(
         for i, uv, p, _ in results:
             own[i] = (uv, np.arange(next_id, next_id + len(p)))
             next_id += len(p)
-        chunk = max(1, math.ceil(len(cameras) / (4 * n_workers)))
-        covis_jobs = [([(i, cameras[i]) for i in range(c0, min(len(cameras), c0 + chunk))], pts, source)
-                      for c0 in range(0, len(cameras), chunk)]
-        parts = map(_covis_job, covis_jobs) if pool is None else pool.imap(_covis_job, covis_jobs)
-        covis = [entry for part in parts for entry in part]
+        covis = covisible_points(cameras, pts, source, pool, n_workers)
     finally:
         if pool is not None:
             pool.terminate()

@@ -12,7 +12,8 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from multiprocessing.pool import Pool
 from pathlib import Path
 
 import numpy as np
@@ -91,6 +92,18 @@ def _covis_job(
     cams, pts, source = job
     world = _WORKER_STATE[0][0]
     return covisible_observations(world, [c for _, c in cams], pts, source, [i for i, _ in cams])
+
+
+def covisible_points(cameras: Sequence[Camera], pts: np.ndarray, source: np.ndarray, pool: Pool | None,
+                     n_workers: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """For each camera, in order, the (uv, point ids) of the points of ``pts`` it sees besides its own
+    samples (``source``: the camera each point was sampled from), in chunks of cameras, on ``pool``
+    (its workers initialised by ``_worker_init``) or in this process (initialised likewise)."""
+    chunk = max(1, math.ceil(len(cameras) / (4 * n_workers)))
+    jobs = [([(i, cameras[i]) for i in range(c0, min(len(cameras), c0 + chunk))], pts, source)
+            for c0 in range(0, len(cameras), chunk)]
+    parts = map(_covis_job, jobs) if pool is None else pool.imap(_covis_job, jobs)
+    return [entry for part in parts for entry in part]
 
 
 def _is_synthetic_scene(folder: Path) -> bool:
@@ -200,14 +213,7 @@ def make_synthetic_scene(
             pts = np.concatenate(all_pts) if all_pts else np.zeros((0, 3))
             cols = np.concatenate(all_cols) if all_cols else np.zeros((0, 3), np.uint8)
             source = np.concatenate([np.full(len(ids), i) for i, _, ids in observations])
-            # the other views that see each point, in chunks of cameras
-            chunk = max(1, math.ceil(cameras / (4 * n_workers)))
-            covis_jobs = [
-                ([(i, survey.cameras[i]) for i in range(c0, min(cameras, c0 + chunk))], pts, source)
-                for c0 in range(0, cameras, chunk)
-            ]
-            covis_parts = map(_covis_job, covis_jobs) if pool is None else pool.imap(_covis_job, covis_jobs)
-            covis = [entry for part in covis_parts for entry in part]
+            covis = covisible_points(survey.cameras, pts, source, pool, n_workers)
         finally:
             if pool is not None:
                 pool.terminate()
