@@ -303,6 +303,35 @@ def test_plan_calibrate_plans_on_the_run_profile(tiny_scene: Path, tiny_system: 
     assert main([*common, "--out", str(tmp_path / "x.json"), "--calibrate", "--profile", "p.json"]) == 2
 
 
+def test_plan_calibrate_measures_the_profile_radiant_run_then_reuses(tiny_scene: Path, tiny_system: Path,
+                                                                      tmp_path: Path,
+                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """``radiant plan --calibrate`` with a run's options writes the cache entry ``radiant run`` with
+    the same options reads: the same executor (Ray's one thread per device and a count per core, by
+    default), epochs, fusion and training options, so the run that follows does not calibrate again."""
+    from radiant.cli import build_parser, main
+    from radiant.cli.run import run_config_from_args
+
+    calls: list[tuple[int, ...]] = []
+    monkeypatch.setattr(calibration, "measure_costs", _fake_points(calls))
+    cache = tmp_path / "cache"
+    options = ["--scene", str(tiny_scene), "--system", str(tiny_system), "--profile-cache", str(cache),
+               "--schedule", "short", "--steps-per-image", "8", "--cloud-epochs", "3", "--downscale", "2"]
+
+    def run_profile(*extra: str) -> str:
+        args = build_parser().parse_args(["run", *options, "--out", str(tmp_path / "run"), *extra])
+        ex = LocalExecutor(run_config_from_args(args), log=lambda _m: None)
+        ex.prepare()
+        return ex.profile_choice.source
+
+    assert main(["plan", *options, "--out", str(tmp_path / "plan.json"), "--calibrate", "--no-figures"]) == 0
+    assert len(calls) == 1
+    assert run_profile() == "cached" and len(calls) == 1
+    # another configuration is another entry: the local executor's threads, other epochs
+    assert run_profile("--executor", "local") == "calibrated" and len(calls) == 2
+    assert run_profile("--cloud-epochs", "5") == "calibrated" and len(calls) == 3
+
+
 def test_calibration_runs_sfm_at_the_devices_sfm_size(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
     """A run trained at 1/2 size: its devices run SfM on the full-size images (issue 15), so the
     calibration's measured jobs must too (it fitted 2.5-3.2x too few Gaussians when it did not)."""

@@ -169,10 +169,9 @@ def read_scene_ground(scene: str | Path, up: str = "0,0,1", *, training_only: bo
 
 def calibrated_system(args: argparse.Namespace):  # -> radiant.plan.System
     """The system on the profile a ``radiant run`` with these options would plan with
-    (``--calibrate``: measured on this host for the configuration, or its cached profile)."""
-    from radiant.cli.run import parse_counts
-    from radiant.plan.system import resolve_system_path
-    from radiant.runtime.config import RunConfig
+    (``--calibrate``: measured on this host for the configuration, or its cached profile; the same
+    cache entry, so the run that follows reuses it)."""
+    from radiant.cli.run import run_config_from_args
     from radiant.runtime.executor import LocalExecutor
 
     if args.calibrate and args.profile is not None:
@@ -180,14 +179,14 @@ def calibrated_system(args: argparse.Namespace):  # -> radiant.plan.System
     if Path(args.scene).is_file():
         raise ValueError(f"--scene {args.scene}: --calibrate and --profile plan a run of a scene folder (its images "
                          f"and cameras set the configuration), not a CSV of positions")
-    cfg = RunConfig(scene=Path(args.scene), system=resolve_system_path(args.system), out=Path(args.out).parent,
-                    planner=args.planner, steps_scaler=args.steps_scaler, iters=args.iters, epochs=args.epochs,
-                    downscale=args.downscale, schedule=args.schedule, backend=args.backend, num_threads=args.threads,
-                    step_rule=args.step_rule, steps_per_image=args.steps_per_image,
-                    profile="calibrate" if args.calibrate else args.profile,
-                    profile_cache=None if args.profile_cache is None else Path(args.profile_cache),
-                    profile_counts=parse_counts(args.profile_counts), progress=False, seed=args.seed)
-    ex = LocalExecutor(cfg)
+    # radiant run's own configuration of these options: only planned here, so nothing of what the run
+    # does after planning (faults, retries, image folders, progress) matters
+    as_run = argparse.Namespace(**{**vars(args), "profile": "calibrate" if args.calibrate else args.profile,
+                                   "address": None, "checkpoint_every": None, "retries": 2,
+                                   "on_device_failure": "fail", "inject_fault": None, "images_root": None,
+                                   "no_lpips": True, "no_progress": True})
+    cfg = run_config_from_args(as_run, Path(args.out).parent)
+    ex = LocalExecutor(cfg)  # prepares only: no role starts, the executor's kind sets the calibration's
     ex.scores_test_views = False  # only planned: a scene without test views is fine
     ex.prepare()
     print(f"cost profile: {ex.profile_choice.source} ({ex.profile_choice.path}), measured in "
@@ -271,18 +270,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
                    help="of a scene folder, plan every camera, its test views too (default: the training views, "
                         "which radiant run plans)")
     g = p.add_argument_group("calibration", "plan on this host's measured costs for a run's configuration "
-                             "(the options of radiant run; needs a scene with images)")
+                             "(the options of radiant run, with its defaults; needs a scene with images)")
     g.add_argument("--calibrate", action="store_true",
-                   help="measure (or reuse the cached) profile of this configuration on this host")
+                   help="measure (or reuse the cached) profile of this configuration on this host: the profile "
+                        "radiant run with the same options plans with (and then reuses)")
     g.add_argument("--profile", default=None, metavar="PATH", help="plan on this profiles.json instead")
-    g.add_argument("--downscale", type=float, default=1.0, help="image downscale of the run (default 1)")
-    g.add_argument("--iters", type=int, default=20_000, help="device steps under --step-rule fixed (default 20000)")
-    g.add_argument("--steps-scaler", type=float, default=1.0, help="multiplies every device step count (default 1)")
-    g.add_argument("--schedule", choices=("paper", "short"), default="paper", help="training schedule (default paper)")
-    g.add_argument("--epochs", type=int, default=None, help="aggregation epochs (default: 10 at edges, the system's at the cloud)")
-    g.add_argument("--threads", type=int, default=None, help="CPU threads per role (default: all cores)")
-    g.add_argument("--backend", default="auto", help="rasterizer backend (default auto)")
-    from radiant.cli.run import add_profile_options
+    from radiant.cli.run import (add_epoch_options, add_executor_option, add_fusion_options, add_job_options,
+                                 add_profile_options)
 
+    add_executor_option(g, help="the run's executor, whose device jobs the calibration measures: ray (one thread "
+                                "per device by default, as many counts at once as devices share this host) or "
+                                "local (all cores, one count after another) (default ray, as radiant run)")
+    add_job_options(g)
+    add_epoch_options(g)
+    add_fusion_options(g)
     add_profile_options(g)
     p.set_defaults(func=run)

@@ -45,6 +45,16 @@ def add_run_options(p: argparse.ArgumentParser, *, schedule_default: str = "pape
                     downscale_default: float = 1.0) -> None:
     """The training and fusion options shared by ``radiant run`` and the experiments."""
     p.add_argument("--planner", choices=("radiant", "even"), default="radiant", help=_doc("planner", "radiant"))
+    add_job_options(p, schedule_default=schedule_default, downscale_default=downscale_default)
+    p.add_argument("--seed", type=int, default=0, help=_doc("seed", 0))
+    p.add_argument("--no-lpips", action="store_true", help="skip LPIPS (reported as null with the reason)")
+    p.add_argument("--no-progress", action="store_true", help="no per-step progress bars")
+
+
+def add_job_options(p: argparse._ActionsContainer, *, schedule_default: str = "paper",
+                    downscale_default: float = 1.0) -> None:
+    """What a device's training and a fusion's work depend on (so a calibration's key does too):
+    ``radiant run``'s options that ``radiant plan --calibrate`` shares."""
     p.add_argument("--steps-scaler", type=float, default=None, help=_doc("steps_scaler", 1.0))
     p.add_argument("--iters", type=int, default=20_000, help=_doc("iters", 20000))
     p.add_argument("--schedule", choices=("paper", "short"), default=schedule_default,
@@ -57,9 +67,6 @@ def add_run_options(p: argparse.ArgumentParser, *, schedule_default: str = "pape
     p.add_argument("--aggregation", choices=("owned", "paper"), default="owned", help=_doc("aggregation", "owned"))
     p.add_argument("--threads", type=int, default=None, help=_doc("num_threads"))
     p.add_argument("--backend", default="auto", help=_doc("backend", "auto"))
-    p.add_argument("--seed", type=int, default=0, help=_doc("seed", 0))
-    p.add_argument("--no-lpips", action="store_true", help="skip LPIPS (reported as null with the reason)")
-    p.add_argument("--no-progress", action="store_true", help="no per-step progress bars")
 
 
 def parse_image_roots(items: list[str] | None) -> dict[str, Path]:
@@ -105,11 +112,22 @@ def parse_counts(text: str | None) -> tuple[int, ...]:
     return counts
 
 
-def add_epoch_options(p: argparse.ArgumentParser) -> None:
+def add_epoch_options(p: argparse._ActionsContainer) -> None:
     """The aggregation epochs at the edges and the cloud (``radiant run`` and ``radiant extend``)."""
     p.add_argument("--epochs", type=int, default=None, help=_doc("epochs"))
     p.add_argument("--edge-epochs", type=int, default=None, help=_doc("edge_epochs"))
     p.add_argument("--cloud-epochs", type=int, default=None, help=_doc("cloud_epochs"))
+
+
+def add_fusion_options(p: argparse._ActionsContainer) -> None:
+    """How the edges and the cloud fuse (``radiant run`` and ``radiant plan --calibrate``)."""
+    p.add_argument("--edge-fusion", choices=FUSION_CHOICES, default="aggregate",
+                   help=_doc("edge_mode", "aggregate"))
+    p.add_argument("--cloud-fusion", choices=FUSION_CHOICES, default=None, help=_doc("cloud_mode"))
+
+
+def add_executor_option(p: argparse._ActionsContainer, help: str | None = None) -> None:
+    p.add_argument("--executor", choices=("ray", "local"), default="ray", help=help or _doc("executor", "ray"))
 
 
 def add_profile_options(p: argparse._ActionsContainer) -> None:
@@ -157,10 +175,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help=_doc("out"))
     p.add_argument("--resume", default=None, metavar="RUNDIR", help="continue a stopped run in RUNDIR")
     add_epoch_options(p)
-    p.add_argument("--edge-fusion", choices=FUSION_CHOICES, default="aggregate",
-                   help=_doc("edge_mode", "aggregate"))
-    p.add_argument("--cloud-fusion", choices=FUSION_CHOICES, default=None, help=_doc("cloud_mode"))
-    p.add_argument("--executor", choices=("ray", "local"), default="ray", help=_doc("executor", "ray"))
+    add_fusion_options(p)
+    add_executor_option(p)
     p.add_argument("--address", default=None, help=_doc("address"))
     p.add_argument("--checkpoint-every", type=int, default=None, help=_doc("checkpoint_every"))
     p.add_argument("--retries", type=int, default=2, help=_doc("retries", 2))
