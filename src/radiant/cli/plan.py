@@ -275,8 +275,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
                    help="measure (or reuse the cached) profile of this configuration on this host: the profile "
                         "radiant run with the same options plans with (and then reuses)")
     g.add_argument("--profile", default=None, metavar="PATH", help="plan on this profiles.json instead")
-    from radiant.cli.run import (add_epoch_options, add_executor_option, add_fusion_options, add_job_options,
-                                 add_profile_options)
+    from radiant.cli.run import (
+        add_epoch_options,
+        add_executor_option,
+        add_fusion_options,
+        add_job_options,
+        add_profile_options,
+    )
 
     add_executor_option(g, help="the run's executor, whose device jobs the calibration measures: ray (one thread "
                                 "per device by default, as many counts at once as devices share this host) or "
