@@ -1,23 +1,96 @@
 """The native Adam step (radiant.train.adam) against torch.optim.Adam."""
 
+import copy
+import subprocess
+import sys
+
 import pytest
 import torch
 
 from radiant.render import native
-from radiant.train.adam import step_and_zero_grad
+from radiant.train.adam import CpuAdam, step_and_zero_grad
 
 pytestmark = pytest.mark.skipif(not native.is_available(), reason="native library not built")
 
 SHAPES = {"means": (700, 3), "quats": (700, 4), "opacities": (700,), "shN": (700, 15, 3)}
 
 
+LRS = {"means": 1e-3, "quats": 1e-2, "opacities": 5e-2, "shN": 1.25e-4}
+
+
 def make(fused: bool) -> tuple[dict[str, torch.nn.Parameter], dict[str, torch.optim.Adam]]:
     g = torch.Generator().manual_seed(0)
     params = {k: torch.nn.Parameter(torch.randn(s, generator=g)) for k, s in SHAPES.items()}
-    lrs = {"means": 1e-3, "quats": 1e-2, "opacities": 5e-2, "shN": 1.25e-4}
-    opts = {k: torch.optim.Adam([{"params": [p], "lr": lrs[k], "name": k}], eps=1e-15, fused=fused)
+    opts = {k: torch.optim.Adam([{"params": [p], "lr": LRS[k], "name": k}], eps=1e-15, fused=fused)
             for k, p in params.items()}  # fmt: skip
     return params, opts
+
+
+def make_cpu_adam() -> tuple[dict[str, torch.nn.Parameter], dict[str, CpuAdam]]:
+    g = torch.Generator().manual_seed(0)
+    params = {k: torch.nn.Parameter(torch.randn(s, generator=g)) for k, s in SHAPES.items()}
+    return params, {k: CpuAdam([{"params": [p], "lr": LRS[k], "name": k}], eps=1e-15) for k, p in params.items()}
+
+
+def grads_at(step: int, g: torch.Generator) -> dict[str, torch.Tensor]:
+    grads = {k: torch.randn(s, generator=g) * (10.0 ** (step % 3 - 1)) for k, s in SHAPES.items()}
+    grads["shN"][:300] = 0
+    return grads
+
+
+def test_cpu_adam_is_torch_adam_for_the_native_step_its_own_step_and_checkpoints() -> None:
+    """CpuAdam stepped natively is torch's fused Adam stepped natively, bit for bit; its own step is
+    torch's update; its state_dict is torch's, and each loads the other's."""
+    ours, ours_opt = make_cpu_adam()
+    ref, ref_opt = make(True)
+    plain, plain_opt = make_cpu_adam()  # CpuAdam.step, torch's update in plain tensor operations
+    g = torch.Generator().manual_seed(1)
+    for step in range(8):
+        grads = grads_at(step, g)
+        for k in SHAPES:
+            ours[k].grad, ref[k].grad, plain[k].grad = grads[k].clone(), grads[k].clone(), grads[k].clone()
+        step_and_zero_grad(ours_opt.values())
+        step_and_zero_grad(ref_opt.values())
+        for opt in plain_opt.values():
+            opt.step()
+            opt.zero_grad()
+    for k in SHAPES:
+        assert torch.equal(ours[k].detach(), ref[k].detach())
+        torch.testing.assert_close(plain[k].detach(), ref[k].detach(), rtol=1e-5, atol=1e-6)
+        a, b = ours_opt[k].state_dict(), ref_opt[k].state_dict()
+        assert a["param_groups"] == b["param_groups"]
+        assert a["state"].keys() == b["state"].keys() == {0}
+        for key in ("step", "exp_avg", "exp_avg_sq"):
+            assert a["state"][0][key].dtype == b["state"][0][key].dtype
+            assert torch.equal(a["state"][0][key], b["state"][0][key])
+    # torch's state into a CpuAdam and CpuAdam's into torch's (copied, as a checkpoint does): the
+    # next steps agree bit for bit
+    for k in SHAPES:
+        fresh = CpuAdam([{"params": [ours[k]], "lr": 1.0, "name": k}], eps=1e-15)
+        fresh.load_state_dict(copy.deepcopy(ref_opt[k].state_dict()))
+        assert fresh.param_groups[0]["lr"] == LRS[k]
+        back = torch.optim.Adam([{"params": [ref[k]], "lr": 1.0, "name": k}], eps=1e-15, fused=True)
+        back.load_state_dict(copy.deepcopy(ours_opt[k].state_dict()))
+        ours_opt[k], ref_opt[k] = fresh, back
+    grads = grads_at(9, g)
+    for k in SHAPES:
+        ours[k].grad, ref[k].grad = grads[k].clone(), grads[k].clone()
+    step_and_zero_grad(ours_opt.values())
+    step_and_zero_grad(ref_opt.values())
+    for k in SHAPES:
+        assert torch.equal(ours[k].detach(), ref[k].detach())
+    with pytest.raises(ValueError, match="different number"):
+        CpuAdam([{"params": [ours["means"], ours["quats"]]}]).load_state_dict(ref_opt["means"].state_dict())
+    with pytest.raises(ValueError, match="weight decay"):
+        CpuAdam([{"params": [ours["means"]], "weight_decay": 0.1}])
+
+
+def test_training_on_the_cpu_does_not_import_torch_s_compiler() -> None:
+    """The reason CpuAdam exists: a torch optimiser imports torch._dynamo (2.3 s a process)."""
+    code = ("import sys; from radiant.train.warmup import warm_up; warm_up(1, steps=3); "
+            "print('torch._dynamo' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "False"
 
 
 @pytest.mark.parametrize("fused", [True, False])

@@ -92,7 +92,7 @@ def run_train(spec: dict[str, Any], scene_dir: Path) -> dict[str, Any]:
 
     from radiant._malloc import retain_freed_memory
     from radiant.render import rasterize, set_num_threads
-    from radiant.train.adam import step_and_zero_grad
+    from radiant.train.adam import CpuAdam, step_and_zero_grad
     from radiant.train.losses import photometric_loss
 
     retain_freed_memory()  # as the trainer: each step reallocates its gradients from the heap
@@ -119,9 +119,8 @@ def run_train(spec: dict[str, Any], scene_dir: Path) -> dict[str, Any]:
     extent = float((cam_centres - cam_centres.mean(0)).norm(dim=1).max()) * 1.1
     lrs = {"means": 1.6e-4 * extent, "scales": 5e-3, "quats": 1e-3, "opacities": 5e-2, "sh0": 2.5e-3,
            "shN": 2.5e-3 / 20}  # fmt: skip
-    # one fused Adam per parameter, stepped by the trainer's native step (radiant.train.adam)
-    opts = {k: torch.optim.Adam([{"params": [p], "lr": lrs[k], "name": k}], eps=1e-15, fused=True)
-            for k, p in params.items()}  # fmt: skip
+    # one Adam per parameter, the trainer's (radiant.train.adam), stepped natively as it steps them
+    opts = {k: CpuAdam([{"params": [p], "lr": lrs[k], "name": k}], eps=1e-15) for k, p in params.items()}
     counts: tuple[int, ...] = spec.get("thread_counts", (spec["threads"],))
     keys = ("render", "loss", "backward", "adam", "step")
     parts: dict[int, dict[str, list[float]]] = {t: {k: [] for k in keys} for t in counts}

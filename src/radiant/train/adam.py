@@ -13,12 +13,21 @@ the CPU) takes torch's own ``step``.
 the other rows are taken as zero (``rd_adam_step_masked``), bit for bit what ``p.grad[~trainable]
 = 0`` before the step gives, without writing them; from a fresh optimiser those rows then keep
 their values exactly. An optimiser on torch's ``step`` gets its other rows' gradients zeroed.
+
+:class:`CpuAdam` holds what the trainer uses of ``torch.optim.Adam`` on the CPU (its groups, its
+state, its ``state_dict`` in torch's format) without torch's optimiser machinery: constructing a
+torch optimiser imports ``torch._dynamo`` (``Optimizer.add_param_group`` is wrapped by
+``torch._disable_dynamo``), 2.3 s of CPU in every process that trains (torch 2.15, the 2-core AMD
+EPYC), and nothing of torch's optimiser besides its state runs on the CPU path.
 """
 
 from __future__ import annotations
 
 import ctypes
-from collections.abc import Iterable
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -45,6 +54,96 @@ def _plain_cpu_f32(t: Tensor) -> bool:
     return t.dtype is torch.float32 and t.device.type == "cpu" and t.is_contiguous()
 
 
+class CpuAdam:
+    """``torch.optim.Adam(groups, lr=..., betas=..., eps=..., fused=True)`` as the trainer uses it on
+    the CPU: ``param_groups`` (learning rates edited as it trains), ``state[p]`` with ``step``
+    (a float32 scalar tensor), ``exp_avg`` and ``exp_avg_sq`` (edited by densification), and
+    ``state_dict()`` / ``load_state_dict()`` in torch's format, so a checkpoint written by either
+    loads into the other. :func:`step_and_zero_grad` steps it natively, as it steps torch's Adam;
+    :meth:`step` is torch's update in plain tensor operations, for tensors the native step does
+    not cover."""
+
+    #: A torch Adam group's settings, as ``torch.optim.Adam`` lists them in its ``state_dict``.
+    DEFAULTS: Mapping[str, Any] = {"lr": 1e-3, "betas": (0.9, 0.999), "eps": 1e-8, "weight_decay": 0,
+                                   "amsgrad": False, "maximize": False, "foreach": None, "capturable": False,
+                                   "differentiable": False, "fused": True, "decoupled_weight_decay": False}
+
+    def __init__(self, groups: Iterable[Mapping[str, Any]], *, lr: float = 1e-3,
+                 betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8) -> None:
+        base = {**self.DEFAULTS, "lr": lr, "betas": betas, "eps": eps}
+        self.param_groups: list[dict[str, Any]] = []
+        for g in groups:
+            group = {**base, **g, "params": list(g["params"])}
+            if not group["params"]:
+                raise ValueError("CpuAdam: a parameter group without parameters")
+            if group["weight_decay"] != 0 or group["amsgrad"] or group["maximize"]:
+                raise ValueError("CpuAdam: no weight decay, amsgrad or maximize (torch.optim.Adam has them)")
+            self.param_groups.append(group)
+        if not self.param_groups:
+            raise ValueError("CpuAdam: no parameter groups")
+        self.state: defaultdict[Tensor, dict[str, Tensor]] = defaultdict(dict)
+
+    def state_dict(self) -> dict[str, Any]:
+        """torch's ``Optimizer.state_dict()``: the state keyed by each parameter's index in the groups."""
+        index: dict[int, int] = {}
+        groups = []
+        for g in self.param_groups:
+            ids = [index.setdefault(id(p), len(index)) for p in g["params"]]
+            groups.append({**{k: v for k, v in g.items() if k != "params"}, "params": ids})
+        state = {index[id(p)]: dict(s) for p, s in self.state.items() if id(p) in index and s}
+        return {"state": state, "param_groups": groups}
+
+    def load_state_dict(self, state_dict: Mapping[str, Any]) -> None:
+        """torch's ``Optimizer.load_state_dict``: the groups' settings and the state of each
+        parameter, matched by its index; the moments on the parameter's device and dtype."""
+        groups = state_dict["param_groups"]
+        if len(groups) != len(self.param_groups) or any(
+                len(a["params"]) != len(b["params"]) for a, b in zip(groups, self.param_groups, strict=True)):
+            raise ValueError("loaded state dict has a different number of parameter groups or parameters")
+        by_index = {i: p for g, saved in zip(self.param_groups, groups, strict=True)
+                    for i, p in zip(saved["params"], g["params"], strict=True)}
+        self.state = defaultdict(dict)
+        for i, s in state_dict["state"].items():
+            p = by_index[int(i)]
+            self.state[p] = {k: (v.detach().to(torch.float32).clone() if k == "step"
+                                 else v.detach().to(device=p.device, dtype=p.dtype).clone())
+                             for k, v in s.items()}
+        for g, saved in zip(self.param_groups, groups, strict=True):
+            g.update({k: v for k, v in saved.items() if k != "params"})
+
+    @torch.no_grad()
+    def step(self) -> None:
+        """torch's Adam update of every parameter with a gradient (no weight decay, amsgrad or maximize)."""
+        for g in self.param_groups:
+            beta1, beta2 = g["betas"]
+            for p in g["params"]:
+                if p.grad is None:
+                    continue
+                s = self.state[p]
+                if not s:
+                    s["step"] = torch.zeros((), dtype=torch.float32)
+                    s["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                    s["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                s["step"] += 1
+                t = float(s["step"])
+                s["exp_avg"].lerp_(p.grad, 1 - beta1)
+                s["exp_avg_sq"].mul_(beta2).addcmul_(p.grad, p.grad, value=1 - beta2)
+                denom = (s["exp_avg_sq"].sqrt() / math.sqrt(1 - beta2 ** t)).add_(g["eps"])
+                p.addcdiv_(s["exp_avg"], denom, value=-g["lr"] / (1 - beta1 ** t))
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        for g in self.param_groups:
+            for p in g["params"]:
+                if set_to_none:
+                    p.grad = None
+                elif p.grad is not None:
+                    p.grad.zero_()
+
+
+#: An optimiser :func:`step_and_zero_grad` steps.
+Optimiser = torch.optim.Optimizer | CpuAdam
+
+
 class _Batch:
     """The tensors of one (beta1, beta2, eps) setting, for one native call."""
 
@@ -66,10 +165,10 @@ class _Batch:
             p.grad = None  # zero_grad(set_to_none=True)
 
 
-def _collect(opt: torch.optim.Optimizer, batches: dict[tuple[float, float, float], _Batch]) -> bool:
+def _collect(opt: Optimiser, batches: dict[tuple[float, float, float], _Batch]) -> bool:
     """Adds the optimiser's tensors to the batch of its hyper-parameters; False (nothing added) when
     the native update does not cover it."""
-    if type(opt) is not torch.optim.Adam:
+    if type(opt) is not torch.optim.Adam and not isinstance(opt, CpuAdam):
         return False
     found = []
     for group in opt.param_groups:
@@ -108,7 +207,7 @@ def _collect(opt: torch.optim.Optimizer, batches: dict[tuple[float, float, float
 
 
 @torch.no_grad()
-def step_and_zero_grad(optimizers: Iterable[torch.optim.Optimizer], trainable: Tensor | None = None) -> None:
+def step_and_zero_grad(optimizers: Iterable[Optimiser], trainable: Tensor | None = None) -> None:
     """``opt.step(); opt.zero_grad(set_to_none=True)`` for every optimiser, the Adam ones natively.
 
     ``trainable`` (boolean [N], contiguous): the gradients of the rows it leaves out are taken as
@@ -130,7 +229,7 @@ def step_and_zero_grad(optimizers: Iterable[torch.optim.Optimizer], trainable: T
         batch.run(beta1, beta2, eps, trainable)
 
 
-def _check_mask(optimizers: list[torch.optim.Optimizer], trainable: Tensor) -> None:
+def _check_mask(optimizers: list[Optimiser], trainable: Tensor) -> None:
     if trainable.dtype is not torch.bool or trainable.dim() != 1 or not trainable.is_contiguous() \
             or trainable.device.type != "cpu":
         raise ValueError(f"step_and_zero_grad: trainable must be a contiguous boolean [N] CPU tensor, got "

@@ -5,6 +5,7 @@ accumulated screen-space gradient, prune by opacity and size) plus the opacity r
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import torch
@@ -13,6 +14,7 @@ from gsplat.strategy.ops import reset_opa
 from torch import Tensor
 
 from radiant.gaussians import spatial_order
+from radiant.train.adam import Optimiser
 from radiant.train.config import TrainConfig
 
 
@@ -53,7 +55,7 @@ class RadiantDefaultStrategy(DefaultStrategy):
 
 
 @torch.no_grad()
-def reorder(params: dict[str, torch.nn.Parameter], optimizers: dict[str, torch.optim.Optimizer],
+def reorder(params: dict[str, torch.nn.Parameter], optimizers: Mapping[str, Optimiser],
             state: dict[str, Any], perm: Tensor) -> None:
     """Permute the Gaussians (rows) of every parameter, its Adam moments and the densification
     state by ``perm`` [N] (each Gaussian keeps its values, moments and statistics)."""

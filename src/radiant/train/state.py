@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from radiant.gaussians import GaussianModel, spatial_order
+from radiant.train.adam import CpuAdam, Optimiser
 from radiant.train.checkpoint import (
     CheckpointError,
     capture_global_rng,
@@ -40,8 +41,9 @@ if TYPE_CHECKING:
 PARAM_ORDER = ("means", "scales", "quats", "opacities", "sh0", "shN")
 
 
-def make_optimizers(params: torch.nn.ParameterDict, config: TrainConfig, extent: float) -> dict[str, torch.optim.Adam]:
-    """One Adam per parameter group at ``config``'s learning rates (positions × ``extent``)."""
+def make_optimizers(params: torch.nn.ParameterDict, config: TrainConfig, extent: float) -> dict[str, Optimiser]:
+    """One Adam per parameter group at ``config``'s learning rates (positions × ``extent``): a
+    :class:`~radiant.train.adam.CpuAdam` on the CPU, torch's elsewhere (gsplat on CUDA)."""
     lrs = {
         "means": config.means_lr * extent,
         "scales": config.scales_lr,
@@ -50,6 +52,10 @@ def make_optimizers(params: torch.nn.ParameterDict, config: TrainConfig, extent:
         "sh0": config.sh0_lr,
         "shN": config.shN_lr_value,
     }
+    if all(p.device.type == "cpu" and p.dtype is torch.float32 for p in params.values()):
+        # torch's own Adam costs every process 2.3 s of importing torch._dynamo (adam.CpuAdam)
+        return {name: CpuAdam([{"params": [params[name]], "lr": lrs[name], "name": name}], eps=1e-15)
+                for name in PARAM_ORDER}
     return {name: torch.optim.Adam([{"params": [params[name]], "lr": lrs[name], "name": name}], eps=1e-15, fused=True)
             for name in PARAM_ORDER}
 
@@ -96,7 +102,7 @@ class TrainState:
     """The model the run started from (CPU, at ``config.sh_degree``)."""
     fingerprint: dict[str, Any]
     params: torch.nn.ParameterDict
-    optimizers: dict[str, torch.optim.Adam]
+    optimizers: dict[str, Optimiser]
     strategy_state: dict[str, Any]
     """gsplat's densification state (accumulated gradients and counts)."""
     events: list[list[Any]]
