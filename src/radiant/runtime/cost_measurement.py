@@ -223,7 +223,8 @@ def measure_count(task: CountTask) -> dict[str, Any]:
 
 def warm_up(task: CountTask) -> None:
     """Not measured: the first job of a process pays one-time costs (kernel loading, allocator growth,
-    SfM set-up) that would otherwise be fitted as the cost of the smallest count."""
+    SfM set-up) that would otherwise be fitted as the cost of the smallest count. (Counts measured
+    in this process, one after another, as the local executor's devices run in the driver's.)"""
     from radiant.train import train_from_images
 
     train_from_images(task.cameras, task.images, replace(task.train, iters=10), init="sfm",
@@ -264,15 +265,24 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
+        from radiant.runtime.roles.device import prepare_device_process
+
         # spawned, not forked: a fork of a process whose torch and kernel thread pools have run can hang
         ctx = multiprocessing.get_context("spawn")
-        # each worker process starts warm (on the smallest count)
-        with ProcessPoolExecutor(max_workers=min(lanes, len(tasks)), mp_context=ctx,
-                                 initializer=warm_up, initargs=(tasks[0],)) as pool:
+        # each worker process starts as a device's actor does (its first SfM is then timed, as a
+        # device's is). Its arguments are small: a spawned worker's arguments go down a pipe the
+        # parent blocks on until the worker has imported, so a count's images there (the warm-up
+        # on the smallest count, until session 17) started the workers one after another, 2 s apart
+        pool = ProcessPoolExecutor(max_workers=min(lanes, len(tasks)), mp_context=ctx,
+                                   initializer=prepare_device_process, initargs=(tasks[0].train.num_threads,))
+        try:
             # the largest first: the smaller ones share the other lanes
             order = sorted(range(len(tasks)), key=lambda i: -tasks[i].k)
             futures = {i: pool.submit(measure_count, tasks[i]) for i in order}
             results = [futures[i].result() for i in range(len(tasks))]
+        finally:
+            # the workers exit on their own (0.5-0.7 s of torch's teardown the run need not wait for)
+            pool.shutdown(wait=False, cancel_futures=True)
     out: dict[str, list[float]] = {key: [float(r[key]) for r in results]
                                    for key in ("k", "train_s", "init_s", "model_bytes", "gaussians", "aggregate_s", "sfm")}
     for r in results:

@@ -66,8 +66,8 @@ def warm_up_role(asked_threads: int | None) -> None:
     """Load and run the trainer once on synthetic views (torch, the native kernel, the optimiser;
     ``radiant.train.warmup``) on the role's threads, so that its first task pays no process start-up.
     Every role runs it in a fresh actor process: an edge's first retraining paid ~1.2 s of one-time
-    imports (torch's optimiser imports ``torch._dynamo`` on first use) in a fusion of 50-120 steps
-    (docs/plan.md, round nine)."""
+    costs in a fusion of 50-120 steps (docs/plan.md, round nine; torch's optimiser imported
+    ``torch._dynamo`` then, which ``radiant.train.adam.CpuAdam`` no longer does)."""
     from radiant.train import set_threads
     from radiant.train.warmup import warm_up
 

@@ -29,6 +29,15 @@ from radiant.runtime.roles.common import (
 from radiant.sfm.resolution import DEFAULT_MAX_IMAGE_SIZE, sfm_downscale
 
 
+def prepare_device_process(asked_threads: int | None) -> None:
+    """What a device's process does before its first task (:meth:`Device.prepare`): load SfM
+    (pycolmap) and run the trainer once on synthetic views on the device's threads. A calibration's
+    worker processes start the same way, so that they time a task as a device's actor times it."""
+    import radiant.sfm  # noqa: F401  (pycolmap)
+
+    warm_up_role(asked_threads)
+
+
 @dataclass(frozen=True)
 class DeviceConfig:
     """Everything a device is built with: where its images are, how it trains."""
@@ -74,9 +83,7 @@ class Device:
         kernel) and run it once on synthetic views (``radiant.train.warmup``), as a real device
         has it loaded and warm: a task's time is then its work, not the start-up of a fresh
         process."""
-        import radiant.sfm  # noqa: F401  (pycolmap)
-
-        warm_up_role(self.config.train.num_threads)
+        prepare_device_process(self.config.train.num_threads)
 
     def _key(self, task: DeviceTask) -> str:
         cfg = self.config
