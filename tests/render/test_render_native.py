@@ -6,7 +6,7 @@ import pytest
 import torch
 from render_scenes import pile_scene, random_scene
 
-from radiant.render import get_num_threads, native, rasterize, set_num_threads
+from radiant.render import get_num_threads, native, native_loss, rasterize, set_num_threads
 
 
 def fwd_bwd(scene: object, threads: int) -> list[torch.Tensor]:
@@ -49,7 +49,7 @@ def test_missing_library_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, tmp_p
     monkeypatch.setattr(native, "_lib", None)
     monkeypatch.setattr(native, "LIB_PATH", tmp_path / "missing.so")  # type: ignore[operator]
     with pytest.raises(RuntimeError, match="make native"):
-        native._load()
+        native.library()
     assert not native.is_available()
 
 
@@ -65,7 +65,7 @@ def test_stale_library_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, tmp_pat
     monkeypatch.setattr(native, "LIB_PATH", lib)
     monkeypatch.setattr(native, "NATIVE_DIR", tmp_path)
     with pytest.raises(RuntimeError, match="older than its sources"):
-        native._load()
+        native.library()
 
 
 def test_bad_inputs_raise_value_error() -> None:
@@ -99,7 +99,7 @@ def test_separable_blur_matches_conv2d() -> None:
     taps = torch.exp(-((torch.arange(11.0) - 5) ** 2) / 4.5)
     taps = taps / taps.sum()
     x = torch.rand(2, 3, 19, 23, requires_grad=True)
-    y = native.separable_blur(x, taps)
+    y = native_loss.separable_blur(x, taps)
     kernel = (taps[:, None] * taps[None, :])[None, None]
     ref = torch.nn.functional.conv2d(x.reshape(6, 1, 19, 23), kernel, padding=5).reshape(2, 3, 19, 23)
     torch.testing.assert_close(y, ref, atol=1e-6, rtol=1e-5)
@@ -108,7 +108,7 @@ def test_separable_blur_matches_conv2d() -> None:
     (g_ref,) = torch.autograd.grad((ref * w).sum(), x)
     torch.testing.assert_close(g_native, g_ref, atol=1e-6, rtol=1e-5)
     with pytest.raises(ValueError, match="symmetric"):
-        native.separable_blur(x, torch.arange(5.0))
+        native_loss.separable_blur(x, torch.arange(5.0))
 
 
 def test_zero_gaussians() -> None:

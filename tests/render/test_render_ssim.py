@@ -7,7 +7,7 @@ import torch
 
 from radiant.metrics.image import gaussian_window_1d
 from radiant.metrics.image import ssim as metrics_ssim
-from radiant.render import native
+from radiant.render import native, native_loss
 
 pytestmark = pytest.mark.skipif(not native.is_available(), reason="native library not built")
 
@@ -40,7 +40,7 @@ def test_fused_ssim_same_matches_torch(shape: tuple[int, ...]) -> None:
     ref = torch_ssim_same(xr, y, taps)
     (ref * torch.arange(1, ref.numel() + 1, dtype=ref.dtype).reshape(ref.shape)).sum().backward()
     xf = x.float().requires_grad_()
-    out = native.fused_ssim(xf, y.float(), taps.float(), C1, C2, crop=0)
+    out = native_loss.fused_ssim(xf, y.float(), taps.float(), C1, C2, crop=0)
     assert out.shape == ref.shape
     assert torch.allclose(out.double(), ref.detach(), atol=1e-5)
     (out * torch.arange(1, out.numel() + 1, dtype=out.dtype).reshape(out.shape)).sum().backward()
@@ -58,7 +58,7 @@ def test_fused_ssim_valid_matches_metrics_ssim() -> None:
     ref = metrics_ssim(xr, y)  # float64: the pure-torch path
     ref.sum().backward()
     xf = x.float().requires_grad_()
-    out = native.fused_ssim(xf, y.float(), taps.float(), C1, C2, crop=5)
+    out = native_loss.fused_ssim(xf, y.float(), taps.float(), C1, C2, crop=5)
     assert torch.allclose(out.double(), ref.detach(), atol=1e-5)
     out.sum().backward()
     assert xf.grad is not None and xr.grad is not None
@@ -76,7 +76,7 @@ def test_fused_ssim_thread_count_independent() -> None:
         for n in (1, 2, 4):
             native.set_num_threads(n)
             xr = x.clone().requires_grad_()
-            o = native.fused_ssim(xr, y, taps, C1, C2, crop=0)
+            o = native_loss.fused_ssim(xr, y, taps, C1, C2, crop=0)
             o.sum().backward()
             assert xr.grad is not None
             outs.append((o.detach(), xr.grad))
@@ -90,10 +90,10 @@ def test_fused_ssim_rejects_bad_input() -> None:
     taps = gaussian_window_1d()
     x = torch.rand(20, 20, 3)
     with pytest.raises(ValueError, match="shapes"):
-        native.fused_ssim(x, torch.rand(20, 21, 3), taps, C1, C2, 0)
+        native_loss.fused_ssim(x, torch.rand(20, 21, 3), taps, C1, C2, 0)
     with pytest.raises(ValueError, match="reference"):
-        native.fused_ssim(x, torch.rand(20, 20, 3, requires_grad=True), taps, C1, C2, 0)
+        native_loss.fused_ssim(x, torch.rand(20, 20, 3, requires_grad=True), taps, C1, C2, 0)
     with pytest.raises(ValueError, match="symmetric"):
-        native.fused_ssim(x, x, torch.tensor([0.2, 0.3, 0.5]), C1, C2, 0)
+        native_loss.fused_ssim(x, x, torch.tensor([0.2, 0.3, 0.5]), C1, C2, 0)
     with pytest.raises(ValueError, match="crop"):
-        native.fused_ssim(x, x, taps, C1, C2, 10)
+        native_loss.fused_ssim(x, x, taps, C1, C2, 10)

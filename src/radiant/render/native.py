@@ -157,7 +157,7 @@ def set_isa(name: str) -> None:
     _select_isa(_load(), name)
 
 
-def _ptr(t: Tensor | None) -> int | None:
+def ptr(t: Tensor | None) -> int | None:
     """The buffer of a tensor made by _f32/_i32 or allocated here (contiguous, CPU)."""
     return None if t is None else t.data_ptr()
 
@@ -167,7 +167,7 @@ def _cpu_only(t: Tensor) -> None:
         raise ValueError(f"the native kernel needs CPU tensors, got one on {t.device}")
 
 
-def _f32(t: Tensor) -> Tensor:
+def as_f32(t: Tensor) -> Tensor:
     """``t`` as a contiguous float32 CPU tensor, itself when it already is one (most calls: no op)."""
     if t.dtype is torch.float32 and t.is_contiguous() and t.device.type == "cpu":
         return t
@@ -221,16 +221,16 @@ class _Project(torch.autograd.Function):
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         lib = _load()
         C, N = viewmats.shape[0], means.shape[0]
-        m, q, s, o = _f32(means), _f32(quats), _f32(scales), _f32(opacities)
-        vm, K = _f32(viewmats), _f32(Ks)
+        m, q, s, o = as_f32(means), as_f32(quats), as_f32(scales), as_f32(opacities)
+        vm, K = as_f32(viewmats), as_f32(Ks)
         radii = torch.empty((C, N, 2), dtype=torch.int32)
         means2d = torch.empty((C, N, 2), dtype=torch.float32)
         depths = torch.empty((C, N), dtype=torch.float32)
         conics = torch.empty((C, N, 3), dtype=torch.float32)
         lib.rd_project_fwd(
-            C, N, _ptr(m), _ptr(q), _ptr(s), _ptr(o), _ptr(vm), _ptr(K), width, height,
+            C, N, ptr(m), ptr(q), ptr(s), ptr(o), ptr(vm), ptr(K), width, height,
             eps2d, near_plane, far_plane, radius_clip,
-            _ptr(radii), _ptr(means2d), _ptr(depths), _ptr(conics),
+            ptr(radii), ptr(means2d), ptr(depths), ptr(conics),
         )  # fmt: skip
         ctx.save_for_backward(m, q, s, vm, K, radii)
         ctx.width, ctx.height, ctx.eps2d = width, height, eps2d
@@ -244,15 +244,15 @@ class _Project(torch.autograd.Function):
     ) -> tuple[Tensor | None, ...]:
         m, q, s, vm, K, radii = ctx.saved_tensors
         C, N = radii.shape[0], radii.shape[1]
-        vmd = torch.zeros((C, N, 2), dtype=torch.float32) if v_means2d is None else _f32(v_means2d)
-        vd = None if v_depths is None else _f32(v_depths)
-        vc = torch.zeros((C, N, 3), dtype=torch.float32) if v_conics is None else _f32(v_conics)
+        vmd = torch.zeros((C, N, 2), dtype=torch.float32) if v_means2d is None else as_f32(v_means2d)
+        vd = None if v_depths is None else as_f32(v_depths)
+        vc = torch.zeros((C, N, 3), dtype=torch.float32) if v_conics is None else as_f32(v_conics)
         v_means = torch.empty((N, 3), dtype=torch.float32)
         v_quats = torch.empty((N, 4), dtype=torch.float32)
         v_scales = torch.empty((N, 3), dtype=torch.float32)
         _load().rd_project_bwd(
-            C, N, _ptr(m), _ptr(q), _ptr(s), _ptr(vm), _ptr(K), ctx.width, ctx.height, ctx.eps2d,
-            _ptr(radii), _ptr(vmd), _ptr(vd), _ptr(vc), _ptr(v_means), _ptr(v_quats), _ptr(v_scales),
+            C, N, ptr(m), ptr(q), ptr(s), ptr(vm), ptr(K), ctx.width, ctx.height, ctx.eps2d,
+            ptr(radii), ptr(vmd), ptr(vd), ptr(vc), ptr(v_means), ptr(v_quats), ptr(v_scales),
         )  # fmt: skip
         return v_means, v_quats, v_scales, None, None, None, None, None, None, None, None, None
 
@@ -275,15 +275,15 @@ class _RasterizeToPixels(torch.autograd.Function):
     ) -> tuple[Tensor, Tensor]:
         lib = _load()
         C, N, D = colors.shape
-        m2, cn, col, op = _f32(means2d), _f32(conics), _f32(colors), _f32(opacities)
-        bg = None if backgrounds is None else _f32(backgrounds)
+        m2, cn, col, op = as_f32(means2d), as_f32(conics), as_f32(colors), as_f32(opacities)
+        bg = None if backgrounds is None else as_f32(backgrounds)
         rd = _i32(radii)
-        dep = _f32(depths)
+        dep = as_f32(depths)
         render = torch.empty((C, height, width, D), dtype=torch.float32)
         alpha = torch.empty((C, height, width, 1), dtype=torch.float32)
         handle = lib.rd_raster_fwd(
-            C, N, D, width, height, _ptr(m2), _ptr(cn), _ptr(col), _ptr(op), _ptr(rd), _ptr(dep),
-            _ptr(bg), _ptr(render), _ptr(alpha),
+            C, N, D, width, height, ptr(m2), ptr(cn), ptr(col), ptr(op), ptr(rd), ptr(dep),
+            ptr(bg), ptr(render), ptr(alpha),
         )  # fmt: skip
         if not handle:
             raise MemoryError("native rasterizer forward failed (out of memory?)")
@@ -310,17 +310,17 @@ class _RasterizeToPixels(torch.autograd.Function):
         vr = (
             torch.zeros((C, *alpha.shape[1:3], D), dtype=torch.float32)
             if v_render is None
-            else _f32(v_render)
+            else as_f32(v_render)
         )
-        va = None if v_alpha is None else _f32(v_alpha)
+        va = None if v_alpha is None else as_f32(v_alpha)
         v_means2d = torch.empty((C, N, 2), dtype=torch.float32)
         v_abs = torch.empty((C, N, 2), dtype=torch.float32) if ctx.absgrad else None
         v_conics = torch.empty((C, N, 3), dtype=torch.float32)
         v_colors = torch.empty((C, N, D), dtype=torch.float32)
         v_opac = torch.empty((C, N), dtype=torch.float32)
         rc = _load().rd_raster_bwd(
-            ctx.state.handle, _ptr(bg), _ptr(vr), _ptr(va), _ptr(v_means2d), _ptr(v_abs), _ptr(v_conics),
-            _ptr(v_colors), _ptr(v_opac),
+            ctx.state.handle, ptr(bg), ptr(vr), ptr(va), ptr(v_means2d), ptr(v_abs), ptr(v_conics),
+            ptr(v_colors), ptr(v_opac),
         )  # fmt: skip
         if rc != 0:
             raise MemoryError("native rasterizer backward failed (out of memory?)")
@@ -347,11 +347,11 @@ class _SphericalHarmonics(torch.autograd.Function):
         N, K0 = coeffs.shape[0], coeffs.shape[1]
         K1 = 0 if rest is None else rest.shape[1]
         C = viewmats.shape[0]
-        m, cf, cp = _f32(means), _f32(coeffs), _f32(viewmats)
-        rs = None if rest is None else _f32(rest)
+        m, cf, cp = as_f32(means), as_f32(coeffs), as_f32(viewmats)
+        rs = None if rest is None else as_f32(rest)
         rd = None if radii is None else _i32(radii)
         colors = torch.empty((C, N, 3), dtype=torch.float32)
-        lib.rd_sh_fwd(C, N, K0, K1, degree, _ptr(m), _ptr(cp), _ptr(cf), _ptr(rs), _ptr(rd), _ptr(colors))
+        lib.rd_sh_fwd(C, N, K0, K1, degree, ptr(m), ptr(cp), ptr(cf), ptr(rs), ptr(rd), ptr(colors))
         ctx.degree = degree
         ctx.save_for_backward(m, cf, cp, rs, rd)  # rs, rd may be None
         return colors
@@ -365,126 +365,12 @@ class _SphericalHarmonics(torch.autograd.Function):
         v_coeffs = torch.empty_like(cf)
         v_rest = None if rs is None else torch.empty_like(rs)
         v_means = torch.empty_like(m)
-        vc = _f32(v_colors)  # held: a temporary's buffer would be freed before the call
+        vc = as_f32(v_colors)  # held: a temporary's buffer would be freed before the call
         _load().rd_sh_bwd(
-            C, N, K0, K1, ctx.degree, _ptr(m), _ptr(cp), _ptr(cf), _ptr(rs), _ptr(rd), _ptr(vc),
-            _ptr(v_coeffs), _ptr(v_rest), _ptr(v_means),
+            C, N, K0, K1, ctx.degree, ptr(m), ptr(cp), ptr(cf), ptr(rs), ptr(rd), ptr(vc),
+            ptr(v_coeffs), ptr(v_rest), ptr(v_means),
         )  # fmt: skip
         return None, v_means, v_coeffs, v_rest, None, None
-
-
-class _SeparableBlur(torch.autograd.Function):
-    @staticmethod
-    def forward(ctx: Any, x: Tensor, taps: Tensor) -> Tensor:  # type: ignore[override]
-        ctx.taps = _f32(taps)
-        return _blur(_f32(x), ctx.taps)
-
-    @staticmethod
-    def backward(ctx: Any, v_out: Tensor) -> tuple[Tensor | None, ...]:  # type: ignore[override]
-        return _blur(_f32(v_out), ctx.taps), None  # symmetric taps: the blur is self-adjoint
-
-
-def _blur(x: Tensor, taps: Tensor) -> Tensor:
-    out = torch.empty_like(x)
-    H, W = x.shape[-2], x.shape[-1]
-    planes = x.numel() // max(H * W, 1)
-    _load().rd_blur_sep(planes, H, W, (taps.numel() - 1) // 2, _ptr(taps), _ptr(x), _ptr(out))
-    return out
-
-
-def separable_blur(x: Tensor, taps: Tensor) -> Tensor:
-    """Blur every [H, W] plane of ``x`` [..., H, W] with ``taps`` [2R+1] (symmetric) along x then y.
-
-    Equivalent to ``conv2d`` with the kernel ``outer(taps, taps)``, zero padding R, one
-    plane at a time (the SSIM window), differentiable; float32 CPU.  Much faster than
-    torch's grouped CPU convolution for this shape, forward and backward.
-    """
-    if taps.dim() != 1 or taps.numel() % 2 != 1 or not torch.equal(taps, taps.flip(0)):
-        raise ValueError("separable_blur: taps must be a 1-D symmetric odd-length tensor")
-    out = _SeparableBlur.apply(x, taps)
-    return out  # type: ignore[no-any-return]
-
-
-class _FusedL1SSIM(torch.autograd.Function):
-    @staticmethod
-    def forward(  # type: ignore[override]
-        ctx: Any, x: Tensor, y: Tensor, taps: Tensor, c1: float, c2: float, crop: int
-    ) -> tuple[Tensor, Tensor]:
-        xs, ys, tp = _f32(x), _f32(y), _f32(taps)
-        B, (H, W, C) = xs.numel() // max(xs.shape[-3:].numel(), 1), xs.shape[-3:]
-        l1 = torch.empty(B, dtype=torch.float32)
-        ssim = torch.empty(B, dtype=torch.float32)
-        grad = torch.empty_like(xs) if x.requires_grad else None  # dssim/dx, formed with the values
-        rc = _load().rd_l1_ssim_fwd(
-            B, H, W, C, (tp.numel() - 1) // 2, _ptr(tp), _ptr(xs), _ptr(ys), c1, c2, crop, _ptr(l1), _ptr(ssim),
-            _ptr(grad),
-        )  # fmt: skip
-        if rc != 0:
-            raise ValueError("fused SSIM: taps must be a 1-D symmetric odd-length tensor (of at most 31)")
-        ctx.consts = (B, H, W, C)
-        if grad is not None:
-            ctx.save_for_backward(xs, ys, grad)
-        lead = x.shape[:-3]
-        return l1.reshape(lead), ssim.reshape(lead)
-
-    @staticmethod
-    def backward(  # type: ignore[override]
-        ctx: Any, v_l1: Tensor | None, v_ssim: Tensor | None
-    ) -> tuple[Tensor | None, ...]:
-        xs, ys, grad = ctx.saved_tensors
-        B, H, W, C = ctx.consts
-        v_x = torch.empty_like(xs)
-        vl = None if v_l1 is None else _f32(v_l1)  # held: a temporary's buffer would be freed before the call
-        vs = None if v_ssim is None else _f32(v_ssim)
-        _load().rd_l1_ssim_bwd(B, H, W, C, _ptr(xs), _ptr(ys), _ptr(grad), _ptr(vl), _ptr(vs), _ptr(v_x))
-        return v_x, None, None, None, None, None
-
-
-def _check_ssim_args(name: str, x: Tensor, y: Tensor, taps: Tensor, crop: int) -> None:
-    if x.shape != y.shape or x.dim() < 3:
-        raise ValueError(
-            f"{name}: x and y must be equal [..., H, W, C] shapes, got {tuple(x.shape)}, {tuple(y.shape)}"
-        )
-    if y.requires_grad:
-        raise ValueError(f"{name}: the reference image y must not require a gradient")
-    # (symmetry is checked by the kernel: a tensor comparison here would cost more than the check)
-    if taps.dim() != 1 or taps.numel() % 2 != 1:
-        raise ValueError(f"{name}: taps must be a 1-D symmetric odd-length tensor")
-    if taps.numel() > 31:
-        raise ValueError(f"{name}: at most 31 taps, got {taps.numel()}")
-    H, W = x.shape[-3], x.shape[-2]
-    if not 0 <= 2 * crop < min(H, W):
-        raise ValueError(f"{name}: crop {crop} leaves no pixel of a {H}x{W} image")
-
-
-def fused_ssim(x: Tensor, y: Tensor, taps: Tensor, c1: float, c2: float, crop: int) -> Tensor:
-    """Mean SSIM of channel-last images x, y [..., H, W, C] -> [...], one fused native pass.
-
-    Equivalent to blurring ``x, y, x*x, y*y, x*y`` per channel with ``outer(taps, taps)``
-    (zero padding R = len(taps) // 2), forming the SSIM map
-    ``(2 mu_x mu_y + c1)(2 s_xy + c2) / ((mu_x^2 + mu_y^2 + c1)(s_xx + s_yy + c2))`` and
-    averaging it over the pixels at least ``crop`` from the border (``crop = 0``: the
-    zero-padded SSIM of 3DGS; ``crop = R``: the 'valid' SSIM of scikit-image) and the
-    channels.  Float32 CPU; differentiable with respect to ``x`` only (``y`` is the
-    reference image and must not require a gradient).
-    """
-    _check_ssim_args("fused_ssim", x, y, taps, crop)
-    out = _FusedL1SSIM.apply(x, y, taps, float(c1), float(c2), int(crop))
-    return out[1]  # type: ignore[no-any-return]
-
-
-def fused_l1_ssim(
-    x: Tensor, y: Tensor, taps: Tensor, c1: float, c2: float, crop: int
-) -> tuple[Tensor, Tensor]:
-    """``(mean |x - y|, fused_ssim(x, y, ...))`` per image [...], both from one native pass.
-
-    With ``x.requires_grad`` the pass also forms dSSIM/dx (SSIM is one number per image), so the
-    backward of either output only scales a saved image: the loss of a training step
-    (``(1 - lambda) L1 + lambda (1 - SSIM)``) costs one streaming pass forward and one backward.
-    """
-    _check_ssim_args("fused_l1_ssim", x, y, taps, crop)
-    out = _FusedL1SSIM.apply(x, y, taps, float(c1), float(c2), int(crop))
-    return out  # type: ignore[no-any-return]
 
 
 def sh_colors(

@@ -13,7 +13,7 @@ import torch
 
 from radiant.metrics import ssim
 from radiant.metrics.image import SSIM_K1, SSIM_K2, SSIM_RADIUS, SSIM_WIN_SIZE, gaussian_window_1d
-from radiant.render import native
+from radiant.render import native, native_loss
 
 _WINDOW: torch.Tensor | None = None  # the float32 SSIM taps, made once (the loss runs every step)
 
@@ -36,7 +36,7 @@ def _native_applies(x: torch.Tensor, y: torch.Tensor) -> bool:
 def _l1_ssim_native(x: torch.Tensor, y: torch.Tensor, data_range: float) -> tuple[torch.Tensor, torch.Tensor]:
     c1 = (SSIM_K1 * data_range) ** 2
     c2 = (SSIM_K2 * data_range) ** 2
-    return native.fused_l1_ssim(x, y, _window(), c1, c2, crop=SSIM_RADIUS)
+    return native_loss.fused_l1_ssim(x, y, _window(), c1, c2, crop=SSIM_RADIUS)
 
 
 def fast_ssim(x: torch.Tensor, y: torch.Tensor, data_range: float = 1.0) -> torch.Tensor:
