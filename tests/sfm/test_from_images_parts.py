@@ -70,3 +70,20 @@ def test_options_are_checked() -> None:
         with pytest.raises(ValueError, match="from-images"):
             FromImagesOptions(**bad)  # type: ignore[arg-type]
     assert FromImagesOptions(num_threads=2).sfm_options("spatial").threads == 2
+
+
+def test_quiet_colmap_silences_its_error_lines_too(capfd: pytest.CaptureFixture[str]) -> None:
+    """COLMAP's glog ERROR lines ("Failed to create any sparse model") name failures our callers
+    report in their own words: silent unless verbose, the level restored afterwards."""
+    import pycolmap
+
+    from radiant.sfm.stages import quiet_colmap
+
+    before = pycolmap.logging.minloglevel
+    with quiet_colmap(verbose=False):
+        pycolmap.logging.error("radiant-test: quiet")
+    with quiet_colmap(verbose=True):
+        pycolmap.logging.error("radiant-test: verbose")
+    err = capfd.readouterr().err
+    assert "radiant-test: quiet" not in err and "radiant-test: verbose" in err
+    assert pycolmap.logging.minloglevel == before

@@ -37,12 +37,16 @@ MIN_PAIR_MATCHES = 15
 
 @contextmanager
 def quiet_colmap(verbose: bool) -> Iterator[None]:
-    """Silence COLMAP's glog INFO lines for the duration (process-global, restored afterwards)."""
+    """Silence COLMAP's glog lines for the duration (process-global, restored afterwards) unless
+    ``verbose``: its INFO lines, and its ERROR ones too, which name failures our callers handle and
+    report in their own words (a mapper that made no model is a fallback to random points on a
+    device and an error naming the folder in ``scene from-images``; its "Failed to create any sparse
+    model" passed ``--quiet`` until session 17)."""
     import pycolmap
 
     previous = pycolmap.logging.minloglevel
     if not verbose:
-        pycolmap.logging.minloglevel = int(pycolmap.logging.ERROR)
+        pycolmap.logging.minloglevel = int(pycolmap.logging.FATAL)
     try:
         yield
     finally:
