@@ -179,3 +179,34 @@ def test_fault_injection_needs_the_ray_executor(tiny_scene: Path, tiny_system: P
     ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path, image_roots={"nobody": tmp_path}))
     with pytest.raises(ValueError, match="unknown device"):
         ex.setup()
+
+
+def test_a_role_s_error_on_the_ray_path_reaches_the_driver_as_the_local_runner_raises_it(
+        ray_cluster, tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    """Bad input found by a role (here the cloud's planner: a system too small for the scene) is the
+    role's own ValueError, in one line, as on the local path; not Ray's wrapper with the remote
+    traceback in its message."""
+    system = tmp_path / "small.yaml"
+    system.write_text(tiny_system.read_text().replace("    model_bytes: [1.0e5, 1.0e4]\n",
+                                                      "    model_bytes: [1.0e5, 1.0e4]\n    max_images: 1\n"))
+    with pytest.raises(ValueError, match="small.yaml.*cannot hold the scene") as info:
+        run(config(tiny_scene, system, tmp_path / "run", executor="ray"))
+    import ray
+
+    assert not isinstance(info.value, ray.exceptions.RayError)
+    assert "\n" not in str(info.value) and "Traceback" not in str(info.value)
+
+
+def test_role_failure_names_the_role_in_one_line() -> None:
+    import ray
+
+    from radiant.errors import RunFailure
+    from radiant.runtime.ray_runner import role_failure
+
+    bad_input = ValueError("scene s: image a.jpg is not readable")
+    assert role_failure("device d0", ray.exceptions.RayTaskError("call", "Traceback ...", bad_input)) is bad_input
+    bug = role_failure("edge e1", ray.exceptions.RayTaskError("call", "Traceback ...", KeyError("views")))
+    assert isinstance(bug, RunFailure) and str(bug) == "edge e1 failed: KeyError: 'views'"
+    died = role_failure("cloud", ray.exceptions.ActorDiedError())
+    assert isinstance(died, RunFailure) and str(died).startswith("cloud failed: ActorDiedError: ")
+    assert "\n" not in str(died)

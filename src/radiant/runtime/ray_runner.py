@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from radiant.errors import RunFailure
 from radiant.runtime.cluster import placements, probe_head, resource_name, system_roles
 from radiant.runtime.codec import MAGIC
 from radiant.runtime.config import RunConfig
@@ -121,6 +122,7 @@ class RayRunner:
         self._watchers: list[threading.Thread] = []
         self._lock = threading.Lock()
         self._cancelled = False
+        self._role_of: dict[Any, str] = {}  # object reference -> the role whose call it is (for its errors)
 
     # ------------------------------------------------------------------ start
     def _init_ray(self, setup: RoleSetup) -> None:
@@ -186,7 +188,7 @@ class RayRunner:
         self._delivered = {}
         self._pending = []
         self._fusion_actors(setup)
-        ray.get(self.actors["cloud"].call.remote("adopt_plan", plan.encode()))
+        self.get(self.call("cloud", "adopt_plan", plan.encode()))
         for edge, a in assignments.items():
             self.get(self.call(edge, "assign", self.send("cloud", edge, a)))
 
@@ -195,13 +197,17 @@ class RayRunner:
         import ray
 
         edges = {n: a for n, a in self.actors.items() if self._tiers[n] == "edge"}
-        data, sent = ray.get(self.actors["cloud"].plan.remote(np.asarray(camera_xy), edges, self.transport.nodes,
-                                                              self.transport.links))
+        ref = self.actors["cloud"].plan.remote(np.asarray(camera_xy), edges, self.transport.nodes, self.transport.links)
+        try:
+            data, sent = ray.get(ref)
+        except ray.exceptions.RayError as exc:
+            raise role_failure("cloud", exc) from None
         self.transport.log.extend(Sent(**s) for s in sent)
         return RegionPlan.decode(data)
 
     def call(self, role: str, method: str, *args: Handle) -> Handle:
         ref = self.actors[role].call.remote(method, *[_wire_out(a) for a in args])
+        self._role_of[ref] = role
         if self._tiers[role] == "device" and method == "run":
             self._watch_device(role, ref)
         return ref
@@ -247,7 +253,10 @@ class RayRunner:
     def get(self, handle: Handle) -> Any:
         import ray
 
-        value = ray.get(handle) if isinstance(handle, ray.ObjectRef) else handle
+        try:
+            value = ray.get(handle) if isinstance(handle, ray.ObjectRef) else handle
+        except ray.exceptions.RayError as exc:
+            raise role_failure(self._role_of.get(handle, "a role"), exc) from None
         if isinstance(value, list):
             return [_wire_in(v) for v in value]
         return _wire_in(value)
@@ -297,6 +306,23 @@ class RayRunner:
         self.actors = {}
         if self._started_ray and ray.is_initialized():
             ray.shutdown()
+
+
+def role_failure(role: str, exc: BaseException) -> BaseException:
+    """What the driver raises for a Ray error of ``role``'s call: the role's own exception where it
+    is one that names bad input (``ValueError``, ``OSError``: a scene, a system file, a folder), as
+    the local runner raises it; else a :class:`~radiant.errors.RunFailure` naming the role and the
+    cause in one line (an exception of the role's code, or its process that died: an actor whose
+    start failed, a node lost). Ray's own exception would print the remote traceback."""
+    import ray
+
+    cause = exc.cause if isinstance(exc, ray.exceptions.RayTaskError) else None
+    if isinstance(cause, ValueError | OSError) and not isinstance(cause, ray.exceptions.RayError):
+        return cause
+    if cause is not None:
+        text = str(cause).strip().splitlines()
+        return RunFailure(f"{role} failed: {type(cause).__name__}: {text[-1] if text else ''}")
+    return RunFailure(f"{role} failed: {_short(exc)}")
 
 
 def _short(exc: BaseException) -> str:
