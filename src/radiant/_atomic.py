@@ -2,7 +2,10 @@
 
 A write goes to a temporary file in the destination folder and is renamed over the target with
 ``os.replace``, so a reader sees the old file or the new one, never half of one, and a failed
-write leaves nothing behind.
+write leaves nothing behind. A process killed outright (SIGKILL, a lost machine) cannot remove its
+temporaries: they are named by the target, the process id and the host
+(``.NAME.pid123@host.XXXX.tmp``), and the next write to the same target on that host removes those
+of processes that no longer run (:func:`temporary_prefix`).
 """
 
 from __future__ import annotations
@@ -10,7 +13,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
+import socket
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -29,10 +34,49 @@ def _umask_mode(mode: int) -> int:
     return mode & ~umask
 
 
+#: This host in a temporary's name (a shared file system sees other hosts' processes: their ids mean
+#: nothing here, so only this host's temporaries are ever removed).
+_HOST = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname()) or "host"
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def temporary_prefix(target: Path) -> str:
+    """The prefix of this process's temporaries for ``target`` (``.NAME.pid123@host.``), after
+    removing those beside it that a process of this host which no longer runs left (a killed
+    run's half-written model, an interrupted scene folder). A process id that another process now
+    holds keeps its leftovers: never a live process's temporary removed."""
+    mine = f".{target.name}.pid"
+    try:
+        entries = list(os.scandir(target.parent))
+    except OSError:
+        entries = []
+    for e in entries:
+        if not e.name.startswith(mine):
+            continue
+        pid, at, rest = e.name[len(mine):].partition("@")
+        if not at or not pid.isdigit() or not rest.startswith(_HOST + ".") or int(pid) == os.getpid() \
+                or _running(int(pid)):
+            continue
+        if e.is_dir(follow_symlinks=False):
+            shutil.rmtree(e.path, ignore_errors=True)
+        else:
+            Path(e.path).unlink(missing_ok=True)
+    return f"{mine}{os.getpid()}@{_HOST}."
+
+
 def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    fd, tmp = tempfile.mkstemp(prefix=temporary_prefix(p), suffix=".tmp", dir=p.parent)
     os.chmod(tmp, _umask_mode(0o666))  # mkstemp makes 0600; the file should read as one written in place
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -126,7 +170,7 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     Equivalent to writing ``path`` directly, except that readers never see half a file."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{p.name}.", suffix=(p.suffix if suffix is None else suffix),
+    fd, tmp_name = tempfile.mkstemp(prefix=temporary_prefix(p), suffix=(p.suffix if suffix is None else suffix),
                                     dir=p.parent)
     os.close(fd)
     tmp = Path(tmp_name)
@@ -146,7 +190,8 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     it is deleted and ``path`` is left as it was."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent))
+    prefix = temporary_prefix(p)
+    tmp = Path(tempfile.mkdtemp(prefix=prefix, suffix=".tmp", dir=p.parent))
     os.chmod(tmp, _umask_mode(0o777))
     try:
         yield tmp
@@ -155,7 +200,7 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
         raise
     old: Path | None = None
     if p.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".old", dir=p.parent))
+        old = Path(tempfile.mkdtemp(prefix=prefix, suffix=".old", dir=p.parent))
         os.replace(p, old / p.name)
     try:
         os.replace(tmp, p)

@@ -72,3 +72,34 @@ def test_atomic_files_get_the_permissions_of_a_plain_write(tmp_path):
     assert (tmp_path / "a.png").stat().st_mode & 0o777 == 0o644
     assert (tmp_path / "b.json").stat().st_mode & 0o777 == 0o644
     assert (tmp_path / "d").stat().st_mode & 0o777 == 0o755
+
+
+def test_a_killed_process_s_temporaries_go_with_the_next_write_to_the_target(tmp_path):
+    """SIGKILL leaves a write's temporary behind; the next write to the same target on this host
+    removes those of processes that no longer run, and nothing of a live process or another target."""
+    import os
+    import subprocess
+    import sys
+
+    from radiant._atomic import atomic_directory, temporary_prefix, write_text_atomic
+
+    code = ("import os, sys, tempfile; from pathlib import Path; from radiant._atomic import temporary_prefix\n"
+            "t = Path(sys.argv[1]); fd, _ = tempfile.mkstemp(prefix=temporary_prefix(t / 'model.ply'), dir=t)\n"
+            "os.write(fd, b'half a model'); tempfile.mkdtemp(prefix=temporary_prefix(t / 'scene'), dir=t)\n"
+            "os.kill(os.getpid(), 9)")
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path)], check=False)
+    assert done.returncode == -9
+    left = sorted(f.name for f in tmp_path.iterdir())
+    assert len(left) == 2 and all(".pid" in n for n in left)
+    live = tmp_path / temporary_prefix(tmp_path / "model.ply").replace(f"pid{os.getpid()}", f"pid{os.getppid()}")
+    live.write_text("a live process's")
+    other = tmp_path / ".other.ply.pid1@somewhere-else.abc.tmp"
+    other.write_text("another host's")
+    write_text_atomic(tmp_path / "model.ply", "whole")
+    names = {f.name for f in tmp_path.iterdir()}
+    assert "model.ply" in names and live.name in names and other.name in names
+    assert not any(n.startswith(".model.ply.") and n != live.name for n in names)
+    assert any(n.startswith(".scene.") for n in names)  # another target's: left for its own next write
+    with atomic_directory(tmp_path / "scene") as d:
+        (d / "a.png").write_bytes(b"png")
+    assert {f.name for f in tmp_path.iterdir()} == {"model.ply", "scene", live.name, other.name}

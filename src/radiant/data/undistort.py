@@ -29,6 +29,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from radiant._atomic import temporary_prefix
 from radiant.data._common import image_size
 from radiant.data.errors import SceneError
 
@@ -181,7 +182,7 @@ def undistorted_scene(
             log.info("%s: using the undistorted copy another process cached at %s", model_dir, final)
             return final / "sparse", final / "images"
         final.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
+        tmp = Path(tempfile.mkdtemp(prefix=temporary_prefix(final), suffix=".tmp", dir=final.parent))
         try:
             undistort_model(model_dir, image_dir, names, tmp)
             (tmp / "done.json").write_text(json.dumps(
