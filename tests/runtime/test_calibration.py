@@ -11,6 +11,8 @@ import numpy as np
 import pytest
 
 from radiant.runtime import calibration, cost_measurement
+from radiant.runtime import calibration_job as run_calibration_module
+from radiant.runtime.calibration_job import calibration_lanes, sfm_view
 from radiant.runtime.config import RunConfig, StepRule
 from radiant.runtime.executor import LocalExecutor
 
@@ -171,7 +173,7 @@ def test_calibration_lanes_follow_how_the_run_shares_the_cores(tiny_scene: Path,
     monkeypatch.setattr(os, "cpu_count", lambda: 4)
 
     def lanes(**kw) -> int:
-        return LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", **kw)).calibration_lanes()
+        return calibration_lanes(config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", **kw))
 
     assert lanes(num_threads=None) == 1  # the local executor: one device after another
     assert lanes(executor="ray", num_threads=None) == 4  # a local Ray instance: one device per core
@@ -221,7 +223,7 @@ def test_profile_cache_is_reused_and_invalidated(tiny_scene: Path, tiny_system: 
     # the default counts follow the system's mean share and are part of the key: a system whose share
     # gives other counts does not reuse a profile fitted below its devices' sizes
     with monkeypatch.context() as m:
-        m.setattr(cost_measurement, "default_counts", lambda n, d, fixed=False: (1, 2, 5))
+        m.setattr(run_calibration_module, "default_counts", lambda n, d, fixed=False: (1, 2, 5))
         other = prepare()
     assert other.profile_choice.source == "calibrated" and calls[-1] == (1, 2, 5) and len(calls) == 2
     calls.pop()
@@ -351,12 +353,12 @@ def test_calibration_runs_sfm_at_the_devices_sfm_size(tiny_scene: Path, tiny_sys
     full = ex.scene.camera(ex.train_names[0])
     job = cost_measurement.CalibrationJob(
         [ex.loader.camera(n) for n in ex.train_names], ex.loader.load, ex.train_xy, ex.settings.train_config, ex.settings.sfm_options(),
-        ex.settings.aggregation(0), "aggregate", "aggregate", 0, {}, initializer=initializer, sfm_view=ex.sfm_view())
+        ex.settings.aggregation(0), "aggregate", "aggregate", 0, {}, initializer=initializer, sfm_view=sfm_view(ex.cfg, ex.scene, ex.train_names))
     cost_measurement.measure_costs(job, [2, 3])
     assert seen and set(seen) == {(full.width, full.height)}  # warm-up and both counts, at full size
     ex1 = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run1", tmp_path / "cache", profile="assumed"))
     ex1.prepare()
-    assert ex1.sfm_view() is None  # trained at full size: SfM's images are the training images
+    assert sfm_view(ex1.cfg, ex1.scene, ex1.train_names) is None  # trained at full size: SfM's images are the training images
 
 
 @pytest.mark.parametrize(("fallback_k", "floored"), [(1.0, True), (4.0, False)])

@@ -17,11 +17,10 @@ when its inputs exist, so devices train in parallel and an edge fuses while othe
 
 from __future__ import annotations
 
-import os
 import sys
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -44,12 +43,12 @@ from radiant.runtime.messages import (
     RegionPlan,
 )
 from radiant.runtime.runner import Handle, RoleRunner
-from radiant.runtime.settings import RoleSettings, role_threads, settings_line
+from radiant.runtime.settings import RoleSettings, settings_line
 from radiant.runtime.store import clear_run_results, write_json
 from radiant.runtime.transport import Link, Transport
 
 if TYPE_CHECKING:
-    from radiant.data.camera import Camera
+    pass
 
 Log = Callable[[str], None]
 
@@ -157,59 +156,12 @@ class Pipeline:
     def calibrate(self, system: System) -> tuple[System, ProfileChoice]:
         """The system on the cost profile ``cfg.profile`` names (``runtime.calibration``)."""
         from radiant.runtime.calibration import resolve_profile
-        from radiant.runtime.cost_measurement import CalibrationJob, default_counts
-        from radiant.train.config import RUNTIME_ONLY_FIELDS
+        from radiant.runtime.calibration_job import run_calibration
 
-        cfg = self.cfg
-        s = RoleSettings(cfg, self.scene, system, self.train_names)
-        cams = [self.loader.camera(n) for n in self.train_names]
-        # the seed changes which random choices are made, not what the work costs: not part of the key
-        train = {k: v for k, v in s.train_config().to_dict().items() if k not in RUNTIME_ONLY_FIELDS | {"seed"}}
-        lanes = self.calibration_lanes()
-        n_devices = sum(len(e.devices) for e in system.edges)
-        # the counts measured are part of the key: fits extrapolate from them, so a profile measured
-        # for a smaller share (System 2's 2, 5, 10 images) must not serve a system whose devices take
-        # 30 (System 1 reused it and was predicted 0.69x its emulated time)
-        counts = tuple(cfg.profile_counts) or default_counts(len(cams), n_devices, cfg.step_rule == "fixed")
-        configuration = {
-            "calibration": 6, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
-            "image_size": [cams[0].width, cams[0].height], "downscale": cfg.downscale,
-            "step_rule": asdict(cfg.step_rule_of()), "train": train, "threads": s.threads(),
-            "backend": cfg.backend, "sfm": {k: v for k, v in s.sfm_options().items() if k not in ("num_threads", "seed")},
-            "edge_mode": cfg.edge_mode, "edge_epochs": s.edge_epochs(), "cloud_mode": s.cloud_mode(),
-            "cloud_epochs": s.cloud_epochs(), "optimise": cfg.optimise, "counts": list(counts),
-            "lanes": lanes}
-        job = CalibrationJob(cams, self.loader.load, self.train_xy, s.train_config, s.sfm_options(),
-                             s.aggregation(s.edge_epochs()), cfg.edge_mode, s.cloud_mode(), s.cloud_epochs(),
-                             configuration,  # the real SfM, not a test's initializer
-                             sfm_view=self.sfm_view())
-        return resolve_profile(cfg.profile, system, job, cache=cfg.profile_cache, counts=counts,
+        job, counts, lanes = run_calibration(self.cfg, self.scene, system, self.train_names, self.loader,
+                                             self.train_xy)
+        return resolve_profile(self.cfg.profile, system, job, cache=self.cfg.profile_cache, counts=counts,
                                lanes=lanes, log=self.log)
-
-    def calibration_lanes(self) -> int:
-        """How many device jobs run at once on this host: a local Ray instance runs a device per
-        ``role_threads`` cores (so the calibration measures that many counts at once, under the same
-        sharing of the cores); the local executor, and a Ray cluster whose devices are elsewhere, one."""
-        if self.cfg.executor != "ray" or self.cfg.address is not None:
-            return 1
-        return max(1, (os.cpu_count() or 1) // max(role_threads(self.cfg) or 1, 1))
-
-    def sfm_view(self) -> Callable[[Sequence[str]], tuple[list[Camera], list[np.ndarray]]] | None:
-        """Cameras and uint8 images at the size a device's SfM sees them, as ``Device.run`` loads
-        them (None where that is the training size), so the calibration measures the same SfM."""
-        from radiant.data.images import ImageLoader
-        from radiant.sfm.resolution import sfm_downscale
-
-        full = [self.scene.camera(n) for n in self.train_names]
-        ds = sfm_downscale(full, self.cfg.sfm_max_size)
-        if abs(ds - self.cfg.downscale) <= 1e-9:
-            return None
-        loader = ImageLoader(self.scene, ds, memory_cache_bytes=0)
-
-        def view(names: Sequence[str]) -> tuple[list[Camera], list[np.ndarray]]:
-            return [loader.camera(n) for n in names], [loader.load_uint8(n) for n in names]
-
-        return view
 
     # ------------------------------------------------------------------- plan
     def plan(self) -> dict[str, Any]:
