@@ -200,6 +200,18 @@ def test_port_in_use_is_an_error(run_dir: Path) -> None:
     check_port("127.0.0.1", _free_port())
 
 
+def test_a_host_that_is_not_this_machine_s_is_an_error_with_any_port() -> None:
+    """With --port 0 (any free port) too: viser waited for ever on such a host."""
+    for port in (0, _free_port()):
+        with pytest.raises(ViewerError, match="nosuchhost.invalid: not an address of this machine"):
+            check_port("nosuchhost.invalid", port)
+        with pytest.raises(ViewerError, match="cannot listen on 192.0.2.1"):  # TEST-NET-1: routable, not ours
+            check_port("192.0.2.1", port)
+    check_port("127.0.0.1", 0)
+    with pytest.raises(ViewerError, match="a port is 1..65535"):
+        check_port("127.0.0.1", 70000)
+
+
 @pytest.mark.parametrize("case", ["missing", "not_3dgs", "unknown_model", "not_ply", "no_global", "bad_plan",
                                   "wrong_scene"])
 def test_bad_input_errors(run_dir: Path, tmp_path: Path, case: str, capsys: pytest.CaptureFixture[str]) -> None:

@@ -27,7 +27,7 @@ def is_loopback(host: str) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
-    from radiant.view import ViewerError, load_view_content, start_viewer
+    from radiant.view import ViewerError, check_port, load_view_content, start_viewer
 
     def log(msg: str) -> None:
         print(f"[radiant view] {msg}", file=sys.stderr, flush=True)
@@ -36,6 +36,7 @@ def run(args: argparse.Namespace) -> int:
         log(f"warning: serving on {args.host}, not loopback: anyone who can reach this machine on port "
             f"{args.port} can see the model and the camera poses")
     try:
+        check_port(args.host, args.port)  # before the models load (start_viewer checks again, at once)
         content = load_view_content(args.target, args.scene)
         for note in content.notes:
             log(note)

@@ -27,10 +27,9 @@ REGIONS_NODE = "/regions"
 
 def check_port(host: str, port: int) -> None:
     """ViewerError unless ``host:port`` can be listened on now. viser itself would silently move
-    to the next free port, and the printed address would then be wrong."""
-    if port == 0:
-        return
-    if not 0 < port < 65536:
+    to the next free port, and the printed address would then be wrong. ``port`` 0 (any free one)
+    still checks the host: viser would wait for ever on one that is not this machine's."""
+    if not 0 <= port < 65536:
         raise ViewerError(f"--port {port}: a port is 1..65535 (or 0 for any free one)")
     try:
         family, kind, proto, _, address = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
