@@ -10,6 +10,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any, Literal
 
+from radiant._threads import threads_problem
 from radiant.aggregate.strategy import FusionMode
 
 Executor = Literal["ray", "local"]
@@ -178,6 +179,8 @@ class RunConfig:
                 raise ValueError(f"{name} must be >= 0, got {value}")
         if self.executor not in ("ray", "local"):
             raise ValueError(f"unknown executor {self.executor!r} (ray or local)")
+        if (why := threads_problem(self.num_threads)) is not None:
+            raise ValueError(f"--threads {why}")
         if self.on_device_failure not in ("fail", "skip"):
             raise ValueError(f"on_device_failure must be fail or skip, got {self.on_device_failure!r}")
         if self.sfm_fallback_per_image < 1:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TypedDict
 
+from radiant._threads import threads_problem
 from radiant.sfm.resolution import DEFAULT_MAX_IMAGE_SIZE
 
 MATCHERS = ("auto", "exhaustive", "spatial", "sequential")
@@ -87,8 +88,8 @@ class SfMOptions:
             raise SfMInputError(f"initialize_points: min_points must be >= 0, got {self.min_points}")
         if self.max_points is not None and self.max_points <= 0:
             raise SfMInputError(f"initialize_points: max_points must be positive, got {self.max_points}")
-        if self.num_threads is not None and self.num_threads <= 0:
-            raise SfMInputError(f"initialize_points: num_threads must be positive, got {self.num_threads}")
+        if (why := threads_problem(self.num_threads)) is not None:
+            raise SfMInputError(f"initialize_points: num_threads {why}")
         if self.min_track_length is not None and self.min_track_length < 2:
             raise SfMInputError(f"initialize_points: min_track_length must be >= 2, got {self.min_track_length}")
         if self.fallback_points_per_image is not None and self.fallback_points_per_image <= 0:

@@ -18,6 +18,8 @@ import textwrap
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+from radiant._threads import threads_problem
+
 BACKGROUND_NAMES = ("black", "white", "random")
 Background = str | tuple[float, float, float]
 
@@ -129,8 +131,8 @@ class TrainConfig:
             raise ValueError("means_lr_final must be positive when means_lr is (exponential decay)")
         if self.backend not in ("auto", "native", "torch", "gsplat"):
             raise ValueError(f"backend must be auto, native, torch or gsplat, got {self.backend!r}")
-        if self.num_threads is not None and self.num_threads <= 0:
-            raise ValueError(f"num_threads must be positive, got {self.num_threads}")
+        if (why := threads_problem(self.num_threads)) is not None:
+            raise ValueError(f"num_threads {why}")
 
     # ------------------------------------------------------------------ schedule
     def schedule(self) -> Schedule:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from radiant._threads import threads_problem
 from radiant.sfm.options import EXHAUSTIVE_MAX_IMAGES, MATCHERS, SfMOptions
 
 CAMERA_MODELS = ("SIMPLE_RADIAL", "RADIAL", "OPENCV", "FULL_OPENCV", "SIMPLE_PINHOLE", "PINHOLE")
@@ -57,8 +58,8 @@ class FromImagesOptions:
         for name in ("max_image_size", "max_features", "spatial_neighbors", "sequential_overlap"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"from-images: {name} must be positive, got {getattr(self, name)}")
-        if self.num_threads is not None and self.num_threads <= 0:
-            raise ValueError(f"from-images: num_threads must be positive, got {self.num_threads}")
+        if (why := threads_problem(self.num_threads)) is not None:
+            raise ValueError(f"from-images: num_threads {why}")
 
     def sfm_options(self, matcher: str) -> SfMOptions:
         """The device SfM's options for the stages both share (matching)."""
