@@ -134,6 +134,36 @@ def test_no_new_edge_or_no_new_camera_is_a_clear_error(extension: dict, tiny_sce
 
 
 @pytest.mark.slow
+def test_an_unfinished_run_another_world_or_a_reused_device_name_is_refused_before_any_work(
+        extension: dict, tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    """Each was found only after the new devices trained (no global.ply), or not at all (a survey of
+    another world whose camera names match; a new edge's device named as an old one)."""
+    import shutil
+
+    from radiant.data.synth import make_synthetic_scene
+    from radiant.data.synth.extend import extend_synthetic_scene
+    from radiant.runtime.extend import ExtensionError, ExtensionPipeline
+
+    unfinished = tmp_path / "unfinished"
+    unfinished.mkdir()
+    shutil.copy(extension["base_run"] / "plan.json", unfinished / "plan.json")
+    with pytest.raises(ExtensionError, match="no global.ply: not a finished run"):
+        ExtensionPipeline(config(extension["scene"], extension["system"], tmp_path / "a"), unfinished)
+    # another world with the same camera names: the tiny scene's layout (conftest), another seed
+    other = make_synthetic_scene(tmp_path / "other", seed=2, cameras=24, width=48, height=36, points=1500,
+                                 supersample=1)
+    other_ext = extend_synthetic_scene(other, tmp_path / "other_ext", fraction=0.5)
+    with pytest.raises(ExtensionError, match="of the old run stands"):
+        ExtensionPipeline(config(other_ext, extension["system"], tmp_path / "b"), extension["base_run"]).run()
+    reused = tmp_path / "reused.yaml"
+    header = tiny_system.read_text().split("edges:")[0]  # the old edges left out (they may be)
+    reused.write_text(header + "edges:" + NEW_EDGES.replace("ed-d0", "ea-d0"))
+    with pytest.raises(ExtensionError, match=r"name devices of the old plan \(ea-d0\)"):
+        ExtensionPipeline(config(extension["scene"], reused, tmp_path / "c"), extension["base_run"]).run()
+    assert not any((tmp_path / n).exists() for n in "abc")
+
+
+@pytest.mark.slow
 def test_the_extend_command_reaches_the_extension_and_its_errors(extension: dict, tiny_system: Path,
                                                                  tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """``radiant extend`` builds its configuration from its own options (it once read run's

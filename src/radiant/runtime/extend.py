@@ -62,6 +62,9 @@ class ExtensionPipeline(Pipeline):
         super().__init__(config, LocalRunner(), log)
         self.run_dir = Path(run_dir)
         self.old_plan, self.old_regions = read_old_plan(self.run_dir)
+        if not (self.run_dir / "global.ply").is_file():  # the cloud's last step needs it: say so now
+            raise ExtensionError(f"{self.run_dir}: no global.ply: not a finished run (the same radiant run "
+                                 "command again finishes it)")
 
     def prepare(self) -> None:
         from radiant.data import load_scene
@@ -75,10 +78,16 @@ class ExtensionPipeline(Pipeline):
         missing = sorted(old_cams - set(self.scene.names))
         if missing:
             raise ExtensionError(f"{cfg.scene}: lacks cameras of the old run ({missing[:3]}...): not its extension")
+        self.check_old_cameras(old_cams)
         new_edges = tuple(e for e in full.edges if e.name not in self.old_regions)
         if not new_edges:
             raise ExtensionError(f"{full.source}: adds no edge to the old plan's ({sorted(self.old_regions)}); "
                                  "an extension needs new edges for the new area")
+        old_devices = {d["device"] for r in self.old_plan["regions"] for d in r.get("devices", [])}
+        reused = sorted(d.name for e in new_edges for d in e.devices if d.name in old_devices)
+        if reused:
+            raise ExtensionError(f"{full.source}: new edges name devices of the old plan ({', '.join(reused)}); "
+                                 "a device trains for one edge: give the new ones their own names")
         self.full_system = full
         self.system = replace(full, edges=new_edges)
         self.loader = ImageLoader(self.scene, cfg.downscale)  # the experimenter's: test views only
@@ -99,6 +108,42 @@ class ExtensionPipeline(Pipeline):
         self.system, self.profile_choice = self.calibrate(self.system)
         self.timings["calibrate_s"] = time.perf_counter() - t_cal
         self.device_specs = {d.name: (e.name, d) for e in self.system.edges for d in e.devices}
+
+    def check_old_cameras(self, old_cams: set[str]) -> None:
+        """The extension scene's old cameras are the old run's: each stands in the region that held it
+        (the old plan's ground frame), and, where the old run's scene is still there, where it stood
+        in it. Names alone matched a survey of another world, whose "old" cameras then scored the
+        old model against other images."""
+        from radiant.data import load_scene
+
+        cfg = self.cfg
+        names = sorted(old_cams)
+        xy = self.scene.ground_xy(self.scene.select(names))
+        where = dict(zip(names, xy, strict=True))
+        b = self.old_plan.get("bounds") or [0.0, 0.0, 1.0, 1.0]
+        diagonal = float(np.hypot(b[2] - b[0], b[3] - b[1]))
+        tol = 0.01 * diagonal  # a region's border, drawn on ARP's grid, may pass by a camera
+        for r in self.old_plan["regions"]:
+            region = self.old_regions[r["edge"]].buffer(tol)
+            pts = np.array([where[c] for c in r["cameras"]]).reshape(-1, 2)
+            outside = ~shapely.contains_xy(region, pts[:, 0], pts[:, 1])
+            if outside.any():
+                name = r["cameras"][int(np.argmax(outside))]
+                raise ExtensionError(f"{cfg.scene}: camera {name} of the old run stands outside the region "
+                                     f"{r['edge']} that held it ({int(outside.sum())} such): not an extension of "
+                                     f"the scene of {self.run_dir}")
+        old_scene = self.old_plan.get("scene")
+        if old_scene and Path(old_scene).is_dir() and Path(old_scene).resolve() != Path(cfg.scene).resolve():
+            try:
+                base = load_scene(old_scene)
+            except ValueError:
+                return  # the old scene changed since the run; the regions' check above still holds
+            if set(names) <= set(base.names):
+                moved = np.linalg.norm(base.ground_xy(base.select(names)) - xy, axis=1)
+                if moved.max() > 1e-3 * diagonal:  # (the same cameras: equal up to rounding)
+                    name = names[int(np.argmax(moved))]
+                    raise ExtensionError(f"{cfg.scene}: camera {name} of the old run stands {moved.max():.3g} "
+                                         f"from where it stood in the old run's scene {old_scene}: not its extension")
 
     def clip_new_regions(self) -> None:
         """New regions = the new tiling minus the old union (every new camera stays covered)."""
