@@ -278,6 +278,11 @@ def test_mismatched_or_corrupt_checkpoints_are_clear_errors(tiny_scene, tmp_path
         load_checkpoint(junk)
     with pytest.raises(CheckpointError, match="not found"):
         load_checkpoint(tmp_path / "missing.pt")
+    ply = tmp_path / "model.ply"  # the model given for the checkpoint, a user's slip
+    ply.write_bytes(b"ply\nformat binary_little_endian 1.0\nend_header\n")
+    with pytest.raises(CheckpointError, match=r"not a Radiant training checkpoint \(it is a PLY model") as info:
+        load_checkpoint(ply)
+    assert "weights_only" not in str(info.value)
 
 
 def test_bad_training_inputs_are_value_errors(tiny_scene) -> None:

@@ -44,6 +44,14 @@ def parse_image_list(spec: str) -> list[str]:
     return names
 
 
+#: Where the command gives a field another default than the config class does.
+_HELP = {
+    "checkpoint_every": "save a checkpoint every N steps into --checkpoint-dir (default there: OUT.ckpt/); "
+                        "0 (the default): none, or only at the end where --checkpoint-dir is given",
+    "checkpoint_dir": "folder for checkpoint.pt (default, with --checkpoint-every: OUT.ckpt/ beside --out)",
+}
+
+
 def _add_config_options(p: argparse.ArgumentParser) -> None:
     """One option per TrainConfig field (default None = 'not given': the config default applies)."""
     docs = field_docs()
@@ -55,7 +63,7 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
             continue
         flag = "--" + _RENAMED.get(f.name, f.name).replace("_", "-")
         default = getattr(defaults, f.name)
-        help_text = f"{docs.get(f.name, '')} (default: {default})"
+        help_text = _HELP.get(f.name) or f"{docs.get(f.name, '')} (default: {default})"
         hint = hints[f.name]
         if f.name == "background":
             group.add_argument(flag, dest=f.name, default=None, type=parse_background, metavar="black|white|random|R,G,B",
@@ -141,9 +149,14 @@ def run(args: argparse.Namespace) -> int:
     from radiant.train import load_checkpoint, scene_extent_of, set_threads, train_from_images
 
     t_start = time.perf_counter()
+    from radiant._atomic import check_output
+
     if args.out.suffix.lower() != ".ply":
         raise ValueError(f"--out {args.out}: the model is written as a .ply file")
+    check_output(args.out, "--out")
     scene = load_scene(args.scene)
+    if args.images is not None and not args.images.strip():
+        raise ValueError("--images: an empty list (leave the option out to train on the scene's training split)")
     names = parse_image_list(args.images) if args.images else [c.name for c in scene.train_cameras]
     if not names:
         raise ValueError(f"{args.scene}: no training images (the scene's train split is empty)")

@@ -69,12 +69,17 @@ def load_checkpoint(path: Path | str) -> dict[str, Any]:
         path = path / FILENAME
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint file not found")
+    with open(path, "rb") as fh:
+        head = fh.read(4)
+    if head != b"PK\x03\x04":  # a torch.save archive is a zip file
+        what = " (it is a PLY model; a checkpoint is OUT.ckpt/checkpoint.pt)" if head[:3] == b"ply" else ""
+        raise CheckpointError(f"{path}: not a Radiant training checkpoint{what}")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many kinds (zip, pickle, EOF, runtime) for a damaged file
-        # (only the first line of torch's message: the rest advises weights_only=False, which would
-        # let a crafted file run code)
-        first = (str(exc).strip().splitlines() or [""])[0]
+        # (only the first sentence of torch's message: the rest advises weights_only=False, which
+        # would let a crafted file run code)
+        first = (str(exc).strip().splitlines() or [""])[0].split(". ")[0]
         raise CheckpointError(f"{path}: not a readable training checkpoint (corrupt or truncated?): "
                               f"{type(exc).__name__}: {first}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
