@@ -73,6 +73,21 @@ def temporary_prefix(target: Path) -> str:
     return f"{mine}{os.getpid()}@{_HOST}."
 
 
+def check_output(path: str | Path, option: str, *, folder: bool = False) -> None:
+    """``ValueError`` naming ``option`` unless ``path`` can be written as a file (``folder``: as a
+    folder): it is not the other kind, and no folder above it is a file. Called before a command's
+    work, so that a wrong path is not found only when the result is written."""
+    p = Path(path)
+    if p.exists() and p.is_dir() != folder:
+        raise ValueError(f"{option} {p}: is a {'file' if folder else 'folder'}; give the "
+                         f"{'folder' if folder else 'file'} to write")
+    for parent in p.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{option} {p}: {parent} is a file, not a folder")
+            break
+
+
 def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)

@@ -85,3 +85,42 @@ def test_a_reader_that_stops_reading_is_not_an_error(tmp_path: Path) -> None:
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=120) == 141, err
     assert "error" not in err and "Traceback" not in err
+
+
+def test_outputs_and_options_a_command_cannot_use_are_refused_before_its_work(
+        tiny_scene: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each of these was found only once the training or the measurement was done (a bare
+    ``[Errno 21] Is a directory`` and the work lost), or was a traceback or a crash."""
+    import radiant.experiments.profiling as profiling
+    import radiant.train as train
+
+    def no_work(*a, **k):  # none of these may get as far as training or measuring
+        raise AssertionError("the command worked before refusing its options")
+
+    monkeypatch.setattr(train, "train_from_images", no_work)
+    monkeypatch.setattr(profiling, "measure_points", no_work)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "dir.ply").mkdir()
+    (tmp_path / "notprofiles.json").write_text('{"classes": 5}')
+    scene = ["--scene", str(tiny_scene)]
+    cases = [
+        (["train", *scene, "--out", "m.ply", "--iters", "10", "--threads", "100000"], "at most 1024"),
+        (["train", *scene, "--out", "dir.ply", "--iters", "10"], "--out dir.ply: is a folder"),
+        (["train", *scene, "--out", "afile/m.ply", "--iters", "10"], "afile is a file, not a folder"),
+        (["train", *scene, "--out", "m.ply", "--images", " "], "--images: an empty list"),
+        (["profile", *scene, "--out", "p.json", "--counts", "2,3", "--steps-scaler", "0"], "--steps-scaler must be positive"),
+        (["profile", *scene, "--out", "p.json", "--counts", "2,3", "--max-images", "0"], "--max-images must be a positive"),
+        (["profile", *scene, "--out", "dir.ply", "--counts", "2,3"], "--out dir.ply: is a folder"),
+        (["profile", *scene, "--out", "afile/p.json", "--counts", "2,3"], "afile is a file, not a folder"),
+        (["profile", *scene, "--out", "notprofiles.json", "--counts", "2,3"], "not a profiles file"),
+        (["plan", *scene, "--system", "system1", "--out", "afile/plan.json"], "afile is a file, not a folder"),
+        (["run", *scene, "--system", "system1", "--out", "afile", "--executor", "local"], "--out afile: is a file"),
+        (["run", *scene, "--system", "system1", "--out", "r", "--threads", "5000", "--executor", "local"],
+         "--threads must be at most 1024"),
+    ]
+    for argv, message in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, (argv, err)
+    assert not (tmp_path / "r").exists() and not (tmp_path / "m.ply").exists()

@@ -137,6 +137,14 @@ def test_profile_derive(tmp_path: Path) -> None:
     assert "points" in doc["classes"]["host"] and "fit_error" in doc["classes"]["host"]
     assert main(["profile", "--derive", "x", "--speed", "0.5", "--base", "ghost", "--from", str(path),
                  "--out", str(path)]) == 2
+    # deriving under the measured class's own name replaced it (its points and fit lost, its times scaled)
+    before = path.read_text()
+    assert main(["profile", "--derive", "host", "--speed", "0.5", "--from", str(path), "--out", str(path)]) == 2
+    assert main(["profile", "--derive", "rtx2080ti", "--base", "rtx2080ti", "--speed", "0.5", "--from", str(path),
+                 "--out", str(path)]) == 2
+    assert main(["profile", "--derive", "y", "--speed", "0.5", "--max-images", "0", "--from", str(path),
+                 "--out", str(path)]) == 2
+    assert path.read_text() == before
 
 
 def test_profile_measure_without_trainer_fails_clearly(tmp_path: Path, monkeypatch, capsys) -> None:  # type: ignore[no-untyped-def]

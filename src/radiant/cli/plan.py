@@ -205,6 +205,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
+    from radiant._atomic import check_output
     from radiant.plan import load_system, make_plan, write_json_atomic
     from radiant.plan.arp import PATIENCE
     from radiant.plan.system import resolve_system_path
@@ -212,6 +213,7 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
     out = Path(args.out)
     if out.is_dir():  # (checked first: the figures go beside it, and would land one folder up)
         raise ValueError(f"--out {out}: is a folder; give the plan file to write, e.g. {out / 'plan.json'}")
+    check_output(out, "--out")
     names, xy, held_out = read_scene_ground(args.scene, args.up, training_only=not args.all_cameras)
     if held_out:
         print(f"planning the scene's {len(names)} training views ({held_out} test views left out, as "

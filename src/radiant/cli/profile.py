@@ -54,6 +54,11 @@ def run_derive(args: argparse.Namespace) -> int:
     base = str(args.base or doc.get("host"))
     if base not in doc["classes"]:
         raise ValueError(f"{src}: no class {base!r} to derive from (classes: {sorted(doc['classes'])})")
+    if args.derive in (base, doc.get("host")):
+        raise ValueError(f"--derive {args.derive}: would replace the class it is derived from or the measured "
+                         f"host class of {src} (and lose its measurements); give the new class another name")
+    if args.max_images is not None and args.max_images < 1:
+        raise ValueError(f"--max-images must be a positive image count, got {args.max_images}")
     doc["classes"][args.derive] = derive_entry(doc["classes"][base], base, args.speed, args.max_images)
     parse_profiles(doc, str(args.out))
     write_json_atomic(args.out, doc)
@@ -73,7 +78,16 @@ def run_measure(args: argparse.Namespace) -> int:
             raise CLIError("measuring needs radiant.experiments.profiling (the device trainer), which is "
                            "not available in this installation; derive classes with --derive instead") from None
         raise
+    from radiant._atomic import check_output
+
     counts = _parse_counts(args.counts)
+    if not args.steps_scaler > 0:
+        raise ValueError(f"--steps-scaler must be positive, got {args.steps_scaler}")
+    if args.max_images is not None and args.max_images < 1:
+        raise ValueError(f"--max-images must be a positive image count, got {args.max_images}")
+    check_output(args.out, "--out")
+    if Path(args.out).exists():
+        _read_doc(Path(args.out))  # the class is added to this file: refuse one that is not a profiles file now
     points = measure_points(Path(args.scene), counts, args.steps_scaler)
     entry = fit_profile(points, max_images=args.max_images)
     out = Path(args.out)

@@ -13,10 +13,16 @@ from radiant.runtime.config import RunConfig
 
 def check_run_inputs(cfg: RunConfig, scene: Scene, loader: ImageLoader, train_names: Sequence[str], *,
                      test_views: bool = True) -> None:
-    """ValueError, one line naming the problem, for: no training views; no test views (when the run
+    """ValueError, one line naming the problem, for: a run folder or profile cache that cannot be a
+    folder (a file there, or above it); no training views; no test views (when the run
     will evaluate, ``test_views``); an image smaller than the SSIM window at ``cfg.downscale`` (the
     sizes ``loader`` gives); and, where the devices run on this machine, an ``--images-root`` folder
     that does not exist or ``--backend gsplat`` without a CUDA GPU."""
+    from radiant._atomic import check_output
+
+    check_output(cfg.out, "--out", folder=True)
+    if cfg.profile_cache is not None:  # written once the calibration is done
+        check_output(cfg.profile_cache, "--profile-cache", folder=True)
     if not train_names:
         raise ValueError(f"{cfg.scene}: the scene has no training views")
     if test_views and not scene.test_cameras:
