@@ -7,7 +7,9 @@ it is to run. The cloud's machine is the head and runs ``radiant run --address``
 
 from __future__ import annotations
 
+import ipaddress
 import json
+import re
 import shlex
 import socket
 from collections.abc import Mapping, Sequence
@@ -64,9 +66,38 @@ def system_roles(system: System) -> dict[str, tuple[str, str]]:
     return out
 
 
-def start_commands(system: System, head_ip: str = "HEAD_IP", port: int = HEAD_PORT,
+#: The placeholder `radiant cluster commands` prints when no head address is given.
+HEAD_PLACEHOLDER = "HEAD_IP"
+
+_HOSTNAME = re.compile(r"^(?=.{1,253}$)[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*$")
+
+
+def check_head_address(host: str, port: int) -> None:
+    """``ValueError`` unless ``host`` is an IP address or a host name (or the placeholder) and
+    ``port`` a TCP port."""
+    if not 0 < port < 65536:
+        raise ValueError(f"--port {port}: a port is 1..65535")
+    if host == HEAD_PLACEHOLDER:
+        return
+    try:
+        ipaddress.ip_address(host)
+        return
+    except ValueError:
+        pass
+    if re.fullmatch(r"[0-9.]+", host) or not _HOSTNAME.match(host):
+        raise ValueError(f"--head-ip {host!r}: not an IP address or host name")
+
+
+def start_commands(system: System, head_ip: str = HEAD_PLACEHOLDER, port: int = HEAD_PORT,
                    device_cpus: int = 1) -> list[tuple[str, str]]:
-    """(machine, shell line) for the cloud (head), every edge and every device."""
+    """(machine, shell line) for the cloud (head), every edge and every device; ``ValueError`` for a
+    head address, port or CPU count that no ``ray start`` would take (the lines printed are pasted
+    on other machines, where a typo would be found one machine at a time)."""
+    check_head_address(head_ip, port)
+    if device_cpus < 1:
+        raise ValueError(f"--device-cpus {device_cpus}: a device offers at least one CPU (it trains on one "
+                         "thread by default)")
+
     def res(r: str) -> str:
         return shlex.quote(json.dumps({r: 1}))
 
