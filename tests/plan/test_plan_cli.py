@@ -110,6 +110,12 @@ def test_plan_command_errors(tmp_path: Path, capsys) -> None:  # type: ignore[no
     assert main(["plan", "--scene", str(tmp_path / "bad.csv"), "--system", "system1",
                  "--out", str(tmp_path / "p.json")]) == 2
     assert "bad.csv:2" in capsys.readouterr().err
+    for option, value, message in (("--threshold", "-1", "positive fraction"), ("--step", "0", "positive distance"),
+                                   ("--max-iterations", "-3", "must be >= 0")):
+        assert main(["plan", "--scene", str(tmp_path / "cams.csv"), "--system", "system1",
+                     "--out", str(tmp_path / "p.json"), option, value]) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "p.json").exists()
 
 
 def _profiles(tmp_path: Path) -> Path:

@@ -214,6 +214,12 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
     if out.is_dir():  # (checked first: the figures go beside it, and would land one folder up)
         raise ValueError(f"--out {out}: is a folder; give the plan file to write, e.g. {out / 'plan.json'}")
     check_output(out, "--out")
+    if args.threshold is not None and not args.threshold > 0:
+        raise ValueError(f"--threshold {args.threshold}: ARP's threshold is a positive fraction of the mean time")
+    if args.step is not None and not args.step > 0:
+        raise ValueError(f"--step {args.step}: ARP's step is a positive distance")
+    if args.max_iterations is not None and args.max_iterations < 0:
+        raise ValueError(f"--max-iterations {args.max_iterations}: must be >= 0")
     names, xy, held_out = read_scene_ground(args.scene, args.up, training_only=not args.all_cameras)
     if held_out:
         print(f"planning the scene's {len(names)} training views ({held_out} test views left out, as "
