@@ -86,9 +86,35 @@ def test_cli_rejects_bad_sizes(tmp_path: Path, capsys: pytest.CaptureFixture[str
     for bad, message in ((["--cameras", "2"], "--cameras must be at least 8"),
                          (["--fraction", "0"], "--fraction must be positive"),
                          (["--epochs", "-1"], "--epochs must be at least 0"),
-                         (["--new-edges", "0"], "--new-edges must be at least 1")):
+                         (["--new-edges", "0"], "--new-edges must be at least 1"),
+                         (["--fraction", "10"], "--fraction must be at most 4"),  # (after rendering the base)
+                         (["--profile", str(tmp_path / "nope.json")], "no such profiles file")):
         assert main(["experiment", "scalability", "--out", str(tmp_path / "x"), *bad]) == 2
         assert message in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+def test_comparisons_refuse_their_inputs_before_any_work_or_folder(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """A missing profile started the centralized training; a CSV scene was reported as a missing
+    folder after the first system had started; each left an empty output folder."""
+    from radiant.cli import main
+
+    scene = tmp_path / "scene"
+    scene.mkdir()
+    csv = tmp_path / "cams.csv"
+    csv.write_text("a,0,0\n")
+    (tmp_path / "afile").write_text("x")
+    for name, options, message in (
+            ("quality", ["--scene", str(scene), "--profile", "nope.json"], "--profile nope.json: no such profiles file"),
+            ("convergence", ["--scene", str(csv)], "is a file; give a scene folder"),
+            ("latency", ["--scene", str(tmp_path / "missing")], "no such scene folder"),
+            ("paper", ["--scene", str(scene), "--systems", "system1,system9"], "system file system9 not found"),
+            ("quality", ["--scene", str(scene), "--threads", "0"], "--threads must be positive")):
+        assert main(["experiment", name, *options, "--out", str(tmp_path / "x")]) == 2
+        assert message in capsys.readouterr().err, (name, options)
+    assert main(["experiment", "latency", "--scene", str(scene), "--out", str(tmp_path / "afile")]) == 2
+    assert "--out" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
 
 

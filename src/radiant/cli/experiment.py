@@ -43,12 +43,32 @@ def fusion_main(args: argparse.Namespace) -> int:
     return 3 if result["missing"] else 0
 
 
+def check_experiment_folder(out: str, profile: str) -> None:
+    """The output folder and the profile an experiment is given, checked before any of its work."""
+    from radiant._atomic import check_output
+
+    check_output(out, "--out", folder=True)
+    if profile not in ("calibrate", "assumed") and not Path(profile).is_file():
+        raise ValueError(f"--profile {profile}: no such profiles file (or give calibrate or assumed)")
+
+
 def settings_from_args(args: argparse.Namespace):
+    from radiant._threads import threads_problem
     from radiant.experiments.scale import DEFAULT_SCALE, QUICK_SCALE, ExperimentSettings
+    from radiant.plan.system import resolve_system_path
 
     systems = tuple(s.strip() for s in args.systems.split(",") if s.strip())
     if not systems:
         raise ValueError("--systems must name at least one system")
+    for system in systems:
+        resolve_system_path(system)  # an unknown name or a missing file, now
+    scene = Path(args.scene)
+    if not scene.is_dir():
+        raise ValueError(f"--scene {scene}: " + ("is a file; give a scene folder (COLMAP, transforms.json or "
+                                                 "Mega-NeRF)" if scene.exists() else "no such scene folder"))
+    if (why := threads_problem(args.threads)) is not None:
+        raise ValueError(f"--threads {why}")
+    check_experiment_folder(args.out, args.profile)
     jobs = getattr(args, "jobs", None)  # only `paper` has --jobs
     if jobs is None:
         jobs = min(len(systems) + 1, os.cpu_count() or 1) if args.experiment == "paper" else 1
@@ -147,6 +167,11 @@ def scalability_main(args: argparse.Namespace) -> int:
     for key in ("steps_scaler", "downscale", "fraction"):
         if not given.get(key, 1.0) > 0:
             raise ValueError(f"--{key.replace('_', '-')} must be positive, got {given[key]}")
+    from radiant.data.synth.extend import MAX_FRACTION
+
+    if given.get("fraction", base.fraction) > MAX_FRACTION:  # (found after the base scene was rendered)
+        raise ValueError(f"--fraction must be at most {MAX_FRACTION:g}, got {given['fraction']}")
+    check_experiment_folder(args.out, args.profile)
     if given.get("steps_per_image", base.steps_per_image) < 1:
         raise ValueError(f"--steps-per-image must be at least 1, got {given['steps_per_image']}")
     if given.get("new_edges", base.new_edges) < 1:

@@ -82,6 +82,9 @@ class ExtendedWorld(SyntheticWorld):
         new_town &= (r < 0.9) & (u < 1.0 - 0.6 * r)
         return np.where(new_town, TOWN, kind)
 
+#: The largest new area, as a fraction of the base survey's.
+MAX_FRACTION = 4.0
+
 
 def ground_reach_x(cameras: list[Camera], ground_z: float) -> float:
     """The largest x where any camera's frustum meets the plane ``z = ground_z`` (its image
@@ -263,8 +266,8 @@ def extend_synthetic_scene(
 
     base_root = Path(base_dir)
     out = Path(out_dir)
-    if not 0.0 < fraction <= 4.0 or not math.isfinite(fraction):
-        raise ValueError(f"synthetic extension: fraction must be in (0, 4], got {fraction}")
+    if not 0.0 < fraction <= MAX_FRACTION or not math.isfinite(fraction):
+        raise ValueError(f"synthetic extension: fraction must be in (0, {MAX_FRACTION:g}], got {fraction}")
     meta_path = base_root / "scene.json"
     try:
         meta = json.loads(meta_path.read_text())
