@@ -68,8 +68,10 @@ def test_bad_extension_inputs_are_clear_errors(pair: tuple[Path, Path], tmp_path
         extend_synthetic_scene(base, tmp_path / "x", fraction=0.0)
     with pytest.raises(ValueError, match="not an extension"):
         extend_synthetic_scene(ext, tmp_path / "y")
-    with pytest.raises(ValueError, match="scene.json"):
+    with pytest.raises(ValueError, match="not a synthetic scene \\(no scene.json"):
         extend_synthetic_scene(tmp_path, tmp_path / "z")
+    with pytest.raises(ValueError, match="no such scene folder"):
+        extend_synthetic_scene(tmp_path / "missing", tmp_path / "z")
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
 
 

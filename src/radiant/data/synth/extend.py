@@ -269,6 +269,11 @@ def extend_synthetic_scene(
     if not 0.0 < fraction <= MAX_FRACTION or not math.isfinite(fraction):
         raise ValueError(f"synthetic extension: fraction must be in (0, {MAX_FRACTION:g}], got {fraction}")
     meta_path = base_root / "scene.json"
+    if not base_root.is_dir():
+        raise ValueError(f"--extend-of {base_root}: no such scene folder")
+    if not meta_path.is_file():
+        raise ValueError(f"--extend-of {base_root}: not a synthetic scene (no scene.json; only a scene made by "
+                         "radiant scene synth can be extended by rendering its world further)")
     try:
         meta = json.loads(meta_path.read_text())
     except (OSError, ValueError) as e:
