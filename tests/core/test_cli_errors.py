@@ -72,6 +72,27 @@ def test_a_stopped_command_says_so_in_one_line(sig: int, code: int, how: str, tm
     assert not out.exists()
 
 
+@pytest.mark.slow
+def test_ctrl_c_at_a_terminal_stops_the_render_workers_quietly(tmp_path: Path) -> None:
+    """A terminal sends Ctrl-C to the whole process group: each render worker printed a traceback
+    of its own ("Process SpawnPoolWorker-2: ...") under the command's one line."""
+    out = tmp_path / "scene"
+    proc = subprocess.Popen([sys.executable, "-m", "radiant", "scene", "synth", "--out", str(out), "--cameras",
+                             "600", "--width", "320", "--height", "240", "--workers", "2"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                            start_new_session=True)
+    assert proc.stderr is not None
+    first = proc.stderr.readline()  # it has rendered its first images
+    time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, rest = proc.communicate(timeout=120)
+    err = first + rest
+    assert proc.returncode == 130, err
+    assert "radiant scene: interrupted (Ctrl-C)" in err
+    assert "Traceback" not in err and "SpawnPoolWorker" not in err and "KeyboardInterrupt" not in err, err
+    assert not out.exists()
+
+
 def test_a_reader_that_stops_reading_is_not_an_error(tmp_path: Path) -> None:
     """`radiant plan ... | head -1`: the closed pipe ends the command quietly (exit 141, as a shell's
     SIGPIPE would), not with an error line."""

@@ -39,11 +39,12 @@ from radiant.data.synth.noise import hash01
 from radiant.data.synth.raycast import pixel_rays
 from radiant.data.synth.scene import (
     ProgressFn,
-    _print_progress,
-    _render_job,
-    _sample_points,
-    _worker_init,
     covisible_points,
+    pool_worker_init,
+    print_progress,
+    render_job,
+    sample_points,
+    worker_init,
 )
 from radiant.data.synth.survey import TEST_EVERY, Survey, held_out_views, view_matrix
 from radiant.data.synth.world import TOWN, SyntheticWorld
@@ -207,21 +208,21 @@ def _render_new(
     n_workers = max(1, min(int(workers), len(jobs)))
     pool = None
     if n_workers == 1:
-        _worker_init(world, image_dir, supersample, seed)
+        worker_init(world, image_dir, supersample, seed)
     else:
         import multiprocessing as mp
 
         pool = mp.get_context("spawn").Pool(
-            n_workers, initializer=_worker_init, initargs=(world, image_dir, supersample, seed))
+            n_workers, initializer=pool_worker_init, initargs=(world, image_dir, supersample, seed))
     try:
-        rendered = map(_render_job, jobs) if pool is None else pool.imap_unordered(_render_job, jobs, chunksize=4)
+        rendered = map(render_job, jobs) if pool is None else pool.imap_unordered(render_job, jobs, chunksize=4)
         rendered_uv = []
         for k, res in enumerate(rendered):
             rendered_uv.append(res)
             if report is not None:
                 report(k + 1, len(jobs), time.perf_counter() - t0)
         rendered_uv.sort(key=lambda r: r[0])
-        results = _sample_points(world, [(i, cameras[i], uv) for i, uv in rendered_uv])
+        results = sample_points(world, [(i, cameras[i], uv) for i, uv in rendered_uv])
         new_pts = [r[2] for r in results]
         pts = np.concatenate([np.asarray(old_points, np.float64).reshape(-1, 3), *new_pts])
         cols = np.concatenate([np.asarray(old_colors, np.uint8).reshape(-1, 3), *[r[3] for r in results]])
@@ -310,7 +311,7 @@ def extend_synthetic_scene(
         for cam in old:  # unchanged, names included
             shutil.copy2(base.image_dir / cam.name, image_dir / cam.name)
         cameras = list(old) + survey.cameras + extra
-        report: ProgressFn | None = _print_progress if progress is True else (progress or None)
+        report: ProgressFn | None = print_progress if progress is True else (progress or None)
         pts, cols, tracks = _render_new(world, cameras, len(old), base.points, base.point_colors, image_dir,
                                         per_image, int(meta.get("supersample", 2)), seed, workers, report,
                                         no_points=frozenset(range(len(cameras) - len(extra), len(cameras))))

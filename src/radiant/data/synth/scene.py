@@ -31,7 +31,7 @@ GENERATOR_VERSION = 2  # 2: split.json (line starts are not held out)
 ProgressFn = Callable[[int, int, float], None]
 
 
-def _print_progress(done: int, total: int, elapsed: float) -> None:
+def print_progress(done: int, total: int, elapsed: float) -> None:
     step = max(1, total // 20)
     if done == total or done % step == 0:
         print(f"synth: rendered {done}/{total} images ({elapsed:.1f} s)", file=sys.stderr, flush=True)
@@ -40,11 +40,21 @@ def _print_progress(done: int, total: int, elapsed: float) -> None:
 _WORKER_STATE: list[tuple[SyntheticWorld, Path, int, int]] = []  # per process: world, image dir, ss, seed
 
 
-def _worker_init(world: SyntheticWorld, image_dir: Path, supersample: int, seed: int) -> None:
+def worker_init(world: SyntheticWorld, image_dir: Path, supersample: int, seed: int) -> None:
     _WORKER_STATE[:] = [(world, image_dir, supersample, seed)]
 
 
-def _render_job(job: tuple[int, Camera, int]) -> tuple[int, np.ndarray]:
+def pool_worker_init(world: SyntheticWorld, image_dir: Path, supersample: int, seed: int) -> None:
+    """:func:`worker_init` in a pool's worker process, which leaves Ctrl-C to the parent: the
+    terminal sends it to the whole process group, and each worker printed a traceback of its own
+    under the command's one line. The parent stops the pool."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    worker_init(world, image_dir, supersample, seed)
+
+
+def render_job(job: tuple[int, Camera, int]) -> tuple[int, np.ndarray]:
     """Render and write image ``i``; pick the pixels its points are sampled at: (i, uv [k, 2])."""
     i, cam, k = job
     world, image_dir, supersample, seed = _WORKER_STATE[0]
@@ -61,7 +71,7 @@ def _render_job(job: tuple[int, Camera, int]) -> tuple[int, np.ndarray]:
     return i, np.stack([pix % cam.width + 0.5, pix // cam.width + 0.5], axis=-1).astype(np.float64)
 
 
-def _sample_points(
+def sample_points(
     world: SyntheticWorld, views: list[tuple[int, Camera, np.ndarray]]
 ) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
     """Per view ``(i, camera, uv)``, the first hits of the rays through its sample pixels:
@@ -98,7 +108,7 @@ def covisible_points(cameras: Sequence[Camera], pts: np.ndarray, source: np.ndar
                      n_workers: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """For each camera, in order, the (uv, point ids) of the points of ``pts`` it sees besides its own
     samples (``source``: the camera each point was sampled from), in chunks of cameras, on ``pool``
-    (its workers initialised by ``_worker_init``) or in this process (initialised likewise)."""
+    (its workers initialised by ``worker_init``) or in this process (initialised likewise)."""
     chunk = max(1, math.ceil(len(cameras) / (4 * n_workers)))
     jobs = [([(i, cameras[i]) for i in range(c0, min(len(cameras), c0 + chunk))], pts, source)
             for c0 in range(0, len(cameras), chunk)]
@@ -152,7 +162,7 @@ def make_synthetic_scene(
     if out.is_dir() and any(out.iterdir()) and not _is_synthetic_scene(out):
         raise ValueError(f"{out}: the folder is not empty and holds no synthetic scene to replace; "
                          f"give a new or empty folder")
-    report: ProgressFn | None = _print_progress if progress is True else (progress or None)
+    report: ProgressFn | None = print_progress if progress is True else (progress or None)
     t0 = time.perf_counter()
     world = SyntheticWorld.generate(seed, extent)
     survey = plan_survey(
@@ -178,24 +188,24 @@ def make_synthetic_scene(
         n_workers = max(1, min(int(workers), cameras))
         pool = None
         if n_workers == 1:
-            _worker_init(world, image_dir, supersample, seed)
+            worker_init(world, image_dir, supersample, seed)
         else:
             import multiprocessing as mp
 
             # spawn, not fork: the parent may hold OpenMP/torch threads that a fork would break
             pool = mp.get_context("spawn").Pool(
-                n_workers, initializer=_worker_init, initargs=(world, image_dir, supersample, seed)
+                n_workers, initializer=pool_worker_init, initargs=(world, image_dir, supersample, seed)
             )
         try:
             rendered = (
-                map(_render_job, jobs) if pool is None else pool.imap_unordered(_render_job, jobs, chunksize=4)
+                map(render_job, jobs) if pool is None else pool.imap_unordered(render_job, jobs, chunksize=4)
             )
             for k, res in enumerate(rendered):
                 rendered_uv.append(res)
                 if report is not None:
                     report(k + 1, cameras, time.perf_counter() - t0)
             rendered_uv.sort(key=lambda r: r[0])
-            results = _sample_points(world, [(i, survey.cameras[i], uv) for i, uv in rendered_uv])
+            results = sample_points(world, [(i, survey.cameras[i], uv) for i, uv in rendered_uv])
             names = {c.name for c in survey.cameras}
             for stale in image_dir.glob("img_*.png"):  # left over from an earlier, larger run
                 if stale.name not in names:
