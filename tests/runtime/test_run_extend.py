@@ -117,6 +117,8 @@ def test_new_regions_do_not_overlap_old_ones_and_cover_every_new_camera(extensio
     lat = json.loads((extension["run"] / "latency.json").read_text())
     assert set(lat["devices"]) == {"ec-d0", "ed-d0"} and lat["privacy"]["ok"]
     assert np.isfinite(lat["end_to_end"]["emulated_s"])
+    # the new edges' models, as a run writes its edges' (radiant view NEWRUN --model ec)
+    assert {p.stem for p in (extension["run"] / "edge_models").glob("*.ply")} == {"ec", "ed"}
 
 
 @pytest.mark.slow

@@ -32,7 +32,7 @@ from radiant.gaussians import GaussianModel
 from radiant.runtime.config import RunConfig
 from radiant.runtime.evaluation import Evaluator, summarize
 from radiant.runtime.messages import CloudResult
-from radiant.runtime.pipeline import FusionOutcome, Log, Pipeline, print_log
+from radiant.runtime.pipeline import FusionOutcome, Log, Pipeline, print_log, save_edge_models
 from radiant.runtime.runner import LocalRunner
 from radiant.runtime.store import write_json
 
@@ -273,6 +273,7 @@ class ExtensionPipeline(Pipeline):
             raise
         write_json(out / "plan.json", self.combined_plan())
         save_ply(outcome.model, out / "global.ply")
+        save_edge_models(outcome, out)  # the new edges' (the old ones' are in the base run)
         t0 = time.perf_counter()
         groups = self.view_groups()
         metrics = self.area_metrics(outcome.model, groups)

@@ -74,6 +74,15 @@ class FusionOutcome:
 
 
 #: What :meth:`Pipeline.run` writes at the top of its run folder, besides plan.json.
+def save_edge_models(outcome: FusionOutcome, out: Path) -> None:
+    """Each edge's model as ``out/edge_models/EDGE.ply``, for ``radiant view RUNDIR --model EDGE``."""
+    from radiant.gaussians.ply import save_ply
+
+    for name, er in outcome.edge_results.items():
+        if len(er.model):
+            save_ply(er.model, out / "edge_models" / f"{name}.ply")
+
+
 RESULT_FILES = ("global.ply", "metrics.json", "latency.json", "report.md", "plan.png", "convergence.png",
                 "edge_models")
 
@@ -367,9 +376,7 @@ class Pipeline:
                 self.notes.append(r.message)
         model = outcome.model
         save_ply(model, out / "global.ply")
-        for name, er in outcome.edge_results.items():  # each edge's model, for `radiant view RUNDIR`
-            if len(er.model):
-                save_ply(er.model, out / "edge_models" / f"{name}.ply")
+        save_edge_models(outcome, out)
         t0 = time.perf_counter()
         metrics = self.evaluate(model)
         self.timings["evaluate_s"] = time.perf_counter() - t0
