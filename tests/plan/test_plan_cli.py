@@ -115,6 +115,9 @@ def test_plan_command_errors(tmp_path: Path, capsys) -> None:  # type: ignore[no
         assert main(["plan", "--scene", str(tmp_path / "cams.csv"), "--system", "system1",
                      "--out", str(tmp_path / "p.json"), option, value]) == 2
         assert message in capsys.readouterr().err
+    assert main(["plan", "--scene", str(tmp_path / "cams.csv"), "--system", "system1", "--out", str(tmp_path / "p.json"),
+                 "--steps-scaler", "0.1", "--executor", "local"]) == 2  # nothing would read them
+    assert "--executor, --steps-scaler: the run's options set what --calibrate measures" in capsys.readouterr().err
     assert not (tmp_path / "p.json").exists()
 
 

@@ -288,9 +288,9 @@ def test_plan_calibrate_plans_on_the_run_profile(tiny_scene: Path, tiny_system: 
 
     calls: list[tuple[int, ...]] = []
     monkeypatch.setattr(calibration, "measure_costs", _fake_points(calls))
-    common = ["plan", "--scene", str(tiny_scene), "--system", str(tiny_system), "--no-figures",
-              "--profile-cache", str(tmp_path / "cache"), "--schedule", "short", "--steps-per-image", "8"]
-    assert main([*common, "--out", str(tmp_path / "assumed.json")]) == 0
+    plan_only = ["plan", "--scene", str(tiny_scene), "--system", str(tiny_system), "--no-figures"]
+    common = [*plan_only, "--profile-cache", str(tmp_path / "cache"), "--schedule", "short", "--steps-per-image", "8"]
+    assert main([*plan_only, "--out", str(tmp_path / "assumed.json")]) == 0
     assert main([*common, "--out", str(tmp_path / "cal.json"), "--calibrate"]) == 0
     assert len(calls) == 1 and "cost profile: calibrated" in capsys.readouterr().out
     assumed = json.loads((tmp_path / "assumed.json").read_text())

@@ -194,9 +194,31 @@ def calibrated_system(args: argparse.Namespace):  # -> radiant.plan.System
     return ex.system
 
 
+#: ``radiant plan``'s own options; the others are ``radiant run``'s, which set the configuration a
+#: calibration measures.
+PLAN_OPTIONS = frozenset({"scene", "system", "out", "planner", "seed", "up", "step", "threshold", "max_iterations",
+                          "no_figures", "all_cameras", "calibrate", "profile", "func", "command"})
+
+
+def unused_run_options(args: argparse.Namespace) -> list[str]:
+    """The run options given without ``--calibrate`` or ``--profile``, where nothing reads them."""
+    if args.calibrate or args.profile is not None:
+        return []
+    from radiant.cli import build_parser
+
+    defaults = build_parser(["plan"]).parse_args(["plan", "--scene", "-", "--system", "-", "--out", "-"])
+    return [f"--{k.replace('_', '-')}" for k, v in vars(args).items()
+            if k not in PLAN_OPTIONS and v != getattr(defaults, k, v)]
+
+
 def run(args: argparse.Namespace) -> int:
     from radiant.cli.figure_worker import FigureWorker
 
+    unused = unused_run_options(args)
+    if unused:
+        raise ValueError(f"{', '.join(unused)}: the run's options set what --calibrate measures (or go with "
+                         "--profile PATH); without either the plan is made on the system file's assumed costs "
+                         "and would ignore them")
     if args.no_figures:
         return _plan(args, None)
     # matplotlib loads in a second process while this one plans (see figure_worker)
