@@ -302,6 +302,10 @@ def extend_synthetic_scene(
     taken = {c.name for c in old} & {c.name for c in survey.cameras}
     if taken:
         raise ValueError(f"{base_root}: BASE already has images named like the new ones ({sorted(taken)[:3]})")
+    held_new = set(held_out_views(survey, every=test_every))
+    if all(c.name in held_new for c in survey.cameras):  # (radiant extend would find nothing to train)
+        raise ValueError(f"synthetic extension: fraction {fraction:g} gives {len(survey.cameras)} new camera(s), "
+                         f"all held out as test views: no new training image; use a larger fraction")
     world = extend_world(world0, old, survey.cameras)
     extra = between_views(survey, len(old) + len(survey.cameras)) if test_between else []
     per_image = max(0, round(int(meta.get("points", 0)) / max(len(old), 1)))
