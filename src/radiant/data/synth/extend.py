@@ -40,11 +40,9 @@ from radiant.data.synth.raycast import pixel_rays
 from radiant.data.synth.scene import (
     ProgressFn,
     covisible_points,
-    pool_worker_init,
     print_progress,
-    render_job,
-    sample_points,
-    worker_init,
+    render_views,
+    render_workers,
 )
 from radiant.data.synth.survey import TEST_EVERY, Survey, held_out_views, view_matrix
 from radiant.data.synth.world import TOWN, SyntheticWorld
@@ -82,6 +80,7 @@ class ExtendedWorld(SyntheticWorld):
         new_town = (west >= self.town_x0) & (cx < self.x_max) & (np.abs(cy) < self.extent)
         new_town &= (r < 0.9) & (u < 1.0 - 0.6 * r)
         return np.where(new_town, TOWN, kind)
+
 
 #: The largest new area, as a fraction of the base survey's.
 MAX_FRACTION = 4.0
@@ -205,24 +204,8 @@ def _render_new(
 
     t0 = time.perf_counter()
     jobs = [(i, cameras[i], 0 if i in no_points else per_image) for i in range(n_old, len(cameras))]
-    n_workers = max(1, min(int(workers), len(jobs)))
-    pool = None
-    if n_workers == 1:
-        worker_init(world, image_dir, supersample, seed)
-    else:
-        import multiprocessing as mp
-
-        pool = mp.get_context("spawn").Pool(
-            n_workers, initializer=pool_worker_init, initargs=(world, image_dir, supersample, seed))
-    try:
-        rendered = map(render_job, jobs) if pool is None else pool.imap_unordered(render_job, jobs, chunksize=4)
-        rendered_uv = []
-        for k, res in enumerate(rendered):
-            rendered_uv.append(res)
-            if report is not None:
-                report(k + 1, len(jobs), time.perf_counter() - t0)
-        rendered_uv.sort(key=lambda r: r[0])
-        results = sample_points(world, [(i, cameras[i], uv) for i, uv in rendered_uv])
+    with render_workers(world, image_dir, supersample, seed, workers, len(jobs)) as (pool, n_workers):
+        results = render_views(world, jobs, pool, report, t0)
         new_pts = [r[2] for r in results]
         pts = np.concatenate([np.asarray(old_points, np.float64).reshape(-1, 3), *new_pts])
         cols = np.concatenate([np.asarray(old_colors, np.uint8).reshape(-1, 3), *[r[3] for r in results]])
@@ -234,10 +217,6 @@ def _render_new(
             own[i] = (uv, np.arange(next_id, next_id + len(p)))
             next_id += len(p)
         covis = covisible_points(cameras, pts, source, pool, n_workers)
-    finally:
-        if pool is not None:
-            pool.terminate()
-            pool.join()
     empty = (np.zeros((0, 2)), np.zeros(0, np.int64))
     tracks = []
     for i, (uv_more, ids_more) in enumerate(covis):
@@ -302,8 +281,8 @@ def extend_synthetic_scene(
     taken = {c.name for c in old} & {c.name for c in survey.cameras}
     if taken:
         raise ValueError(f"{base_root}: BASE already has images named like the new ones ({sorted(taken)[:3]})")
-    held_new = set(held_out_views(survey, every=test_every))
-    if all(c.name in held_new for c in survey.cameras):  # (radiant extend would find nothing to train)
+    held_new = held_out_views(survey, every=test_every)
+    if set(held_new) >= {c.name for c in survey.cameras}:  # (radiant extend would find nothing to train)
         raise ValueError(f"synthetic extension: fraction {fraction:g} gives {len(survey.cameras)} new camera(s), "
                          f"all held out as test views: no new training image; use a larger fraction")
     world = extend_world(world0, old, survey.cameras)
@@ -321,7 +300,7 @@ def extend_synthetic_scene(
                                         no_points=frozenset(range(len(cameras) - len(extra), len(cameras))))
         fmt = str(meta.get("format", "txt"))
         write_colmap_model(tmp / "sparse" / "0", cameras, pts, cols, observations=tracks, binary=fmt == "bin")
-        test = sorted(base.test_names) + held_out_views(survey, every=test_every) + [c.name for c in extra]
+        test = sorted(base.test_names) + held_new + [c.name for c in extra]
         write_json_atomic(tmp / "split.json", {"test": test})
         new_meta = dict(meta)
         new_meta.update(

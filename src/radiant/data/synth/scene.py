@@ -12,7 +12,8 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from multiprocessing.pool import Pool
 from pathlib import Path
 
@@ -40,21 +41,21 @@ def print_progress(done: int, total: int, elapsed: float) -> None:
 _WORKER_STATE: list[tuple[SyntheticWorld, Path, int, int]] = []  # per process: world, image dir, ss, seed
 
 
-def worker_init(world: SyntheticWorld, image_dir: Path, supersample: int, seed: int) -> None:
+def _worker_init(world: SyntheticWorld, image_dir: Path, supersample: int, seed: int) -> None:
     _WORKER_STATE[:] = [(world, image_dir, supersample, seed)]
 
 
-def pool_worker_init(world: SyntheticWorld, image_dir: Path, supersample: int, seed: int) -> None:
-    """:func:`worker_init` in a pool's worker process, which leaves Ctrl-C to the parent: the
+def _pool_worker_init(world: SyntheticWorld, image_dir: Path, supersample: int, seed: int) -> None:
+    """:func:`_worker_init` in a pool's worker process, which leaves Ctrl-C to the parent: the
     terminal sends it to the whole process group, and each worker printed a traceback of its own
     under the command's one line. The parent stops the pool."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    worker_init(world, image_dir, supersample, seed)
+    _worker_init(world, image_dir, supersample, seed)
 
 
-def render_job(job: tuple[int, Camera, int]) -> tuple[int, np.ndarray]:
+def _render_job(job: tuple[int, Camera, int]) -> tuple[int, np.ndarray]:
     """Render and write image ``i``; pick the pixels its points are sampled at: (i, uv [k, 2])."""
     i, cam, k = job
     world, image_dir, supersample, seed = _WORKER_STATE[0]
@@ -71,7 +72,7 @@ def render_job(job: tuple[int, Camera, int]) -> tuple[int, np.ndarray]:
     return i, np.stack([pix % cam.width + 0.5, pix // cam.width + 0.5], axis=-1).astype(np.float64)
 
 
-def sample_points(
+def _sample_points(
     world: SyntheticWorld, views: list[tuple[int, Camera, np.ndarray]]
 ) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
     """Per view ``(i, camera, uv)``, the first hits of the rays through its sample pixels:
@@ -104,11 +105,52 @@ def _covis_job(
     return covisible_observations(world, [c for _, c in cams], pts, source, [i for i, _ in cams])
 
 
+@contextmanager
+def render_workers(world: SyntheticWorld, image_dir: Path, supersample: int, seed: int, workers: int,
+                   n_jobs: int) -> Iterator[tuple[Pool | None, int]]:
+    """``(pool, n_workers)`` for :func:`render_views` and :func:`covisible_points`: a spawned pool of
+    at most ``workers`` processes (no more than ``n_jobs``), or None where one process suffices (this
+    one, set up likewise); the pool is stopped when the block ends."""
+    n_workers = max(1, min(int(workers), n_jobs))
+    pool = None
+    if n_workers == 1:
+        _worker_init(world, image_dir, supersample, seed)
+    else:
+        import multiprocessing as mp
+
+        # spawn, not fork: the parent may hold OpenMP/torch threads that a fork would break
+        pool = mp.get_context("spawn").Pool(
+            n_workers, initializer=_pool_worker_init, initargs=(world, image_dir, supersample, seed))
+    try:
+        yield pool, n_workers
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+
+
+def render_views(world: SyntheticWorld, jobs: Sequence[tuple[int, Camera, int]], pool: Pool | None,
+                 report: ProgressFn | None, started: float,
+                 ) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+    """Render and write each job's image ``(i, camera, k)`` on ``pool`` (or here), reporting progress
+    (seconds since ``started``), and sample ``k`` points from each: ``(i, uv, points, colours)`` in
+    the order of ``i``."""
+    cams = {i: cam for i, cam, _ in jobs}
+    rendered = map(_render_job, jobs) if pool is None else pool.imap_unordered(_render_job, jobs, chunksize=4)
+    rendered_uv: list[tuple[int, np.ndarray]] = []
+    for k, res in enumerate(rendered):
+        rendered_uv.append(res)
+        if report is not None:
+            report(k + 1, len(jobs), time.perf_counter() - started)
+    rendered_uv.sort(key=lambda r: r[0])
+    return _sample_points(world, [(i, cams[i], uv) for i, uv in rendered_uv])
+
+
 def covisible_points(cameras: Sequence[Camera], pts: np.ndarray, source: np.ndarray, pool: Pool | None,
                      n_workers: int) -> list[tuple[np.ndarray, np.ndarray]]:
     """For each camera, in order, the (uv, point ids) of the points of ``pts`` it sees besides its own
     samples (``source``: the camera each point was sampled from), in chunks of cameras, on ``pool``
-    (its workers initialised by ``worker_init``) or in this process (initialised likewise)."""
+    (or in this process): the workers of :func:`render_workers`."""
     chunk = max(1, math.ceil(len(cameras) / (4 * n_workers)))
     jobs = [([(i, cameras[i]) for i in range(c0, min(len(cameras), c0 + chunk))], pts, source)
             for c0 in range(0, len(cameras), chunk)]
@@ -184,28 +226,8 @@ def make_synthetic_scene(
         image_dir.mkdir(parents=True, exist_ok=True)
         per_image = [points // cameras + (1 if i < points % cameras else 0) for i in range(cameras)]
         jobs = [(i, cam, per_image[i]) for i, cam in enumerate(survey.cameras)]
-        rendered_uv: list[tuple[int, np.ndarray]] = []
-        n_workers = max(1, min(int(workers), cameras))
-        pool = None
-        if n_workers == 1:
-            worker_init(world, image_dir, supersample, seed)
-        else:
-            import multiprocessing as mp
-
-            # spawn, not fork: the parent may hold OpenMP/torch threads that a fork would break
-            pool = mp.get_context("spawn").Pool(
-                n_workers, initializer=pool_worker_init, initargs=(world, image_dir, supersample, seed)
-            )
-        try:
-            rendered = (
-                map(render_job, jobs) if pool is None else pool.imap_unordered(render_job, jobs, chunksize=4)
-            )
-            for k, res in enumerate(rendered):
-                rendered_uv.append(res)
-                if report is not None:
-                    report(k + 1, cameras, time.perf_counter() - t0)
-            rendered_uv.sort(key=lambda r: r[0])
-            results = sample_points(world, [(i, survey.cameras[i], uv) for i, uv in rendered_uv])
+        with render_workers(world, image_dir, supersample, seed, workers, cameras) as (pool, n_workers):
+            results = render_views(world, jobs, pool, report, t0)
             names = {c.name for c in survey.cameras}
             for stale in image_dir.glob("img_*.png"):  # left over from an earlier, larger run
                 if stale.name not in names:
@@ -224,10 +246,6 @@ def make_synthetic_scene(
             cols = np.concatenate(all_cols) if all_cols else np.zeros((0, 3), np.uint8)
             source = np.concatenate([np.full(len(ids), i) for i, _, ids in observations])
             covis = covisible_points(survey.cameras, pts, source, pool, n_workers)
-        finally:
-            if pool is not None:
-                pool.terminate()
-                pool.join()
         # per camera (results are in camera order): its own samples, then the other points it sees
         tracks = [
             (np.concatenate([uv, uv_more]), np.concatenate([ids, ids_more]))
