@@ -122,7 +122,9 @@ class RayRunner:
         self._watchers: list[threading.Thread] = []
         self._lock = threading.Lock()
         self._cancelled = False
-        self._role_of: dict[Any, str] = {}  # object reference -> the role whose call it is (for its errors)
+        # object reference (its id: holding the reference would keep its object in Ray's store) ->
+        # the role whose call it is, to name it in its errors
+        self._role_of: dict[str, str] = {}
 
     # ------------------------------------------------------------------ start
     def _init_ray(self, setup: RoleSetup) -> None:
@@ -194,20 +196,16 @@ class RayRunner:
 
     # ------------------------------------------------------------------ calls
     def plan(self, camera_xy: np.ndarray) -> RegionPlan:
-        import ray
-
         edges = {n: a for n, a in self.actors.items() if self._tiers[n] == "edge"}
         ref = self.actors["cloud"].plan.remote(np.asarray(camera_xy), edges, self.transport.nodes, self.transport.links)
-        try:
-            data, sent = ray.get(ref)
-        except ray.exceptions.RayError as exc:
-            raise role_failure("cloud", exc) from None
+        self._role_of[ref.hex()] = "cloud"
+        data, sent = self.get(ref)
         self.transport.log.extend(Sent(**s) for s in sent)
         return RegionPlan.decode(data)
 
     def call(self, role: str, method: str, *args: Handle) -> Handle:
         ref = self.actors[role].call.remote(method, *[_wire_out(a) for a in args])
-        self._role_of[ref] = role
+        self._role_of[ref.hex()] = role
         if self._tiers[role] == "device" and method == "run":
             self._watch_device(role, ref)
         return ref
@@ -256,7 +254,7 @@ class RayRunner:
         try:
             value = ray.get(handle) if isinstance(handle, ray.ObjectRef) else handle
         except ray.exceptions.RayError as exc:
-            raise role_failure(self._role_of.get(handle, "a role"), exc) from None
+            raise role_failure(self._role_of.get(handle.hex(), "a role"), exc) from None
         if isinstance(value, list):
             return [_wire_in(v) for v in value]
         return _wire_in(value)
@@ -319,10 +317,7 @@ def role_failure(role: str, exc: BaseException) -> BaseException:
     cause = exc.cause if isinstance(exc, ray.exceptions.RayTaskError) else None
     if isinstance(cause, ValueError | OSError) and not isinstance(cause, ray.exceptions.RayError):
         return cause
-    if cause is not None:
-        text = str(cause).strip().splitlines()
-        return RunFailure(f"{role} failed: {type(cause).__name__}: {text[-1] if text else ''}")
-    return RunFailure(f"{role} failed: {_short(exc)}")
+    return RunFailure(f"{role} failed: {_short(exc if cause is None else cause)}")
 
 
 def _short(exc: BaseException) -> str:
