@@ -57,8 +57,6 @@ def run_derive(args: argparse.Namespace) -> int:
     if args.derive in (base, doc.get("host")):
         raise ValueError(f"--derive {args.derive}: would replace the class it is derived from or the measured "
                          f"host class of {src} (and lose its measurements); give the new class another name")
-    if args.max_images is not None and args.max_images < 1:
-        raise ValueError(f"--max-images must be a positive image count, got {args.max_images}")
     doc["classes"][args.derive] = derive_entry(doc["classes"][base], base, args.speed, args.max_images)
     parse_profiles(doc, str(args.out))
     write_json_atomic(args.out, doc)
@@ -83,8 +81,6 @@ def run_measure(args: argparse.Namespace) -> int:
     counts = _parse_counts(args.counts)
     if not args.steps_scaler > 0:
         raise ValueError(f"--steps-scaler must be positive, got {args.steps_scaler}")
-    if args.max_images is not None and args.max_images < 1:
-        raise ValueError(f"--max-images must be a positive image count, got {args.max_images}")
     check_output(args.out, "--out")
     if Path(args.out).exists():
         _read_doc(Path(args.out))  # the class is added to this file: refuse one that is not a profiles file now
@@ -105,6 +101,8 @@ def run_measure(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.max_images is not None and args.max_images < 1:  # (a class no command would read)
+        raise ValueError(f"--max-images must be a positive image count, got {args.max_images}")
     if args.derive is not None:
         return run_derive(args)
     if args.scene is None:

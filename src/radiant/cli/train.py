@@ -143,14 +143,13 @@ def _resume_config(args: argparse.Namespace, ckpt: dict[str, Any]) -> TrainConfi
 
 
 def run(args: argparse.Namespace) -> int:
+    from radiant._atomic import check_output
     from radiant.data import ImageLoader, load_scene
     from radiant.gaussians.ply import save_ply
     from radiant.sfm import sfm_downscale
     from radiant.train import load_checkpoint, scene_extent_of, set_threads, train_from_images
 
     t_start = time.perf_counter()
-    from radiant._atomic import check_output
-
     if args.out.suffix.lower() != ".ply":
         raise ValueError(f"--out {args.out}: the model is written as a .ply file")
     check_output(args.out, "--out")

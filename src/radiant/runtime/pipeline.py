@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -47,9 +47,6 @@ from radiant.runtime.settings import RoleSettings, settings_line
 from radiant.runtime.store import clear_run_results, write_json
 from radiant.runtime.transport import Link, Transport
 
-if TYPE_CHECKING:
-    pass
-
 Log = Callable[[str], None]
 
 
@@ -73,7 +70,6 @@ class FusionOutcome:
         return self.cloud.model
 
 
-#: What :meth:`Pipeline.run` writes at the top of its run folder, besides plan.json.
 def save_edge_models(outcome: FusionOutcome, out: Path) -> None:
     """Each edge's model as ``out/edge_models/EDGE.ply``, for ``radiant view RUNDIR --model EDGE``."""
     from radiant.gaussians.ply import save_ply
@@ -83,6 +79,7 @@ def save_edge_models(outcome: FusionOutcome, out: Path) -> None:
             save_ply(er.model, out / "edge_models" / f"{name}.ply")
 
 
+#: What :meth:`Pipeline.run` writes at the top of its run folder, besides plan.json.
 RESULT_FILES = ("global.ply", "metrics.json", "latency.json", "report.md", "plan.png", "convergence.png",
                 "edge_models")
 
