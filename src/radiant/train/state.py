@@ -52,12 +52,14 @@ def make_optimizers(params: torch.nn.ParameterDict, config: TrainConfig, extent:
         "sh0": config.sh0_lr,
         "shN": config.shN_lr_value,
     }
-    if all(p.device.type == "cpu" and p.dtype is torch.float32 for p in params.values()):
-        # torch's own Adam costs every process 2.3 s of importing torch._dynamo (adam.CpuAdam)
-        return {name: CpuAdam([{"params": [params[name]], "lr": lrs[name], "name": name}], eps=1e-15)
-                for name in PARAM_ORDER}
-    return {name: torch.optim.Adam([{"params": [params[name]], "lr": lrs[name], "name": name}], eps=1e-15, fused=True)
-            for name in PARAM_ORDER}
+    # torch's own Adam costs every process 2.3 s of importing torch._dynamo (adam.CpuAdam)
+    on_cpu = all(p.device.type == "cpu" and p.dtype is torch.float32 for p in params.values())
+
+    def adam(name: str) -> Optimiser:
+        groups = [{"params": [params[name]], "lr": lrs[name], "name": name}]
+        return CpuAdam(groups, eps=1e-15) if on_cpu else torch.optim.Adam(groups, eps=1e-15, fused=True)
+
+    return {name: adam(name) for name in PARAM_ORDER}
 
 
 def run_fingerprint(model: GaussianModel, views: Sequence[TrainView], config: TrainConfig,
