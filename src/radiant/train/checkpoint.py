@@ -72,7 +72,7 @@ def load_checkpoint(path: Path | str) -> dict[str, Any]:
     with open(path, "rb") as fh:
         head = fh.read(4)
     if head != b"PK\x03\x04":  # a torch.save archive is a zip file
-        what = " (it is a PLY model; a checkpoint is OUT.ckpt/checkpoint.pt)" if head[:3] == b"ply" else ""
+        what = f" (it is a PLY model; a checkpoint is OUT.ckpt/{FILENAME})" if head[:3] == b"ply" else ""
         raise CheckpointError(f"{path}: not a Radiant training checkpoint{what}")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
