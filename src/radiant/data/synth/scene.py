@@ -228,10 +228,6 @@ def make_synthetic_scene(
         jobs = [(i, cam, per_image[i]) for i, cam in enumerate(survey.cameras)]
         with render_workers(world, image_dir, supersample, seed, workers, cameras) as (pool, n_workers):
             results = render_views(world, jobs, pool, report, t0)
-            names = {c.name for c in survey.cameras}
-            for stale in image_dir.glob("img_*.png"):  # left over from an earlier, larger run
-                if stale.name not in names:
-                    stale.unlink()
             all_pts: list[np.ndarray] = []
             all_cols: list[np.ndarray] = []
             observations: list[tuple[int, np.ndarray, np.ndarray]] = []
