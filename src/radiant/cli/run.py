@@ -41,7 +41,7 @@ def _doc(name: str, default: Any = None) -> str:
     return f"{text} (default {default})" if default is not None else text
 
 
-def add_run_options(p: argparse.ArgumentParser, *, schedule_default: str = "paper",
+def add_run_options(p: argparse.ArgumentParser, *, schedule_default: str = "short",
                     downscale_default: float = 1.0) -> None:
     """The training and fusion options shared by ``radiant run`` and the experiments."""
     p.add_argument("--planner", choices=("radiant", "even"), default="radiant", help=_doc("planner", "radiant"))
@@ -51,7 +51,7 @@ def add_run_options(p: argparse.ArgumentParser, *, schedule_default: str = "pape
     p.add_argument("--no-progress", action="store_true", help="no per-step progress bars")
 
 
-def add_job_options(p: argparse._ActionsContainer, *, schedule_default: str = "paper",
+def add_job_options(p: argparse._ActionsContainer, *, schedule_default: str = "short",
                     downscale_default: float = 1.0) -> None:
     """What a device's training and a fusion's work depend on (so a calibration's key does too):
     ``radiant run``'s options that ``radiant plan --calibrate`` shares."""

@@ -145,7 +145,7 @@ class RunConfig:
     with_lpips: bool = True
     """Score LPIPS (null with the reason where its weights are absent)."""
     schedule: Literal["paper", "short"] = "paper"
-    """paper: every step count of the 3DGS schedule scaled; short: densify every 100 steps from 10 to 70 %, no opacity reset."""
+    """short (the commands' default): relative to each device's own steps: densify every 100 steps from 10 to 70 %, no opacity reset, an SH degree more every 5 %; paper: every step count of the 3DGS schedule times --steps-scaler, absolute (under the per-image rule a device of fewer than 15,000 steps densifies to its last step and reaches SH degree 3 only after 3,000)."""
     executor: Executor = "local"
     """ray: every role a Ray actor on the node offering its resource; local: all roles in this process, in turn."""
     address: str | None = None
