@@ -392,14 +392,17 @@ def test_a_count_too_small_to_triangulate_sets_the_least_training_time(tiny_syst
         assert host.train_s.at(3) == pytest.approx(15.0, rel=1e-6)
 
 
-@pytest.mark.parametrize("rule", ["per_image", "fixed"])
-def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Path, tmp_path: Path, rule: str) -> None:
+@pytest.mark.parametrize(("rule", "schedule"), [("per_image", "paper"), ("per_image", "short"), ("fixed", "paper")])
+def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Path, tmp_path: Path, rule: str,
+                                                                  schedule: str) -> None:
     """Edges and the cloud aggregate far more views than a calibration count, and devices train on
     more images than the largest count: past it the fitted aggregation grows in proportion to the
     views at the largest count's cost per view (a view costs about the same once a part is larger
-    than a view's footprint), and the training continues along its tangent (the Gaussians per image
-    level off). Under a fixed step count the training time stays where the largest count left it
-    (the steps do not grow with the images)."""
+    than a view's footprint). Per-image training continues along the fit's tangent under the paper
+    schedule (absolute step counts: a longer job also runs costlier steps) and at the largest
+    count's cost per image under the short one (relative to each job's steps). Under a fixed step
+    count the training time stays where the largest count left it (the steps do not grow with the
+    images)."""
     from types import SimpleNamespace
 
     from radiant.plan import load_system
@@ -411,7 +414,7 @@ def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Pa
     path = tmp_path / "profile.json"
     path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
     job = SimpleNamespace(aggregation=SimpleNamespace(epochs=4), edge_mode="aggregate", cloud_mode="aggregate",
-                          cloud_epochs=2, configuration={"step_rule": {"kind": rule}})
+                          cloud_epochs=2, configuration={"step_rule": {"kind": rule, "schedule": schedule}})
     system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     cloud, edge = system.cloud.aggregate_s, system.edges[0].aggregate_s
     assert host.aggregate_s is not None
@@ -424,9 +427,12 @@ def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Pa
     assert edge.at(50) == pytest.approx(2 * per_view * 50)
     train = host.train_s
     assert train.at(10) == pytest.approx(0.05 * 100, rel=1e-6)  # inside: the quadratic fit
-    if rule == "per_image":
+    if rule == "per_image" and schedule == "paper":
         assert train.at(40) == pytest.approx(0.05 * 400 + 0.1 * 20 * 20, rel=1e-6)  # beyond: p(20) + p'(20) * 20
         assert train.at(40) < 0.05 * 1600
+    elif rule == "per_image":
+        assert train.at(40) == pytest.approx(0.05 * 400 * 2, rel=1e-6)  # beyond: p(20) / 20 per image
+        assert train.at(40) < 0.05 * 400 + 0.1 * 20 * 20  # below the tangent
     else:
         assert train.at(40) == pytest.approx(train.at(20)) and train.at(400) == pytest.approx(train.at(20))
         assert cloud.at(200) == pytest.approx(per_view * 200)  # the aggregation is the same under either rule

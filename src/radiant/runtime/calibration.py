@@ -138,9 +138,15 @@ def _one_image_floor(train_s: Polynomial, entry: Mapping[str, Any]) -> float:
     return float(train_s.at(MIN_DEVICE_IMAGES))
 
 
-def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0, fixed_steps: bool = False) -> Polynomial:
-    """The training time: the fit up to the largest measured count, its tangent beyond it (constant
-    there under a fixed step count), and at least ``floor`` for any job (:func:`_fallback_floor`).
+TrainBeyond = Literal["tangent", "proportional", "constant"]
+"""How the calibrated training time continues past the largest measured count (:func:`_train_beyond`)."""
+
+
+def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0,
+           beyond: TrainBeyond = "tangent") -> Polynomial:
+    """The training time: the fit up to the largest measured count; beyond it its tangent, or the line
+    through the origin (``beyond``, :func:`_train_beyond`), or constant under a fixed step count; and
+    at least ``floor`` for any job (:func:`_fallback_floor`).
 
     Under the fixed step rule the steps do not grow with the images, and a step renders one view
     of a bounded footprint: the demo's 2,000-step devices trained in 28.7 and 33.2 s CPU on 3 and 6
@@ -153,7 +159,33 @@ def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0, fixed_
     small counts holds curvature that stops: fitted on 3, 6, 12 images it said 62 s at 26 images
     where 26 measured 39 s (the tangent: 44 s), and fast devices given 28-30 images trained in
     0.59-0.64x its prediction (docs/plan.md)."""
-    return train_s.linear_beyond(largest_count, 0.0 if fixed_steps else 1.0).at_least(max(floor, train_s.least))
+    least = max(floor, train_s.least)
+    if beyond == "proportional":
+        return train_s.proportional_beyond(largest_count).at_least(least)
+    return train_s.linear_beyond(largest_count, 0.0 if beyond == "constant" else 1.0).at_least(least)
+
+
+
+def _train_beyond(job: CalibrationJob) -> TrainBeyond:
+    """How a device's training time grows past the largest calibrated count under ``job``'s step rule.
+
+    - A fixed step count: ``constant`` (the steps do not grow with the images; :func:`_train`).
+    - The per-image rule with the short schedule: ``proportional``, the largest count's cost per
+      image for every further image. That schedule is relative to each device's own steps
+      (densification from 10 to 70 % of them, the full SH degree from 15 %), so a longer job runs
+      the same phases, longer; and past a footprint's worth of images a step renders a bounded share
+      of the model. On System 1 at the default scale (session 18) the tangent priced the
+      30-image devices at 31.2 s where they trained 20.8 s (0.67x), the line through the origin at
+      23.5 s (0.89x); the region imbalance was 25 % with the tangent.
+    - The per-image rule with the paper schedule: ``tangent``. There the schedule's step counts are
+      absolute (densification to step 15,000, an SH degree more every 1,000 steps), so a device
+      that trains more steps also runs costlier ones: more densification rounds and a higher SH
+      degree; the 31-image devices of System 1 came in at 0.89-0.93x the tangent (session 17).
+    """
+    rule = job.configuration.get("step_rule") or {}
+    if rule.get("kind") == "fixed":
+        return "constant"
+    return "proportional" if rule.get("schedule") == "short" else "tangent"
 
 
 def _aggregate(host: DeviceClass, measured_epochs: float, epochs: int, mode: FusionMode,
@@ -188,15 +220,11 @@ def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[
     largest = float(max(ks)) if ks else None
     if largest is not None:
         floor = max(_fallback_floor(entry, min(ks)), _one_image_floor(host.train_s, entry))
-        host = replace(host, train_s=_train(host.train_s, largest, floor, _fixed_steps(job)))
+        host = replace(host, train_s=_train(host.train_s, largest, floor, _train_beyond(job)))
     edge = _aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest)
     cloud = _aggregate(host, measured, job.cloud_epochs, job.cloud_mode, largest)
     return system_with_profile(system, host, edge, cloud), host, dict(profiles.document)
 
-
-def _fixed_steps(job: CalibrationJob) -> bool:
-    """Whether the run trains a fixed step count whatever a device's images (its step rule)."""
-    return (job.configuration.get("step_rule") or {}).get("kind") == "fixed"
 
 
 def _host_entry(doc: Mapping[str, Any]) -> Mapping[str, Any]:
