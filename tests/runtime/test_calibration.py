@@ -152,6 +152,43 @@ def test_a_count_times_part_of_the_aggregation_and_reports_it(tiny_scene: Path, 
     assert "aggregate" in logged[0] and "(40 epochs, 10 timed and the rest continued)" in logged[0], logged
 
 
+def test_the_largest_count_times_the_cloud_on_its_threads(tiny_scene: Path, tiny_system: Path,
+                                                          tmp_path: Path) -> None:
+    """Where the cloud fuses on more threads than an edge (a local Ray instance), the largest count's
+    aggregation is timed on the cloud's threads too, and the cloud is priced by the ratio."""
+    from dataclasses import replace
+
+    job = replace(calibration_job(tiny_scene, tiny_system, tmp_path, epochs=2, num_threads=1, steps_per_image=10),
+                  cloud_threads=2)
+    logged: list[str] = []
+    pts = cost_measurement.measure_costs(job, [2, 4], log=logged.append)
+    assert pts["aggregate_cloud_s"][0] == 0.0 and pts["aggregate_cloud_s"][1] > 0  # the largest count only
+    assert "on the cloud's 2 threads" in logged[1] and "cloud's" not in logged[0]
+    factor = calibration.cloud_aggregate_factor(pts)
+    assert factor == pytest.approx(pts["aggregate_cloud_s"][1] / pts["aggregate_s"][1])
+    assert calibration.cloud_aggregate_factor({**pts, "aggregate_cloud_s": [0.0, 0.0]}) == 1.0
+    assert calibration.cloud_aggregate_factor({k: v for k, v in pts.items() if k != "aggregate_cloud_s"}) == 1.0
+
+
+def test_the_cloud_is_priced_on_its_own_threads(tiny_system: Path, tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from radiant.plan import load_system
+
+    ks = [5.0, 10.0]
+    points = {"k": ks, "train_s": [0.05 * k * k for k in ks], "init_s": [0.1 * k for k in ks],
+              "model_bytes": [1e4 * k for k in ks], "gaussians": [40.0 * k for k in ks],
+              "aggregate_s": [0.01 * k for k in ks], "aggregate_cloud_s": [0.0, 0.06],
+              "aggregate_epochs": [1.0] * 2}
+    path = tmp_path / "profile.json"
+    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    job = SimpleNamespace(aggregation=SimpleNamespace(epochs=1), edge_mode="aggregate", cloud_mode="aggregate",
+                          cloud_epochs=1, configuration={"step_rule": {"kind": "per_image"}})
+    system, _host, doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
+    assert doc["cloud_aggregate_factor"] == pytest.approx(0.6)
+    assert system.cloud.aggregate_s.at(20) == pytest.approx(0.6 * system.edges[0].aggregate_s.at(20))
+
+
 @pytest.mark.slow
 def test_parallel_lanes_measure_the_same_work(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
     """Two counts measured at once in two worker processes train exactly the models they train one

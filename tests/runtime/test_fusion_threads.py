@@ -45,3 +45,24 @@ def test_negative_epochs_are_errors(tiny_scene: Path, tiny_system: Path, tmp_pat
     for name in ("epochs", "edge_epochs", "cloud_epochs"):
         with pytest.raises(ValueError, match=f"{name} must be >= 0"):
             RunConfig(scene=tiny_scene, system=tiny_system, out=tmp_path / "run", **{name: -1})  # type: ignore[arg-type]
+
+
+def test_the_cloud_fuses_on_all_cores_unless_asked(tiny_system: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Not on torch's count, which a Ray actor's OMP_NUM_THREADS sets to one."""
+    import os
+
+    from radiant.aggregate.retrain import AggregateConfig
+    from radiant.plan import load_system
+    from radiant.runtime.calibration_job import calibration_cloud_threads
+    from radiant.runtime.roles.cloud import Cloud, CloudConfig
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 3)
+    system = load_system(tiny_system)
+    assert Cloud(CloudConfig(system, (0.0, 0.0, 1.0))).config.aggregation.num_threads == 3
+    asked = CloudConfig(system, (0.0, 0.0, 1.0), aggregation=AggregateConfig(num_threads=1))
+    assert Cloud(asked).config.aggregation.num_threads == 1
+    run = RunConfig(scene=Path("s"), system=tiny_system, out=Path("o"), executor="ray")
+    assert calibration_cloud_threads(run) == 3  # edges on one core each, the cloud on all
+    assert calibration_cloud_threads(RunConfig(scene=Path("s"), system=tiny_system, out=Path("o"),
+                                               executor="ray", num_threads=2)) is None
+    assert calibration_cloud_threads(RunConfig(scene=Path("s"), system=tiny_system, out=Path("o"))) is None

@@ -101,7 +101,23 @@ def profile_document(points: Mapping[str, Sequence[float]], key: str, configurat
     epochs = points.get("aggregate_epochs") or [0.0]
     return {"host": "host", "machine": platform.platform(), "key": key, "configuration": dict(configuration),
             "host_identity": dict(host), "calibration_s": seconds, "aggregate_epochs": float(epochs[0]),
-            "classes": {"host": entry}}
+            "cloud_aggregate_factor": cloud_aggregate_factor(points), "classes": {"host": entry}}
+
+
+def cloud_aggregate_factor(points: Mapping[str, Sequence[float]]) -> float:
+    """The cloud's aggregation time on its own threads over the edges' on theirs, as the largest
+    count measured it (1 where it was not measured: the cloud computes as the edges do).
+
+    Under a local Ray instance an edge fuses on one core, beside the devices still training, and
+    the cloud on every core once they are done; the fitted aggregation is the edges', so the cloud
+    is priced at it times this factor. (Until session 18 the cloud computed on one core too: Ray's
+    OMP_NUM_THREADS set its torch to one thread.)"""
+    cloud = points.get("aggregate_cloud_s") or []
+    ks, edge = points["k"], points["aggregate_s"]
+    i = int(np.argmax(ks))
+    if len(cloud) <= i or float(cloud[i]) <= 0 or float(edge[i]) <= 0:
+        return 1.0
+    return float(cloud[i]) / float(edge[i])
 
 
 def _fallback_floor(entry: Mapping[str, Any], smallest_fitted: float) -> float:
@@ -223,6 +239,9 @@ def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[
         host = replace(host, train_s=_train(host.train_s, largest, floor, _train_beyond(job)))
     edge = _aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest)
     cloud = _aggregate(host, measured, job.cloud_epochs, job.cloud_mode, largest)
+    factor = float(profiles.document.get("cloud_aggregate_factor", 1.0))
+    if factor > 0:
+        cloud = cloud.scaled(factor)
     return system_with_profile(system, host, edge, cloud), host, dict(profiles.document)
 
 

@@ -27,8 +27,9 @@ from radiant.runtime.cost_measurement import CalibrationJob, default_counts
 from radiant.runtime.settings import RoleSettings, role_threads
 
 #: Bumped when what a calibration measures changes, so that older cached profiles are not reused
-#: (7: its workers start as device actors do, session 17).
-CALIBRATION_VERSION = 7
+#: (7: its workers start as device actors do, session 17; 8: the largest count's aggregation is
+#: timed on the cloud's threads too, session 18).
+CALIBRATION_VERSION = 8
 
 
 def run_calibration(cfg: RunConfig, scene: Scene, system: System, train_names: Sequence[str], loader: ImageLoader,
@@ -47,6 +48,7 @@ def run_calibration(cfg: RunConfig, scene: Scene, system: System, train_names: S
     # for a smaller share (System 2's 2, 5, 10 images) must not serve a system whose devices take
     # 30 (System 1 reused it and was predicted 0.69x its emulated time)
     counts = tuple(cfg.profile_counts) or default_counts(len(cams), n_devices, cfg.step_rule == "fixed")
+    cloud = calibration_cloud_threads(cfg)
     configuration = {
         "calibration": CALIBRATION_VERSION, "scene": str(Path(cfg.scene).resolve()), "train_images": len(cams),
         "image_size": [cams[0].width, cams[0].height], "downscale": cfg.downscale,
@@ -54,11 +56,11 @@ def run_calibration(cfg: RunConfig, scene: Scene, system: System, train_names: S
         "backend": cfg.backend, "sfm": {k: v for k, v in s.sfm_options().items() if k not in ("num_threads", "seed")},
         "edge_mode": cfg.edge_mode, "edge_epochs": s.edge_epochs(), "cloud_mode": s.cloud_mode(),
         "cloud_epochs": s.cloud_epochs(), "optimise": cfg.optimise, "counts": list(counts),
-        "lanes": lanes}
+        "lanes": lanes, "cloud_threads": cloud}
     job = CalibrationJob(cams, loader.load, train_xy, s.train_config, s.sfm_options(),
                          s.aggregation(s.edge_epochs()), cfg.edge_mode, s.cloud_mode(), s.cloud_epochs(),
                          configuration,  # the real SfM, not a test's initializer
-                         sfm_view=sfm_view(cfg, scene, train_names))
+                         sfm_view=sfm_view(cfg, scene, train_names), cloud_threads=cloud)
     return job, counts, lanes
 
 
@@ -69,6 +71,18 @@ def calibration_lanes(cfg: RunConfig) -> int:
     if cfg.executor != "ray" or cfg.address is not None:
         return 1
     return max(1, (os.cpu_count() or 1) // max(role_threads(cfg) or 1, 1))
+
+
+def calibration_cloud_threads(cfg: RunConfig) -> int | None:
+    """The threads the cloud will fuse with where they differ from an edge's, else None.
+
+    Under Ray an edge computes on one core (``role_threads``) and the cloud on all of its node's
+    (``roles.cloud.cloud_threads``; this host's count stands for that node's on a cluster); the
+    local executor gives every role all the cores, and ``--threads`` every role the same count."""
+    from radiant.runtime.roles.cloud import cloud_threads
+
+    edge, cloud = role_threads(cfg), cloud_threads(cfg.num_threads)
+    return None if edge is None or edge == cloud else cloud
 
 
 def sfm_view(cfg: RunConfig, scene: Scene, train_names: Sequence[str],

@@ -54,6 +54,10 @@ class CalibrationJob:
     sfm_view: Callable[[Sequence[str]], tuple[list[Camera], list[np.ndarray]]] | None = None
     """names -> those cameras and uint8 images at the size a device's SfM sees them (a device runs
     SfM at up to ``max_image_size`` px, not at the training downscale); None: the training size."""
+    cloud_threads: int | None = None
+    """The threads the cloud fuses with where they differ from the edges' (a local Ray instance: all
+    cores, where an edge computes on one beside the devices): the largest count's aggregation is
+    timed on them too, and the cloud priced by the ratio (:func:`measure_count`); None: the same."""
 
     def sfm_inputs(self, cams: Sequence[Camera]) -> dict[str, Any]:
         """``init_cameras`` / ``init_images`` of :func:`radiant.train.train_from_images` for ``cams``."""
@@ -170,6 +174,8 @@ class CountTask:
     aggregation: AggregateConfig | None
     """The fusion to time on the trained model (its epochs set), or None."""
     initializer: Callable[..., Any] | None = None
+    cloud_threads: int | None = None
+    """Time the fusion on these threads too (the cloud's), or None."""
 
 
 def measure_count(task: CountTask) -> dict[str, Any]:
@@ -178,7 +184,7 @@ def measure_count(task: CountTask) -> dict[str, Any]:
     The training runs to :func:`timed_steps`' ``until`` and is continued from there at the time per
     step of its timed window (its model has the run's final size already, so the model's bytes and
     the fusion are measured on it as they are)."""
-    from radiant.aggregate.retrain import AggregationPart, aggregate_models
+    from radiant.aggregate.retrain import AggregationPart
     from radiant.train import train_from_images
 
     cut = timed_steps(task.train)
@@ -202,23 +208,37 @@ def measure_count(task: CountTask) -> dict[str, Any]:
         per_step = (marks[cut[1]] - marks[cut[0]]) / (cut[1] - cut[0])
         train_wall += (total - cut[1]) * per_step
     model = res.model
-    agg_s, agg_timed = 0.0, 0
+    agg_s, agg_cloud_s, agg_timed = 0.0, 0.0, 0
     if len(model) and task.aggregation is not None:
         epochs = task.aggregation.epochs
-        timed = aggregation_epochs(epochs, len(task.cameras))
-        c0, w0 = time.process_time(), time.perf_counter()
-        agg = aggregate_models([AggregationPart("calibration", model, tuple(task.cameras))],
-                               replace(task.aggregation, epochs=timed))
-        agg_wall = time.perf_counter() - w0
-        agg_cpu = (time.process_time() - c0) / max(_threads(task.aggregation.num_threads), 1)
-        agg_share = min(1.0, agg_cpu / agg_wall) if agg_wall > 0 and agg_cpu > 0 else 1.0
-        # the views are rendered once; every epoch retrains the same model on them
-        agg_s = (agg.render_s + agg.retrain_s * epochs / max(timed, 1)) * agg_share
-        agg_timed = timed
+        agg_timed = aggregation_epochs(epochs, len(task.cameras))
+        parts = [AggregationPart("calibration", model, tuple(task.cameras))]
+        agg_s = _timed_aggregation(parts, replace(task.aggregation, epochs=agg_timed), epochs)
+        if task.cloud_threads is not None:
+            from radiant.train import set_threads
+
+            agg_cloud_s = _timed_aggregation(
+                parts, replace(task.aggregation, epochs=agg_timed, num_threads=task.cloud_threads), epochs)
+            set_threads(task.train.num_threads)  # back to the device's, for a later count in this process
     return {"k": task.k, "train_s": train_wall * share, "init_s": res.init_s * share,
             "model_bytes": float(model.nbytes()), "gaussians": float(len(model)), "aggregate_s": agg_s,
-            "sfm": 1.0 if res.init_method == "sfm" else 0.0, "init_method": res.init_method,
-            "steps": total if res.steps else 0, "timed_steps": res.steps, "aggregate_timed_epochs": agg_timed}
+            "aggregate_cloud_s": agg_cloud_s, "sfm": 1.0 if res.init_method == "sfm" else 0.0,
+            "init_method": res.init_method, "steps": total if res.steps else 0, "timed_steps": res.steps,
+            "aggregate_timed_epochs": agg_timed}
+
+
+def _timed_aggregation(parts: Sequence[Any], config: AggregateConfig, epochs: int) -> float:
+    """CPU seconds per thread (capped at the wall time) of ``epochs`` epochs of the paper's
+    aggregation of ``parts``, ``config.epochs`` of them timed and the rest continued."""
+    from radiant.aggregate.retrain import aggregate_models
+
+    c0, w0 = time.process_time(), time.perf_counter()
+    agg = aggregate_models(parts, config)
+    wall = time.perf_counter() - w0
+    cpu = (time.process_time() - c0) / max(_threads(config.num_threads), 1)
+    share = min(1.0, cpu / wall) if wall > 0 and cpu > 0 else 1.0
+    # the views are rendered once; every epoch retrains the same model on them
+    return (agg.render_s + agg.retrain_s * epochs / max(config.epochs, 1)) * share
 
 
 def warm_up(task: CountTask) -> None:
@@ -253,8 +273,10 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
 
     def task(k: int, ids: npt.NDArray[np.int64]) -> CountTask:
         cams = [job.cameras[int(i)] for i in ids]
+        # the cloud's threads on the largest count only: its cost per view is what prices the cloud
+        cloud = job.cloud_threads if k == max(ks) and job.cloud_mode == "aggregate" else None
         return CountTask(k, cams, [job.load_image(c.name) for c in cams], job.train_for(k),
-                         dict(job.sfm_options), job.sfm_inputs(cams), aggregation, job.initializer)
+                         dict(job.sfm_options), job.sfm_inputs(cams), aggregation, job.initializer, cloud)
 
     if lanes <= 1 or len(ks) == 1:
         warm_up(task(ks[0], patches[0]))
@@ -284,7 +306,8 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
             # the workers exit on their own (0.5-0.7 s of torch's teardown the run need not wait for)
             pool.shutdown(wait=False, cancel_futures=True)
     out: dict[str, list[float]] = {key: [float(r[key]) for r in results]
-                                   for key in ("k", "train_s", "init_s", "model_bytes", "gaussians", "aggregate_s", "sfm")}
+                                   for key in ("k", "train_s", "init_s", "model_bytes", "gaussians", "aggregate_s",
+                                               "aggregate_cloud_s", "sfm")}
     for r in results:
         if log is not None:
             trained = f"{r['steps']} steps" + ("" if r["timed_steps"] == r["steps"] else
@@ -294,6 +317,8 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
                 f"aggregate {r['aggregate_s']:.1f} s ({agg_epochs} epochs"
                 + ("" if r["aggregate_timed_epochs"] in (0, agg_epochs) else
                    f", {r['aggregate_timed_epochs']} timed and the rest continued") + ")"
+                + (f", {r['aggregate_cloud_s']:.1f} s on the cloud's {job.cloud_threads} threads"
+                   if r["aggregate_cloud_s"] > 0 else "")
                 + ("" if lanes <= 1 else f", {min(lanes, len(ks))} at once"))
     out["aggregate_epochs"] = [float(agg_epochs)] * len(ks)
     return out

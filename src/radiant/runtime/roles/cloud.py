@@ -3,9 +3,10 @@
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +60,11 @@ class EdgeOracle:
         return float(self._ask(PlanQuery(self.name, 0, "capacity")).value)
 
 
+def cloud_threads(asked: int | None) -> int:
+    """The threads the cloud fuses with: as asked, else every core of the machine it runs on."""
+    return int(asked) if asked else max(1, os.cpu_count() or 1)
+
+
 class Cloud(FusionRole):
     """The cloud: plans regions with the edges' completion-time answers (ARP or the even
     baseline), receives edge models, fuses them into the global model. No image access."""
@@ -68,6 +74,11 @@ class Cloud(FusionRole):
     def __init__(self, config: CloudConfig, *, views_cache: ViewsCache | None = None) -> None:
         if config.planner not in ("radiant", "even"):
             raise ValueError(f"unknown planner {config.planner!r} (radiant or even)")
+        if config.aggregation.num_threads is None:
+            # all of its node's cores: it fuses once every edge is done, when no role of the run still
+            # computes. Asked for explicitly, because torch's own count in a Ray actor is the one core
+            # Ray's OMP_NUM_THREADS gives it (the cloud retrained on one thread until session 18)
+            config = replace(config, aggregation=replace(config.aggregation, num_threads=cloud_threads(None)))
         self.config = config
         self.up = np.asarray(config.up, dtype=np.float64)
         self._views_cache = views_cache
