@@ -93,3 +93,15 @@ def test_run_option_help_read_without_the_runtime() -> None:
     from radiant.runtime.config import field_docs
 
     assert run_config_docs() == field_docs() and run_config_docs()
+
+
+@pytest.mark.parametrize("command", ["run", "extend", "plan"])
+def test_device_training_defaults_are_the_experiments(command: str) -> None:
+    """`radiant run`, `extend` and `plan --calibrate` train devices as the experiments and the demo
+    do: the per-image rule on the short schedule (the paper schedule's absolute step counts would
+    leave a device of a few thousand steps densifying to its last step)."""
+    args = {"run": ["run", "--scene", "S", "--system", "system1", "--out", "O"],
+            "extend": ["extend", "--run", "R", "--scene", "S", "--system", "system1", "--out", "O"],
+            "plan": ["plan", "--scene", "S", "--system", "system1", "--out", "P", "--calibrate"]}[command]
+    parsed = build_parser().parse_args(args)
+    assert parsed.schedule == "short" and parsed.step_rule == "per_image"
