@@ -64,6 +64,24 @@ def test_proportional_beyond_keeps_the_cost_per_unit_at_x0(coeffs: list[float], 
         p.proportional_beyond(0.0)
 
 
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(0.0, 10.0), min_size=1, max_size=4), st.floats(0.5, 50.0), st.floats(0.0, 1.0),
+       st.floats(0.0, 200.0), st.floats(0.0, 5.0))
+def test_growth_adds_q_k_times_k_past_k1_and_stays_monotone(coeffs: list[float], x0: float, q: float, k1: float,
+                                                           least: float) -> None:
+    """A fusion whose step also pays per Gaussian, once its model outgrows the measured one."""
+    p = Polynomial.of(coeffs).proportional_beyond(x0).at_least(least)
+    g = p.with_growth(q, k1)
+    k = np.linspace(0.0, 3 * max(x0, k1) + 10, 301)
+    assert np.array_equal(g(k[k <= k1]), p(k[k <= k1]))  # nothing added up to k1
+    beyond = k > k1
+    assert np.allclose(g(k[beyond]), p(k[beyond]) + q * k[beyond] * (k[beyond] - k1), rtol=1e-9, atol=1e-9)
+    assert np.all(np.diff(g(k)) >= -1e-9 * max(1.0, float(g(k).max())))
+    assert [g.at(v) for v in k] == g(k).tolist()  # the scalar and array paths agree bit for bit
+    assert g.scaled(2.0).at(k[-1]) == pytest.approx(2.0 * g.at(k[-1]))
+    assert g.at_least(least + 1).growth == g.growth and g.proportional_beyond(x0).growth == g.growth
+
+
 def test_proportional_beyond_a_constant_still_grows_with_the_count() -> None:
     flat = Polynomial.of([2.0])  # a fit with no slope at all: the tangent would stay at 2
     assert flat.linear_beyond(4.0).at(8.0) == 2.0

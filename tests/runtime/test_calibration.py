@@ -168,6 +168,12 @@ def test_the_largest_count_times_the_cloud_on_its_threads(tiny_scene: Path, tiny
     assert factor == pytest.approx(pts["aggregate_cloud_s"][1] / pts["aggregate_s"][1])
     assert calibration.cloud_aggregate_factor({**pts, "aggregate_cloud_s": [0.0, 0.0]}) == 1.0
     assert calibration.cloud_aggregate_factor({k: v for k, v in pts.items() if k != "aggregate_cloud_s"}) == 1.0
+    # how the fusion grows with its model, on the largest count only: ownership against the scene's
+    # other cameras keeps at most all of its Gaussians; a Gaussian no view sees costs no less than zero
+    assert pts["owned_per_view"][0] == 0.0 and 0 < pts["owned_per_view"][1] <= pts["gaussians"][1] / 4
+    assert pts["aggregate_step_per_gaussian_s"][0] == 0.0 and pts["aggregate_step_per_gaussian_s"][1] >= 0.0
+    growth = calibration.aggregate_growth(pts)
+    assert growth is not None and growth["gaussians"] == pts["gaussians"][1]
 
 
 def test_the_cloud_is_priced_on_its_own_threads(tiny_system: Path, tmp_path: Path) -> None:
@@ -187,6 +193,32 @@ def test_the_cloud_is_priced_on_its_own_threads(tiny_system: Path, tmp_path: Pat
     system, _host, doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     assert doc["cloud_aggregate_factor"] == pytest.approx(0.6)
     assert system.cloud.aggregate_s.at(20) == pytest.approx(0.6 * system.edges[0].aggregate_s.at(20))
+
+
+def test_a_fusion_past_the_count_s_model_size_pays_per_gaussian(tiny_system: Path, tmp_path: Path) -> None:
+    """Past the views whose owned Gaussians outnumber the largest count's model, every step also pays
+    for each further Gaussian: epochs * V * c * (rho V - G)."""
+    from types import SimpleNamespace
+
+    from radiant.plan import load_system
+
+    ks = [5.0, 10.0]
+    points = {"k": ks, "train_s": [0.05 * k * k for k in ks], "init_s": [0.1 * k for k in ks],
+              "model_bytes": [1e4 * k for k in ks], "gaussians": [400.0, 1000.0],
+              "aggregate_s": [0.01 * k for k in ks], "owned_per_view": [0.0, 20.0],
+              "aggregate_step_per_gaussian_s": [0.0, 1e-6], "aggregate_epochs": [1.0] * 2}
+    path = tmp_path / "profile.json"
+    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    job = SimpleNamespace(aggregation=SimpleNamespace(epochs=2), edge_mode="aggregate", cloud_mode="aggregate",
+                          cloud_epochs=3, configuration={"step_rule": {"kind": "per_image"}})
+    system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
+    per_view = 0.01  # the largest count's cost per view, one epoch
+    assert system.edges[0].aggregate_s.at(40) == pytest.approx(2 * per_view * 40)  # 20 * 40 < 1000: no growth
+    assert system.cloud.aggregate_s.at(200) == pytest.approx(3 * per_view * 200 + 3 * 200 * 1e-6 * (20 * 200 - 1000))
+    points.pop("owned_per_view")
+    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    system, _host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
+    assert system.cloud.aggregate_s.at(200) == pytest.approx(3 * per_view * 200)  # not measured: per view only
 
 
 @pytest.mark.slow

@@ -38,12 +38,18 @@ class Polynomial:
     ``least``: for ``k > 0`` the value is at least this, ``max(p(k), least)`` (still
     non-decreasing); for a job whose smallest sizes cost more than the fit says (a device too
     small to triangulate trains from random points).
+
+    ``growth``: ``(q, k1)`` adds ``q k (k - k1)`` for ``k > k1`` (``q >= 0``, so still
+    non-decreasing) on top of everything above: a fusion whose every step also pays for each
+    Gaussian of its model once the model is larger than the one the fit was measured on
+    (:meth:`with_growth`).
     """
 
     coeffs: tuple[float, ...]
     linear_from: float | None = None
     least: float = 0.0
     slope: float | None = None
+    growth: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         assert len(self.coeffs) >= 1, "a polynomial needs at least one coefficient"
@@ -51,6 +57,7 @@ class Polynomial:
         assert self.linear_from is None or (math.isfinite(self.linear_from) and self.linear_from >= 0.0)
         assert math.isfinite(self.least) and self.least >= 0.0, self.least
         assert self.slope is None or (math.isfinite(self.slope) and self.slope >= 0.0), self.slope
+        assert self.growth is None or all(math.isfinite(v) and v >= 0.0 for v in self.growth), self.growth
 
     @classmethod
     def of(cls, coeffs: Sequence[float]) -> Polynomial:
@@ -88,6 +95,9 @@ class Polynomial:
                 acc = np.where(beyond, p0 + self._slope_beyond(x0) * (x - x0), acc)
         if self.least > 0.0:
             acc = np.where(x > 0, np.maximum(acc, self.least), acc)
+        if self.growth is not None:
+            q, k1 = self.growth
+            acc = acc + q * x * np.maximum(x - k1, 0.0)
         return acc
 
     def at(self, k: float) -> float:
@@ -101,29 +111,37 @@ class Polynomial:
             acc = self._horner_at(x)
         if self.least > 0.0 and x > 0:
             acc = max(acc, self.least)
+        if self.growth is not None and x > self.growth[1]:
+            acc += self.growth[0] * x * (x - self.growth[1])
         return acc
 
     def scaled(self, factor: float) -> Polynomial:
         """``factor * p`` (factor > 0)."""
         assert factor > 0.0 and math.isfinite(factor), factor
         return Polynomial(tuple(c * factor for c in self.coeffs), self.linear_from, self.least * factor,
-                          None if self.slope is None else self.slope * factor)
+                          None if self.slope is None else self.slope * factor,
+                          None if self.growth is None else (self.growth[0] * factor, self.growth[1]))
 
     def linear_beyond(self, x0: float, slope_scale: float = 1.0) -> Polynomial:
         """This polynomial, continued past ``x0`` along its tangent there with the slope times
         ``slope_scale`` (0: constant past ``x0``)."""
         assert math.isfinite(slope_scale) and slope_scale >= 0.0, slope_scale
-        return Polynomial(self.coeffs, float(x0), self.least, float(slope_scale) * self.derivative_at(float(x0)))
+        return Polynomial(self.coeffs, float(x0), self.least, float(slope_scale) * self.derivative_at(float(x0)),
+                          self.growth)
 
     def proportional_beyond(self, x0: float) -> Polynomial:
         """This polynomial, continued past ``x0 > 0`` along the line through the origin and ``(x0, p(x0))``:
         ``p(k) = p(x0) k / x0``, the cost per unit at ``x0`` kept for every further unit."""
         assert math.isfinite(x0) and x0 > 0.0, x0
-        return Polynomial(self.coeffs, float(x0), self.least, self._horner_at(float(x0)) / float(x0))
+        return Polynomial(self.coeffs, float(x0), self.least, self._horner_at(float(x0)) / float(x0), self.growth)
 
     def at_least(self, value: float) -> Polynomial:
         """This polynomial, at least ``value`` for every ``k > 0``."""
-        return Polynomial(self.coeffs, self.linear_from, float(value), self.slope)
+        return Polynomial(self.coeffs, self.linear_from, float(value), self.slope, self.growth)
+
+    def with_growth(self, q: float, k1: float) -> Polynomial:
+        """This polynomial plus ``q k (k - k1)`` for ``k > k1`` (see the class docstring)."""
+        return Polynomial(self.coeffs, self.linear_from, self.least, self.slope, (float(q), float(k1)))
 
     def as_list(self) -> list[float]:
         return list(self.coeffs)

@@ -101,7 +101,20 @@ def profile_document(points: Mapping[str, Sequence[float]], key: str, configurat
     epochs = points.get("aggregate_epochs") or [0.0]
     return {"host": "host", "machine": platform.platform(), "key": key, "configuration": dict(configuration),
             "host_identity": dict(host), "calibration_s": seconds, "aggregate_epochs": float(epochs[0]),
-            "cloud_aggregate_factor": cloud_aggregate_factor(points), "classes": {"host": entry}}
+            "cloud_aggregate_factor": cloud_aggregate_factor(points), "aggregate_growth": aggregate_growth(points),
+            "classes": {"host": entry}}
+
+
+def aggregate_growth(points: Mapping[str, Sequence[float]]) -> dict[str, float] | None:
+    """How a fusion's step grows with its model, as the largest count measured it
+    (:func:`radiant.runtime.cost_measurement.model_growth`): its Gaussians, the Gaussians ownership
+    keeps per view, and the seconds per Gaussian per retraining step; None where not measured."""
+    owned, per = points.get("owned_per_view") or [], points.get("aggregate_step_per_gaussian_s") or []
+    i = int(np.argmax(points["k"]))
+    if len(owned) <= i or len(per) <= i or float(owned[i]) <= 0:
+        return None
+    return {"gaussians": float(points["gaussians"][i]), "owned_per_view": float(owned[i]),
+            "step_per_gaussian_s": float(per[i])}
 
 
 def cloud_aggregate_factor(points: Mapping[str, Sequence[float]]) -> float:
@@ -226,6 +239,22 @@ def _aggregate(host: DeviceClass, measured_epochs: float, epochs: int, mode: Fus
     return poly if largest_count is None else poly.proportional_beyond(largest_count)
 
 
+def _with_growth(poly: Polynomial, growth: Mapping[str, float] | None, epochs: int, mode: FusionMode) -> Polynomial:
+    """``poly`` plus what a fusion of V views pays for a model larger than the largest count's:
+    ``epochs * V * c * (rho V - G)`` once ``rho V > G`` (``G`` the count's Gaussians, ``rho`` those
+    ownership keeps per view, ``c`` seconds per Gaussian per step), i.e. ``q V (V - G / rho)``.
+
+    Without it the per-view price of round nine missed the cloud's step growing with the fused model:
+    System 2's cloud (46k trainable Gaussians, a 15-image largest count of 20k) took 1.45x its price
+    in session 17 (docs/plan.md, round eleven)."""
+    if growth is None or mode != "aggregate" or epochs <= 0 or poly is ZERO:
+        return poly
+    rho, c, g = float(growth["owned_per_view"]), float(growth["step_per_gaussian_s"]), float(growth["gaussians"])
+    if rho <= 0 or c <= 0:
+        return poly
+    return poly.with_growth(epochs * c * rho, g / rho)
+
+
 def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[System, DeviceClass, dict[str, Any]]:
     """``system`` on the host class of the profiles file ``doc_path``."""
     profiles = load_profiles(doc_path)
@@ -237,8 +266,11 @@ def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[
     if largest is not None:
         floor = max(_fallback_floor(entry, min(ks)), _one_image_floor(host.train_s, entry))
         host = replace(host, train_s=_train(host.train_s, largest, floor, _train_beyond(job)))
-    edge = _aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest)
-    cloud = _aggregate(host, measured, job.cloud_epochs, job.cloud_mode, largest)
+    growth = profiles.document.get("aggregate_growth")
+    edge = _with_growth(_aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest),
+                        growth, job.aggregation.epochs, job.edge_mode)
+    cloud = _with_growth(_aggregate(host, measured, job.cloud_epochs, job.cloud_mode, largest),
+                         growth, job.cloud_epochs, job.cloud_mode)
     factor = float(profiles.document.get("cloud_aggregate_factor", 1.0))
     if factor > 0:
         cloud = cloud.scaled(factor)

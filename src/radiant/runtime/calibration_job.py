@@ -28,8 +28,8 @@ from radiant.runtime.settings import RoleSettings, role_threads
 
 #: Bumped when what a calibration measures changes, so that older cached profiles are not reused
 #: (7: its workers start as device actors do, session 17; 8: the largest count's aggregation is
-#: timed on the cloud's threads too, session 18).
-CALIBRATION_VERSION = 8
+#: timed on the cloud's threads too; 9: and how a fusion's step grows with its model, session 18).
+CALIBRATION_VERSION = 9
 
 
 def run_calibration(cfg: RunConfig, scene: Scene, system: System, train_names: Sequence[str], loader: ImageLoader,
@@ -60,7 +60,8 @@ def run_calibration(cfg: RunConfig, scene: Scene, system: System, train_names: S
     job = CalibrationJob(cams, loader.load, train_xy, s.train_config, s.sfm_options(),
                          s.aggregation(s.edge_epochs()), cfg.edge_mode, s.cloud_mode(), s.cloud_epochs(),
                          configuration,  # the real SfM, not a test's initializer
-                         sfm_view=sfm_view(cfg, scene, train_names), cloud_threads=cloud)
+                         sfm_view=sfm_view(cfg, scene, train_names), cloud_threads=cloud,
+                         up=(float(scene.up[0]), float(scene.up[1]), float(scene.up[2])))
     return job, counts, lanes
 
 

@@ -58,6 +58,8 @@ class CalibrationJob:
     """The threads the cloud fuses with where they differ from the edges' (a local Ray instance: all
     cores, where an edge computes on one beside the devices): the largest count's aggregation is
     timed on them too, and the cloud priced by the ratio (:func:`measure_count`); None: the same."""
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    """The scene's up direction (the ground plane's normal, for :func:`model_growth`)."""
 
     def sfm_inputs(self, cams: Sequence[Camera]) -> dict[str, Any]:
         """``init_cameras`` / ``init_images`` of :func:`radiant.train.train_from_images` for ``cams``."""
@@ -176,6 +178,10 @@ class CountTask:
     initializer: Callable[..., Any] | None = None
     cloud_threads: int | None = None
     """Time the fusion on these threads too (the cloud's), or None."""
+    others: tuple[Camera, ...] = ()
+    """The scene's other training cameras: measure how the fusion grows with its model
+    (:func:`model_growth`) against them; empty: not measured (every count but the largest)."""
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
 
 
 def measure_count(task: CountTask) -> dict[str, Any]:
@@ -209,11 +215,15 @@ def measure_count(task: CountTask) -> dict[str, Any]:
         train_wall += (total - cut[1]) * per_step
     model = res.model
     agg_s, agg_cloud_s, agg_timed = 0.0, 0.0, 0
+    owned_per_view, step_per_gaussian = 0.0, 0.0
     if len(model) and task.aggregation is not None:
         epochs = task.aggregation.epochs
         agg_timed = aggregation_epochs(epochs, len(task.cameras))
         parts = [AggregationPart("calibration", model, tuple(task.cameras))]
         agg_s = _timed_aggregation(parts, replace(task.aggregation, epochs=agg_timed), epochs)
+        if task.others:
+            owned_per_view, step_per_gaussian = model_growth(
+                model, task.cameras, task.others, task.up, replace(task.aggregation, epochs=agg_timed), epochs, agg_s)
         if task.cloud_threads is not None:
             from radiant.train import set_threads
 
@@ -222,9 +232,49 @@ def measure_count(task: CountTask) -> dict[str, Any]:
             set_threads(task.train.num_threads)  # back to the device's, for a later count in this process
     return {"k": task.k, "train_s": train_wall * share, "init_s": res.init_s * share,
             "model_bytes": float(model.nbytes()), "gaussians": float(len(model)), "aggregate_s": agg_s,
-            "aggregate_cloud_s": agg_cloud_s, "sfm": 1.0 if res.init_method == "sfm" else 0.0,
+            "aggregate_cloud_s": agg_cloud_s, "owned_per_view": owned_per_view,
+            "aggregate_step_per_gaussian_s": step_per_gaussian, "sfm": 1.0 if res.init_method == "sfm" else 0.0,
             "init_method": res.init_method, "steps": total if res.steps else 0, "timed_steps": res.steps,
             "aggregate_timed_epochs": agg_timed}
+
+
+def model_growth(model: Any, cameras: Sequence[Camera], others: Sequence[Camera], up: Sequence[float],
+                 config: AggregateConfig, epochs: int, unpadded_s: float) -> tuple[float, float]:
+    """``(owned Gaussians per view, seconds per Gaussian per retraining step)`` of a count's model.
+
+    A fusion's step renders one view, whose cost is bounded once a part is wider than a view's
+    footprint (the per-view price, :func:`radiant.runtime.calibration._aggregate`), and also pays
+    for every Gaussian of its model (the optimiser's update of all of them, their projection and
+    culling). A fused model holds about the *owned* Gaussians of its views: where two parts' cameras
+    see the same ground only one part's are kept (:mod:`radiant.aggregate.ownership`). So:
+
+    - owned per view: the share of the count's Gaussians that ownership keeps against the scene's
+      other training cameras (a part holding their footprints), per camera of the count;
+    - per Gaussian: the aggregation timed again with the model doubled by copies placed far above
+      every camera, which no view sees but every step updates and culls; the difference per step
+      and per added Gaussian (``unpadded_s``: the same aggregation's seconds, all ``epochs``).
+    """
+    import torch
+
+    from radiant.aggregate.ownership import ownership
+    from radiant.aggregate.retrain import AggregationPart
+    from radiant.gaussians import GaussianModel
+
+    if not len(model) or not cameras:
+        return 0.0, 0.0
+    u = np.asarray(up, dtype=np.float64)
+    u = u / max(float(np.linalg.norm(u)), 1e-12)
+    rest = AggregationPart("rest", model.select(torch.arange(1)), tuple(others))
+    own = ownership([AggregationPart("count", model, tuple(cameras)), rest], u) if others else None
+    owned = float(own.keep[0].sum()) if own is not None else float(len(model))
+    centres = np.stack([c.center for c in cameras])
+    extent = float(np.ptp(centres, axis=0).max()) + 1.0
+    lift = torch.as_tensor((centres.mean(0) + u * 100.0 * extent)[None], dtype=model.means.dtype)
+    unseen = GaussianModel(model.means * 0 + lift, model.scales, model.quats, model.opacities, model.sh0, model.shN)
+    padded = GaussianModel.concatenate([model, unseen])
+    padded_s = _timed_aggregation([AggregationPart("calibration", padded, tuple(cameras))], config, epochs)
+    steps = max(epochs * len(cameras), 1)
+    return owned / len(cameras), max(0.0, padded_s - unpadded_s) / (steps * len(model))
 
 
 def _timed_aggregation(parts: Sequence[Any], config: AggregateConfig, epochs: int) -> float:
@@ -273,10 +323,15 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
 
     def task(k: int, ids: npt.NDArray[np.int64]) -> CountTask:
         cams = [job.cameras[int(i)] for i in ids]
-        # the cloud's threads on the largest count only: its cost per view is what prices the cloud
-        cloud = job.cloud_threads if k == max(ks) and job.cloud_mode == "aggregate" else None
+        # the cloud's threads and the model's growth on the largest count only: its cost per view
+        # is what prices the fusions past it
+        largest = k == max(ks)
+        cloud = job.cloud_threads if largest and job.cloud_mode == "aggregate" else None
+        mine = {int(i) for i in ids}
+        others = tuple(c for i, c in enumerate(job.cameras) if i not in mine) if largest else ()
         return CountTask(k, cams, [job.load_image(c.name) for c in cams], job.train_for(k),
-                         dict(job.sfm_options), job.sfm_inputs(cams), aggregation, job.initializer, cloud)
+                         dict(job.sfm_options), job.sfm_inputs(cams), aggregation, job.initializer, cloud,
+                         others, (float(job.up[0]), float(job.up[1]), float(job.up[2])))
 
     if lanes <= 1 or len(ks) == 1:
         warm_up(task(ks[0], patches[0]))
@@ -307,7 +362,8 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
             pool.shutdown(wait=False, cancel_futures=True)
     out: dict[str, list[float]] = {key: [float(r[key]) for r in results]
                                    for key in ("k", "train_s", "init_s", "model_bytes", "gaussians", "aggregate_s",
-                                               "aggregate_cloud_s", "sfm")}
+                                               "aggregate_cloud_s", "owned_per_view", "aggregate_step_per_gaussian_s",
+                                               "sfm")}
     for r in results:
         if log is not None:
             trained = f"{r['steps']} steps" + ("" if r["timed_steps"] == r["steps"] else
