@@ -168,10 +168,10 @@ def test_the_largest_count_times_the_cloud_on_its_threads(tiny_scene: Path, tiny
     assert factor == pytest.approx(pts["aggregate_cloud_s"][1] / pts["aggregate_s"][1])
     assert calibration.cloud_aggregate_factor({**pts, "aggregate_cloud_s": [0.0, 0.0]}) == 1.0
     assert calibration.cloud_aggregate_factor({k: v for k, v in pts.items() if k != "aggregate_cloud_s"}) == 1.0
-    # how the fusion grows with its model, on the largest count only: ownership against the scene's
-    # other cameras keeps at most all of its Gaussians; a Gaussian no view sees costs no less than zero
+    # how the fusion grows with its model: the largest count's owned Gaussians (ownership against the
+    # scene's other cameras keeps at most all of them), the second largest times an unseen Gaussian
     assert pts["owned_per_view"][0] == 0.0 and 0 < pts["owned_per_view"][1] <= pts["gaussians"][1] / 4
-    assert pts["aggregate_step_per_gaussian_s"][0] == 0.0 and pts["aggregate_step_per_gaussian_s"][1] >= 0.0
+    assert pts["aggregate_step_per_gaussian_s"][1] == 0.0 and pts["aggregate_step_per_gaussian_s"][0] >= 0.0
     growth = calibration.aggregate_growth(pts)
     assert growth is not None and growth["gaussians"] == pts["gaussians"][1]
 

@@ -106,15 +106,16 @@ def profile_document(points: Mapping[str, Sequence[float]], key: str, configurat
 
 
 def aggregate_growth(points: Mapping[str, Sequence[float]]) -> dict[str, float] | None:
-    """How a fusion's step grows with its model, as the largest count measured it
-    (:func:`radiant.runtime.cost_measurement.model_growth`): its Gaussians, the Gaussians ownership
-    keeps per view, and the seconds per Gaussian per retraining step; None where not measured."""
+    """How a fusion's step grows with its model: the largest count's Gaussians and those ownership
+    keeps of them per view (:func:`radiant.runtime.cost_measurement.owned_per_view`), and the
+    seconds per Gaussian per retraining step (:func:`~radiant.runtime.cost_measurement.step_per_unseen_gaussian`,
+    timed by the second largest count); None where not measured."""
     owned, per = points.get("owned_per_view") or [], points.get("aggregate_step_per_gaussian_s") or []
     i = int(np.argmax(points["k"]))
-    if len(owned) <= i or len(per) <= i or float(owned[i]) <= 0:
+    if len(owned) <= i or float(owned[i]) <= 0 or not per:
         return None
     return {"gaussians": float(points["gaussians"][i]), "owned_per_view": float(owned[i]),
-            "step_per_gaussian_s": float(per[i])}
+            "step_per_gaussian_s": float(max(per))}  # one count timed it (the second largest)
 
 
 def cloud_aggregate_factor(points: Mapping[str, Sequence[float]]) -> float:

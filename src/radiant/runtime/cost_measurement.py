@@ -59,7 +59,7 @@ class CalibrationJob:
     cores, where an edge computes on one beside the devices): the largest count's aggregation is
     timed on them too, and the cloud priced by the ratio (:func:`measure_count`); None: the same."""
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    """The scene's up direction (the ground plane's normal, for :func:`model_growth`)."""
+    """The scene's up direction (the ground plane's normal, for :func:`owned_per_view`)."""
 
     def sfm_inputs(self, cams: Sequence[Camera]) -> dict[str, Any]:
         """``init_cameras`` / ``init_images`` of :func:`radiant.train.train_from_images` for ``cams``."""
@@ -179,8 +179,10 @@ class CountTask:
     cloud_threads: int | None = None
     """Time the fusion on these threads too (the cloud's), or None."""
     others: tuple[Camera, ...] = ()
-    """The scene's other training cameras: measure how the fusion grows with its model
-    (:func:`model_growth`) against them; empty: not measured (every count but the largest)."""
+    """The scene's other training cameras: measure the Gaussians ownership keeps per view against
+    them (:func:`owned_per_view`); empty: not measured (every count but the largest)."""
+    time_unseen: bool = False
+    """Time what a Gaussian no view sees costs a step (:func:`step_per_unseen_gaussian`)."""
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
 
 
@@ -215,15 +217,17 @@ def measure_count(task: CountTask) -> dict[str, Any]:
         train_wall += (total - cut[1]) * per_step
     model = res.model
     agg_s, agg_cloud_s, agg_timed = 0.0, 0.0, 0
-    owned_per_view, step_per_gaussian = 0.0, 0.0
+    owned, step_per_gaussian = 0.0, 0.0
     if len(model) and task.aggregation is not None:
         epochs = task.aggregation.epochs
         agg_timed = aggregation_epochs(epochs, len(task.cameras))
         parts = [AggregationPart("calibration", model, tuple(task.cameras))]
         agg_s = _timed_aggregation(parts, replace(task.aggregation, epochs=agg_timed), epochs)
         if task.others:
-            owned_per_view, step_per_gaussian = model_growth(
-                model, task.cameras, task.others, task.up, replace(task.aggregation, epochs=agg_timed), epochs, agg_s)
+            owned = owned_per_view(model, task.cameras, task.others, task.up)
+        if task.time_unseen:
+            step_per_gaussian = step_per_unseen_gaussian(model, task.cameras, task.up,
+                                                         replace(task.aggregation, epochs=agg_timed), epochs, agg_s)
         if task.cloud_threads is not None:
             from radiant.train import set_threads
 
@@ -232,49 +236,62 @@ def measure_count(task: CountTask) -> dict[str, Any]:
             set_threads(task.train.num_threads)  # back to the device's, for a later count in this process
     return {"k": task.k, "train_s": train_wall * share, "init_s": res.init_s * share,
             "model_bytes": float(model.nbytes()), "gaussians": float(len(model)), "aggregate_s": agg_s,
-            "aggregate_cloud_s": agg_cloud_s, "owned_per_view": owned_per_view,
+            "aggregate_cloud_s": agg_cloud_s, "owned_per_view": owned,
             "aggregate_step_per_gaussian_s": step_per_gaussian, "sfm": 1.0 if res.init_method == "sfm" else 0.0,
             "init_method": res.init_method, "steps": total if res.steps else 0, "timed_steps": res.steps,
             "aggregate_timed_epochs": agg_timed}
 
 
-def model_growth(model: Any, cameras: Sequence[Camera], others: Sequence[Camera], up: Sequence[float],
-                 config: AggregateConfig, epochs: int, unpadded_s: float) -> tuple[float, float]:
-    """``(owned Gaussians per view, seconds per Gaussian per retraining step)`` of a count's model.
+def owned_per_view(model: Any, cameras: Sequence[Camera], others: Sequence[Camera], up: Sequence[float]) -> float:
+    """The Gaussians of a count's model that ownership keeps against the scene's other training
+    cameras (a part holding their footprints), per camera of the count.
 
     A fusion's step renders one view, whose cost is bounded once a part is wider than a view's
     footprint (the per-view price, :func:`radiant.runtime.calibration._aggregate`), and also pays
-    for every Gaussian of its model (the optimiser's update of all of them, their projection and
-    culling). A fused model holds about the *owned* Gaussians of its views: where two parts' cameras
-    see the same ground only one part's are kept (:mod:`radiant.aggregate.ownership`). So:
-
-    - owned per view: the share of the count's Gaussians that ownership keeps against the scene's
-      other training cameras (a part holding their footprints), per camera of the count;
-    - per Gaussian: the aggregation timed again with the model doubled by copies placed far above
-      every camera, which no view sees but every step updates and culls; the difference per step
-      and per added Gaussian (``unpadded_s``: the same aggregation's seconds, all ``epochs``).
-    """
+    for every Gaussian of its model; a fused model holds about the *owned* Gaussians of its views,
+    since where two parts' cameras see the same ground only one part's are kept
+    (:mod:`radiant.aggregate.ownership`)."""
     import torch
 
     from radiant.aggregate.ownership import ownership
     from radiant.aggregate.retrain import AggregationPart
+
+    if not len(model) or not cameras:
+        return 0.0
+    if not others:
+        return float(len(model)) / len(cameras)
+    rest = AggregationPart("rest", model.select(torch.arange(1)), tuple(others))  # it covers; its Gaussian is moot
+    own = ownership([AggregationPart("count", model, tuple(cameras)), rest], _unit(up))
+    return float(own.keep[0].sum()) / len(cameras)
+
+
+def step_per_unseen_gaussian(model: Any, cameras: Sequence[Camera], up: Sequence[float], config: AggregateConfig,
+                             epochs: int, unpadded_s: float) -> float:
+    """Seconds per retraining step for each Gaussian of a model that no view sees: the aggregation
+    timed again with ``model`` doubled by copies placed far above every camera (each step updates
+    and culls them all), less ``unpadded_s`` (the same aggregation's seconds over ``epochs``), per
+    step and per added Gaussian. What a Gaussian costs a step outside the view is the optimiser's
+    update and the projection's cull, the same for every model, so any count can measure it."""
+    from radiant.aggregate.retrain import AggregationPart
     from radiant.gaussians import GaussianModel
 
     if not len(model) or not cameras:
-        return 0.0, 0.0
-    u = np.asarray(up, dtype=np.float64)
-    u = u / max(float(np.linalg.norm(u)), 1e-12)
-    rest = AggregationPart("rest", model.select(torch.arange(1)), tuple(others))
-    own = ownership([AggregationPart("count", model, tuple(cameras)), rest], u) if others else None
-    owned = float(own.keep[0].sum()) if own is not None else float(len(model))
+        return 0.0
+    import torch
+
+    u = _unit(up)
     centres = np.stack([c.center for c in cameras])
     extent = float(np.ptp(centres, axis=0).max()) + 1.0
     lift = torch.as_tensor((centres.mean(0) + u * 100.0 * extent)[None], dtype=model.means.dtype)
     unseen = GaussianModel(model.means * 0 + lift, model.scales, model.quats, model.opacities, model.sh0, model.shN)
     padded = GaussianModel.concatenate([model, unseen])
     padded_s = _timed_aggregation([AggregationPart("calibration", padded, tuple(cameras))], config, epochs)
-    steps = max(epochs * len(cameras), 1)
-    return owned / len(cameras), max(0.0, padded_s - unpadded_s) / (steps * len(model))
+    return max(0.0, padded_s - unpadded_s) / (max(epochs * len(cameras), 1) * len(model))
+
+
+def _unit(v: Sequence[float]) -> np.ndarray:
+    u = np.asarray(v, dtype=np.float64)
+    return u / max(float(np.linalg.norm(u)), 1e-12)
 
 
 def _timed_aggregation(parts: Sequence[Any], config: AggregateConfig, epochs: int) -> float:
@@ -320,18 +337,21 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
     agg_epochs = job.aggregation.epochs if job.edge_mode == "aggregate" else job.cloud_epochs
     aggregation = replace(job.aggregation, epochs=agg_epochs) if agg_epochs > 0 else None
     patches = nested_patches(job.ground_xy, ks)
+    unseen_count = sorted(set(ks))[-2] if len(set(ks)) > 1 else max(ks)
 
     def task(k: int, ids: npt.NDArray[np.int64]) -> CountTask:
         cams = [job.cameras[int(i)] for i in ids]
-        # the cloud's threads and the model's growth on the largest count only: its cost per view
-        # is what prices the fusions past it
+        # the cloud's threads and the owned Gaussians per view on the largest count only: its cost
+        # per view is what prices the fusions past it. What an unseen Gaussian costs a step is the
+        # same on any model: the second largest count times it, on the lane that would otherwise
+        # wait for the largest to end
         largest = k == max(ks)
         cloud = job.cloud_threads if largest and job.cloud_mode == "aggregate" else None
         mine = {int(i) for i in ids}
         others = tuple(c for i, c in enumerate(job.cameras) if i not in mine) if largest else ()
         return CountTask(k, cams, [job.load_image(c.name) for c in cams], job.train_for(k),
                          dict(job.sfm_options), job.sfm_inputs(cams), aggregation, job.initializer, cloud,
-                         others, (float(job.up[0]), float(job.up[1]), float(job.up[2])))
+                         others, k == unseen_count, (float(job.up[0]), float(job.up[1]), float(job.up[2])))
 
     if lanes <= 1 or len(ks) == 1:
         warm_up(task(ks[0], patches[0]))
