@@ -64,6 +64,6 @@ def measure_points(
     job = CalibrationJob([loader.camera(c.name) for c in train], loader.load, scene.ground_xy(train), train_for,
                          {"seed": seed, "num_threads": num_threads},
                          AggregateConfig(epochs=epochs, background=bg, seed=seed, num_threads=num_threads),
-                         "aggregate", "aggregate", epochs, {})
+                         "aggregate", "aggregate", epochs, {}, fusion_growth=False)
     pts = measure_costs(job, ks, log)
     return {key: pts[key] for key in ("k", "train_s", "init_s", "model_bytes", "aggregate_s")}

@@ -60,6 +60,10 @@ class CalibrationJob:
     timed on them too, and the cloud priced by the ratio (:func:`measure_count`); None: the same."""
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
     """The scene's up direction (the ground plane's normal, for :func:`owned_per_view`)."""
+    fusion_growth: bool = True
+    """Measure how a fusion's step grows with its model (:func:`owned_per_view`,
+    :func:`step_per_unseen_gaussian`): a run's calibration prices its edges and cloud with it;
+    ``radiant profile``, whose profiles keep the fits only, does not."""
 
     def sfm_inputs(self, cams: Sequence[Camera]) -> dict[str, Any]:
         """``init_cameras`` / ``init_images`` of :func:`radiant.train.train_from_images` for ``cams``."""
@@ -348,10 +352,11 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
         largest = k == max(ks)
         cloud = job.cloud_threads if largest and job.cloud_mode == "aggregate" else None
         mine = {int(i) for i in ids}
-        others = tuple(c for i, c in enumerate(job.cameras) if i not in mine) if largest else ()
+        others = tuple(c for i, c in enumerate(job.cameras) if i not in mine) if largest and job.fusion_growth else ()
         return CountTask(k, cams, [job.load_image(c.name) for c in cams], job.train_for(k),
                          dict(job.sfm_options), job.sfm_inputs(cams), aggregation, job.initializer, cloud,
-                         others, k == unseen_count, (float(job.up[0]), float(job.up[1]), float(job.up[2])))
+                         others, job.fusion_growth and k == unseen_count,
+                         (float(job.up[0]), float(job.up[1]), float(job.up[2])))
 
     if lanes <= 1 or len(ks) == 1:
         warm_up(task(ks[0], patches[0]))
