@@ -231,7 +231,7 @@ def measure_count(task: CountTask) -> dict[str, Any]:
             owned = owned_per_view(model, task.cameras, task.others, task.up)
         if task.time_unseen:
             step_per_gaussian = step_per_unseen_gaussian(model, task.cameras, task.up,
-                                                         replace(task.aggregation, epochs=agg_timed), epochs, agg_s)
+                                                         replace(task.aggregation, epochs=agg_timed))
         if task.cloud_threads is not None:
             from radiant.train import set_threads
 
@@ -270,27 +270,39 @@ def owned_per_view(model: Any, cameras: Sequence[Camera], others: Sequence[Camer
 
 
 def step_per_unseen_gaussian(model: Any, cameras: Sequence[Camera], up: Sequence[float], config: AggregateConfig,
-                             epochs: int, unpadded_s: float) -> float:
-    """Seconds per retraining step for each Gaussian of a model that no view sees: the aggregation
-    timed again with ``model`` doubled by copies placed far above every camera (each step updates
-    and culls them all), less ``unpadded_s`` (the same aggregation's seconds over ``epochs``), per
-    step and per added Gaussian. What a Gaussian costs a step outside the view is the optimiser's
-    update and the projection's cull, the same for every model, so any count can measure it."""
+                             rounds: int = 3) -> float:
+    """Seconds per retraining step for each Gaussian of a model that no view sees: what each step's
+    optimiser update and projection cull cost it, the same on any model, so any count can time it.
+
+    Timed on models of nothing but such Gaussians (copies of ``model``'s placed far above every
+    camera) of two sizes, a quarter of ``model``'s and that plus ``model``'s, alternately
+    ``rounds`` times; the median of the differences per step and per added Gaussian. (The first
+    version timed ``model`` and ``model`` doubled once each: one difference of two timings of the
+    whole fusion, 0.085-0.22 us on the same count in three runs.)"""
+    import torch
+
     from radiant.aggregate.retrain import AggregationPart
     from radiant.gaussians import GaussianModel
 
     if not len(model) or not cameras:
         return 0.0
-    import torch
-
     u = _unit(up)
     centres = np.stack([c.center for c in cameras])
     extent = float(np.ptp(centres, axis=0).max()) + 1.0
     lift = torch.as_tensor((centres.mean(0) + u * 100.0 * extent)[None], dtype=model.means.dtype)
-    unseen = GaussianModel(model.means * 0 + lift, model.scales, model.quats, model.opacities, model.sh0, model.shN)
-    padded = GaussianModel.concatenate([model, unseen])
-    padded_s = _timed_aggregation([AggregationPart("calibration", padded, tuple(cameras))], config, epochs)
-    return max(0.0, padded_s - unpadded_s) / (max(epochs * len(cameras), 1) * len(model))
+
+    def unseen(n: int) -> GaussianModel:
+        m = model.select(torch.arange(n) % len(model))
+        return GaussianModel(m.means * 0 + lift, m.scales, m.quats, m.opacities, m.sh0, m.shN)
+
+    sizes = (max(len(model) // 4, 1), max(len(model) // 4, 1) + len(model))
+    steps = max(config.epochs * len(cameras), 1)
+    diffs = []
+    for _ in range(max(rounds, 1)):
+        t = [_timed_aggregation([AggregationPart("unseen", unseen(n), tuple(cameras))], config, config.epochs) / steps
+             for n in sizes]
+        diffs.append((t[1] - t[0]) / (sizes[1] - sizes[0]))
+    return max(0.0, float(np.median(diffs)))
 
 
 def _unit(v: Sequence[float]) -> np.ndarray:
