@@ -461,29 +461,32 @@ def test_a_count_too_small_to_triangulate_sets_the_least_training_time(tiny_syst
         assert host.train_s.at(3) == pytest.approx(15.0, rel=1e-6)
 
 
-@pytest.mark.parametrize(("rule", "schedule"), [("per_image", "paper"), ("per_image", "short"), ("fixed", "paper")])
+@pytest.mark.parametrize(("rule", "density"), [("per_image", "growing"), ("per_image", "level"),
+                                             ("per_image", "between"), ("fixed", "growing")])
 def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Path, tmp_path: Path, rule: str,
-                                                                  schedule: str) -> None:
+                                                                  density: str) -> None:
     """Edges and the cloud aggregate far more views than a calibration count, and devices train on
     more images than the largest count: past it the fitted aggregation grows in proportion to the
     views at the largest count's cost per view (a view costs about the same once a part is larger
-    than a view's footprint). Per-image training continues along the fit's tangent under the paper
-    schedule (absolute step counts: a longer job also runs costlier steps) and at the largest
-    count's cost per image under the short one (relative to each job's steps). Under a fixed step
-    count the training time stays where the largest count left it (the steps do not grow with the
-    images)."""
+    than a view's footprint). Per-image training continues along the fit's tangent where the two
+    largest counts' Gaussians per image still grew in proportion to the images, at the largest
+    count's cost per image where they had levelled off, and in between by how much they grew. Under
+    a fixed step count the training time stays where the largest count left it (the steps do not
+    grow with the images)."""
     from types import SimpleNamespace
 
     from radiant.plan import load_system
 
     ks = [5.0, 10.0, 20.0]
     points = {"k": ks, "train_s": [0.05 * k * k for k in ks], "init_s": [0.1 * k for k in ks],
-              "model_bytes": [1e4 * k for k in ks], "gaussians": [40.0 * k for k in ks],
+              "model_bytes": [1e4 * k for k in ks],
+              "gaussians": {"growing": [4.0 * k * k for k in ks], "level": [40.0 * k for k in ks],
+                            "between": [400.0, 800.0, 1600.0 * 2 ** 0.5]}[density],
               "aggregate_s": [0.01 * k * k for k in ks], "aggregate_epochs": [2.0] * 3}
     path = tmp_path / "profile.json"
     path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
     job = SimpleNamespace(aggregation=SimpleNamespace(epochs=4), edge_mode="aggregate", cloud_mode="aggregate",
-                          cloud_epochs=2, configuration={"step_rule": {"kind": rule, "schedule": schedule}})
+                          cloud_epochs=2, configuration={"step_rule": {"kind": rule}})
     system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     cloud, edge = system.cloud.aggregate_s, system.edges[0].aggregate_s
     assert host.aggregate_s is not None
@@ -496,12 +499,13 @@ def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Pa
     assert edge.at(50) == pytest.approx(2 * per_view * 50)
     train = host.train_s
     assert train.at(10) == pytest.approx(0.05 * 100, rel=1e-6)  # inside: the quadratic fit
-    if rule == "per_image" and schedule == "paper":
-        assert train.at(40) == pytest.approx(0.05 * 400 + 0.1 * 20 * 20, rel=1e-6)  # beyond: p(20) + p'(20) * 20
-        assert train.at(40) < 0.05 * 1600
-    elif rule == "per_image":
-        assert train.at(40) == pytest.approx(0.05 * 400 * 2, rel=1e-6)  # beyond: p(20) / 20 per image
-        assert train.at(40) < 0.05 * 400 + 0.1 * 20 * 20  # below the tangent
+    tangent, through_origin = 0.05 * 400 + 0.1 * 20 * 20, 0.05 * 400 * 2  # p(20) + p'(20) 20; p(20) / 20 per image
+    if rule == "per_image" and density == "growing":
+        assert train.at(40) == pytest.approx(tangent, rel=1e-6) and train.at(40) < 0.05 * 1600
+    elif rule == "per_image" and density == "level":
+        assert train.at(40) == pytest.approx(through_origin, rel=1e-6)
+    elif rule == "per_image":  # per image 40 -> 40 * 2 ** 0.5 over 10 -> 20 images: halfway
+        assert train.at(40) == pytest.approx((tangent + through_origin) / 2, rel=1e-6)
     else:
         assert train.at(40) == pytest.approx(train.at(20)) and train.at(400) == pytest.approx(train.at(20))
         assert cloud.at(200) == pytest.approx(per_view * 200)  # the aggregation is the same under either rule

@@ -135,6 +135,11 @@ class Polynomial:
         assert math.isfinite(x0) and x0 > 0.0, x0
         return Polynomial(self.coeffs, float(x0), self.least, self._horner_at(float(x0)) / float(x0), self.growth)
 
+    def line_beyond(self, x0: float, slope: float) -> Polynomial:
+        """This polynomial, continued past ``x0`` as the line of slope ``slope >= 0`` from its value there."""
+        assert math.isfinite(slope) and slope >= 0.0, slope
+        return Polynomial(self.coeffs, float(x0), self.least, float(slope), self.growth)
+
     def at_least(self, value: float) -> Polynomial:
         """This polynomial, at least ``value`` for every ``k > 0``."""
         return Polynomial(self.coeffs, self.linear_from, float(value), self.slope, self.growth)

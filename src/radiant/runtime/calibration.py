@@ -20,6 +20,7 @@ fit), written atomically.
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import time
@@ -168,15 +169,12 @@ def _one_image_floor(train_s: Polynomial, entry: Mapping[str, Any]) -> float:
     return float(train_s.at(MIN_DEVICE_IMAGES))
 
 
-TrainBeyond = Literal["tangent", "proportional", "constant"]
-"""How the calibrated training time continues past the largest measured count (:func:`_train_beyond`)."""
-
-
-def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0,
-           beyond: TrainBeyond = "tangent") -> Polynomial:
-    """The training time: the fit up to the largest measured count; beyond it its tangent, or the line
-    through the origin (``beyond``, :func:`_train_beyond`), or constant under a fixed step count; and
-    at least ``floor`` for any job (:func:`_fallback_floor`).
+def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0, tangent_weight: float | None = 1.0
+           ) -> Polynomial:
+    """The training time: the fit up to the largest measured count; past it a line whose slope lies
+    ``tangent_weight`` of the way from the largest count's cost per image (0: the line through the
+    origin) to the fit's tangent (1), :func:`tangent_weight`; constant under a fixed step count
+    (``tangent_weight`` None); and at least ``floor`` for any job (:func:`_fallback_floor`).
 
     Under the fixed step rule the steps do not grow with the images, and a step renders one view
     of a bounded footprint: the demo's 2,000-step devices trained in 28.7 and 33.2 s CPU on 3 and 6
@@ -190,32 +188,40 @@ def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0,
     where 26 measured 39 s (the tangent: 44 s), and fast devices given 28-30 images trained in
     0.59-0.64x its prediction (docs/plan.md)."""
     least = max(floor, train_s.least)
-    if beyond == "proportional":
-        return train_s.proportional_beyond(largest_count).at_least(least)
-    return train_s.linear_beyond(largest_count, 0.0 if beyond == "constant" else 1.0).at_least(least)
+    if tangent_weight is None:
+        return train_s.linear_beyond(largest_count, 0.0).at_least(least)
+    w = min(max(float(tangent_weight), 0.0), 1.0)
+    per_image = train_s.at(largest_count) / largest_count if largest_count > 0 else 0.0
+    slope = (1.0 - w) * per_image + w * train_s.derivative_at(largest_count)
+    return train_s.line_beyond(largest_count, max(slope, 0.0)).at_least(least)
 
 
+def tangent_weight(entry: Mapping[str, Any]) -> float:
+    """How far past the largest count a job's cost per image still grows, from 0 (it stays the
+    largest count's: the line through the origin) to 1 (the fit's tangent), as the two largest
+    counts say: ``ln(g_L / g_L') / ln(k_L / k_L')`` of their Gaussians per image ``g`` and image
+    counts ``k``, within [0, 1].
 
-def _train_beyond(job: CalibrationJob) -> TrainBeyond:
-    """How a device's training time grows past the largest calibrated count under ``job``'s step rule.
-
-    - A fixed step count: ``constant`` (the steps do not grow with the images; :func:`_train`).
-    - The per-image rule with the short schedule: ``proportional``, the largest count's cost per
-      image for every further image. That schedule is relative to each device's own steps
-      (densification from 10 to 70 % of them, the full SH degree from 15 %), so a longer job runs
-      the same phases, longer; and past a footprint's worth of images a step renders a bounded share
-      of the model. On System 1 at the default scale (session 18) the tangent priced the
-      30-image devices at 31.2 s where they trained 20.8 s (0.67x), the line through the origin at
-      23.5 s (0.89x); the region imbalance was 25 % with the tangent.
-    - The per-image rule with the paper schedule: ``tangent``. There the schedule's step counts are
-      absolute (densification to step 15,000, an SH degree more every 1,000 steps), so a device
-      that trains more steps also runs costlier ones: more densification rounds and a higher SH
-      degree; the 31-image devices of System 1 came in at 0.89-0.93x the tangent (session 17).
-    """
-    rule = job.configuration.get("step_rule") or {}
-    if rule.get("kind") == "fixed":
-        return "constant"
-    return "proportional" if rule.get("schedule") == "short" else "tangent"
+    A training step costs with the model's Gaussians, so a job's time grows as its steps (the
+    images) times its Gaussians per image. Where those have levelled off between the two largest
+    counts the step's cost has stopped growing and each further image costs what one of the largest
+    count did; where they still grow in proportion to the images the cost grows as the square of
+    the images, which the tangent continues. Measured (docs/plan.md, round eleven): System 1's
+    counts of 12 and 19 images under the short schedule held 1,163 and 1,236 Gaussians per image
+    (weight 0.13), and its 30-image devices trained at 0.67x the tangent and about 1.0x the line
+    through the origin; System 2's 10 and 15 held 806 and 1,294 (weight 1), and its 24-26-image
+    devices trained at 0.91-1.08x the tangent and 1.3x the line; under the paper schedule, whose
+    devices densify to their last step, System 1's counts held 956 and 1,372 (0.79) and its devices
+    came in at 0.89-0.95x the tangent (session 17)."""
+    pts = entry.get("points", {})
+    ks, gs = list(pts.get("k") or []), list(pts.get("gaussians") or [])
+    if len(ks) < 2 or len(gs) != len(ks):
+        return 1.0
+    order = sorted(range(len(ks)), key=lambda i: float(ks[i]))
+    (k0, g0), (k1, g1) = [(float(ks[i]), float(gs[i])) for i in order[-2:]]
+    if k1 <= k0 or g0 <= 0 or g1 <= 0:
+        return 1.0
+    return min(max(math.log((g1 / k1) / (g0 / k0)) / math.log(k1 / k0), 0.0), 1.0)
 
 
 def _aggregate(host: DeviceClass, measured_epochs: float, epochs: int, mode: FusionMode,
@@ -266,7 +272,8 @@ def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[
     largest = float(max(ks)) if ks else None
     if largest is not None:
         floor = max(_fallback_floor(entry, min(ks)), _one_image_floor(host.train_s, entry))
-        host = replace(host, train_s=_train(host.train_s, largest, floor, _train_beyond(job)))
+        fixed = (job.configuration.get("step_rule") or {}).get("kind") == "fixed"
+        host = replace(host, train_s=_train(host.train_s, largest, floor, None if fixed else tangent_weight(entry)))
     growth = profiles.document.get("aggregate_growth")
     edge = _with_growth(_aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest),
                         growth, job.aggregation.epochs, job.edge_mode)
