@@ -511,3 +511,26 @@ def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Pa
         assert cloud.at(200) == pytest.approx(per_view * 200)  # the aggregation is the same under either rule
     device = system.edges[0].devices[0]
     assert device.cls.train_s.at(40) == pytest.approx(train.at(40) / device.cls.speed, rel=1e-6)
+
+
+def test_the_copies_beside_a_count_are_seen_by_none_of_its_views(tiny_scene: Path) -> None:
+    """What an unseen Gaussian costs a fusion's step is timed with a count's model copied beside it:
+    the copies lie in none of the count's views, so the step renders what it rendered before."""
+    import torch
+
+    from radiant.data.load import load_scene
+    from radiant.gaussians import GaussianModel
+    from radiant.render import rasterize
+
+    scene = load_scene(tiny_scene)
+    cams = scene.train_cameras[:8]
+    model = GaussianModel.from_points(scene.points, np.full((len(scene.points), 3), 0.5))
+    beside = cost_measurement.copies_beside(model, cams, scene.up)
+    assert len(beside) == len(model) and not torch.equal(beside.means, model.means)
+    for cam in cams:
+        viewmat = torch.as_tensor(cam.viewmat, dtype=torch.float32)[None]
+        K = torch.as_tensor(cam.K, dtype=torch.float32)[None]
+        seen = [int((rasterize(m.means, m.quats, torch.exp(m.scales), torch.sigmoid(m.opacities), m.sh0, viewmat, K,
+                               cam.width, cam.height, sh_degree=0)[2]["radii"] > 0).all(dim=-1).sum())
+                for m in (model, beside)]
+        assert seen[0] > 0 and seen[1] == 0, (cam.name, seen)

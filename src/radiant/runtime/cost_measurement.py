@@ -271,38 +271,50 @@ def owned_per_view(model: Any, cameras: Sequence[Camera], others: Sequence[Camer
 
 def step_per_unseen_gaussian(model: Any, cameras: Sequence[Camera], up: Sequence[float], config: AggregateConfig,
                              rounds: int = 3) -> float:
-    """Seconds per retraining step for each Gaussian of a model that no view sees: what each step's
-    optimiser update and projection cull cost it, the same on any model, so any count can time it.
+    """Seconds per retraining step for each Gaussian of a fused model that the step's view does not
+    see: a fused model is a part like ``model`` in view and other parts beside it.
 
-    Timed on models of nothing but such Gaussians (copies of ``model``'s placed far above every
-    camera) of two sizes, a quarter of ``model``'s and that plus ``model``'s, alternately
-    ``rounds`` times; the median of the differences per step and per added Gaussian. (The first
-    version timed ``model`` and ``model`` doubled once each: one difference of two timings of the
-    whole fusion, 0.085-0.22 us on the same count in three runs.)"""
-    import torch
-
+    Timed as ``model`` alone against ``model`` with a copy of itself moved beside it along the ground
+    (perpendicular to where the cameras look, beyond any of their footprints), alternately
+    ``rounds`` times; the median of the differences per step and per added Gaussian. Measured on
+    System 2's 15-image count, that predicted a 42k-Gaussian model's step within 4 % of its cloud's;
+    copies placed far above the cameras (culled at once) gave 0.39 µs where the step needed about
+    0.25, and models of nothing but such copies 0.11-0.16 µs (docs/plan.md, round eleven)."""
     from radiant.aggregate.retrain import AggregationPart
     from radiant.gaussians import GaussianModel
 
     if not len(model) or not cameras:
         return 0.0
-    u = _unit(up)
-    centres = np.stack([c.center for c in cameras])
-    extent = float(np.ptp(centres, axis=0).max()) + 1.0
-    lift = torch.as_tensor((centres.mean(0) + u * 100.0 * extent)[None], dtype=model.means.dtype)
-
-    def unseen(n: int) -> GaussianModel:
-        m = model.select(torch.arange(n) % len(model))
-        return GaussianModel(m.means * 0 + lift, m.scales, m.quats, m.opacities, m.sh0, m.shN)
-
-    sizes = (max(len(model) // 4, 1), max(len(model) // 4, 1) + len(model))
+    beside = copies_beside(model, cameras, up)
+    padded = GaussianModel.concatenate([model, beside])
     steps = max(config.epochs * len(cameras), 1)
     diffs = []
     for _ in range(max(rounds, 1)):
-        t = [_timed_aggregation([AggregationPart("unseen", unseen(n), tuple(cameras))], config, config.epochs) / steps
-             for n in sizes]
-        diffs.append((t[1] - t[0]) / (sizes[1] - sizes[0]))
+        t = [_timed_aggregation([AggregationPart("calibration", m, tuple(cameras))], config, config.epochs) / steps
+             for m in (model, padded)]
+        diffs.append((t[1] - t[0]) / len(model))
     return max(0.0, float(np.median(diffs)))
+
+
+def copies_beside(model: Any, cameras: Sequence[Camera], up: Sequence[float]) -> Any:
+    """``model`` moved along the ground perpendicular to where ``cameras`` look, beyond every
+    camera's footprint: the same Gaussians, which none of those views sees."""
+    import torch
+
+    from radiant.gaussians import GaussianModel
+
+    u = _unit(up)
+    centres = np.stack([c.center for c in cameras])
+    forward = np.mean([np.asarray(c.viewmat, dtype=np.float64)[2, :3] for c in cameras], axis=0)  # camera z, world
+    side = np.cross(u, forward)
+    if float(np.linalg.norm(side)) < 1e-6:  # looking straight down: any direction on the ground
+        side = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+    side = side / float(np.linalg.norm(side))
+    means = model.means.detach().cpu().numpy().astype(np.float64)
+    height = float(max(np.max(centres @ u) - np.median(means @ u), 1.0))
+    spread = float(np.ptp(np.concatenate([centres, means]) @ side)) + 1.0
+    shift = torch.as_tensor((side * (2.0 * spread + 4.0 * height))[None], dtype=model.means.dtype)
+    return GaussianModel(model.means + shift, model.scales, model.quats, model.opacities, model.sh0, model.shN)
 
 
 def _unit(v: Sequence[float]) -> np.ndarray:
