@@ -169,12 +169,12 @@ def _one_image_floor(train_s: Polynomial, entry: Mapping[str, Any]) -> float:
     return float(train_s.at(MIN_DEVICE_IMAGES))
 
 
-def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0, tangent_weight: float | None = 1.0
+def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0, toward_tangent: float | None = 1.0
            ) -> Polynomial:
     """The training time: the fit up to the largest measured count; past it a line whose slope lies
-    ``tangent_weight`` of the way from the largest count's cost per image (0: the line through the
+    ``toward_tangent`` of the way from the largest count's cost per image (0: the line through the
     origin) to the fit's tangent (1), :func:`tangent_weight`; constant under a fixed step count
-    (``tangent_weight`` None); and at least ``floor`` for any job (:func:`_fallback_floor`).
+    (``toward_tangent`` None); and at least ``floor`` for any job (:func:`_fallback_floor`).
 
     Under the fixed step rule the steps do not grow with the images, and a step renders one view
     of a bounded footprint: the demo's 2,000-step devices trained in 28.7 and 33.2 s CPU on 3 and 6
@@ -188,9 +188,9 @@ def _train(train_s: Polynomial, largest_count: float, floor: float = 0.0, tangen
     where 26 measured 39 s (the tangent: 44 s), and fast devices given 28-30 images trained in
     0.59-0.64x its prediction (docs/plan.md)."""
     least = max(floor, train_s.least)
-    if tangent_weight is None:
+    if toward_tangent is None:
         return train_s.linear_beyond(largest_count, 0.0).at_least(least)
-    w = min(max(float(tangent_weight), 0.0), 1.0)
+    w = min(max(float(toward_tangent), 0.0), 1.0)
     per_image = train_s.at(largest_count) / largest_count if largest_count > 0 else 0.0
     slope = (1.0 - w) * per_image + w * train_s.derivative_at(largest_count)
     return train_s.line_beyond(largest_count, max(slope, 0.0)).at_least(least)

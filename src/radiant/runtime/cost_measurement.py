@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
-from radiant.aggregate.retrain import AggregateConfig
+from radiant.aggregate.retrain import AggregateConfig, SyntheticViews
 from radiant.aggregate.strategy import FusionMode
 from radiant.data.camera import Camera
 
@@ -265,7 +265,7 @@ def owned_per_view(model: Any, cameras: Sequence[Camera], others: Sequence[Camer
     if not others:
         return float(len(model)) / len(cameras)
     rest = AggregationPart("rest", model.select(torch.arange(1)), tuple(others))  # it covers; its Gaussian is moot
-    own = ownership([AggregationPart("count", model, tuple(cameras)), rest], _unit(up))
+    own = ownership([AggregationPart("count", model, tuple(cameras)), rest], np.asarray(up, dtype=np.float64))
     return float(own.keep[0].sum()) / len(cameras)
 
 
@@ -280,18 +280,20 @@ def step_per_unseen_gaussian(model: Any, cameras: Sequence[Camera], up: Sequence
     System 2's 15-image count, that predicted a 42k-Gaussian model's step within 4 % of its cloud's;
     copies placed far above the cameras (culled at once) gave 0.39 µs where the step needed about
     0.25, and models of nothing but such copies 0.11-0.16 µs (docs/plan.md, round eleven)."""
-    from radiant.aggregate.retrain import AggregationPart
+    from radiant.aggregate.retrain import AggregationPart, render_synthetic_views
     from radiant.gaussians import GaussianModel
 
     if not len(model) or not cameras:
         return 0.0
-    beside = copies_beside(model, cameras, up)
-    padded = GaussianModel.concatenate([model, beside])
+    padded = GaussianModel.concatenate([model, copies_beside(model, cameras, up)])
+    # the copies are in no view, so both models' synthetic views are the model's: rendered once
+    views = render_synthetic_views([AggregationPart("calibration", model, tuple(cameras))], config.background,
+                                   config.backend)
     steps = max(config.epochs * len(cameras), 1)
     diffs = []
     for _ in range(max(rounds, 1)):
-        t = [_timed_aggregation([AggregationPart("calibration", m, tuple(cameras))], config, config.epochs) / steps
-             for m in (model, padded)]
+        t = [_timed_aggregation([AggregationPart("calibration", m, tuple(cameras))], config, config.epochs,
+                                views) / steps for m in (model, padded)]
         diffs.append((t[1] - t[0]) / len(model))
     return max(0.0, float(np.median(diffs)))
 
@@ -301,9 +303,10 @@ def copies_beside(model: Any, cameras: Sequence[Camera], up: Sequence[float]) ->
     camera's footprint: the same Gaussians, which none of those views sees."""
     import torch
 
+    from radiant.data.ground import normalize_up
     from radiant.gaussians import GaussianModel
 
-    u = _unit(up)
+    u = normalize_up(np.asarray(up, dtype=np.float64))
     centres = np.stack([c.center for c in cameras])
     forward = np.mean([np.asarray(c.viewmat, dtype=np.float64)[2, :3] for c in cameras], axis=0)  # camera z, world
     side = np.cross(u, forward)
@@ -317,18 +320,15 @@ def copies_beside(model: Any, cameras: Sequence[Camera], up: Sequence[float]) ->
     return GaussianModel(model.means + shift, model.scales, model.quats, model.opacities, model.sh0, model.shN)
 
 
-def _unit(v: Sequence[float]) -> np.ndarray:
-    u = np.asarray(v, dtype=np.float64)
-    return u / max(float(np.linalg.norm(u)), 1e-12)
-
-
-def _timed_aggregation(parts: Sequence[Any], config: AggregateConfig, epochs: int) -> float:
+def _timed_aggregation(parts: Sequence[Any], config: AggregateConfig, epochs: int,
+                       views: SyntheticViews | None = None) -> float:
     """CPU seconds per thread (capped at the wall time) of ``epochs`` epochs of the paper's
-    aggregation of ``parts``, ``config.epochs`` of them timed and the rest continued."""
+    aggregation of ``parts``, ``config.epochs`` of them timed and the rest continued (``views``:
+    their synthetic views rendered already, counted at the seconds their rendering took)."""
     from radiant.aggregate.retrain import aggregate_models
 
     c0, w0 = time.process_time(), time.perf_counter()
-    agg = aggregate_models(parts, config)
+    agg = aggregate_models(parts, config, views=views)
     wall = time.perf_counter() - w0
     cpu = (time.process_time() - c0) / max(_threads(config.num_threads), 1)
     share = min(1.0, cpu / wall) if wall > 0 and cpu > 0 else 1.0
@@ -379,8 +379,7 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
         others = tuple(c for i, c in enumerate(job.cameras) if i not in mine) if largest and job.fusion_growth else ()
         return CountTask(k, cams, [job.load_image(c.name) for c in cams], job.train_for(k),
                          dict(job.sfm_options), job.sfm_inputs(cams), aggregation, job.initializer, cloud,
-                         others, job.fusion_growth and k == unseen_count,
-                         (float(job.up[0]), float(job.up[1]), float(job.up[2])))
+                         others, job.fusion_growth and k == unseen_count, job.up)
 
     if lanes <= 1 or len(ks) == 1:
         warm_up(task(ks[0], patches[0]))
