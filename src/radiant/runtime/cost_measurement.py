@@ -276,10 +276,9 @@ def step_per_unseen_gaussian(model: Any, cameras: Sequence[Camera], up: Sequence
 
     Timed as ``model`` alone against ``model`` with a copy of itself moved beside it along the ground
     (perpendicular to where the cameras look, beyond any of their footprints), alternately
-    ``rounds`` times; the median of the differences per step and per added Gaussian. Measured on
-    System 2's 15-image count, that predicted a 42k-Gaussian model's step within 4 % of its cloud's;
-    copies placed far above the cameras (culled at once) gave 0.39 µs where the step needed about
-    0.25, and models of nothing but such copies 0.11-0.16 µs (docs/plan.md, round eleven)."""
+    ``rounds`` times; the median of the differences per step and per added Gaussian (one difference
+    of two half-second timings ranged 0.008-0.245 us on one count: the host's noise is of the
+    term's size; docs/plan.md, round eleven)."""
     from radiant.aggregate.retrain import AggregationPart, render_synthetic_views
     from radiant.gaussians import GaussianModel
 
