@@ -221,3 +221,99 @@ def test_the_mask_is_checked() -> None:
         step_and_zero_grad(opts.values(), torch.ones(699, dtype=torch.bool))
     with pytest.raises(ValueError, match="boolean"):
         step_and_zero_grad(opts.values(), torch.ones(700))
+
+
+def _rows(step: int) -> torch.Tensor:
+    """A different ascending row set each step: scattered rows and a run."""
+    g = torch.Generator().manual_seed(10 + step)
+    keep = torch.rand(700, generator=g) < 0.3
+    keep[200 + 10 * step: 320 + 10 * step] = True
+    return torch.nonzero(keep).squeeze(1).to(torch.int32)
+
+
+def test_row_update_is_adam_on_the_listed_rows_and_leaves_the_others_untouched() -> None:
+    """``rows=`` (gsplat's SelectiveAdam): with the same rows every step it is, bit for bit, torch's
+    fused Adam run on those rows alone; the other rows keep their values and zero moments."""
+    rows = _rows(0)
+    ours, ours_opt = make(True)
+    start = {k: ours[k].detach().clone() for k in SHAPES}
+    sub = {k: torch.nn.Parameter(start[k][rows.long()].clone()) for k in SHAPES}
+    sub_opt = {k: torch.optim.Adam([{"params": [p], "lr": LRS[k]}], eps=1e-15, fused=True) for k, p in sub.items()}
+    g = torch.Generator().manual_seed(3)
+    others = torch.ones(700, dtype=torch.bool)
+    others[rows.long()] = False
+    for step in range(6):
+        grads = grads_at(step, g)
+        for k in SHAPES:
+            ours[k].grad = grads[k].clone()
+            sub[k].grad = grads[k][rows.long()].clone()
+        step_and_zero_grad(ours_opt.values(), rows=rows)
+        step_and_zero_grad(sub_opt.values())
+    for k in SHAPES:
+        assert ours[k].grad is None
+        assert torch.equal(ours[k].detach()[rows.long()], sub[k].detach())
+        assert torch.equal(ours[k].detach()[others], start[k][others])
+        st = ours_opt[k].state[ours[k]]
+        assert not st["exp_avg"][others].any() and not st["exp_avg_sq"][others].any()
+        assert float(st["step"]) == 6
+
+
+def test_row_update_with_changing_rows_matches_the_tensor_path_and_any_thread_count() -> None:
+    """Rows that change every step: a row left out keeps its moments as they were (not decayed);
+    the native update agrees with the update in tensor operations (a float64 optimiser, which the
+    native step does not cover) and is the same on 1, 2 and 3 threads."""
+    before = native.get_num_threads()
+    outs = []
+    try:
+        for n in (1, 2, 3):
+            native.set_num_threads(n)
+            params, opts = make(True)
+            g = torch.Generator().manual_seed(4)
+            for step in range(5):
+                grads = grads_at(step, g)
+                for k in SHAPES:
+                    params[k].grad = grads[k]
+                rows = _rows(step)
+                out = {k: torch.zeros(0) for k in SHAPES}
+                if step == 4:  # what a left-out row holds before this step
+                    out = {k: opts[k].state[params[k]]["exp_avg"].clone() for k in SHAPES}
+                step_and_zero_grad(opts.values(), rows=rows)
+            left = torch.ones(700, dtype=torch.bool)
+            left[rows.long()] = False
+            for k in SHAPES:
+                assert torch.equal(opts[k].state[params[k]]["exp_avg"][left], out[k][left])
+            outs.append([params[k].detach().clone() for k in SHAPES])
+    finally:
+        native.set_num_threads(before)
+    for o in outs[1:]:
+        assert all(torch.equal(a, b) for a, b in zip(o, outs[0], strict=True))
+    g0 = torch.Generator().manual_seed(0)
+    wide = {k: torch.nn.Parameter(torch.randn(s, generator=g0).double()) for k, s in SHAPES.items()}
+    wide_opt = {k: CpuAdam([{"params": [p], "lr": LRS[k]}], eps=1e-15) for k, p in wide.items()}
+    g = torch.Generator().manual_seed(4)
+    for step in range(5):
+        grads = grads_at(step, g)
+        for k in SHAPES:
+            wide[k].grad = grads[k].double()
+        step_and_zero_grad(wide_opt.values(), rows=_rows(step))
+    for k, ours in zip(SHAPES, outs[0], strict=True):
+        assert wide[k].grad is None
+        torch.testing.assert_close(ours, wide[k].detach().float(), rtol=1e-5, atol=1e-6)
+
+
+def test_the_rows_are_checked() -> None:
+    params, opts = make(True)
+    for k in SHAPES:
+        params[k].grad = torch.ones(SHAPES[k])
+    with pytest.raises(ValueError, match="int32"):
+        step_and_zero_grad(opts.values(), rows=torch.arange(10))
+    with pytest.raises(ValueError, match="ascending, distinct and in"):
+        step_and_zero_grad(opts.values(), rows=torch.tensor([3, 2], dtype=torch.int32))
+    with pytest.raises(ValueError, match="ascending, distinct and in"):
+        step_and_zero_grad(opts.values(), rows=torch.tensor([5, 700], dtype=torch.int32))
+    with pytest.raises(ValueError, match="not both"):
+        step_and_zero_grad(opts.values(), torch.ones(700, dtype=torch.bool), rows=torch.arange(3, dtype=torch.int32))
+    p = torch.nn.Parameter(torch.ones(700, 3))
+    p.grad = torch.ones(700, 3)
+    with pytest.raises(ValueError, match="plain Adam only"):
+        step_and_zero_grad([torch.optim.Adam([p], lr=0.1, amsgrad=True)], rows=torch.arange(3, dtype=torch.int32))

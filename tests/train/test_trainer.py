@@ -154,6 +154,35 @@ def test_opacity_reg_lowers_the_opacities_and_bad_weights_are_errors(tiny_scene)
         TrainConfig(opacity_reg=-0.1)
 
 
+def test_visible_adam_leaves_what_the_view_does_not_see_where_it_was() -> None:
+    """Two cameras over two patches, each seeing one: after a step on one view, the next step on
+    the other moves the first patch under torch's Adam (its momentum) but not under visible_adam,
+    and the patch the second view sees gets the same update either way."""
+    import numpy as np
+    from train_scenes import init_model, look_at, render_images
+
+    g = torch.Generator().manual_seed(3)
+    pts = (torch.rand(200, 3, generator=g) - 0.5) * torch.tensor([0.8, 0.8, 0.2])
+    pts[:, 0] += torch.where(torch.arange(200) % 2 == 0, -2.0, 2.0)
+    truth = GaussianModel.from_points(pts.numpy(), torch.rand(200, 3, generator=g).numpy(), sh_degree=1,
+                                      init_opacity=0.9)
+    cams = [look_at(f"{s}.png", np.array([x, 0.0, 3.0]), np.array([x, 0.0, 0.0]), 32, 24, fov_deg=40.0)
+            for s, x in (("west", -2.0), ("east", 2.0))]
+    views = [TrainView(c, img) for c, img in zip(cams, render_images(truth, cams), strict=True)]
+    model = init_model(truth, n=60)
+    west = model.means[:, 0] < 0
+    cfg = TrainConfig(iters=2, densify=False, spatial_order=False, **BASE)  # rows stay where they were
+    one = train_gaussians(model, views, cfg, scene_extent=_extent(views), until=1).model
+    dense = train_gaussians(model, views, cfg, scene_extent=_extent(views)).model
+    visible = train_gaussians(model, views, replace(cfg, visible_adam=True), scene_extent=_extent(views)).model
+    first = west if not torch.equal(one.means[west], model.means[west]) else ~west
+    assert torch.equal(one.means[~first], model.means[~first])  # the first view saw one patch only
+    assert not torch.equal(dense.means[first], one.means[first])
+    for name, value in visible.tensors().items():
+        assert torch.equal(value[first], one.tensors()[name][first]), name
+        assert torch.equal(value[~first], dense.tensors()[name][~first]), name
+
+
 def test_spatial_order_trains_the_same_gaussians_in_another_row_order(tiny_scene) -> None:
     """Without densification the Morton order only permutes the rows: each Gaussian ends where the
     unordered run puts it (the order enters no sum of the step; a Gaussian that moves between a

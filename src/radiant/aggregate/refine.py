@@ -97,10 +97,15 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
                 params["sh0"], viewmat, K, view.camera.width, view.camera.height, sh_degree=model.sh_degree,
                 backgrounds=bg, backend=config.backend,  # type: ignore[arg-type]  # validated by rasterize
                 sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None)
-            seen |= (info["radii"] > 0).all(dim=-1).any(dim=0)
+            in_view = (info["radii"] > 0).all(dim=-1).any(dim=0)
+            seen |= in_view
             loss, _l1, _ssim = photometric_loss(render[0], view.image, config.ssim_lambda)
             loss.backward()
-            step_and_zero_grad(optimizers.values(), trainable_mask)
+            if config.adam == "visible":  # the Gaussians the view saw, of those trainable
+                rows = in_view if trainable_mask is None else in_view & trainable_mask
+                step_and_zero_grad(optimizers.values(), rows=torch.nonzero(rows).squeeze(1).to(torch.int32))
+            else:
+                step_and_zero_grad(optimizers.values(), trainable_mask)
             total += float(loss.detach())
             if progress is not None:
                 progress({"step": step, "loss": float(loss.detach()), "lr_scale": config.lr_scale * f})

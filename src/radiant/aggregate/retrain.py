@@ -62,6 +62,11 @@ class AggregateConfig:
     the last step ``epochs`` allows (None: ``lr_scale`` throughout; the paper's aggregation keeps
     ``lr_scale`` constant). 8 → 1 retrains in 4 epochs what 10 at a constant 1 did (docs/hierarchy.md)."""
     num_threads: int | None = None
+    adam: Literal["dense", "visible"] = "visible"
+    """visible: each step updates only the Gaussians its view sees, the others keep their parameters
+    and moments (gsplat's SelectiveAdam, radiant.train.adam.step_and_zero_grad's ``rows``): a fused
+    model's view sees a fifth of it, and the dense update paid for all of it (8-14 % of the cloud's
+    fusion, docs/hierarchy.md); dense: torch's Adam on every Gaussian."""
     spatial_order: bool = True
     """Retrain with the Gaussians in Morton order (radiant.train.TrainConfig.spatial_order); the fused model comes back in the order of the concatenation."""
     # --- issue 17 (radiant.aggregate.owned); aggregate_models, the paper's aggregation, ignores them
@@ -89,6 +94,8 @@ class AggregateConfig:
             raise ValueError(f"aggregation optimise must be 'all' or 'appearance', got {self.optimise!r}")
         if self.ownership not in ("footprint", "none"):
             raise ValueError(f"aggregation ownership must be 'footprint' or 'none', got {self.ownership!r}")
+        if self.adam not in ("dense", "visible"):
+            raise ValueError(f"aggregation adam must be 'dense' or 'visible', got {self.adam!r}")
         if self.retrain not in ("overlap", "all"):
             raise ValueError(f"aggregation retrain must be 'overlap' or 'all', got {self.retrain!r}")
         if not 0.0 <= self.view_overlap_share <= 1.0:
@@ -201,6 +208,7 @@ def retrain_config(config: AggregateConfig, steps: int, sh_degree: int = 3):  # 
         shN_lr=base.shN_lr_value * s,
         backend=config.backend,
         spatial_order=config.spatial_order,
+        visible_adam=config.adam == "visible",
     )
     if config.optimise == "appearance":
         kwargs.update(means_lr=0.0, means_lr_final=0.0, scales_lr=0.0, quats_lr=0.0)

@@ -29,7 +29,7 @@ from radiant.runtime.settings import RoleSettings, role_threads
 #: Bumped when what a calibration measures changes, so that older cached profiles are not reused
 #: (7: its workers start as device actors do, session 17; 8: the largest count's aggregation is
 #: timed on the cloud's threads too; 9: and how a fusion's step grows with its model, session 18).
-CALIBRATION_VERSION = 9
+CALIBRATION_VERSION = 10
 
 
 def run_calibration(cfg: RunConfig, scene: Scene, system: System, train_names: Sequence[str], loader: ImageLoader,

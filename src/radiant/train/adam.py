@@ -14,6 +14,13 @@ the other rows are taken as zero (``rd_adam_step_masked``), bit for bit what ``p
 = 0`` before the step gives, without writing them; from a fresh optimiser those rows then keep
 their values exactly. An optimiser on torch's ``step`` gets its other rows' gradients zeroed.
 
+``rows`` (ascending int32 row indices, e.g. the Gaussians the step's view saw): only those rows are
+updated (``rd_adam_step_rows``); every other row keeps its parameter and both moments untouched.
+That is gsplat's ``SelectiveAdam`` (Taming 3DGS's sparse update), not torch's Adam: the dense update
+would decay the other rows' moments and keep moving them by their momentum. Every tensor's step
+count still advances, as gsplat's does. An optimiser on torch's ``step`` gets the same selective
+update in tensor operations (:func:`_selective_step`).
+
 :class:`CpuAdam` holds what the trainer uses of ``torch.optim.Adam`` on the CPU (its groups, its
 state, its ``state_dict`` in torch's format) without torch's optimiser machinery: constructing a
 torch optimiser imports ``torch._dynamo`` (``Optimizer.add_param_group`` is wrapped by
@@ -46,6 +53,8 @@ def _library() -> ctypes.CDLL:
         lib.rd_adam_step.restype = None
         lib.rd_adam_step_masked.argtypes = [ctypes.c_int] + [p] * 7 + [d] * 3 + [ctypes.c_int64, p]
         lib.rd_adam_step_masked.restype = None
+        lib.rd_adam_step_rows.argtypes = [ctypes.c_int] + [p] * 7 + [d] * 3 + [ctypes.c_int64, ctypes.c_int64, p]
+        lib.rd_adam_step_rows.restype = None
         _bound = lib
     return _bound
 
@@ -151,12 +160,17 @@ class _Batch:
         self.tensors: list[list[Tensor]] = [[], [], [], [], []]  # params, grads, exp_avgs, exp_avg_sqs, steps
         self.lrs: list[float] = []
 
-    def run(self, beta1: float, beta2: float, eps: float, trainable: Tensor | None = None) -> None:
+    def run(self, beta1: float, beta2: float, eps: float, trainable: Tensor | None = None,
+            rows: Tensor | None = None, n_total: int = 0) -> None:
         n = len(self.lrs)
         arrays = [(ctypes.c_void_p * n)(*[t.data_ptr() for t in ts]) for ts in self.tensors]
         sizes = (ctypes.c_int64 * n)(*[t.numel() for t in self.tensors[0]])
         lrs = (ctypes.c_double * n)(*self.lrs)
-        if trainable is None:
+        if rows is not None:
+            rows = rows.cpu()  # the native update's tensors are on the CPU, so are the rows it was given
+            _library().rd_adam_step_rows(n, *arrays, sizes, lrs, beta1, beta2, eps, n_total, rows.numel(),
+                                         rows.data_ptr())
+        elif trainable is None:
             _library().rd_adam_step(n, *arrays, sizes, lrs, beta1, beta2, eps)
         else:
             _library().rd_adam_step_masked(n, *arrays, sizes, lrs, beta1, beta2, eps, trainable.numel(),
@@ -207,17 +221,27 @@ def _collect(opt: Optimiser, batches: dict[tuple[float, float, float], _Batch]) 
 
 
 @torch.no_grad()
-def step_and_zero_grad(optimizers: Iterable[Optimiser], trainable: Tensor | None = None) -> None:
+def step_and_zero_grad(optimizers: Iterable[Optimiser], trainable: Tensor | None = None,
+                       rows: Tensor | None = None) -> None:
     """``opt.step(); opt.zero_grad(set_to_none=True)`` for every optimiser, the Adam ones natively.
 
     ``trainable`` (boolean [N], contiguous): the gradients of the rows it leaves out are taken as
-    zero; every parameter must then have N rows (the Gaussians)."""
+    zero; every parameter must then have N rows (the Gaussians). ``rows`` (int32 [R], ascending,
+    contiguous; not with ``trainable``): only those rows are updated, the selective update of the
+    module docstring; every parameter must have N rows."""
     batches: dict[tuple[float, float, float], _Batch] = {}
     optimizers = list(optimizers)
+    if trainable is not None and rows is not None:
+        raise ValueError("step_and_zero_grad: give trainable or rows, not both")
     if trainable is not None:
         _check_mask(optimizers, trainable)
+    n_total = _check_rows(optimizers, rows) if rows is not None else 0
     for opt in optimizers:
         if not _collect(opt, batches):
+            if rows is not None:
+                _selective_step(opt, rows.long())
+                opt.zero_grad(set_to_none=True)
+                continue  # (_selective_step refuses an optimiser that is not plain Adam)
             if trainable is not None:
                 for group in opt.param_groups:
                     for p in group["params"]:
@@ -226,7 +250,59 @@ def step_and_zero_grad(optimizers: Iterable[Optimiser], trainable: Tensor | None
             opt.step()
             opt.zero_grad(set_to_none=True)
     for (beta1, beta2, eps), batch in batches.items():
-        batch.run(beta1, beta2, eps, trainable)
+        batch.run(beta1, beta2, eps, trainable, rows, n_total)
+
+
+def _rows_of(optimizers: list[Optimiser]) -> int:
+    """The row count every parameter shares (a ValueError otherwise)."""
+    n = None
+    for opt in optimizers:
+        for group in opt.param_groups:
+            for p in group["params"]:
+                if p.dim() == 0 or (n is not None and p.shape[0] != n):
+                    raise ValueError(f"step_and_zero_grad: the parameters do not share a row count "
+                                     f"({n} and {tuple(p.shape)})")
+                n = int(p.shape[0])
+    return n or 0
+
+
+def _check_rows(optimizers: list[Optimiser], rows: Tensor) -> int:
+    if rows.dtype is not torch.int32 or rows.dim() != 1 or not rows.is_contiguous():
+        raise ValueError(f"step_and_zero_grad: rows must be a contiguous int32 [R] tensor, got "
+                         f"{rows.dtype} {tuple(rows.shape)}")
+    n = _rows_of(optimizers)
+    if rows.numel() and (int(rows[0]) < 0 or int(rows[-1]) >= n or not bool((rows[1:] > rows[:-1]).all())):
+        raise ValueError(f"step_and_zero_grad: rows must be ascending, distinct and in [0, {n})")
+    return n
+
+
+@torch.no_grad()
+def _selective_step(opt: Optimiser, rows: Tensor) -> None:
+    """The selective update (module docstring) in tensor operations, for an optimiser the native
+    step does not cover (a GPU tensor, say); torch's Adam formula on the listed rows only."""
+    if type(opt) is not torch.optim.Adam and not isinstance(opt, CpuAdam):
+        raise ValueError(f"step_and_zero_grad: rows= updates Adam optimisers only, got {type(opt).__name__}")
+    for g in opt.param_groups:
+        if g["weight_decay"] != 0 or g["amsgrad"] or g["maximize"]:
+            raise ValueError("step_and_zero_grad: rows= updates plain Adam only (no weight decay, amsgrad or maximize)")
+        beta1, beta2 = g["betas"]
+        for p in g["params"]:
+            if p.grad is None:
+                continue
+            s = opt.state[p]
+            if not s:
+                s["step"] = torch.zeros((), dtype=torch.float32)
+                s["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+                s["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+            s["step"] += 1
+            t = float(s["step"])
+            r = rows.to(p.device)
+            grad, m, v = p.grad[r], s["exp_avg"][r], s["exp_avg_sq"][r]
+            m.lerp_(grad, 1 - beta1)
+            v.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+            denom = (v.sqrt() / math.sqrt(1 - beta2 ** t)).add_(g["eps"])
+            s["exp_avg"][r], s["exp_avg_sq"][r] = m, v
+            p[r] = p[r].addcdiv_(m, denom, value=-g["lr"] / (1 - beta1 ** t))
 
 
 def _check_mask(optimizers: list[Optimiser], trainable: Tensor) -> None:

@@ -90,6 +90,8 @@ class TrainConfig:
     """Learning rate of the SH DC band."""
     shN_lr: float | None = None
     """Learning rate of the higher SH bands (default sh0_lr / 20)."""
+    visible_adam: bool = False
+    """Each step's Adam updates only the Gaussians its view sees; the others keep their parameters and moments (gsplat's ``visible_adam``, Taming 3DGS's sparse update; radiant.train.adam). Cheaper where a view sees a small part of the model; False: torch's Adam on every Gaussian."""
     spatial_order: bool = True
     """Keep the Gaussians in Morton order of their centres (at the start and after every densification), so that those a view sees are runs of consecutive rows for the per-Gaussian passes (radiant.gaussians.order); False: the order they come in, clones and splits appended."""
     backend: str = "auto"

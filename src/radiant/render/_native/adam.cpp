@@ -6,6 +6,9 @@
 //   p -= lr / (1 - beta1^s) * m / (sqrt(v) / sqrt(1 - beta2^s) + eps).
 // rd_adam_step_masked takes the gradient of the rows a mask leaves out as zero (the Gaussians an
 // aggregation keeps frozen: from a zero state m = v = 0 and p -= 0, so they keep their values).
+// rd_adam_step_rows updates only the rows it lists and leaves every other row's parameter and
+// moments untouched (gsplat's SelectiveAdam: the Gaussians a view does not see keep their state,
+// where the dense update would decay their moments and move them by their momentum).
 
 #include <omp.h>
 
@@ -133,6 +136,47 @@ void rd_adam_step_masked(int n, float *const *params, const float *const *grads,
             default: spread_mask<0>(mask, lo, hi, width, keep.data());
         }
         adam_span<true>(k, params[t], grads[t], exp_avg[t], exp_avg_sq[t], keep.data(), lo * width, hi * width);
+    }
+}
+
+
+// Only the rows listed (rows [n_rows], ascending, each in [0, n_total)) are updated; the others'
+// p, m and v are neither read nor written.  Every tensor's step count still advances.
+void rd_adam_step_rows(int n, float *const *params, const float *const *grads, float *const *exp_avg,
+                       float *const *exp_avg_sq, float *const *steps, const int64_t *sizes, const double *lrs,
+                       double beta1, double beta2, double eps, int64_t n_total, int64_t n_rows,
+                       const int32_t *rows) {
+    const std::vector<double> step = count_steps(n, steps);
+    if (n_total <= 0 || n_rows <= 0) return;
+    // work items: runs of listed rows of one tensor, about 16K elements each
+    std::vector<int> item_t;
+    std::vector<int64_t> item_lo;
+    int64_t total = 0;
+    for (int t = 0; t < n; ++t) {
+        const int64_t width = sizes[t] / n_total;
+        const int64_t per = std::max<int64_t>(1, 16384 / std::max<int64_t>(width, 1));
+        for (int64_t lo = 0; lo < n_rows && width > 0; lo += per) {
+            item_t.push_back(t);
+            item_lo.push_back(lo);
+        }
+        total += n_rows * width;
+    }
+    const int n_items = int(item_t.size());
+#pragma omp parallel for num_threads(threads_for(total / 8)) schedule(static)
+    for (int c = 0; c < n_items; ++c) {
+        const int t = item_t[c];
+        const int64_t width = sizes[t] / n_total;
+        const int64_t per = std::max<int64_t>(1, 16384 / width);
+        const int64_t lo = item_lo[c], hi = std::min(n_rows, lo + per);
+        const AdamCoeffs k = coeffs(lrs[t], beta1, beta2, eps, step[t]);
+        for (int64_t i = lo; i < hi; ++i) {
+            // a run of consecutive rows is one span (the Morton-ordered visible rows come in runs)
+            int64_t j = i;
+            while (j + 1 < hi && rows[j + 1] == rows[j] + 1) ++j;
+            const int64_t a = int64_t(rows[i]) * width, b = (int64_t(rows[j]) + 1) * width;
+            adam_span<false>(k, params[t], grads[t], exp_avg[t], exp_avg_sq[t], nullptr, a, b);
+            i = j;
+        }
     }
 }
 
