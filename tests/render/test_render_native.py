@@ -122,3 +122,23 @@ def test_zero_gaussians() -> None:
         render.sum().backward()
         assert torch.equal(render, torch.ones(1, 10, 10, 3)) and alpha.abs().max() == 0
         assert means.grad is not None and means.grad.shape == (0, 3)
+
+
+@pytest.mark.parametrize("make", [lambda: random_scene(72, n=2000, C=2, width=70, height=50, sh_degree=2),
+                                  lambda: random_scene(73, n=500, C=1, width=40, height=30, sh_degree=0)])
+def test_visible_rows_are_the_gaussians_some_camera_saw(make: object) -> None:
+    """``visible_rows`` (one native pass) is the torch expression on the radii of a rasterization,
+    for one camera and for several; empty where no camera saw anything."""
+    from radiant.render import visible_rows
+
+    s = make()  # type: ignore[operator]
+    _render, _alpha, info = rasterize(*s.params(), s.viewmats, s.Ks, s.width, s.height, sh_degree=s.sh_degree,
+                                      backend="native")
+    radii = info["radii"]
+    assert 0 < int((radii > 0).all(-1).any(0).sum()) < radii.shape[1]  # some seen, some not
+    for r in (radii, radii[:1], torch.cat([radii, radii.flip(1)])):
+        want = torch.nonzero((r > 0).all(dim=-1).any(dim=0)).squeeze(1).to(torch.int32)
+        got = visible_rows(r)
+        assert got.dtype is torch.int32 and torch.equal(got, want)
+        assert torch.equal(native.visible_rows(r), want)
+    assert visible_rows(torch.zeros(2, 5, 2, dtype=torch.int32)).numel() == 0

@@ -50,7 +50,7 @@ class Refinement:
 def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, config: AggregateConfig, *,
            scene_extent: float, progress: Callable[[dict], None] | None = None) -> Refinement:
     """Optimise the ``trainable`` [N] Gaussians of ``model`` on ``views`` (``radiant.train.TrainView``s)."""
-    from radiant.render import rasterize
+    from radiant.render import rasterize, visible_rows
     from radiant.train import set_threads
     from radiant.train.adam import step_and_zero_grad
     from radiant.train.losses import photometric_loss
@@ -97,13 +97,13 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
                 params["sh0"], viewmat, K, view.camera.width, view.camera.height, sh_degree=model.sh_degree,
                 backgrounds=bg, backend=config.backend,  # type: ignore[arg-type]  # validated by rasterize
                 sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None)
-            in_view = (info["radii"] > 0).all(dim=-1).any(dim=0)
-            seen |= in_view
+            in_view = visible_rows(info["radii"])
+            seen[in_view.long()] = True
             loss, _l1, _ssim = photometric_loss(render[0], view.image, config.ssim_lambda)
             loss.backward()
             if config.adam == "visible":  # the Gaussians the view saw, of those trainable
-                rows = in_view if trainable_mask is None else in_view & trainable_mask
-                step_and_zero_grad(optimizers.values(), rows=torch.nonzero(rows).squeeze(1).to(torch.int32))
+                rows = in_view if trainable_mask is None else in_view[trainable_mask[in_view.long()]]
+                step_and_zero_grad(optimizers.values(), rows=rows)
             else:
                 step_and_zero_grad(optimizers.values(), trainable_mask)
             total += float(loss.detach())

@@ -86,6 +86,8 @@ def _load() -> ctypes.CDLL:
         lib.rd_raster_bwd.restype = _i
         lib.rd_sh_fwd.argtypes = [_i] * 5 + [_p] * 6
         lib.rd_sh_bwd.argtypes = [_i] * 5 + [_p] * 9
+        lib.rd_visible_rows.argtypes = [_i, _i, _p, _p]
+        lib.rd_visible_rows.restype = _i
         lib.rd_blur_sep.argtypes = [_i, _i, _i, _i] + [_p] * 3
         lib.rd_l1_ssim_fwd.argtypes = [_i] * 5 + [_p] * 3 + [_f, _f, _i] + [_p] * 3
         lib.rd_l1_ssim_fwd.restype = _i
@@ -371,6 +373,17 @@ class _SphericalHarmonics(torch.autograd.Function):
             ptr(v_coeffs), ptr(v_rest), ptr(v_means),
         )  # fmt: skip
         return None, v_means, v_coeffs, v_rest, None, None
+
+
+def visible_rows(radii: Tensor) -> Tensor:
+    """The Gaussians visible in at least one camera of ``radii`` [C, N, 2] int32, as ascending int32
+    rows: ``torch.nonzero((radii > 0).any(-1).any(0)).squeeze(1).int()`` in one pass (for the
+    projection's radii, where a Gaussian's two radii are zero together, ``all(-1)`` is the same)."""
+    rd = _i32(radii)
+    C, N = rd.shape[0], rd.shape[1]
+    rows = torch.empty(N, dtype=torch.int32)
+    n = _load().rd_visible_rows(C, N, ptr(rd), ptr(rows))
+    return rows[:n]
 
 
 def sh_colors(

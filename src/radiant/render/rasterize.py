@@ -200,6 +200,15 @@ def rasterize(
     return render, alpha, info
 
 
+def visible_rows(radii: Tensor) -> Tensor:
+    """Ascending int32 rows of the Gaussians some camera of a rasterization saw (``info["radii"]``
+    [C, N, 2] above zero): natively on the CPU, else ``nonzero((radii > 0).all(-1).any(0))`` (gsplat's
+    test), on the tensors' device."""
+    if radii.device.type == "cpu" and native.is_available():
+        return native.visible_rows(radii)
+    return torch.nonzero((radii > 0).all(dim=-1).any(dim=0)).squeeze(1).to(torch.int32)
+
+
 def _rasterize_gsplat(
     means: Tensor,
     quats: Tensor,

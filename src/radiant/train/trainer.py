@@ -90,11 +90,6 @@ def means_lr_at(step: int, total: int, config: TrainConfig, extent: float) -> fl
     return config.means_lr * extent * (config.means_lr_final / config.means_lr) ** frac
 
 
-def visible_rows(info: dict[str, Any]) -> Tensor:
-    """The rows (ascending int32) of the Gaussians a rasterization's cameras saw (radii above zero)."""
-    return torch.nonzero((info["radii"] > 0).all(dim=-1).any(dim=0)).squeeze(1).to(torch.int32)
-
-
 def _check_views(views: Sequence[TrainView]) -> None:
     if not views:
         raise ValueError("no training views given")
@@ -170,7 +165,7 @@ def train_gaussians(
     of the full run: a calibration times part of a run, ``radiant.runtime.cost_measurement``). Seeds the
     global torch, numpy and python RNGs from ``config.seed``.
     """
-    from radiant.render import rasterize
+    from radiant.render import rasterize, visible_rows
     from radiant.train.losses import photometric_loss
 
     _check_views(views)
@@ -235,7 +230,7 @@ def train_gaussians(
                 loss = loss + config.opacity_reg * torch.sigmoid(params["opacities"]).mean()
             loss.backward()
             from radiant.train.adam import step_and_zero_grad  # one native Adam step for all (cached import)
-            step_and_zero_grad(optimizers.values(), rows=visible_rows(info) if config.visible_adam else None)
+            step_and_zero_grad(optimizers.values(), rows=visible_rows(info["radii"]) if config.visible_adam else None)
             if densifying:
                 strategy.step_post_backward(params, optimizers, state.strategy_state, step, info, packed=False)
 

@@ -294,6 +294,14 @@ void rd_sh_fwd(int C, int N, int K0, int K1, int degree, const float *means, con
     }
 }
 
+// The Gaussians visible in at least one of C cameras (radii [C,N,2], a radius above zero), ascending,
+// into rows [N]; returns how many.
+int rd_visible_rows(int C, int N, const int32_t *radii, int32_t *rows) {
+    const std::vector<int32_t> ids = visible_ids(C, N, radii);
+    std::copy(ids.begin(), ids.end(), rows);
+    return int(ids.size());
+}
+
 // v_colors [C,N,3] -> v_dc [N,K0,3], v_rest [N,K1,3] (if rest), v_means [N,3]; all
 // overwritten (zero where not visible or above the degree); cameras summed in order.
 void rd_sh_bwd(int C, int N, int K0, int K1, int degree, const float *means, const float *viewmats,
