@@ -126,6 +126,35 @@ def test_densification_clones_splits_prunes_and_resets_on_schedule(tiny_scene, t
     assert hist[51]["n_gaussians"] == hist[50]["n_gaussians"]
 
 
+@pytest.mark.parametrize("absgrad", [True, False])
+def test_densification_statistics_are_gsplat_s_bit_for_bit(tiny_scene, absgrad: bool) -> None:
+    """RadiantDefaultStrategy gathers the screen-space statistics with one native pass over the
+    radii instead of gsplat's boolean-mask indexing; the state after several steps is gsplat's."""
+    from gsplat.strategy import DefaultStrategy
+
+    from radiant.render import rasterize
+    from radiant.train.densify import RadiantDefaultStrategy
+
+    model, views, _ = tiny_scene
+    params = model.as_params()
+    kw = dict(refine_start_iter=100, absgrad=absgrad, refine_scale2d_stop_iter=50)  # statistics only
+    ours, theirs = RadiantDefaultStrategy(**kw), DefaultStrategy(**kw)
+    s_ours, s_theirs = ours.initialize_state(), theirs.initialize_state()
+    for step, view in enumerate(views[:4]):
+        render, _alpha, info = rasterize(
+            params["means"], params["quats"], torch.exp(params["scales"]), torch.sigmoid(params["opacities"]),
+            params["sh0"], torch.as_tensor(view.camera.viewmat, dtype=torch.float32)[None],
+            torch.as_tensor(view.camera.K, dtype=torch.float32)[None], view.camera.width, view.camera.height,
+            sh_degree=1, sh_rest=params["shN"], backend="native", absgrad=absgrad)
+        info["means2d"].retain_grad()
+        render.mean().backward()
+        for strategy, state in ((ours, s_ours), (theirs, s_theirs)):
+            strategy.step_post_backward(params, {}, state, step, info, packed=False)
+    assert 0 < int((s_theirs["count"] > 0).sum()) <= len(model)
+    for key in ("grad2d", "count", "radii"):
+        assert torch.equal(s_ours[key], s_theirs[key]), key
+
+
 def test_absgrad_densifies_by_the_absolute_gradient(tiny_scene) -> None:
     """absgrad=True accumulates |per-pixel gradients|, which is >= the plain gradient's norm, so at the
     same threshold it grows at least as many Gaussians at the first refinement, and strictly more here."""

@@ -42,6 +42,33 @@ class RadiantDefaultStrategy(DefaultStrategy):
             reset_opa(params=params, optimizers=optimizers, state=state, value=self.prune_opa * 2.0)
             self.events.append([int(step), "reset", int(len(params["opacities"]))])
 
+    @torch.no_grad()
+    def _update_state(self, params, state, info, packed=False):  # type: ignore[no-untyped-def]
+        """gsplat's running statistics, the same values, for the trainer's one camera on the CPU
+        without its boolean-mask indexing (850 us a step at 20k Gaussians, in 60 % of a device's
+        steps); anything else is gsplat's own."""
+        radii = info["radii"]
+        if packed or radii.dim() != 3 or radii.shape[0] != 1 or radii.device.type != "cpu":
+            return super()._update_state(params, state, info, packed=packed)
+        from radiant.render import visible_rows
+
+        rows = visible_rows(radii)  # gsplat's torch.where((radii > 0).all(-1))[1], ascending
+        m2d = info[self.key_for_gradient]
+        grads = torch.index_select((m2d.absgrad if self.absgrad else m2d.grad)[0], 0, rows)  # [nnz, 2]
+        grads[:, 0] *= info["width"] / 2.0 * info["n_cameras"]
+        grads[:, 1] *= info["height"] / 2.0 * info["n_cameras"]
+        n = len(next(iter(params.values())))
+        for key in ("grad2d", "count"):
+            if state[key] is None:
+                state[key] = torch.zeros(n, device=grads.device)
+        if self.refine_scale2d_stop_iter > 0 and state["radii"] is None:
+            state["radii"] = torch.zeros(n, device=grads.device)
+        state["grad2d"].index_add_(0, rows, grads.norm(dim=-1))
+        state["count"].index_add_(0, rows, torch.ones_like(rows, dtype=torch.float32))
+        if self.refine_scale2d_stop_iter > 0:
+            r = torch.index_select(radii[0], 0, rows).max(dim=-1).values / float(max(info["width"], info["height"]))
+            state["radii"][rows.long()] = torch.maximum(state["radii"][rows.long()], r)
+
     def _grow_gs(self, params, optimizers, state, step):  # type: ignore[no-untyped-def]
         n_dupli, n_split = super()._grow_gs(params, optimizers, state, step)
         self.events.append([int(step), "clone", int(n_dupli)])
