@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from radiant._malloc import retain_freed_memory
 from radiant.aggregate.retrain import AggregateConfig, retrain_config
 from radiant.gaussians import GaussianModel, spatial_order
 
@@ -63,6 +64,7 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
     if not bool(trainable.any()):
         return Refinement(model.detach(), 0, 0, stopped="nothing trainable")
     set_threads(config.num_threads)
+    retain_freed_memory()  # as the trainer: each step reallocates its gradients, reuse the heap
     tc = retrain_config(config, 1, model.sh_degree)
     # retrained in Morton order (the visible Gaussians' rows together), handed back in the given order
     perm = spatial_order(model.means) if config.spatial_order else None
