@@ -321,18 +321,47 @@ def copies_beside(model: Any, cameras: Sequence[Camera], up: Sequence[float]) ->
 
 def _timed_aggregation(parts: Sequence[Any], config: AggregateConfig, epochs: int,
                        views: SyntheticViews | None = None) -> float:
-    """CPU seconds per thread (capped at the wall time) of ``epochs`` epochs of the paper's
-    aggregation of ``parts``, ``config.epochs`` of them timed and the rest continued (``views``:
-    their synthetic views rendered already, counted at the seconds their rendering took)."""
+    """CPU seconds per thread (capped at the wall time) of ``epochs`` epochs of the aggregation
+    ``config`` runs on ``parts``, ``config.epochs`` of them timed and the rest continued (``views``:
+    their synthetic views rendered already, counted at the seconds their rendering took). The owned
+    aggregation's steps are :func:`radiant.aggregate.refine.refine`'s (every epoch timed: no stopping
+    rule) and its compaction; the paper's, :func:`~radiant.aggregate.retrain.aggregate_models`'."""
     from radiant.aggregate.retrain import aggregate_models
 
     c0, w0 = time.process_time(), time.perf_counter()
-    agg = aggregate_models(parts, config, views=views)
+    if config.paper:
+        agg = aggregate_models(parts, config, views=views)
+        fixed_s, retrain_s = agg.render_s, agg.retrain_s
+    else:
+        fixed_s, retrain_s = _timed_refine(parts, config, views)
     wall = time.perf_counter() - w0
     cpu = (time.process_time() - c0) / max(_threads(config.num_threads), 1)
     share = min(1.0, cpu / wall) if wall > 0 and cpu > 0 else 1.0
     # the views are rendered once; every epoch retrains the same model on them
-    return (agg.render_s + agg.retrain_s * epochs / max(config.epochs, 1)) * share
+    return (fixed_s + retrain_s * epochs / max(config.epochs, 1)) * share
+
+
+def _timed_refine(parts: Sequence[Any], config: AggregateConfig, views: SyntheticViews | None) -> tuple[float, float]:
+    """(rendering + compaction, retraining) wall seconds of the owned aggregation's steps on the
+    concatenation of ``parts``, every Gaussian trainable, on all their cameras' synthetic views."""
+    import torch
+
+    from radiant.aggregate.compact import compact
+    from radiant.aggregate.refine import refine
+    from radiant.aggregate.retrain import render_synthetic_views
+    from radiant.gaussians import GaussianModel
+    from radiant.train import TrainView, scene_extent_of
+
+    model = GaussianModel.concatenate([p.model for p in parts])
+    cams = [c for p in parts for c in p.cameras]
+    if views is None:
+        views = render_synthetic_views(parts, config.background, config.backend)
+    train_views = [TrainView(camera=c, image=im) for c, im in zip(views.cameras, views.images, strict=True)]
+    ref = refine(model, train_views, torch.ones(len(model), dtype=torch.bool), replace(config, stop_rel=0.0),
+                 scene_extent=scene_extent_of(cams))
+    t0 = time.perf_counter()
+    compact(ref.model, cams, config.compact_tol, config.backend)
+    return views.seconds + time.perf_counter() - t0, ref.seconds
 
 
 def warm_up(task: CountTask) -> None:
