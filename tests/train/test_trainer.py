@@ -290,6 +290,36 @@ def test_resume_is_bit_exact(tiny_scene, tmp_path: Path) -> None:
     assert load_checkpoint(tmp_path)["step"] == 60
 
 
+def test_a_checkpoint_from_before_a_new_field_resumes(tiny_scene, tmp_path: Path) -> None:
+    """A configuration field added after a checkpoint was written (there: absent) counts as its
+    default, which keeps the older behaviour; any other difference is still refused."""
+    import json
+
+    from radiant.train.checkpoint import save_checkpoint
+
+    model, views, _ = tiny_scene
+    cfg = TrainConfig(iters=20, densify=False, **BASE)
+    full = train_gaussians(model, views, cfg, scene_extent=_extent(views))
+    ck = replace(cfg, checkpoint_every=10, checkpoint_dir=str(tmp_path))
+
+    def stop_at_10(rec: dict) -> None:
+        if rec["step"] == 9:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_gaussians(model, views, ck, scene_extent=_extent(views), progress=stop_at_10)
+    data = load_checkpoint(tmp_path)
+    for where in (data, data["fingerprint"]):
+        older = json.loads(where["config"])
+        del older["visible_adam"]  # as a checkpoint of session 18's code holds it
+        where["config"] = json.dumps(older, sort_keys=True)
+    save_checkpoint(tmp_path / "checkpoint.pt", {k: v for k, v in data.items() if k not in ("format", "version")})
+    resumed = train_gaussians(model, views, ck, scene_extent=_extent(views), resume=tmp_path)
+    assert all(torch.equal(a, getattr(resumed.model, k)) for k, a in full.model.tensors().items())
+    with pytest.raises(CheckpointError, match=r"differs in \['visible_adam'\]"):
+        train_gaussians(model, views, replace(ck, visible_adam=True), scene_extent=_extent(views), resume=tmp_path)
+
+
 def test_until_trains_the_first_steps_of_the_full_schedule(tiny_scene, tmp_path: Path) -> None:
     """``until`` stops the run after that many steps of its schedule, unchanged: the same steps as
     the whole run's first ones, and its checkpoint resumes to the whole run."""

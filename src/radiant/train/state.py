@@ -80,8 +80,14 @@ def check_fingerprint(path: Path, saved: dict[str, Any], now: dict[str, Any]) ->
     """:class:`CheckpointError` naming ``path`` and what differs if ``saved`` is not this run's."""
     if saved["config"] != now["config"]:
         a, b = json.loads(saved["config"]), json.loads(now["config"])
+        # a field added since the checkpoint was written ran as its default does (a new field's
+        # default keeps the older behaviour), so a checkpoint of an older version resumes
+        defaults = json.loads(json.dumps({k: v for k, v in TrainConfig().to_dict().items()
+                                          if k not in RUNTIME_ONLY_FIELDS}))
+        a = {**{k: v for k, v in defaults.items() if k not in a}, **a}
         diff = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-        raise CheckpointError(f"{path}: checkpoint was made with a different configuration (differs in {diff})")
+        if diff:
+            raise CheckpointError(f"{path}: checkpoint was made with a different configuration (differs in {diff})")
     if saved["n_views"] != now["n_views"] or saved["views"] != now["views"]:
         raise CheckpointError(
             f"{path}: checkpoint was made on other training views ({saved['n_views']} views then, "
