@@ -62,11 +62,12 @@ class AggregateConfig:
     the last step ``epochs`` allows (None: ``lr_scale`` throughout; the paper's aggregation keeps
     ``lr_scale`` constant). 8 → 1 retrains in 4 epochs what 10 at a constant 1 did (docs/hierarchy.md)."""
     num_threads: int | None = None
-    adam: Literal["dense", "visible"] = "visible"
-    """visible: each step updates only the Gaussians its view sees, the others keep their parameters
-    and moments (gsplat's SelectiveAdam, radiant.train.adam.step_and_zero_grad's ``rows``): a fused
-    model's view sees a fifth of it, and the dense update paid for all of it (8-14 % of the cloud's
-    fusion, docs/hierarchy.md); dense: torch's Adam on every Gaussian."""
+    adam: Literal["dense", "visible"] = "dense"
+    """dense: torch's Adam on every Gaussian; visible: each step updates only the Gaussians its view
+    sees, the others keep their parameters and moments (gsplat's SelectiveAdam,
+    radiant.train.adam.step_and_zero_grad's ``rows``). Visible saved 11-14 % of the default-scale
+    cloud's fusion at ten epochs for 0.01-0.03 dB, but cost the demo 0.26 dB at its three epochs
+    and saved it nothing at ten (docs/hierarchy.md), so the default stays torch's."""
     spatial_order: bool = True
     """Retrain with the Gaussians in Morton order (radiant.train.TrainConfig.spatial_order); the fused model comes back in the order of the concatenation."""
     # --- issue 17 (radiant.aggregate.owned); aggregate_models, the paper's aggregation, ignores them
