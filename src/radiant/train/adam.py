@@ -124,21 +124,9 @@ class CpuAdam:
     def step(self) -> None:
         """torch's Adam update of every parameter with a gradient (no weight decay, amsgrad or maximize)."""
         for g in self.param_groups:
-            beta1, beta2 = g["betas"]
             for p in g["params"]:
-                if p.grad is None:
-                    continue
-                s = self.state[p]
-                if not s:
-                    s["step"] = torch.zeros((), dtype=torch.float32)
-                    s["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                    s["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                s["step"] += 1
-                t = float(s["step"])
-                s["exp_avg"].lerp_(p.grad, 1 - beta1)
-                s["exp_avg_sq"].mul_(beta2).addcmul_(p.grad, p.grad, value=1 - beta2)
-                denom = (s["exp_avg_sq"].sqrt() / math.sqrt(1 - beta2 ** t)).add_(g["eps"])
-                p.addcdiv_(s["exp_avg"], denom, value=-g["lr"] / (1 - beta1 ** t))
+                if p.grad is not None:
+                    _adam_update(p, self.state[p], g["lr"], g["betas"], g["eps"])
 
     def zero_grad(self, set_to_none: bool = True) -> None:
         for g in self.param_groups:
@@ -285,24 +273,33 @@ def _selective_step(opt: Optimiser, rows: Tensor) -> None:
     for g in opt.param_groups:
         if g["weight_decay"] != 0 or g["amsgrad"] or g["maximize"]:
             raise ValueError("step_and_zero_grad: rows= updates plain Adam only (no weight decay, amsgrad or maximize)")
-        beta1, beta2 = g["betas"]
         for p in g["params"]:
-            if p.grad is None:
-                continue
-            s = opt.state[p]
-            if not s:
-                s["step"] = torch.zeros((), dtype=torch.float32)
-                s["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-                s["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-            s["step"] += 1
-            t = float(s["step"])
-            r = rows.to(p.device)
-            grad, m, v = p.grad[r], s["exp_avg"][r], s["exp_avg_sq"][r]
-            m.lerp_(grad, 1 - beta1)
-            v.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
-            denom = (v.sqrt() / math.sqrt(1 - beta2 ** t)).add_(g["eps"])
-            s["exp_avg"][r], s["exp_avg_sq"][r] = m, v
-            p[r] = p[r].addcdiv_(m, denom, value=-g["lr"] / (1 - beta1 ** t))
+            if p.grad is not None:
+                _adam_update(p, opt.state[p], g["lr"], g["betas"], g["eps"], rows.to(p.device))
+
+
+@torch.no_grad()
+def _adam_update(p: Tensor, s: dict[str, Tensor], lr: float, betas: tuple[float, float], eps: float,
+                 rows: Tensor | None = None) -> None:
+    """torch's Adam update of ``p`` from ``p.grad`` and its state ``s`` (initialised as torch does),
+    in tensor operations; with ``rows``, of those rows only (the others untouched)."""
+    if not s:
+        s["step"] = torch.zeros((), dtype=torch.float32)
+        s["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+        s["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+    s["step"] += 1
+    t, (beta1, beta2) = float(s["step"]), betas
+    grad = p.grad
+    assert grad is not None
+    if rows is None:
+        m, v, q = s["exp_avg"], s["exp_avg_sq"], p
+    else:
+        grad, m, v, q = grad[rows], s["exp_avg"][rows], s["exp_avg_sq"][rows], p[rows]
+    m.lerp_(grad, 1 - beta1)
+    v.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+    q.addcdiv_(m, (v.sqrt() / math.sqrt(1 - beta2 ** t)).add_(eps), value=-lr / (1 - beta1 ** t))
+    if rows is not None:
+        s["exp_avg"][rows], s["exp_avg_sq"][rows], p[rows] = m, v, q
 
 
 def _check_mask(optimizers: list[Optimiser], trainable: Tensor) -> None:

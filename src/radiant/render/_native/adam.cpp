@@ -58,6 +58,29 @@ void spread_mask(const uint8_t *__restrict mask, int64_t lo, int64_t hi, int64_t
     }
 }
 
+// Work items in whole rows: runs of about 16K elements of one tensor over its first n_listed rows
+// (tensor t holds n_total rows of sizes[t] / n_total elements); total: the elements they cover.
+struct RowItems {
+    std::vector<int> t;
+    std::vector<int64_t> lo, hi;  // rows [lo, hi) of the listed ones
+    int64_t total = 0;
+};
+
+RowItems row_items(int n, const int64_t *sizes, int64_t n_total, int64_t n_listed) {
+    RowItems items;
+    for (int t = 0; t < n; ++t) {
+        const int64_t width = sizes[t] / n_total;
+        const int64_t per = std::max<int64_t>(1, 16384 / std::max<int64_t>(width, 1));
+        for (int64_t lo = 0; lo < n_listed && width > 0; lo += per) {
+            items.t.push_back(t);
+            items.lo.push_back(lo);
+            items.hi.push_back(std::min(n_listed, lo + per));
+        }
+        items.total += n_listed * width;
+    }
+    return items;
+}
+
 std::vector<double> count_steps(int n, float *const *steps) {
     std::vector<double> step(n);
     for (int t = 0; t < n; ++t) {
@@ -105,26 +128,12 @@ void rd_adam_step_masked(int n, float *const *params, const float *const *grads,
                          double beta1, double beta2, double eps, int64_t n_total, const uint8_t *mask) {
     const std::vector<double> step = count_steps(n, steps);
     if (n_total <= 0) return;
-    // work items: runs of about 16K elements of one tensor, in whole rows
-    std::vector<int> item_t;
-    std::vector<int64_t> item_lo;
-    int64_t total = 0;
-    for (int t = 0; t < n; ++t) {
-        const int64_t width = sizes[t] / n_total;
-        const int64_t per = std::max<int64_t>(1, 16384 / std::max<int64_t>(width, 1));
-        for (int64_t lo = 0; lo < n_total && width > 0; lo += per) {
-            item_t.push_back(t);
-            item_lo.push_back(lo);
-        }
-        total += sizes[t];
-    }
-    const int n_items = int(item_t.size());
-#pragma omp parallel for num_threads(threads_for(total / 8)) schedule(static)
+    const RowItems items = row_items(n, sizes, n_total, n_total);
+    const int n_items = int(items.t.size());
+#pragma omp parallel for num_threads(threads_for(items.total / 8)) schedule(static)
     for (int c = 0; c < n_items; ++c) {
-        const int t = item_t[c];
-        const int64_t width = sizes[t] / n_total;
-        const int64_t per = std::max<int64_t>(1, 16384 / width);
-        const int64_t lo = item_lo[c], hi = std::min(n_total, lo + per);
+        const int t = items.t[c];
+        const int64_t width = sizes[t] / n_total, lo = items.lo[c], hi = items.hi[c];
         const AdamCoeffs k = coeffs(lrs[t], beta1, beta2, eps, step[t]);
         // the rows' mask bytes spread over their elements (one flat, vectorised pass over them)
         thread_local std::vector<uint8_t> keep;
@@ -148,26 +157,12 @@ void rd_adam_step_rows(int n, float *const *params, const float *const *grads, f
                        const int32_t *rows) {
     const std::vector<double> step = count_steps(n, steps);
     if (n_total <= 0 || n_rows <= 0) return;
-    // work items: runs of listed rows of one tensor, about 16K elements each
-    std::vector<int> item_t;
-    std::vector<int64_t> item_lo;
-    int64_t total = 0;
-    for (int t = 0; t < n; ++t) {
-        const int64_t width = sizes[t] / n_total;
-        const int64_t per = std::max<int64_t>(1, 16384 / std::max<int64_t>(width, 1));
-        for (int64_t lo = 0; lo < n_rows && width > 0; lo += per) {
-            item_t.push_back(t);
-            item_lo.push_back(lo);
-        }
-        total += n_rows * width;
-    }
-    const int n_items = int(item_t.size());
-#pragma omp parallel for num_threads(threads_for(total / 8)) schedule(static)
+    const RowItems items = row_items(n, sizes, n_total, n_rows);  // runs of the listed rows
+    const int n_items = int(items.t.size());
+#pragma omp parallel for num_threads(threads_for(items.total / 8)) schedule(static)
     for (int c = 0; c < n_items; ++c) {
-        const int t = item_t[c];
-        const int64_t width = sizes[t] / n_total;
-        const int64_t per = std::max<int64_t>(1, 16384 / width);
-        const int64_t lo = item_lo[c], hi = std::min(n_rows, lo + per);
+        const int t = items.t[c];
+        const int64_t width = sizes[t] / n_total, lo = items.lo[c], hi = items.hi[c];
         const AdamCoeffs k = coeffs(lrs[t], beta1, beta2, eps, step[t]);
         for (int64_t i = lo; i < hi; ++i) {
             // a run of consecutive rows is one span (the Morton-ordered visible rows come in runs)
