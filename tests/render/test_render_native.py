@@ -142,3 +142,5 @@ def test_visible_rows_are_the_gaussians_some_camera_saw(make: object) -> None:
         assert got.dtype is torch.int32 and torch.equal(got, want)
         assert torch.equal(native.visible_rows(r), want)
     assert visible_rows(torch.zeros(2, 5, 2, dtype=torch.int32)).numel() == 0
+    mixed = torch.tensor([[[0, 3], [2, 2], [4, 0]], [[0, 0], [0, 0], [1, 1]]], dtype=torch.int32)
+    assert visible_rows(mixed).tolist() == [1, 2]  # a Gaussian counts where both its radii are above zero

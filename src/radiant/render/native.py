@@ -376,9 +376,8 @@ class _SphericalHarmonics(torch.autograd.Function):
 
 
 def visible_rows(radii: Tensor) -> Tensor:
-    """The Gaussians visible in at least one camera of ``radii`` [C, N, 2] int32, as ascending int32
-    rows: ``torch.nonzero((radii > 0).any(-1).any(0)).squeeze(1).int()`` in one pass (for the
-    projection's radii, where a Gaussian's two radii are zero together, ``all(-1)`` is the same)."""
+    """The Gaussians seen by at least one camera of ``radii`` [C, N, 2] int32, as ascending int32
+    rows: ``torch.nonzero((radii > 0).all(-1).any(0)).squeeze(1).int()`` (gsplat's test) in one pass."""
     rd = _i32(radii)
     C, N = rd.shape[0], rd.shape[1]
     rows = torch.empty(N, dtype=torch.int32)

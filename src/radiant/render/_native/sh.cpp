@@ -294,12 +294,19 @@ void rd_sh_fwd(int C, int N, int K0, int K1, int degree, const float *means, con
     }
 }
 
-// The Gaussians visible in at least one of C cameras (radii [C,N,2], a radius above zero), ascending,
-// into rows [N]; returns how many.
+// The Gaussians seen by at least one of C cameras (radii [C,N,2], both radii above zero: gsplat's
+// test; the projection zeroes the two together), ascending, into rows [N]; returns how many.
 int rd_visible_rows(int C, int N, const int32_t *radii, int32_t *rows) {
-    const std::vector<int32_t> ids = visible_ids(C, N, radii);
-    std::copy(ids.begin(), ids.end(), rows);
-    return int(ids.size());
+    int n = 0;
+    for (int g = 0; g < N; ++g) {
+        bool seen = false;
+        for (int ci = 0; ci < C && !seen; ++ci) {
+            const size_t o = size_t(ci) * N + g;
+            seen = radii[2 * o] > 0 && radii[2 * o + 1] > 0;
+        }
+        if (seen) rows[n++] = g;
+    }
+    return n;
 }
 
 // v_colors [C,N,3] -> v_dc [N,K0,3], v_rest [N,K1,3] (if rest), v_means [N,3]; all
