@@ -105,3 +105,17 @@ def test_device_training_defaults_are_the_experiments(command: str) -> None:
             "plan": ["plan", "--scene", "S", "--system", "system1", "--out", "P", "--calibrate"]}[command]
     parsed = build_parser().parse_args(args)
     assert parsed.schedule == "short" and parsed.step_rule == "per_image"
+
+
+def test_fusion_adam_is_parsed_into_the_run_configuration() -> None:
+    """`radiant run --fusion-adam visible` reaches RunConfig (its tiers: tests/runtime/test_calibration.py);
+    torch's Adam is the default; another value is refused."""
+    from radiant.cli.run import run_config_from_args
+
+    base = ["run", "--scene", "S", "--system", "system1", "--out", "O"]
+    assert build_parser().parse_args(base).fusion_adam == "dense"
+    cfg = run_config_from_args(build_parser().parse_args([*base, "--fusion-adam", "visible"]))
+    assert cfg.fusion_adam == "visible"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args([*base, "--fusion-adam", "sparse"])
+

@@ -303,12 +303,15 @@ def test_profile_cache_is_reused_and_invalidated(tiny_scene: Path, tiny_system: 
     assert len(list(cache.glob("*.json"))) == 2
     prepare(downscale=2.0)
     assert len(calls) == 3
+    prepare(fusion_adam="visible")  # the fusions' optimiser changes what a fusion costs
+    prepare(aggregation="paper")  # and so does the paper's aggregation, timed on its own loop
+    assert len(calls) == 5
 
     files[0].write_text("{not json")  # a damaged cache entry is measured again, not trusted
-    assert prepare().profile_choice.source == "calibrated" and len(calls) == 4
+    assert prepare().profile_choice.source == "calibrated" and len(calls) == 6
 
     assumed = prepare(profile="assumed")
-    assert assumed.profile_choice.source == "assumed" and len(calls) == 4
+    assert assumed.profile_choice.source == "assumed" and len(calls) == 6
     assert assumed.system.classes["fast"].train_s.as_list() == [5.0, 1.0]
     given = prepare(profile=str(files[0]))
     assert given.profile_choice.source == "file" and given.system.classes["fast"].train_s.at(10) == pytest.approx(20.0)
@@ -534,3 +537,19 @@ def test_the_copies_beside_a_count_are_seen_by_none_of_its_views(tiny_scene: Pat
                                cam.width, cam.height, sh_degree=0)[2]["radii"] > 0).all(dim=-1).sum())
                 for m in (model, beside)]
         assert seen[0] > 0 and seen[1] == 0, (cam.name, seen)
+
+
+def test_fusion_adam_reaches_both_tiers_and_the_paper_aggregation(tiny_scene: Path, tiny_system: Path,
+                                                                   tmp_path: Path) -> None:
+    from radiant.data.load import load_scene
+    from radiant.plan.system import load_system
+    from radiant.runtime.settings import RoleSettings
+
+    scene, system = load_scene(tiny_scene), load_system(tiny_system)
+    for aggregation in ("owned", "paper"):
+        for adam in ("dense", "visible"):
+            cfg = config(tiny_scene, tiny_system, tmp_path / "run", tmp_path / "cache", fusion_adam=adam,
+                         aggregation=aggregation)
+            s = RoleSettings(cfg, scene, system, scene.names)
+            edge, cloud = s.aggregation(3), s.aggregation(3, tier="cloud")
+            assert edge.adam == cloud.adam == adam and edge.paper == cloud.paper == (aggregation == "paper")

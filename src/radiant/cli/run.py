@@ -65,6 +65,8 @@ def add_job_options(p: argparse._ActionsContainer, *, schedule_default: str = "s
                    help=_doc("sfm_fallback_per_image", 1000))
     p.add_argument("--optimise", choices=("all", "appearance"), default="all", help=_doc("optimise", "all"))
     p.add_argument("--aggregation", choices=("owned", "paper"), default="owned", help=_doc("aggregation", "owned"))
+    p.add_argument("--fusion-adam", choices=("dense", "visible"), default="dense",
+                   help=_doc("fusion_adam", "dense").replace("%", "%%"))
     p.add_argument("--threads", type=int, default=None, help=_doc("num_threads"))
     p.add_argument("--backend", default="auto", help=_doc("backend", "auto"))
 
@@ -89,7 +91,7 @@ def run_config_from_args(args: argparse.Namespace, out: Path | None = None) -> A
         steps_scaler=1.0 if args.steps_scaler is None else args.steps_scaler, iters=args.iters,
         epochs=args.epochs, edge_epochs=args.edge_epochs, cloud_epochs=args.cloud_epochs, downscale=args.downscale, sfm_max_size=args.sfm_max_size, sfm_fallback_per_image=args.sfm_fallback_per_image, edge_mode=args.edge_fusion, cloud_mode=args.cloud_fusion,
         schedule=args.schedule, optimise=args.optimise,
-        aggregation=args.aggregation, seed=args.seed, backend=args.backend, num_threads=args.threads,
+        aggregation=args.aggregation, fusion_adam=args.fusion_adam, seed=args.seed, backend=args.backend, num_threads=args.threads,
         with_lpips=not args.no_lpips, progress=not args.no_progress, executor=args.executor, address=args.address,
         checkpoint_every=args.checkpoint_every, retries=args.retries, on_device_failure=args.on_device_failure,
         faults=tuple(Fault.parse(f) for f in args.inject_fault or ()),

@@ -55,7 +55,8 @@ def run_calibration(cfg: RunConfig, scene: Scene, system: System, train_names: S
         "step_rule": asdict(cfg.step_rule_of()), "train": train, "threads": s.threads(),
         "backend": cfg.backend, "sfm": {k: v for k, v in s.sfm_options().items() if k not in ("num_threads", "seed")},
         "edge_mode": cfg.edge_mode, "edge_epochs": s.edge_epochs(), "cloud_mode": s.cloud_mode(),
-        "cloud_epochs": s.cloud_epochs(), "optimise": cfg.optimise, "counts": list(counts),
+        "cloud_epochs": s.cloud_epochs(), "optimise": cfg.optimise, "aggregation": cfg.aggregation,
+        "fusion_adam": cfg.fusion_adam, "counts": list(counts),
         "lanes": lanes, "cloud_threads": cloud}
     job = CalibrationJob(cams, loader.load, train_xy, s.train_config, s.sfm_options(),
                          s.aggregation(s.edge_epochs()), cfg.edge_mode, s.cloud_mode(), s.cloud_epochs(),

@@ -128,6 +128,8 @@ class RunConfig:
     """How the cloud fuses edge models: aggregate, merge or merge-footprint (default: the system file's cloud.fusion)."""
     optimise: Literal["all", "appearance"] = "all"
     """What aggregation retrains: all parameters, or colours and opacities only."""
+    fusion_adam: Literal["dense", "visible"] = "dense"
+    """The edges' and the cloud's retraining optimiser: dense, torch's Adam on every Gaussian; visible, only the Gaussians each view saw (gsplat's SelectiveAdam): 0.86-0.89x the cloud's time at ten epochs for 0.01-0.03 dB, but 0.26 dB lost at three (docs/hierarchy.md)."""
     aggregation: Literal["owned", "paper"] = "owned"
     """owned: ownership before retraining, only the overlap retrained (views from both sides), epochs by a stopping rule, compaction (issue 17; --epochs is then the most); paper: plain concatenation retrained on every view for --epochs."""
     seed: int = 0

@@ -72,7 +72,8 @@ class RoleSettings:
         Ray too, where devices and edges take one each)."""
         threads = self.cfg.num_threads if tier == "cloud" else self.threads()
         kw: dict[str, Any] = dict(epochs=epochs, optimise=self.cfg.optimise, background=self.background(),
-                                  backend=self.cfg.backend, seed=self.cfg.seed, num_threads=threads)
+                                  backend=self.cfg.backend, seed=self.cfg.seed, num_threads=threads,
+                                  adam=self.cfg.fusion_adam)
         return AggregateConfig.paper_defaults(**kw) if self.cfg.aggregation == "paper" else AggregateConfig(**kw)
 
     def train_config(self, k: int | None = None) -> TrainConfig:
