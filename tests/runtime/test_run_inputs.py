@@ -109,8 +109,10 @@ def test_a_resumed_device_reports_the_compute_of_its_whole_training(
     assert d["resumed_from_step"] == 10
     cpu = d["stages"]["init"]["cpu_s"] + d["stages"]["train"]["cpu_s"]
     ref_cpu = ref["stages"]["init"]["cpu_s"] + ref["stages"]["train"]["cpu_s"]
-    # (before: the resumed attempt's own CPU only, with neither the SfM nor the first ten steps)
-    assert cpu == pytest.approx(ref_cpu, rel=0.5)
+    # (before: the resumed attempt's own CPU only, with neither the SfM nor the first ten steps;
+    # the lower bound). Both figures are ~0.1 s of CPU on a shared host: the clean run's came out at
+    # 0.089 s in one CI run against 0.12-0.14 s usually, so the upper bound is loose.
+    assert 0.5 * ref_cpu <= cpu <= 2.5 * ref_cpu
 
 
 def test_errors_a_device_raises_reach_the_driver_as_themselves() -> None:
