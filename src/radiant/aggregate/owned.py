@@ -98,7 +98,7 @@ def fuse_owned(parts: Sequence[AggregationPart], config: AggregateConfig, up: np
                views_for: ViewsFor | None = None, progress: Callable[[dict], None] | None = None) -> OwnedFusion:
     """Own, retrain the overlap, compact (see the module docstring). ``views_for`` renders (or
     fetches) the synthetic views of a list of parts at their cameras."""
-    from radiant.train import TrainView, scene_extent_of
+    from radiant.train import scene_extent_of
 
     if not parts:
         raise ValueError("aggregate: no parts to fuse")
@@ -117,7 +117,7 @@ def fuse_owned(parts: Sequence[AggregationPart], config: AggregateConfig, up: np
     if config.epochs > 0 and len(model) and bool(trainable.any()):
         views = (views_for or (lambda ps: render_synthetic_views(ps, config.background, config.backend)))(chosen)
         render_s = views.seconds
-        train_views = [TrainView(camera=c, image=im) for c, im in zip(views.cameras, views.images, strict=True)]
+        train_views = views.train_views()
     ref = refine(model, train_views, trainable, config, scene_extent=scene_extent_of(all_cams), progress=progress) \
         if len(model) else Refinement(model, 0, 0)
     t1 = time.perf_counter()

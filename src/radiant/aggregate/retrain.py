@@ -25,12 +25,15 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import torch
 
 from radiant.data.camera import Camera
 from radiant.gaussians import GaussianModel, spatial_order
+
+if TYPE_CHECKING:
+    from radiant.train import TrainView
 
 
 @dataclass(frozen=True)
@@ -130,6 +133,12 @@ class SyntheticViews:
 
     def __len__(self) -> int:
         return len(self.cameras)
+
+    def train_views(self) -> list[TrainView]:
+        """The views as the trainer's training set (each synthetic image at its camera)."""
+        from radiant.train import TrainView
+
+        return [TrainView(camera=c, image=im) for c, im in zip(self.cameras, self.images, strict=True)]
 
 
 @dataclass
@@ -233,7 +242,7 @@ def aggregate_models(
     ``views`` may be passed to reuse synthetic views rendered earlier for the same parts.
     Parts with empty models contribute neither Gaussians nor views.
     """
-    from radiant.train import TrainView, scene_extent_of, train_gaussians
+    from radiant.train import scene_extent_of, train_gaussians
 
     cfg = config or AggregateConfig.paper_defaults()
     if not parts:
@@ -246,7 +255,7 @@ def aggregate_models(
         return AggregateResult(concat.detach(), cfg.epochs if n_in else 0, 0, 0, 0.0, 0.0, 0, n_in)
     if views is None:
         views = render_synthetic_views(parts, cfg.background, cfg.backend)
-    train_views = [TrainView(camera=c, image=im) for c, im in zip(views.cameras, views.images, strict=True)]
+    train_views = views.train_views()
     if not train_views:
         return AggregateResult(concat.detach(), 0, 0, 0, views.seconds, 0.0, 0, n_in)
     steps = cfg.epochs * len(train_views)
