@@ -291,8 +291,8 @@ def step_per_unseen_gaussian(model: Any, cameras: Sequence[Camera], up: Sequence
     steps = max(config.epochs * len(cameras), 1)
     diffs = []
     for _ in range(max(rounds, 1)):
-        t = [_timed_aggregation([AggregationPart("calibration", m, tuple(cameras))], config, config.epochs,
-                                views) / steps for m in (model, padded)]
+        t = [_retrain_seconds([AggregationPart("calibration", m, tuple(cameras))], config, views) / steps
+             for m in (model, padded)]
         diffs.append((t[1] - t[0]) / len(model))
     return max(0.0, float(np.median(diffs)))
 
@@ -326,6 +326,22 @@ def _timed_aggregation(parts: Sequence[Any], config: AggregateConfig, epochs: in
     their synthetic views rendered already, counted at the seconds their rendering took). The owned
     aggregation's steps are :func:`radiant.aggregate.refine.refine`'s (every epoch timed: no stopping
     rule) and its compaction; the paper's, :func:`~radiant.aggregate.retrain.aggregate_models`'."""
+    fixed_s, retrain_s, share = _aggregation_times(parts, config, views, compaction=True)
+    # the views are rendered once; every epoch retrains the same model on them
+    return (fixed_s + retrain_s * epochs / max(config.epochs, 1)) * share
+
+
+def _retrain_seconds(parts: Sequence[Any], config: AggregateConfig, views: SyntheticViews) -> float:
+    """CPU seconds per thread of the ``config.epochs`` retraining epochs alone (no rendering, no
+    compaction: what a step costs)."""
+    _fixed_s, retrain_s, share = _aggregation_times(parts, config, views, compaction=False)
+    return retrain_s * share
+
+
+def _aggregation_times(parts: Sequence[Any], config: AggregateConfig, views: SyntheticViews | None,
+                       compaction: bool) -> tuple[float, float, float]:
+    """(rendering + compaction, retraining) wall seconds of the aggregation ``config`` runs on
+    ``parts``, and the share of the wall time its CPU per thread was (at most 1)."""
     from radiant.aggregate.retrain import aggregate_models
 
     c0, w0 = time.process_time(), time.perf_counter()
@@ -333,15 +349,14 @@ def _timed_aggregation(parts: Sequence[Any], config: AggregateConfig, epochs: in
         agg = aggregate_models(parts, config, views=views)
         fixed_s, retrain_s = agg.render_s, agg.retrain_s
     else:
-        fixed_s, retrain_s = _timed_refine(parts, config, views)
+        fixed_s, retrain_s = _timed_refine(parts, config, views, compaction)
     wall = time.perf_counter() - w0
     cpu = (time.process_time() - c0) / max(_threads(config.num_threads), 1)
-    share = min(1.0, cpu / wall) if wall > 0 and cpu > 0 else 1.0
-    # the views are rendered once; every epoch retrains the same model on them
-    return (fixed_s + retrain_s * epochs / max(config.epochs, 1)) * share
+    return fixed_s, retrain_s, min(1.0, cpu / wall) if wall > 0 and cpu > 0 else 1.0
 
 
-def _timed_refine(parts: Sequence[Any], config: AggregateConfig, views: SyntheticViews | None) -> tuple[float, float]:
+def _timed_refine(parts: Sequence[Any], config: AggregateConfig, views: SyntheticViews | None,
+                  compaction: bool) -> tuple[float, float]:
     """(rendering + compaction, retraining) wall seconds of the owned aggregation's steps on the
     concatenation of ``parts``, every Gaussian trainable, on all their cameras' synthetic views."""
     import torch
@@ -350,17 +365,17 @@ def _timed_refine(parts: Sequence[Any], config: AggregateConfig, views: Syntheti
     from radiant.aggregate.refine import refine
     from radiant.aggregate.retrain import render_synthetic_views
     from radiant.gaussians import GaussianModel
-    from radiant.train import TrainView, scene_extent_of
+    from radiant.train import scene_extent_of
 
     model = GaussianModel.concatenate([p.model for p in parts])
     cams = [c for p in parts for c in p.cameras]
     if views is None:
         views = render_synthetic_views(parts, config.background, config.backend)
-    train_views = [TrainView(camera=c, image=im) for c, im in zip(views.cameras, views.images, strict=True)]
-    ref = refine(model, train_views, torch.ones(len(model), dtype=torch.bool), replace(config, stop_rel=0.0),
+    ref = refine(model, views.train_views(), torch.ones(len(model), dtype=torch.bool), replace(config, stop_rel=0.0),
                  scene_extent=scene_extent_of(cams))
     t0 = time.perf_counter()
-    compact(ref.model, cams, config.compact_tol, config.backend)
+    if compaction:
+        compact(ref.model, cams, config.compact_tol, config.backend)
     return views.seconds + time.perf_counter() - t0, ref.seconds
 
 
