@@ -126,14 +126,13 @@ class Polynomial:
         """This polynomial, continued past ``x0`` along its tangent there with the slope times
         ``slope_scale`` (0: constant past ``x0``)."""
         assert math.isfinite(slope_scale) and slope_scale >= 0.0, slope_scale
-        return Polynomial(self.coeffs, float(x0), self.least, float(slope_scale) * self.derivative_at(float(x0)),
-                          self.growth)
+        return self.line_beyond(x0, float(slope_scale) * self.derivative_at(float(x0)))
 
     def proportional_beyond(self, x0: float) -> Polynomial:
         """This polynomial, continued past ``x0 > 0`` along the line through the origin and ``(x0, p(x0))``:
         ``p(k) = p(x0) k / x0``, the cost per unit at ``x0`` kept for every further unit."""
         assert math.isfinite(x0) and x0 > 0.0, x0
-        return Polynomial(self.coeffs, float(x0), self.least, self._horner_at(float(x0)) / float(x0), self.growth)
+        return self.line_beyond(x0, self._horner_at(float(x0)) / float(x0))
 
     def line_beyond(self, x0: float, slope: float) -> Polynomial:
         """This polynomial, continued past ``x0`` as the line of slope ``slope >= 0`` from its value there."""
