@@ -79,40 +79,61 @@ def test_a_rerun_replaces_the_earlier_results_and_keeps_the_roles_work(tiny_syst
 def test_a_resumed_device_reports_the_compute_of_its_whole_training(
         tiny_scene: Path, tiny_system: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Interrupted after its checkpoint at step 10 and resumed, a device's CPU time (and so its emulated
-    time) counts the SfM and the steps before the checkpoint too, as the uninterrupted run's does."""
-    import radiant.runtime.roles.device as device_role
-    from radiant.errors import RunFailure
+    time) counts the SfM and the steps before the checkpoint too, as the uninterrupted run's does.
 
-    clean = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "clean", checkpoint_every=10),
-                          log=lambda m: None).run()
+    The CPU clock is a virtual one, so the check is exact rather than a comparison of two timings:
+    it stands still but for 1 s per training step and 1,000 s per SfM run."""
+    import time
+
+    import radiant.runtime.roles.device as device_role
+    import radiant.sfm
+    from radiant.errors import RunFailure
+    from radiant.runtime import store
+    from radiant.runtime.messages import DeviceResult
+
+    clock = [0.0]
+    monkeypatch.setattr(time, "process_time", lambda: clock[0])
+    sfm = radiant.sfm.initialize_points
+
+    def costly_sfm(*args, **kw):
+        clock[0] += 1000.0
+        return sfm(*args, **kw)
+
+    monkeypatch.setattr(radiant.sfm, "initialize_points", costly_sfm)
+    stopped = [False]
 
     class Stop(Exception):
         pass
 
-    def stop_once(kind, name, workdir, at_step):
-        if name != "ea-d0":
-            return None
-
+    def ticking(kind, name, workdir, at_step):
         def hook(step: int) -> None:
-            if step >= 15 and not (workdir / "stopped").exists():
-                (workdir / "stopped").write_text("")
+            clock[0] += 1.0
+            if stopping and name == "ea-d0" and step >= 15 and not stopped[0]:
+                stopped[0] = True
                 raise Stop("stopped at step 15")
         return hook
 
+    monkeypatch.setattr(device_role, "fault_hook", ticking)
+    stopping = False
+    clean = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "clean", checkpoint_every=10),
+                          log=lambda m: None).run()
     out = tmp_path / "run"
-    with monkeypatch.context() as m:
-        m.setattr(device_role, "fault_hook", stop_once)
-        with pytest.raises(RunFailure, match="device ea-d0 failed: .*stopped at step 15.*same command again"):
-            LocalExecutor(config(tiny_scene, tiny_system, out, checkpoint_every=10), log=lambda m: None).run()
+    stopping = True
+    with pytest.raises(RunFailure, match="device ea-d0 failed: .*stopped at step 15.*same command again"):
+        LocalExecutor(config(tiny_scene, tiny_system, out, checkpoint_every=10), log=lambda m: None).run()
     resumed = LocalExecutor(config(tiny_scene, tiny_system, out, checkpoint_every=10), log=lambda m: None).run()
-    d, ref = resumed["latency"]["devices"]["ea-d0"], clean["latency"]["devices"]["ea-d0"]
-    assert d["resumed_from_step"] == 10
-    cpu = d["stages"]["init"]["cpu_s"] + d["stages"]["train"]["cpu_s"]
-    ref_cpu = ref["stages"]["init"]["cpu_s"] + ref["stages"]["train"]["cpu_s"]
-    # (before: the resumed attempt's own CPU only, with neither the SfM nor the first ten steps;
-    # the lower bound). Both figures are ~0.1 s of CPU on a shared host: the clean run's came out at
-    # 0.089 s in one CI run against 0.12-0.14 s usually, so the upper bound is loose.
-    assert 0.5 * ref_cpu <= cpu <= 2.5 * ref_cpu
+    assert resumed["latency"]["devices"]["ea-d0"]["resumed_from_step"] == 10
+    # the device's own CPU figure, from which the latency's emulated times are made (there it is
+    # capped by the wall time, which this virtual clock does not move)
+    kept = [store.load_message(run / "devices" / "ea-d0" / "result.rdnt", DeviceResult) for run in (out, tmp_path / "clean")]
+    assert kept[0] is not None and kept[1] is not None
+    cpu, ref = kept[0].cpu_s, kept[1].cpu_s
+    steps = clean["latency"]["devices"]["ea-d0"]["steps"]
+    assert ref == 1000.0 + steps  # the clock ran: one SfM and every step
+    # the checkpoint of step 10 is written before that step's progress tick, so one tick of the
+    # interrupted attempt is in neither. Before the fix this read the resumed attempt's
+    # steps alone (20)
+    assert cpu == ref - 1.0
 
 
 def test_errors_a_device_raises_reach_the_driver_as_themselves() -> None:
