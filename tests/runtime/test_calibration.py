@@ -462,6 +462,14 @@ def test_a_count_too_small_to_triangulate_sets_the_least_training_time(tiny_syst
     else:
         assert host.train_s.at(1) == pytest.approx(host.train_s.at(2)) == pytest.approx(10.0, rel=1e-6)
         assert host.train_s.at(3) == pytest.approx(15.0, rel=1e-6)
+    # the report names every count measured, those fallen back apart
+    from radiant.runtime.report import profile_line
+
+    _system, choice = calibration.resolve_profile(str(path), load_system(tiny_system), job, counts=())  # type: ignore[arg-type]
+    assert sorted(choice.counts + choice.fallback_counts) == [int(k) for k in sorted(ks)]
+    assert choice.fallback_counts == (int(fallback_k),)
+    line = profile_line({**choice.as_dict(), "source": "calibrated", "share_of_run": 0.1})
+    assert f"measuring {sorted(int(k) for k in ks)} images ({int(fallback_k)} with SfM fallen back" in line
 
 
 @pytest.mark.parametrize(("rule", "density"), [("per_image", "growing"), ("per_image", "level"),

@@ -57,13 +57,18 @@ class ProfileChoice:
     """Seconds spent measuring in this run (0 when reused or assumed)."""
     key: str | None = None
     counts: tuple[int, ...] = ()
+    """The image counts the profile's fits are made of."""
+    fallback_counts: tuple[int, ...] = ()
+    """Counts measured too, whose SfM fell back to random points: not fitted (below the fitted ones, a
+    floor on the training price: :func:`_fallback_floor`)."""
     gaussians_per_image: float | None = None
     """The measured Gaussians per image of the host profile (for spotting unusual growth)."""
     fit_error: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {"source": self.source, "path": self.path, "host_s": self.host_s, "key": self.key,
-                "counts": list(self.counts), "gaussians_per_image": self.gaussians_per_image,
+                "counts": list(self.counts), "fallback_counts": list(self.fallback_counts),
+                "gaussians_per_image": self.gaussians_per_image,
                 "fit_error": {k: dict(v) for k, v in self.fit_error.items()}}
 
 
@@ -297,8 +302,9 @@ def _choice(source: ProfileSource, path: Path, doc: Mapping[str, Any], seconds: 
     gpi = None
     if pts.get("gaussians") and pts.get("k"):
         gpi = float(np.sum(pts["gaussians"]) / np.sum(pts["k"]))
-    return ProfileChoice(source, str(path), seconds, doc.get("key"), tuple(int(k) for k in pts.get("k", [])), gpi,
-                         entry.get("fit_error", {}))
+    fallback = tuple(int(k) for k in (entry.get("excluded_fallback") or {}).get("k", []))
+    return ProfileChoice(source, str(path), seconds, doc.get("key"), tuple(int(k) for k in pts.get("k", [])),
+                         fallback, gpi, entry.get("fit_error", {}))
 
 
 def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache: Path | None = None,

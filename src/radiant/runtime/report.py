@@ -113,7 +113,11 @@ def profile_line(profile: dict | None) -> str:
     line = f"- cost profile: {what} (`{profile.get('path')}`)"
     if profile["source"] == "calibrated":
         share = profile.get("share_of_run")
-        line += (f"; measuring {profile.get('counts')} images took {fmt(profile['host_s'], 1)} s"
+        fell_back = list(profile.get("fallback_counts") or [])
+        measured = sorted([*profile.get("counts", []), *fell_back])
+        note = (f" ({', '.join(map(str, fell_back))} with SfM fallen back to random points, not fitted)"
+                if fell_back else "")
+        line += (f"; measuring {measured} images{note} took {fmt(profile['host_s'], 1)} s"
                  + (f", {share:.1%} of the run's host wall time" if share is not None else ""))
     return line
 
