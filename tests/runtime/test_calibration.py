@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from radiant.runtime import calibration, cost_measurement
+from radiant.runtime import calibration, cost_measurement, fusion_timing
 from radiant.runtime import calibration_job as run_calibration_module
 from radiant.runtime.calibration_job import calibration_lanes, sfm_view
 from radiant.runtime.config import RunConfig, StepRule
@@ -132,13 +132,13 @@ def test_profile_predicts_a_held_out_count(tiny_scene: Path, tiny_system: Path, 
 def test_the_aggregation_is_timed_on_enough_epochs_and_continued() -> None:
     """A count's aggregation retrains at least AGGREGATION_MIN_STEPS steps (or every epoch) and
     continues the rest at an epoch's time."""
-    m = cost_measurement.AGGREGATION_MIN_STEPS
-    assert cost_measurement.aggregation_epochs(10, 19) == 3  # 57 steps of 190
-    assert cost_measurement.aggregation_epochs(10, 3) == 10  # 30 steps: all of them
-    assert cost_measurement.aggregation_epochs(0, 5) == 0
+    m = fusion_timing.AGGREGATION_MIN_STEPS
+    assert fusion_timing.aggregation_epochs(10, 19) == 3  # 57 steps of 190
+    assert fusion_timing.aggregation_epochs(10, 3) == 10  # 30 steps: all of them
+    assert fusion_timing.aggregation_epochs(0, 5) == 0
     for epochs in (1, 3, 10, 25):
         for views in (1, 2, 7, 40, 200):
-            timed = cost_measurement.aggregation_epochs(epochs, views)
+            timed = fusion_timing.aggregation_epochs(epochs, views)
             assert 1 <= timed <= epochs and timed * views >= min(m, epochs * views)
             assert timed == epochs or (timed - 1) * views < m  # no more than needed
 
@@ -536,7 +536,7 @@ def test_the_copies_beside_a_count_are_seen_by_none_of_its_views(tiny_scene: Pat
     scene = load_scene(tiny_scene)
     cams = scene.train_cameras[:8]
     model = GaussianModel.from_points(scene.points, np.full((len(scene.points), 3), 0.5))
-    beside = cost_measurement.copies_beside(model, cams, scene.up)
+    beside = fusion_timing.copies_beside(model, cams, scene.up)
     assert len(beside) == len(model) and not torch.equal(beside.means, model.means)
     for cam in cams:
         viewmat = torch.as_tensor(cam.viewmat, dtype=torch.float32)[None]

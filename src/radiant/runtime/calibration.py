@@ -113,8 +113,8 @@ def profile_document(points: Mapping[str, Sequence[float]], key: str, configurat
 
 def aggregate_growth(points: Mapping[str, Sequence[float]]) -> dict[str, float] | None:
     """How a fusion's step grows with its model: the largest count's Gaussians and those ownership
-    keeps of them per view (:func:`radiant.runtime.cost_measurement.owned_per_view`), and the
-    seconds per Gaussian per retraining step (:func:`~radiant.runtime.cost_measurement.step_per_unseen_gaussian`,
+    keeps of them per view (:func:`radiant.runtime.fusion_timing.owned_per_view`), and the
+    seconds per Gaussian per retraining step (:func:`~radiant.runtime.fusion_timing.step_per_unseen_gaussian`,
     timed by the second largest count); None where not measured."""
     owned, per = points.get("owned_per_view") or [], points.get("aggregate_step_per_gaussian_s") or []
     i = int(np.argmax(points["k"]))
