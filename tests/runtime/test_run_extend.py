@@ -184,3 +184,23 @@ def test_the_extend_command_reaches_the_extension_and_its_errors(extension: dict
                  "--no-lpips"])
     assert code == 2 and "adds no edge" in capsys.readouterr().err
     assert not (tmp_path / "y").exists()
+
+
+@pytest.mark.slow
+def test_an_extension_says_when_its_devices_train_otherwise_than_the_base_run(extension: dict,
+                                                                               tmp_path: Path) -> None:
+    """The new area is trained as asked, but a device setting unlike the base run's (a changed
+    default, say) is named in the log before any work."""
+    from dataclasses import replace
+
+    from radiant.runtime.extend import ExtensionPipeline
+
+    notes = []
+    for i, cfg in enumerate((config(extension["scene"], extension["system"], tmp_path / "same"),
+                             replace(config(extension["scene"], extension["system"], tmp_path / "other"),
+                                     steps_scaler=2.0))):
+        logged: list[str] = []
+        ExtensionPipeline(cfg, extension["base_run"], log=logged.append).prepare()
+        notes.append([m for m in logged if "train otherwise than the base run" in m])
+    assert notes[0] == [] and len(notes[1]) == 1
+    assert "steps_scaler 1.0 -> 2.0" in notes[1][0] and "latency.json" in notes[1][0]

@@ -96,6 +96,7 @@ class ExtensionPipeline(Pipeline):
         self.train_names = [c.name for c in self.scene.train_cameras if c.name not in old_cams]
         if not self.train_names:
             raise ExtensionError(f"{cfg.scene}: no new training cameras beyond those of {self.run_dir / 'plan.json'}")
+        self.note_device_settings()
         self.check_inputs()
         self.train_xy = self.scene.ground_xy(self.scene.select(self.train_names))
         old_union = shapely.union_all(list(self.old_regions.values()))
@@ -108,6 +109,28 @@ class ExtensionPipeline(Pipeline):
         self.system, self.profile_choice = self.calibrate(self.system)
         self.timings["calibrate_s"] = time.perf_counter() - t_cal
         self.device_specs = {d.name: (e.name, d) for e in self.system.edges for d in e.devices}
+
+    #: The device settings whose difference from the base run's changes what a new device makes.
+    COMPARED_DEVICE_SETTINGS = ("step_rule", "steps_per_image", "iters", "steps_scaler", "schedule", "absgrad",
+                                "grow_grad2d", "downscale", "overrides")
+
+    def note_device_settings(self) -> None:
+        """Say so when the new devices train otherwise than the base run's did (its latency.json's
+        ``device_training``): the extension goes on as asked, but its new area is then trained unlike
+        the old (``radiant run``'s default steps per image changed from 100 to 220 in session 20)."""
+        path = self.run_dir / "latency.json"
+        try:
+            old = json.loads(path.read_text()).get("device_training") if path.is_file() else None
+        except (OSError, ValueError):
+            old = None
+        if not isinstance(old, dict):
+            return
+        new = self.settings.device_settings()
+        differ = [k for k in self.COMPARED_DEVICE_SETTINGS if k in old and old[k] != new.get(k)]
+        if differ:
+            pairs = ", ".join(f"{k} {old[k]!r} -> {new.get(k)!r}" for k in differ)
+            self.log(f"extend: the new devices train otherwise than the base run's ({pairs}; {path}); "
+                     "give the base run's options to train the new area as the old")
 
     def check_old_cameras(self, old_cams: set[str]) -> None:
         """The extension scene's old cameras are the old run's: each stands in the region that held it
