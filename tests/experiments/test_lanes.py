@@ -72,3 +72,14 @@ def test_paper_in_two_lanes_trains_everything_before_its_one_process_pass(
     assert ran == ["tiny centralized-scored: running"], ran
     assert {r["method"] for r in paper["quality"]["rows"]} >= {"centralized", "radiant", "even", "fed3dgs"}
     assert paper["settings"]["jobs"] == 2 and paper["settings"]["threads"] == max(1, (os.cpu_count() or 1) // 2)
+
+
+def test_the_default_scale_trains_devices_as_radiant_run_does() -> None:
+    """The paper experiments' devices train as `radiant run`'s by default (issue 17: "radiant run and
+    the experiments use the same device settings"), at a size where System 2's smallest device on
+    the default scene (9 of 175 images) trains about the 2,000 steps issue 17 sets."""
+    from radiant.runtime.config import RunConfig
+
+    run = RunConfig(scene=Path("s"), system=Path("y"), out=Path("o"))
+    assert DEFAULT_SCALE.steps_per_image == run.steps_per_image and DEFAULT_SCALE.steps_scaler == run.steps_scaler
+    assert DEFAULT_SCALE.device_steps_per_image() * 9 >= 1_980

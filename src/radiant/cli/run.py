@@ -136,7 +136,7 @@ def add_profile_options(p: argparse._ActionsContainer) -> None:
     """The step rule and the cost profile (shared by ``radiant run`` and ``radiant plan --calibrate``)."""
     p.add_argument("--step-rule", choices=("fixed", "per_image"), default="per_image",
                    help=_doc("step_rule", "per_image"))
-    p.add_argument("--steps-per-image", type=int, default=100, help=_doc("steps_per_image", 100))
+    p.add_argument("--steps-per-image", type=int, default=220, help=_doc("steps_per_image", 220))
     p.add_argument("--profile-cache", default=None, metavar="DIR", help=_doc("profile_cache"))
     p.add_argument("--profile-counts", default=None, metavar="K,K,K", help=_doc("profile_counts"))
 

@@ -6,8 +6,9 @@ trains to its own standard schedule (7,000 steps of the 3DGS schedule at the def
 Device steps follow the per-image step rule (``RunConfig.step_rule = "per_image"``, as
 ``radiant run`` does by default): with a fixed count a device's time hardly follows its image
 count, so ARP and RTP would have nothing real to balance (docs/decisions.md, "Step rule"). At
-the default scale 110 steps per image give the mean device of System 2 on the default synthetic
-scene (175 training views over 9 devices, 19.4 each) 2,140 steps, and of System 1 more; a device
+the default scale 220 steps per image, as ``radiant run``'s default, give every device of both
+systems on the default synthetic scene about 2,000 steps or more (System 2's smallest share, 9
+images: 1,980; its mean, 19.4 images: 4,270): the size issue 17 sets for its targets. A device
 given fewer images trains proportionally fewer steps, as every device of a per-image run does.
 """
 
@@ -53,13 +54,13 @@ class ExperimentScale:
         return d
 
 
-#: ≥ 160×120 (the synthetic scene's full size), ≥ 2,000 steps for a mean device, the paper's 10
-#: aggregation epochs, the 7,000-step centralized standard.
-DEFAULT_SCALE = ExperimentScale("default", downscale=1.0, steps_per_image=110, steps_scaler=1.0, epochs=10,
+#: ≥ 160×120 (the synthetic scene's full size), about 2,000 steps or more for every device, the
+#: paper's 10 aggregation epochs, the 7,000-step centralized standard.
+DEFAULT_SCALE = ExperimentScale("default", downscale=1.0, steps_per_image=220, steps_scaler=1.0, epochs=10,
                                 centralized_steps=7000, centralized_schedule="paper", fusion_epochs=(0, 1, 2, 5, 10))
 #: The first-look sizes of the fusion experiment and the demo: 80×60, 15 steps per image (about 300
-#: for a System 2 device), 3 epochs; the centralized baseline keeps the default's ratio of its steps
-#: to a mean device's (7,000 / 2,140 ≈ 3.3).
+#: for a System 2 device), 3 epochs; the centralized baseline keeps the ratio of its steps to a mean
+#: device's that the default had at 110 steps per image (7,000 / 2,140 ≈ 3.3).
 QUICK_SCALE = ExperimentScale("quick", downscale=2.0, steps_per_image=100, steps_scaler=0.15, epochs=3,
                               centralized_steps=1000, centralized_schedule="short", fusion_epochs=(0, 1, 3))
 

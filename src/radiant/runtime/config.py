@@ -104,8 +104,8 @@ class RunConfig:
     """Device training steps before scaling, under --step-rule fixed."""
     step_rule: StepRuleKind = "fixed"
     """fixed: every device trains --iters steps; per_image: --steps-per-image steps per image it is given (radiant run's default; docs/decisions.md)."""
-    steps_per_image: int = 100
-    """Device training steps per image before scaling, under --step-rule per_image."""
+    steps_per_image: int = 220
+    """Device training steps per image before scaling, under --step-rule per_image (220: every device of both shipped systems on the default synthetic scene trains about 2,000 steps or more; docs/decisions.md)."""
     profile: str = "calibrate"
     """Cost profile the plan uses: calibrate (measured on this host for this run's configuration, cached), assumed (the system file's classes), or a profiles.json path."""
     profile_cache: Path | None = None
