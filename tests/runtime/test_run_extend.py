@@ -195,12 +195,12 @@ def test_an_extension_says_when_its_devices_train_otherwise_than_the_base_run(ex
 
     from radiant.runtime.extend import ExtensionPipeline
 
+    same = config(extension["scene"], extension["system"], tmp_path / "new")
+    assert same.step_rule == "fixed"  # the base run's: its steps per image are not read
     notes = []
-    for i, cfg in enumerate((config(extension["scene"], extension["system"], tmp_path / "same"),
-                             replace(config(extension["scene"], extension["system"], tmp_path / "other"),
-                                     steps_scaler=2.0))):
+    for cfg in (same, replace(same, steps_per_image=same.steps_per_image + 1), replace(same, steps_scaler=2.0)):
         logged: list[str] = []
         ExtensionPipeline(cfg, extension["base_run"], log=logged.append).prepare()
         notes.append([m for m in logged if "train otherwise than the base run" in m])
-    assert notes[0] == [] and len(notes[1]) == 1
-    assert "steps_scaler 1.0 -> 2.0" in notes[1][0] and "latency.json" in notes[1][0]
+    assert notes[0] == notes[1] == [] and len(notes[2]) == 1
+    assert "steps_scaler 1.0 -> 2.0" in notes[2][0] and "latency.json" in notes[2][0]
