@@ -204,3 +204,11 @@ def test_an_extension_says_when_its_devices_train_otherwise_than_the_base_run(ex
         notes.append([m for m in logged if "train otherwise than the base run" in m])
     assert notes[0] == notes[1] == [] and len(notes[2]) == 1
     assert "steps_scaler 1.0 -> 2.0" in notes[2][0] and "latency.json" in notes[2][0]
+
+
+@pytest.mark.slow
+def test_the_seam_retrains_on_all_its_views(extension: dict) -> None:
+    """Not only those over the overlap: the new area's inner views keep the new Gaussians the seam
+    views see where the new interior needs them (docs/hierarchy.md, session 20)."""
+    fusion = json.loads((extension["run"] / "latency.json").read_text())["cloud"]["seam"]["fusion"]
+    assert fusion["views"] == fusion["views_total"] > 0

@@ -217,8 +217,12 @@ class ExtensionPipeline(Pipeline):
         old_cams = self.scene.select(self.old_train_names)
         parts = [AggregationPart(res.edge, res.model, res.cameras) for res in edge_results]
         s = self.settings
+        # the seam retrains on all its views, the new area's inner ones too, not only those over the
+        # overlap: those alone let the new Gaussians they see drift from what the new interior views
+        # need (session 20: new-area views +0.29 / +0.44 dB, seam +0.15 / +0.18, old area the same,
+        # on two default-size runs; docs/hierarchy.md)
         self.fusion = fuse_at_seam(self.old_model, old_cams, parts, self.zone, self.up, height, self.reach,
-                                   s.aggregation(s.cloud_epochs(), tier="cloud"))
+                                   replace(s.aggregation(s.cloud_epochs(), tier="cloud"), retrain="all"))
         f = self.fusion
         self.log(f"cloud seam fusion: margin {self.margin:.1f}, {f.kept} old Gaussians kept as they are, "
                  f"{f.retrained_old} old + {f.new_in - f.dropped_new} new retrained on {f.old_views} old and "
