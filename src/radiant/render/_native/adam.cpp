@@ -81,6 +81,21 @@ RowItems row_items(int n, const int64_t *sizes, int64_t n_total, int64_t n_liste
     return items;
 }
 
+// body(t, width, lo, hi, k) for every work item of row_items(n, sizes, n_total, n_listed), split over
+// the kernel's threads: tensor t's rows [lo, hi) of the listed ones, its row width and its Adam
+// coefficients at its step step[t].
+template <typename Body>
+void for_row_items(int n, const int64_t *sizes, int64_t n_total, int64_t n_listed, const double *lrs, double beta1,
+                   double beta2, double eps, const std::vector<double> &step, Body &&body) {
+    const RowItems items = row_items(n, sizes, n_total, n_listed);
+    const int n_items = int(items.t.size());
+#pragma omp parallel for num_threads(threads_for(items.total / 8)) schedule(static)
+    for (int c = 0; c < n_items; ++c) {
+        const int t = items.t[c];
+        body(t, sizes[t] / n_total, items.lo[c], items.hi[c], coeffs(lrs[t], beta1, beta2, eps, step[t]));
+    }
+}
+
 std::vector<double> count_steps(int n, float *const *steps) {
     std::vector<double> step(n);
     for (int t = 0; t < n; ++t) {
@@ -128,13 +143,8 @@ void rd_adam_step_masked(int n, float *const *params, const float *const *grads,
                          double beta1, double beta2, double eps, int64_t n_total, const uint8_t *mask) {
     const std::vector<double> step = count_steps(n, steps);
     if (n_total <= 0) return;
-    const RowItems items = row_items(n, sizes, n_total, n_total);
-    const int n_items = int(items.t.size());
-#pragma omp parallel for num_threads(threads_for(items.total / 8)) schedule(static)
-    for (int c = 0; c < n_items; ++c) {
-        const int t = items.t[c];
-        const int64_t width = sizes[t] / n_total, lo = items.lo[c], hi = items.hi[c];
-        const AdamCoeffs k = coeffs(lrs[t], beta1, beta2, eps, step[t]);
+    for_row_items(n, sizes, n_total, n_total, lrs, beta1, beta2, eps, step,
+                  [&](int t, int64_t width, int64_t lo, int64_t hi, const AdamCoeffs &k) {
         // the rows' mask bytes spread over their elements (one flat, vectorised pass over them)
         thread_local std::vector<uint8_t> keep;
         keep.resize(size_t((hi - lo) * width));
@@ -145,9 +155,8 @@ void rd_adam_step_masked(int n, float *const *params, const float *const *grads,
             default: spread_mask<0>(mask, lo, hi, width, keep.data());
         }
         adam_span<true>(k, params[t], grads[t], exp_avg[t], exp_avg_sq[t], keep.data(), lo * width, hi * width);
-    }
+    });
 }
-
 
 // Only the rows listed (rows [n_rows], ascending, each in [0, n_total)) are updated; the others'
 // p, m and v are neither read nor written.  Every tensor's step count still advances.
@@ -157,13 +166,8 @@ void rd_adam_step_rows(int n, float *const *params, const float *const *grads, f
                        const int32_t *rows) {
     const std::vector<double> step = count_steps(n, steps);
     if (n_total <= 0 || n_rows <= 0) return;
-    const RowItems items = row_items(n, sizes, n_total, n_rows);  // runs of the listed rows
-    const int n_items = int(items.t.size());
-#pragma omp parallel for num_threads(threads_for(items.total / 8)) schedule(static)
-    for (int c = 0; c < n_items; ++c) {
-        const int t = items.t[c];
-        const int64_t width = sizes[t] / n_total, lo = items.lo[c], hi = items.hi[c];
-        const AdamCoeffs k = coeffs(lrs[t], beta1, beta2, eps, step[t]);
+    for_row_items(n, sizes, n_total, n_rows, lrs, beta1, beta2, eps, step,
+                  [&](int t, int64_t width, int64_t lo, int64_t hi, const AdamCoeffs &k) {
         for (int64_t i = lo; i < hi; ++i) {
             // a run of consecutive rows is one span (the Morton-ordered visible rows come in runs)
             int64_t j = i;
@@ -172,7 +176,7 @@ void rd_adam_step_rows(int n, float *const *params, const float *const *grads, f
             adam_span<false>(k, params[t], grads[t], exp_avg[t], exp_avg_sq[t], nullptr, a, b);
             i = j;
         }
-    }
+    });
 }
 
 }  // extern "C"
