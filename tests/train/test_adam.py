@@ -3,6 +3,7 @@
 import copy
 import subprocess
 import sys
+from collections.abc import Callable
 
 import pytest
 import torch
@@ -36,6 +37,22 @@ def grads_at(step: int, g: torch.Generator) -> dict[str, torch.Tensor]:
     grads = {k: torch.randn(s, generator=g) * (10.0 ** (step % 3 - 1)) for k, s in SHAPES.items()}
     grads["shN"][:300] = 0
     return grads
+
+
+def on_each_thread_count(counts: tuple[int, ...], run: Callable[[], list[torch.Tensor]]) -> list[list[torch.Tensor]]:
+    """``run()`` on each native thread count of ``counts`` (the count restored after); asserts every
+    result is, bit for bit, the first's, and returns them."""
+    before = native.get_num_threads()
+    outs = []
+    try:
+        for n in counts:
+            native.set_num_threads(n)
+            outs.append(run())
+    finally:
+        native.set_num_threads(before)
+    for o in outs[1:]:
+        assert all(torch.equal(a, b) for a, b in zip(o, outs[0], strict=True))
+    return outs
 
 
 def test_cpu_adam_is_torch_adam_for_the_native_step_its_own_step_and_checkpoints() -> None:
@@ -134,20 +151,14 @@ def test_uncovered_optimiser_takes_torch_step() -> None:
 
 
 def test_same_result_for_any_thread_count() -> None:
-    before = native.get_num_threads()
-    outs = []
-    try:
-        for n in (1, 2, 4):
-            native.set_num_threads(n)
-            params, opts = make(True)
-            for k in SHAPES:
-                params[k].grad = torch.ones(SHAPES[k]) * 0.3
-            step_and_zero_grad(opts.values())
-            outs.append([params[k].detach().clone() for k in SHAPES])
-    finally:
-        native.set_num_threads(before)
-    for o in outs[1:]:
-        assert all(torch.equal(a, b) for a, b in zip(o, outs[0], strict=True))
+    def run() -> list[torch.Tensor]:
+        params, opts = make(True)
+        for k in SHAPES:
+            params[k].grad = torch.ones(SHAPES[k]) * 0.3
+        step_and_zero_grad(opts.values())
+        return [params[k].detach().clone() for k in SHAPES]
+
+    on_each_thread_count((1, 2, 4), run)
 
 
 def _frozen_mask() -> torch.Tensor:
@@ -187,20 +198,15 @@ def test_masked_update_equals_zeroing_the_other_rows_gradients() -> None:
 
 def test_masked_update_is_the_same_for_any_thread_count_and_on_torch_s_path() -> None:
     mask = _frozen_mask()
-    before = native.get_num_threads()
-    outs = []
-    try:
-        for n in (1, 2, 3):
-            native.set_num_threads(n)
-            params, opts = make(True)
-            for k in SHAPES:
-                params[k].grad = torch.ones(SHAPES[k]) * 0.3
-            step_and_zero_grad(opts.values(), mask)
-            outs.append([params[k].detach().clone() for k in SHAPES])
-    finally:
-        native.set_num_threads(before)
-    for o in outs[1:]:
-        assert all(torch.equal(a, b) for a, b in zip(o, outs[0], strict=True))
+
+    def run() -> list[torch.Tensor]:
+        params, opts = make(True)
+        for k in SHAPES:
+            params[k].grad = torch.ones(SHAPES[k]) * 0.3
+        step_and_zero_grad(opts.values(), mask)
+        return [params[k].detach().clone() for k in SHAPES]
+
+    on_each_thread_count((1, 2, 3), run)
     # an optimiser the native step does not cover (here amsgrad) takes torch's step on gradients
     # whose other rows are zeroed
     p, q = torch.nn.Parameter(torch.ones(700, 3)), torch.nn.Parameter(torch.ones(700, 3))
@@ -262,31 +268,25 @@ def test_row_update_with_changing_rows_matches_the_tensor_path_and_any_thread_co
     """Rows that change every step: a row left out keeps its moments as they were (not decayed);
     the native update agrees with the update in tensor operations (a float64 optimiser, which the
     native step does not cover) and is the same on 1, 2 and 3 threads."""
-    before = native.get_num_threads()
-    outs = []
-    try:
-        for n in (1, 2, 3):
-            native.set_num_threads(n)
-            params, opts = make(True)
-            g = torch.Generator().manual_seed(4)
-            for step in range(5):
-                grads = grads_at(step, g)
-                for k in SHAPES:
-                    params[k].grad = grads[k]
-                rows = _rows(step)
-                out = {k: torch.zeros(0) for k in SHAPES}
-                if step == 4:  # what a left-out row holds before this step
-                    out = {k: opts[k].state[params[k]]["exp_avg"].clone() for k in SHAPES}
-                step_and_zero_grad(opts.values(), rows=rows)
-            left = torch.ones(700, dtype=torch.bool)
-            left[rows.long()] = False
+    def run() -> list[torch.Tensor]:
+        params, opts = make(True)
+        g = torch.Generator().manual_seed(4)
+        for step in range(5):
+            grads = grads_at(step, g)
             for k in SHAPES:
-                assert torch.equal(opts[k].state[params[k]]["exp_avg"][left], out[k][left])
-            outs.append([params[k].detach().clone() for k in SHAPES])
-    finally:
-        native.set_num_threads(before)
-    for o in outs[1:]:
-        assert all(torch.equal(a, b) for a, b in zip(o, outs[0], strict=True))
+                params[k].grad = grads[k]
+            rows = _rows(step)
+            out = {k: torch.zeros(0) for k in SHAPES}
+            if step == 4:  # what a left-out row holds before this step
+                out = {k: opts[k].state[params[k]]["exp_avg"].clone() for k in SHAPES}
+            step_and_zero_grad(opts.values(), rows=rows)
+        left = torch.ones(700, dtype=torch.bool)
+        left[rows.long()] = False
+        for k in SHAPES:
+            assert torch.equal(opts[k].state[params[k]]["exp_avg"][left], out[k][left])
+        return [params[k].detach().clone() for k in SHAPES]
+
+    outs = on_each_thread_count((1, 2, 3), run)
     g0 = torch.Generator().manual_seed(0)
     wide = {k: torch.nn.Parameter(torch.randn(s, generator=g0).double()) for k, s in SHAPES.items()}
     wide_opt = {k: CpuAdam([{"params": [p], "lr": LRS[k]}], eps=1e-15) for k, p in wide.items()}
