@@ -126,10 +126,11 @@ class ExtensionPipeline(Pipeline):
         if not isinstance(old, dict):
             return
         new = self.settings.device_settings()
-        # the step count the rule does not read is no difference (iters under per_image, and back)
-        unused = {"per_image": "iters", "fixed": "steps_per_image"}.get(str(new.get("step_rule")))
-        differ = [k for k in self.COMPARED_DEVICE_SETTINGS
-                  if k in old and old[k] != new.get(k) and not (k == unused and old.get("step_rule") == new.get("step_rule"))]
+        # under the same rule, the step count it does not read is no difference (iters under
+        # per_image, steps_per_image under fixed)
+        unused = {"per_image": "iters", "fixed": "steps_per_image"}.get(str(new["step_rule"])) \
+            if old.get("step_rule") == new["step_rule"] else None
+        differ = [k for k in self.COMPARED_DEVICE_SETTINGS if k != unused and k in old and old[k] != new.get(k)]
         if differ:
             pairs = ", ".join(f"{k} {old[k]!r} -> {new.get(k)!r}" for k in differ)
             self.log(f"extend: the new devices train otherwise than the base run's ({pairs}; {path}); "
