@@ -561,3 +561,17 @@ def test_fusion_adam_reaches_both_tiers_and_the_paper_aggregation(tiny_scene: Pa
             s = RoleSettings(cfg, scene, system, scene.names)
             edge, cloud = s.aggregation(3), s.aggregation(3, tier="cloud")
             assert edge.adam == cloud.adam == adam and edge.paper == cloud.paper == (aggregation == "paper")
+
+
+def test_departures_name_fallbacks_and_growth_but_not_idle_devices() -> None:
+    from radiant.runtime.latency import device_departures
+
+    choice = calibration.ProfileChoice("calibrate", gaussians_per_image=1000.0)
+    assert device_departures(choice, 5, "sfm", 5000) == []
+    assert device_departures(choice, 5, "checkpoint", 5200) == []
+    fell_back = device_departures(choice, 5, "random", 5000)
+    assert fell_back == ["initialisation fell back to random points (SfM found none)"]
+    (grew,) = device_departures(choice, 2, "sfm", 9000)
+    assert "4.50x the profile's 1000 per image" in grew
+    # a device the plan left without images trained nothing: neither a fallback nor a growth
+    assert device_departures(choice, 0, "", 0) == []

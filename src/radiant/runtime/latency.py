@@ -102,7 +102,9 @@ def profile_report(choice: ProfileChoice, total_s: float | None) -> dict[str, An
 
 def device_departures(choice: ProfileChoice, k: int, init_method: str, gaussians: int) -> list[str]:
     """What the cost model could not foresee for a device of ``k`` images (issue 12, item 4): reported,
-    not corrected."""
+    not corrected. A device the plan gave no image did nothing the model priced: nothing to report."""
+    if k == 0:
+        return []
     out = []
     if init_method not in ("sfm", "checkpoint"):
         out.append(f"initialisation fell back to {init_method} points (SfM found none)")
