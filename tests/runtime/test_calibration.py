@@ -566,7 +566,7 @@ def test_fusion_adam_reaches_both_tiers_and_the_paper_aggregation(tiny_scene: Pa
 def test_departures_name_fallbacks_and_growth_but_not_idle_devices() -> None:
     from radiant.runtime.latency import device_departures
 
-    choice = calibration.ProfileChoice("calibrate", gaussians_per_image=1000.0)
+    choice = calibration.ProfileChoice("calibrated", gaussians_per_image=1000.0)
     assert device_departures(choice, 5, "sfm", 5000) == []
     assert device_departures(choice, 5, "checkpoint", 5200) == []
     fell_back = device_departures(choice, 5, "random", 5000)
