@@ -52,6 +52,10 @@ def test_local_run_writes_every_output_and_reuses_devices(tiny_scene: Path, tiny
     assigned = [c for r in plan["regions"] for d in r["devices"] for c in d["cameras"]]
     assert sorted(assigned) == sorted(ex.train_names)  # every training camera on exactly one device
     assert plan["scene"] == str(tiny_scene.resolve())
+    # the imbalance reported is the kept plan's (ARP keeps its best iteration, not its last)
+    totals = np.array([r["predicted"]["total"] for r in plan["regions"] if r["cameras"]])
+    assert plan["final_imbalance"] == pytest.approx(np.max(np.abs(totals - totals.mean())) / totals.mean())
+    assert f"{plan['final_imbalance']:.3f} in the plan it kept" in (out / "report.md").read_text()
     assert {p.name for p in (out / "edge_models").iterdir()} == {"ea.ply", "eb.ply"}  # for `radiant view`
     lat = json.loads((out / "latency.json").read_text())
     assert lat["privacy"]["ok"], lat["privacy"]

@@ -103,6 +103,8 @@ class Plan:
             "planner": self.planner,
             "regions": regions,
             "imbalance": [None if not math.isfinite(v) else v for v in self.imbalance],
+            # the returned plan's (ARP keeps its best iteration, which need not be the last)
+            "final_imbalance": None if not math.isfinite(self.final_imbalance) else self.final_imbalance,
             "predicted_latency": self.predicted_latency,
             "cloud": {"aggregate": self.cloud_aggregate},
             "bounds": list(self.bounds),

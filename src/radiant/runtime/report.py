@@ -188,8 +188,10 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
         devs = ", ".join(f"{d['device']} ({len(d['cameras'])})" for d in r["devices"])
         L.append(f"| {r['edge']} | {len(r['cameras'])} | {devs} | {fmt(r['predicted']['total'], 1)} |")
     imb = pj["imbalance"]
-    L += ["", f"ARP imbalance: {fmt(imb[0], 3)} at the start, {fmt(imb[-1], 3)} at the end "
-              f"({pj.get('arp', {}).get('iterations', 0)} iterations); predicted end-to-end latency "
+    balance = (f"ARP imbalance: {fmt(imb[0], 3)} at the start, {fmt(pj['final_imbalance'], 3)} in the plan it "
+               f"kept ({pj.get('arp', {}).get('iterations', 0)} iterations)" if pj["planner"] == "radiant"
+               else f"Imbalance of the {pj['planner']} plan: {fmt(pj['final_imbalance'], 3)}")
+    L += ["", f"{balance} (over the regions given cameras); predicted end-to-end latency "
               f"{fmt(pj['predicted_latency'], 1)} s.", ""]
     L += ["## Device initialisation", "",
           "SfM on each device's own images, at up to --sfm-max-size pixels on the long side (docs/sfm.md).", "",
