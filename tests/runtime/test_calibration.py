@@ -569,8 +569,10 @@ def test_departures_name_fallbacks_and_growth_but_not_idle_devices() -> None:
     choice = calibration.ProfileChoice("calibrated", gaussians_per_image=1000.0)
     assert device_departures(choice, 5, "sfm", 5000) == []
     assert device_departures(choice, 5, "checkpoint", 5200) == []
-    fell_back = device_departures(choice, 5, "random", 5000)
-    assert fell_back == ["initialisation fell back to random points (SfM found none)"]
+    (fell_back,) = device_departures(choice, 5, "fallback", 5000)
+    assert fell_back.startswith("initialisation fell back to points sampled in its cameras' frusta")
+    (random,) = device_departures(choice, 5, "random", 5000)
+    assert random == "initialised from random points, not by the SfM the profile priced"
     (grew,) = device_departures(choice, 2, "sfm", 9000)
     assert "4.50x the profile's 1000 per image" in grew
     # a device the plan left without images trained nothing: neither a fallback nor a growth

@@ -106,8 +106,10 @@ def device_departures(choice: ProfileChoice, k: int, init_method: str, gaussians
     if k == 0:
         return []
     out = []
-    if init_method not in ("sfm", "checkpoint"):
-        out.append(f"initialisation fell back to {init_method} points (SfM found none)")
+    if init_method == "fallback":
+        out.append("initialisation fell back to points sampled in its cameras' frusta (SfM triangulated too few)")
+    elif init_method not in ("sfm", "checkpoint"):
+        out.append(f"initialised from {init_method} points, not by the SfM the profile priced")
     gpi = choice.gaussians_per_image
     if gpi and k > 0:
         growth = gaussians / (gpi * k)
