@@ -207,8 +207,10 @@ def test_an_extension_says_when_its_devices_train_otherwise_than_the_base_run(ex
 
 
 @pytest.mark.slow
-def test_the_seam_retrains_on_all_its_views(extension: dict) -> None:
+def test_the_seam_retrains_the_whole_concatenation_on_all_its_views(extension: dict) -> None:
     """Not only those over the overlap: the new area's inner views keep the new Gaussians the seam
-    views see where the new interior needs them (docs/hierarchy.md, session 20)."""
+    views see where the new interior needs them; and ownership drops neither side before retraining
+    (docs/hierarchy.md, sessions 20 and 21)."""
     fusion = json.loads((extension["run"] / "latency.json").read_text())["cloud"]["seam"]["fusion"]
     assert fusion["views"] == fusion["views_total"] > 0
+    assert fusion["dropped_by_ownership"] == 0 and fusion["gaussians_in"] > 0

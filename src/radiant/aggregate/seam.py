@@ -6,14 +6,13 @@ change. With the new regions' union ``U_new`` and a margin ``m``:
 
 * the **seam zone** is ``Z = U_new ⊕ m`` (the new regions grown by ``m`` on the ground plane);
 * the old Gaussians whose ground position is in ``Z`` are fused with the new models by the
-  cloud's own aggregation: with the project's default (issue 17,
-  :func:`~radiant.aggregate.owned.fuse_owned`) ownership first (where the old seam part and a new
-  part both cover the ground, only the Gaussians of the part with the nearest camera footprint
-  centre stay, so the old model's grazing-angle extrapolation over the new ground gives way to
-  the new devices' models and vice versa), then retraining of the overlap, then compaction; with
-  ``AggregateConfig.paper_defaults()`` the paper's plain concatenation and retraining
-  (:func:`~radiant.aggregate.retrain.aggregate_models`). The old part's views are the old model's
-  seam Gaussians rendered alone at the old cameras whose footprint meets ``Z``, each new model's
+  aggregation ``config`` gives: the owned aggregation (issue 17,
+  :func:`~radiant.aggregate.owned.fuse_owned`: ownership unless ``config.ownership`` is
+  ``"none"``, retraining, compaction) or, with ``AggregateConfig.paper_defaults()``, the paper's
+  plain concatenation and retraining (:func:`~radiant.aggregate.retrain.aggregate_models`).
+  ``radiant extend`` retrains the plain concatenation on every seam view and then compacts it
+  (``ownership="none"``, ``retrain="all"``: docs/hierarchy.md, sessions 20 and 21). The old
+  part's views are the old model's seam Gaussians rendered alone at the old cameras whose footprint meets ``Z``, each new model's
   are its own renderings at its cameras; no image is read;
 * every other old Gaussian is kept as it is, bit for bit, and concatenated back first;
 * a new model's Gaussians whose ground position lies outside ``Z`` are dropped: no new view shows

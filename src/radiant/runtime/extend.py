@@ -221,9 +221,12 @@ class ExtensionPipeline(Pipeline):
         # the seam retrains on all its views, the new area's inner ones too, not only those over the
         # overlap: those alone let the new Gaussians they see drift from what the new interior views
         # need (session 20: new-area views +0.29 / +0.44 dB, seam +0.15 / +0.18, old area the same,
-        # on two default-size runs; docs/hierarchy.md)
+        # on two default-size runs). And it retrains the plain concatenation of the old seam Gaussians
+        # and the new models, without ownership dropping either side's first: +0.20 / +0.23 dB on the
+        # seam views, the new area within 0.04 dB, for 8 % more Gaussians (session 21; docs/hierarchy.md)
+        seam_config = replace(s.aggregation(s.cloud_epochs(), tier="cloud"), retrain="all", ownership="none")
         self.fusion = fuse_at_seam(self.old_model, old_cams, parts, self.zone, self.up, height, self.reach,
-                                   replace(s.aggregation(s.cloud_epochs(), tier="cloud"), retrain="all"))
+                                   seam_config)
         f = self.fusion
         self.log(f"cloud seam fusion: margin {self.margin:.1f}, {f.kept} old Gaussians kept as they are, "
                  f"{f.retrained_old} old + {f.new_in - f.dropped_new} new retrained on {f.old_views} old and "
