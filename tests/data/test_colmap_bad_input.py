@@ -275,3 +275,12 @@ def test_binary_unknown_model_and_trailing_bytes(binary_model: Path) -> None:
     _raises(binary_model, r"cameras\.bin: camera 1 \(1 of 4\) has unknown camera model id 99$")
     path.write_bytes(original + b"\0\0\0")
     _raises(binary_model, r"cameras\.bin: 3 byte\(s\) after the last camera: the file does not end where its counts say$")
+
+
+def test_a_truncated_images_file_is_named_beside_the_track_that_finds_it(text_model: Path) -> None:
+    images = text_model / "images.txt"
+    lines = images.read_text().rstrip("\n").split("\n")
+    assert any(ln.startswith("# Number of images: 4") for ln in lines)  # pycolmap's writer says it
+    images.write_text("\n".join(lines[:-2]) + "\n")  # the last image (its two lines) cut off
+    _raises(text_model, r"which is not in images\.txt \(images\.txt holds 3 images where its header says 4: "
+                        r"is it truncated\?\)$")

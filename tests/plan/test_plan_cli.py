@@ -84,6 +84,21 @@ def test_colmap_scene_ground_positions(tmp_path: Path) -> None:
     assert rc == 0 and not (tmp_path / "plan.png").exists()
 
 
+def test_plan_of_a_damaged_colmap_model_names_the_line(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    _write_colmap(tmp_path / "scene", np.array([[0.0, 0.0, 30.0], [10.0, 0.0, 30.0]]))
+    cameras = tmp_path / "scene" / "sparse" / "0" / "cameras.txt"
+    cameras.write_text("1 PINHOLE 160 120 abc 100 80 60\n")
+    assert main(["plan", "--scene", str(tmp_path / "scene"), "--system", "system1",
+                 "--out", str(tmp_path / "p.json")]) == 2
+    assert f"{cameras}:1: camera 1: fx is not a number ('abc')" in capsys.readouterr().err
+    (tmp_path / "scene" / "sparse" / "0" / "points3D.txt").unlink()
+    cameras.write_text("1 PINHOLE 160 120 100 100 80 60\n")
+    assert main(["plan", "--scene", str(tmp_path / "scene"), "--system", "system1",
+                 "--out", str(tmp_path / "p.json")]) == 2
+    assert "points3D.txt: COLMAP points file is missing" in capsys.readouterr().err
+    assert not (tmp_path / "p.json").exists()
+
+
 def test_ground_projection_of_a_tilted_capture() -> None:
     rng = np.random.default_rng(0)
     up = np.array([0.3, -0.2, 1.0])

@@ -44,17 +44,16 @@ def read_colmap_centres(scene: Path) -> tuple[list[str], FloatArray]:
     Planning needs no pixels, so unlike ``radiant.data.load_scene`` this reads poses only and
     does not require the image files to be present.
     """
-    import pycolmap
+    from radiant.data.colmap import find_model_dir, read_reconstruction
 
-    for cand in (scene / "sparse" / "0", scene / "sparse", scene):
-        if any((cand / f"images.{ext}").exists() for ext in ("bin", "txt")):
-            model_dir = cand
-            break
-    else:
-        raise ValueError(f"{scene}: no COLMAP model (sparse/0/images.bin or .txt) found")
-    rec = pycolmap.Reconstruction(str(model_dir))
+    model_dir = find_model_dir(scene)
+    if model_dir is None:
+        raise ValueError(f"{scene}: no COLMAP model (sparse/0/cameras and images, .bin or .txt) found")
+    rec = read_reconstruction(model_dir)  # checked: a bad line is named with its file
     names, centres = [], []
     for img in rec.images.values():
+        if not img.has_pose:  # unregistered: no position to plan
+            continue
         pose = img.cam_from_world
         pose = pose() if callable(pose) else pose
         rot = np.asarray(pose.rotation.matrix(), dtype=np.float64)

@@ -41,16 +41,12 @@ def model_format(model_dir: Path) -> str:
     return "bin" if (model_dir / "cameras.bin").is_file() else "txt"
 
 
-def read_colmap_model(model_dir: Path) -> tuple[list[Camera], np.ndarray, np.ndarray]:
-    """Cameras (registered images only), points [P, 3] f32 and colours [P, 3] u8 of a COLMAP model.
-
-    Raises :class:`SceneError` for an unreadable or inconsistent model, a camera model we cannot
-    render, non-finite poses or points. A text model is checked line by line first
-    (:mod:`radiant.data.colmap_text`: the error names the file, line and image), a binary one
-    record by record (:mod:`radiant.data.colmap_binary`: a truncated file names what was being
-    read); what pycolmap still refuses (an inconsistency between files) is explained by line where
-    the text checks can, else reported with pycolmap's message.
-    """
+def read_reconstruction(model_dir: Path):  # -> pycolmap.Reconstruction
+    """``pycolmap.Reconstruction(model_dir)``, checked first: a text model line by line
+    (:mod:`radiant.data.colmap_text`: the error names the file, line and image), a binary one record
+    by record (:mod:`radiant.data.colmap_binary`); what pycolmap still refuses (an inconsistency
+    between files) is explained by line where the text checks can, else reported with pycolmap's
+    message. Raises :class:`SceneError` naming the file."""
     import pycolmap
 
     ext = model_format(model_dir)
@@ -61,12 +57,21 @@ def read_colmap_model(model_dir: Path) -> tuple[list[Camera], np.ndarray, np.nda
     else:
         check_binary_model(model_dir)
     try:
-        rec = pycolmap.Reconstruction(str(model_dir))
+        return pycolmap.Reconstruction(str(model_dir))
     except Exception as e:  # pycolmap turns its C++ check failures into ValueError/IndexError/MemoryError
         if ext == "txt":
             check_text_model(model_dir, tracks=True)  # raises with the line when a track is the cause
         raise SceneError(model_dir, f"unreadable or inconsistent COLMAP {ext} model ({type(e).__name__}: {e})") from None
 
+
+def read_colmap_model(model_dir: Path) -> tuple[list[Camera], np.ndarray, np.ndarray]:
+    """Cameras (registered images only), points [P, 3] f32 and colours [P, 3] u8 of a COLMAP model.
+
+    Raises :class:`SceneError` for an unreadable or inconsistent model, a camera model we cannot
+    render, non-finite poses or points; the files are read by :func:`read_reconstruction`.
+    """
+    ext = model_format(model_dir)
+    rec = read_reconstruction(model_dir)
     cam_file = model_dir / f"cameras.{ext}"
     img_file = model_dir / f"images.{ext}"
     intrinsics: dict[int, tuple[np.ndarray, int, int]] = {}

@@ -41,6 +41,7 @@ POINT3D_LINE = re.compile(rf"\d++(?:\s++{_NUM}){{3}}(?:\s++{_BYTE}){{3}}\s++{_NU
 POSE_FIELDS = ("qw", "qx", "qy", "qz", "tx", "ty", "tz")
 SENSOR_TYPES = ("CAMERA", "IMU")
 IMAGE_FIELDS = "IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME"
+IMAGE_COUNT_COMMENT = re.compile(r"#\s*Number of images:\s*(\d+)")  # COLMAP's header line
 POINT3D_FIELDS = "POINT3D_ID X Y Z R G B ERROR, then TRACK[] as IMAGE_ID POINT2D_IDX pairs"
 
 
@@ -232,6 +233,15 @@ class _Images:
     names: list[str]
     lines: list[int]
     keypoint_points: list[np.ndarray] | None  # per image [k] int64
+    header_count: int | None = None
+    """The count of COLMAP's ``# Number of images: N`` comment, where the file has one."""
+
+    def shortfall(self, images_file: Path) -> str:
+        """A hint for an error that an image is missing: the header promised more than the file holds."""
+        if self.header_count is None or self.header_count <= len(self.ids):
+            return ""
+        return (f" ({images_file.name} holds {len(self.ids)} images where its header says {self.header_count}: "
+                "is it truncated?)")
 
 
 def _check_points2d(where: _Where, line: str) -> None:
@@ -264,6 +274,8 @@ def _check_images(
     name_lines: dict[str, int] = {}
     lines = _lines(path)
     for number, line in lines:
+        if line.startswith("#") and (m := IMAGE_COUNT_COMMENT.match(line)):
+            out.header_count = int(m.group(1))
         if not line or line.startswith("#"):
             continue
         where = _Where(path, number)
@@ -375,7 +387,7 @@ def _check_tracks(
     image_id, keypoint = int(elements[e, 0]), int(elements[e, 1])
     element = f"track element {e - first} names"
     if not known[e]:
-        where.fail(f"{element} image {image_id}, which is not in {images_file.name}")
+        where.fail(f"{element} image {image_id}, which is not in {images_file.name}{images.shortfall(images_file)}")
     i = int(image[e])
     name = images.names[i]
     if not in_range[e]:
