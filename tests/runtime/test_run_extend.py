@@ -184,6 +184,29 @@ def test_the_extend_command_reaches_the_extension_and_its_errors(extension: dict
                  "--no-lpips"])
     assert code == 2 and "adds no edge" in capsys.readouterr().err
     assert not (tmp_path / "y").exists()
+    # somebody else's folder is not written into
+    foreign = tmp_path / "notes"
+    foreign.mkdir()
+    (foreign / "todo.txt").write_text("mine\n")
+    code = main([*base, "--system", str(extension["system"]), "--out", str(foreign), "--profile", "assumed"])
+    assert code == 2 and "holds other files (todo.txt) and no run" in capsys.readouterr().err
+    assert sorted(p.name for p in foreign.iterdir()) == ["todo.txt"]
+
+
+@pytest.mark.slow
+def test_a_damaged_base_model_is_refused_before_the_new_devices_train(extension: dict, tmp_path: Path) -> None:
+    import shutil
+
+    from radiant.gaussians.ply import PlyFormatError
+    from radiant.runtime.extend import ExtensionPipeline
+
+    damaged = tmp_path / "damaged"
+    shutil.copytree(extension["base_run"], damaged)
+    ply = damaged / "global.ply"
+    ply.write_bytes(ply.read_bytes()[: ply.stat().st_size // 2])
+    with pytest.raises(PlyFormatError, match="global.ply"):
+        ExtensionPipeline(config(extension["scene"], extension["system"], tmp_path / "new"), damaged)
+    assert not (tmp_path / "new").exists()
 
 
 @pytest.mark.slow

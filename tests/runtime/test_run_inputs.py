@@ -199,3 +199,22 @@ def test_a_kept_initialisation_comes_back_as_it_was_with_its_cpu_time(tmp_path: 
     kept = store.kept_init(path)
     assert kept is not None and kept.points == 5 and kept.seconds == 0.25
     assert kept.cpu_seconds is not None and kept.cpu_seconds > 0
+
+
+def test_run_refuses_to_write_into_somebody_elses_folder(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from radiant.cli import main
+
+    foreign = tmp_path / "photos"
+    foreign.mkdir()
+    for name in ("a.jpg", "b.jpg", "c.jpg", "notes.txt"):
+        (foreign / name).write_text("x")
+    (foreign / ".hidden").write_text("x")
+    assert main(["run", "--scene", str(tmp_path / "scene"), "--system", "system1", "--out", str(foreign)]) == 2
+    assert "holds other files (a.jpg, b.jpg, c.jpg and 1 more) and no run" in capsys.readouterr().err
+    assert len(list(foreign.iterdir())) == 5
+    # a run folder (here one the run had begun: its plan) is a run to continue, extra files or not
+    from radiant.runtime.inputs import check_run_folder
+
+    (foreign / "plan.json").write_text("{}")
+    check_run_folder(foreign)
+    check_run_folder(tmp_path / "new")  # a new folder

@@ -11,11 +11,13 @@ HELP = "add a newly surveyed area to a finished run: new edges, seam-only cloud 
 def extend_main(args: argparse.Namespace) -> int:
     from radiant.cli.run import run_config_from_args
     from radiant.runtime.extend import ExtensionPipeline
+    from radiant.runtime.inputs import check_run_folder
 
     run_dir = Path(args.run)
     out = Path(args.out)
     if out.resolve() == run_dir.resolve():
         raise ValueError(f"--out {out}: must be a new folder, not the base run --run {run_dir}")
+    check_run_folder(out)
     cfg = run_config_from_args(args, out)
     ExtensionPipeline(cfg, run_dir).run()
     return 0

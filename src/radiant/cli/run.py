@@ -145,6 +145,7 @@ def run_main(args: argparse.Namespace) -> int:
     import os
 
     from radiant.runtime.executor import make_executor
+    from radiant.runtime.inputs import check_run_folder
 
     if args.executor == "ray" and args.address is None:  # a local instance listens on loopback only
         os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
@@ -156,6 +157,7 @@ def run_main(args: argparse.Namespace) -> int:
         raise ValueError("--out RUNDIR is required (or --resume RUNDIR)")
     if args.resume is not None and not Path(args.resume, "plan.json").is_file():
         raise ValueError(f"--resume {args.resume}: not a run folder (no plan.json); start it with --out")
+    check_run_folder(Path(out))
     cfg = run_config_from_args(args, Path(out))
     ex = make_executor(cfg)
     try:

@@ -65,6 +65,10 @@ class ExtensionPipeline(Pipeline):
         if not (self.run_dir / "global.ply").is_file():  # the cloud's last step needs it: say so now
             raise ExtensionError(f"{self.run_dir}: no global.ply: not a finished run (the same radiant run "
                                  "command again finishes it)")
+        from radiant.gaussians.ply import load_ply
+
+        # read now, not at the seam: a damaged model is refused before the new devices train
+        self.old_model = load_ply(self.run_dir / "global.ply")
 
     def prepare(self) -> None:
         from radiant.data import load_scene
@@ -205,10 +209,7 @@ class ExtensionPipeline(Pipeline):
 
     def seam_fusion(self, edge_results: list) -> CloudResult:
         """The cloud's step: the old global model, the new edge models, cameras only (no image)."""
-        from radiant.gaussians.ply import load_ply
-
         t0, cpu0 = time.perf_counter(), time.process_time()
-        self.old_model = load_ply(self.run_dir / "global.ply")
         new_union = shapely.union_all(list(self.region_plan.regions))
         height = ground_height(self.scene.points, self.up)
         self.reach = self.footprint_reach()

@@ -5,10 +5,31 @@ before any work")."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 from radiant.data.images import ImageLoader
 from radiant.data.scene import Scene
 from radiant.runtime.config import RunConfig
+
+#: What a run folder holds at its top (``runtime.pipeline``, ``runtime.extend``): a folder with any of
+#: them is a run to continue; one with other entries only is somebody else's folder.
+RUN_FOLDER_ENTRIES = frozenset({"plan.json", "latency.json", "metrics.json", "global.ply", "report.md", "plan.png",
+                                "latency.png", "convergence.png", "edge_models", "devices", "edges", "cloud"})
+
+
+def check_run_folder(out: Path, option: str = "--out") -> None:
+    """ValueError unless ``out`` is new, empty, or a run folder (:data:`RUN_FOLDER_ENTRIES`): a run
+    writes its files beside whatever is there and replaces those of the same names, so a folder
+    that holds only other files is refused rather than mixed into (hidden entries do not count).
+    ``radiant run`` and ``radiant extend`` check their ``--out``; the demo and the experiments
+    lay out their own folders (the demo's scene sits in its run folder)."""
+    if not out.is_dir():
+        return
+    others = sorted(e.name for e in out.iterdir() if not e.name.startswith("."))
+    if others and not RUN_FOLDER_ENTRIES.intersection(others):
+        shown = ", ".join(others[:3]) + (f" and {len(others) - 3} more" if len(others) > 3 else "")
+        raise ValueError(f"{option} {out}: the folder holds other files ({shown}) and no run; give a new or "
+                         "empty folder, or a run folder to continue its run")
 
 
 def check_run_inputs(cfg: RunConfig, scene: Scene, loader: ImageLoader, train_names: Sequence[str], *,
