@@ -122,6 +122,30 @@ def test_cli_bad_inputs(scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureF
     assert "no cameras" in capsys.readouterr().err
 
 
+def test_eval_and_render_refuse_bad_options_and_empty_models(scene_dir: Path, tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    from radiant.gaussians import GaussianModel
+    from radiant.gaussians.ply import save_ply
+
+    model = tmp_path / "m.ply"
+    save_ply(GaussianModel.empty(1), tmp_path / "empty.ply")
+    assert main(["train", "--scene", str(scene_dir), "--out", str(model), *COMMON]) == 0
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for command, out, option, message in (
+            ("eval", tmp_path / "e.json", ["--threads", "0"], "--threads must be >= 1, got 0"),
+            ("render", tmp_path / "r", ["--threads", "-1"], "--threads must be >= 1, got -1"),
+            ("eval", tmp_path, [], f"--out {tmp_path}: is a folder; give the file to write"),
+            ("eval", a_file / "e.json", [], f"{a_file} is a file, not a folder"),
+            ("render", a_file, [], f"--out {a_file}: is a file; give the folder to write")):
+        assert main([command, "--scene", str(scene_dir), "--model", str(model), "--out", str(out), *option]) == 2
+        assert message in capsys.readouterr().err
+    for command, out in (("eval", tmp_path / "e.json"), ("render", tmp_path / "r")):
+        assert main([command, "--scene", str(scene_dir), "--model", str(tmp_path / "empty.ply"), "--out", str(out)]) == 2
+        assert "the model has no Gaussians" in capsys.readouterr().err
+    assert not (tmp_path / "e.json").exists() and not (tmp_path / "r").exists()
+
+
 def test_train_benchmark_runs_and_reports(scene_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """``python -m radiant.bench train`` (its own subprocess per run) on the tiny scene: the JSON record."""
     from radiant.bench.train import main as bench_main

@@ -42,14 +42,19 @@ def split_cameras(scene: Any, split: str) -> list[Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from radiant._atomic import write_json_atomic
+    from radiant._atomic import check_output, write_json_atomic
     from radiant.data import ImageLoader, load_scene
     from radiant.gaussians.ply import load_ply
     from radiant.train import evaluate, set_threads
 
+    if args.threads is not None and args.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    check_output(args.out, "--out")
     set_threads(args.threads)
     scene = load_scene(args.scene)
     model = load_ply(args.model)
+    if len(model) == 0:
+        raise ValueError(f"{args.model}: the model has no Gaussians: nothing to evaluate")
     loader = ImageLoader(scene, downscale=args.downscale)
     names = [c.name for c in split_cameras(scene, args.split)]
     cameras = [loader.camera(n) for n in names]

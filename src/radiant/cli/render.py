@@ -38,12 +38,15 @@ def _write_png_atomic(path: Path, pixels: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from radiant._atomic import write_json_atomic
+    from radiant._atomic import check_output, write_json_atomic
     from radiant.cli.eval import split_cameras
     from radiant.data import ImageLoader, load_scene
     from radiant.gaussians.ply import load_ply
     from radiant.train import iter_renders, parse_background, set_threads, to_uint8
 
+    if args.threads is not None and args.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    check_output(args.out, "--out", folder=True)
     set_threads(args.threads)
     scene = load_scene(args.scene)
     if args.background.strip().lower() == "scene":
@@ -56,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
             bg = (0.0, 0.0, 0.0) if bg == "black" else (1.0, 1.0, 1.0)
         background = bg
     model = load_ply(args.model)
+    if len(model) == 0:
+        raise ValueError(f"{args.model}: the model has no Gaussians: nothing to render")
     loader = ImageLoader(scene, downscale=args.downscale)
     cameras = [loader.camera(c.name) for c in split_cameras(scene, args.split)]
     outputs = []

@@ -68,6 +68,8 @@ def set_threads(n: int | None) -> None:
     """Use ``n`` CPU threads in torch and, if it has the setting, the native rasterizer."""
     if n is None:
         return
+    if n < 1:
+        raise ValueError(f"the number of threads must be >= 1, got {n}")
     torch.set_num_threads(n)
     import radiant.render as render
 
