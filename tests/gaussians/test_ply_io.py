@@ -139,6 +139,8 @@ def test_truncated_ply(tmp_path: Path) -> None:
 def test_malformed_plys(tmp_path: Path) -> None:
     def write(name: str, props: list[str], n: int = 3, special: dict[str, float] | None = None) -> Path:
         el = np.zeros(n, dtype=[(p, "f4") for p in props])
+        if "rot_0" in props:
+            el["rot_0"] = 1.0  # the identity rotation (a zero quaternion is refused, below)
         for p, value in (special or {}).items():
             el[p][1] = value
         PlyData([PlyElement.describe(el, "vertex")]).write(str(tmp_path / name))
@@ -160,6 +162,8 @@ def test_malformed_plys(tmp_path: Path) -> None:
         load_ply(write("nan.ply", full, special={"opacity": float("nan")}))
     with pytest.raises(PlyFormatError, match=r"inf\.ply: 2 non-finite value\(s\) in the f_rest"):
         load_ply(write("inf.ply", full, special={"f_rest_3": float("inf"), "f_rest_8": -float("inf")}))
+    with pytest.raises(PlyFormatError, match=r"zero_rot\.ply: 1 Gaussian\(s\) with a zero rotation quaternion"):
+        load_ply(write("zero_rot.ply", full, special={"rot_0": 0.0}))
     good = write("good.ply", full, special={"x": 1.0, "nx": float("nan")})  # normals are ignored
     assert load_ply(good).means[1, 0] == 1.0
     el = np.zeros(2, dtype=[("x", "f4"), ("y", "f4"), ("z", "f4")])

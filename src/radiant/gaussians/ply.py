@@ -90,7 +90,7 @@ def load_ply(path: str | Path, device: torch.device | str = "cpu") -> GaussianMo
 
     Raises :class:`PlyFormatError` (a ValueError) for a missing, truncated or malformed file:
     not a PLY, no ``vertex`` element, a missing property, an ``f_rest`` count that is not
-    3((d+1)²-1) for d in 0..3 or not numbered 0..n-1, or non-finite values.
+    3((d+1)²-1) for d in 0..3 or not numbered 0..n-1, non-finite values, or a zero quaternion.
     """
     from plyfile import PlyData
 
@@ -158,6 +158,9 @@ def load_ply(path: str | Path, device: torch.device | str = "cpu") -> GaussianMo
         bad = int(np.count_nonzero(~np.isfinite(arr)))
         if bad:
             raise PlyFormatError(path, f"{bad} non-finite value(s) in the {label} properties")
+    zero_rot = int(np.count_nonzero(~np.any(quats != 0, axis=1)))
+    if zero_rot:  # no rotation: normalising it gives NaN, and the Gaussian renders as nothing
+        raise PlyFormatError(path, f"{zero_rot} Gaussian(s) with a zero rotation quaternion (rot_0..rot_3 all 0)")
     return GaussianModel(
         means=torch.from_numpy(means), scales=torch.from_numpy(scales), quats=torch.from_numpy(quats),
         opacities=torch.from_numpy(opac), sh0=torch.from_numpy(sh0), shN=torch.from_numpy(shN),
