@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from radiant._atomic import write_json_atomic  # also used by eval and render
-from radiant.train.config import TrainConfig, field_docs, parse_background
+from radiant.train.config import Background, TrainConfig, field_docs, parse_background
 
 INIT_METHODS = ("sparse", "sfm", "random")  # radiant.train.job.INIT_KINDS (not imported: it pulls in torch)
 # Options spelled differently from their TrainConfig field, or given by hand below.
@@ -66,7 +66,7 @@ def _add_config_options(p: argparse.ArgumentParser) -> None:
         help_text = _HELP.get(f.name) or f"{docs.get(f.name, '')} (default: {default})"
         hint = hints[f.name]
         if f.name == "background":
-            group.add_argument(flag, dest=f.name, default=None, type=parse_background, metavar="black|white|random|R,G,B",
+            group.add_argument(flag, dest=f.name, default=None, type=_background_option, metavar="black|white|random|R,G,B",
                                help=docs["background"] + " (default: the scene's background)")
         elif hint is bool:
             group.add_argument(flag, dest=f.name, default=None, action=argparse.BooleanOptionalAction, help=help_text)
@@ -106,6 +106,14 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_config_options(p)
     p.set_defaults(func=run)
+
+
+def _background_option(text: str) -> Background:
+    """``parse_background`` for argparse: its own message, not "invalid parse_background value"."""
+    try:
+        return parse_background(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _config_from_args(args: argparse.Namespace, scene_background: tuple[float, float, float]) -> TrainConfig:
