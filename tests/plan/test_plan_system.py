@@ -106,3 +106,8 @@ def test_missing_and_invalid_yaml(tmp_path: Path) -> None:
     (tmp_path / "bad.yaml").write_text("edges: [\n")
     with pytest.raises(SystemFileError, match="not valid YAML"):
         load_system(tmp_path / "bad.yaml")
+    (tmp_path / "colon.yaml").write_text("cloud: {}\nedges:\n  - name: [a\n    uplink: 1\n")
+    with pytest.raises(SystemFileError, match=r"colon\.yaml:4:11: not valid YAML: expected ',' or '\]', but got ':' "
+                                              r"\(while parsing a flow sequence, from line 3\)$") as info:
+        load_system(tmp_path / "colon.yaml")
+    assert "<unicode string>" not in str(info.value)

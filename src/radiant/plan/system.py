@@ -333,9 +333,22 @@ def load_system(path: str | Path) -> System:
         data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
     except _DuplicateKey as exc:
         raise SystemFileError(f"{p}:{exc.line}: {exc.key!r} is given twice in one mapping") from None
+    except yaml.MarkedYAMLError as exc:  # the line and column, not PyYAML's "<unicode string>"
+        raise SystemFileError(_yaml_error(p, exc)) from None
     except yaml.YAMLError as exc:
         raise SystemFileError(f"{p}: not valid YAML: {exc}") from None
     return parse_system(data, source=str(p), base_dir=p.parent)
+
+
+def _yaml_error(path: Path, exc: yaml.MarkedYAMLError) -> str:
+    """``FILE:LINE:COLUMN: not valid YAML: problem (context, from line L)``."""
+    mark = exc.problem_mark or exc.context_mark
+    where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark is not None else str(path)
+    context = ""
+    if exc.context:
+        line = f", from line {exc.context_mark.line + 1}" if exc.context_mark is not None else ""
+        context = f" ({exc.context}{line})"
+    return f"{where}: not valid YAML: {exc.problem or 'cannot be parsed'}{context}"
 
 
 class _StrictLoader(yaml.SafeLoader):
