@@ -76,6 +76,12 @@ def test_bad_extension_inputs_are_clear_errors(pair: tuple[Path, Path], tmp_path
         extend_synthetic_scene(base, tmp_path / "w", fraction=0.01)  # one new camera, a test view
     assert not (tmp_path / "w").exists()
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+    mine = tmp_path / "mine"  # somebody's folder is never emptied (it was replaced by the scene)
+    mine.mkdir()
+    (mine / "keep.txt").write_text("x")
+    with pytest.raises(ValueError, match="not empty and holds no synthetic scene to replace"):
+        extend_synthetic_scene(base, mine)
+    assert [p.name for p in mine.iterdir()] == ["keep.txt"]
 
 
 def test_a_denser_new_test_split_keeps_bases_views(pair: tuple[Path, Path], tmp_path: Path) -> None:

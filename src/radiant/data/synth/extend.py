@@ -39,6 +39,7 @@ from radiant.data.synth.noise import hash01
 from radiant.data.synth.raycast import pixel_rays
 from radiant.data.synth.scene import (
     ProgressFn,
+    check_scene_output,
     covisible_points,
     print_progress,
     render_views,
@@ -262,6 +263,7 @@ def extend_synthetic_scene(
         raise ValueError(f"{meta_path}: BASE must be a synthetic scene made by `radiant scene synth` (not an extension)")
     if out.resolve() == base_root.resolve():
         raise ValueError(f"{out}: the extended scene must not replace its BASE")
+    check_scene_output(out)
     base = load_scene(base_root)
     seed, extent = int(meta["seed"]), float(meta["extent"])
     world0 = SyntheticWorld.generate(seed, extent)

@@ -158,8 +158,18 @@ def covisible_points(cameras: Sequence[Camera], pts: np.ndarray, source: np.ndar
     return [entry for part in parts for entry in part]
 
 
+def check_scene_output(out: Path) -> None:
+    """ValueError unless ``out`` can receive a synthetic scene: new, an empty folder, or one holding a
+    synthetic scene (base or extension) to replace; a folder of anything else is never emptied."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: output path exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not _is_synthetic_scene(out):
+        raise ValueError(f"{out}: the folder is not empty and holds no synthetic scene to replace; "
+                         f"give a new or empty folder")
+
+
 def _is_synthetic_scene(folder: Path) -> bool:
-    """Whether ``folder`` holds a scene this module wrote (its scene.json says so)."""
+    """Whether ``folder`` holds a scene this package wrote (its scene.json says so)."""
     import json
 
     try:
@@ -199,11 +209,7 @@ def make_synthetic_scene(
     if supersample < 1:
         raise ValueError(f"synthetic scene: supersample must be >= 1, got {supersample}")
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"{out}: output path exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not _is_synthetic_scene(out):
-        raise ValueError(f"{out}: the folder is not empty and holds no synthetic scene to replace; "
-                         f"give a new or empty folder")
+    check_scene_output(out)
     report: ProgressFn | None = print_progress if progress is True else (progress or None)
     t0 = time.perf_counter()
     world = SyntheticWorld.generate(seed, extent)
