@@ -111,3 +111,16 @@ def test_missing_and_invalid_yaml(tmp_path: Path) -> None:
                                               r"\(while parsing a flow sequence, from line 3\)$") as info:
         load_system(tmp_path / "colon.yaml")
     assert "<unicode string>" not in str(info.value)
+
+
+def test_a_profiles_file_that_is_not_json_text_is_named(tmp_path: Path) -> None:
+    from radiant.plan import load_profiles
+
+    with pytest.raises(ValueError, match=r"is a folder, not a profiles file"):
+        load_profiles(tmp_path)
+    (tmp_path / "bin.json").write_bytes(b"\x80\x81\x00binary")
+    with pytest.raises(ValueError, match=r"bin\.json: not a text file"):
+        load_profiles(tmp_path / "bin.json")
+    (tmp_path / "bad.json").write_text("{nope")
+    with pytest.raises(ValueError, match=r"bad\.json: not valid JSON"):
+        load_profiles(tmp_path / "bad.json")

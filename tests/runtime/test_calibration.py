@@ -4,6 +4,7 @@ their cache, and prediction beside outcome in latency.json."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -309,9 +310,12 @@ def test_profile_cache_is_reused_and_invalidated(tiny_scene: Path, tiny_system: 
 
     files[0].write_text("{not json")  # a damaged cache entry is measured again, not trusted
     assert prepare().profile_choice.source == "calibrated" and len(calls) == 6
+    good = json.loads(files[0].read_text())
+    files[0].write_text(json.dumps({**good, "aggregate_growth": "fast"}))  # valid JSON, a wrong shape
+    assert prepare().profile_choice.source == "calibrated" and len(calls) == 7
 
     assumed = prepare(profile="assumed")
-    assert assumed.profile_choice.source == "assumed" and len(calls) == 6
+    assert assumed.profile_choice.source == "assumed" and len(calls) == 7
     assert assumed.system.classes["fast"].train_s.as_list() == [5.0, 1.0]
     given = prepare(profile=str(files[0]))
     assert given.profile_choice.source == "file" and given.system.classes["fast"].train_s.at(10) == pytest.approx(20.0)
@@ -577,3 +581,24 @@ def test_departures_name_fallbacks_and_growth_but_not_idle_devices() -> None:
     assert "4.50x the profile's 1000 per image" in grew
     # a device the plan left without images trained nothing: neither a fallback nor a growth
     assert device_departures(choice, 0, "", 0) == []
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (lambda d: d["classes"]["host"].update(points=[1, 2]), r"classes\.host\.points: must be a mapping of lists"),
+    (lambda d: d["classes"]["host"]["points"].update(gaussians="many"), r"classes\.host\.points\.gaussians: must be a list"),
+    (lambda d: d["classes"]["host"]["points"].update(k=[1, "x"]), r"classes\.host\.points\.k\[1\]: must be a finite number"),
+    (lambda d: d["classes"]["host"].update(excluded_fallback="none"), r"classes\.host\.excluded_fallback: must be a mapping"),
+    (lambda d: d.update(aggregate_growth={"gaussians": 1.0}), r"aggregate_growth: missing owned_per_view"),
+    (lambda d: d.update(aggregate_epochs="ten"), r"aggregate_epochs: must be a finite number \(got 'ten'\)"),
+    (lambda d: d.update(cloud_aggregate_factor=-1.0), r"cloud_aggregate_factor: must be >= 0"),
+])
+def test_a_calibrated_profile_of_a_wrong_shape_names_the_key(tmp_path: Path, change: Any, message: str) -> None:
+    doc = {"host": "host", "aggregate_epochs": 10.0, "cloud_aggregate_factor": 1.2,
+           "aggregate_growth": {"gaussians": 100.0, "owned_per_view": 5.0, "step_per_gaussian_s": 1e-7},
+           "classes": {"host": {"points": {"k": [2.0, 4.0], "train_s": [1.0, 2.0], "gaussians": [10.0, 30.0]},
+                                "excluded_fallback": {"k": [], "train_s": []}, "fit_error": {"train_s": {"max": 0.1}}}}}
+    path = tmp_path / "p.json"
+    calibration.check_calibrated_fields(doc, path)  # well formed
+    change(doc)
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(path))}: {message}"):
+        calibration.check_calibrated_fields(doc, path)

@@ -119,7 +119,12 @@ def parse_profiles(doc: Any, source: str = "<profiles>") -> Profiles:
 
 def load_profiles(path: str | Path) -> Profiles:
     p = Path(path)
-    text = p.read_text()  # FileNotFoundError propagates; callers name the field
+    if p.is_dir():
+        raise PlanFileError(f"{p}: is a folder, not a profiles file")
+    try:
+        text = p.read_text()  # FileNotFoundError propagates; callers name the field
+    except UnicodeDecodeError:
+        raise PlanFileError(f"{p}: not a text file (a profiles file is JSON)") from None
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:

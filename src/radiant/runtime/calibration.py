@@ -27,7 +27,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NoReturn
 
 import numpy as np
 
@@ -267,9 +267,54 @@ def _with_growth(poly: Polynomial, growth: Mapping[str, float] | None, epochs: i
     return poly.with_growth(epochs * c * rho, g / rho)
 
 
+def check_calibrated_fields(doc: Mapping[str, Any], path: Path) -> None:
+    """ValueError naming ``path`` and the key, for the fields a calibration adds to a profiles file
+    (what :func:`radiant.plan.load_profiles` checks is the classes' fits): the measured points, the
+    fallback counts, the fusion's epochs, cloud factor and growth, the fit errors. A hand-edited or
+    damaged file said ``'str' object has no attribute 'get'`` before."""
+    def fail(key: str, problem: str) -> NoReturn:
+        raise ValueError(f"{path}: {key}: {problem}")
+
+    def number(key: str, value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            fail(key, f"must be a finite number (got {value!r})")
+        return float(value)
+
+    def lists_of_numbers(key: str, value: Any) -> None:
+        if not isinstance(value, Mapping):
+            fail(key, f"must be a mapping of lists of numbers (got {type(value).__name__})")
+        for name, items in value.items():
+            if not isinstance(items, list):
+                fail(f"{key}.{name}", f"must be a list of numbers (got {type(items).__name__})")
+            for i, item in enumerate(items):
+                number(f"{key}.{name}[{i}]", item)
+
+    for key in ("aggregate_epochs", "cloud_aggregate_factor"):
+        if doc.get(key) is not None and number(key, doc[key]) < 0:
+            fail(key, f"must be >= 0 (got {doc[key]!r})")
+    growth = doc.get("aggregate_growth")
+    if growth is not None:
+        if not isinstance(growth, Mapping):
+            fail("aggregate_growth", f"must be a mapping (got {type(growth).__name__})")
+        for name in ("gaussians", "owned_per_view", "step_per_gaussian_s"):
+            if name not in growth:
+                fail("aggregate_growth", f"missing {name}")
+            number(f"aggregate_growth.{name}", growth[name])
+    entry = _host_entry(doc)
+    where = f"classes.{doc.get('host', 'host')}"
+    for name in ("points", "excluded_fallback"):
+        if entry.get(name) is not None:
+            lists_of_numbers(f"{where}.{name}", entry[name])
+    fit_error = entry.get("fit_error")
+    if fit_error is not None:
+        if not isinstance(fit_error, Mapping) or not all(isinstance(v, Mapping) for v in fit_error.values()):
+            fail(f"{where}.fit_error", "must be a mapping of mappings")
+
+
 def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[System, DeviceClass, dict[str, Any]]:
     """``system`` on the host class of the profiles file ``doc_path``."""
     profiles = load_profiles(doc_path)
+    check_calibrated_fields(profiles.document, doc_path)
     host = profiles.classes[profiles.host]
     measured = float(profiles.document.get("aggregate_epochs", job.aggregation.epochs))
     entry = _host_entry(profiles.document)
@@ -318,6 +363,8 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
         return system, ProfileChoice("assumed", system.source)
     if profile != "calibrate":
         path = Path(profile)
+        if path.is_dir():
+            raise ValueError(f"--profile {path}: is a folder, not a profiles file")
         if not path.is_file():
             raise FileNotFoundError(f"--profile {path}: profiles file not found")
         sys2, _host, doc = apply_profile(system, path, job)
