@@ -110,11 +110,15 @@ def test_comparisons_refuse_their_inputs_before_any_work_or_folder(tmp_path: Pat
             ("convergence", ["--scene", str(csv)], "is a file; give a scene folder"),
             ("latency", ["--scene", str(tmp_path / "missing")], "no such scene folder"),
             ("paper", ["--scene", str(scene), "--systems", "system1,system9"], "system file system9 not found"),
-            ("quality", ["--scene", str(scene), "--threads", "0"], "--threads must be positive")):
+            ("quality", ["--scene", str(scene), "--threads", "0"], "--threads must be positive"),
+            ("paper", ["--scene", str(scene)], f"{scene}: no scene found"),  # a folder that holds no scene
+            ("quality", ["--scene", str(scene), "--profile", str(csv)], f"{csv}: not valid JSON")):
         assert main(["experiment", name, *options, "--out", str(tmp_path / "x")]) == 2
         assert message in capsys.readouterr().err, (name, options)
     assert main(["experiment", "latency", "--scene", str(scene), "--out", str(tmp_path / "afile")]) == 2
     assert "--out" in capsys.readouterr().err
+    assert main(["experiment", "fusion", "--scene", str(scene), "--system", "system1", "--out", str(tmp_path / "x")]) == 2
+    assert f"{scene}: no scene found" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
 
 

@@ -27,6 +27,7 @@ def parse_epochs(text: str) -> list[int]:
 
 
 def fusion_main(args: argparse.Namespace) -> int:
+    from radiant._atomic import check_output
     from radiant.experiments.fusion import run_fusion
     from radiant.plan.system import resolve_system_path
     from radiant.runtime.executor import RunConfig
@@ -35,6 +36,8 @@ def fusion_main(args: argparse.Namespace) -> int:
     scaler = FUSION_STEPS_SCALER if args.steps_scaler is None else args.steps_scaler
     if not scaler > 0:
         raise ValueError(f"--steps-scaler must be positive, got {scaler}")
+    check_output(args.out, "--out", folder=True)
+    check_experiment_scene(Path(args.scene))
     cfg = RunConfig(scene=Path(args.scene), system=resolve_system_path(args.system), out=Path(args.out),
                     planner=args.planner, steps_scaler=scaler, iters=args.iters, downscale=args.downscale,
                     sfm_max_size=args.sfm_max_size, schedule=args.schedule, optimise=args.optimise, seed=args.seed, backend=args.backend, num_threads=args.threads,
@@ -48,8 +51,24 @@ def check_experiment_folder(out: str, profile: str) -> None:
     from radiant._atomic import check_output
 
     check_output(out, "--out", folder=True)
-    if profile not in ("calibrate", "assumed") and not Path(profile).is_file():
-        raise ValueError(f"--profile {profile}: no such profiles file (or give calibrate or assumed)")
+    if profile not in ("calibrate", "assumed"):
+        if not Path(profile).is_file():
+            raise ValueError(f"--profile {profile}: no such profiles file (or give calibrate or assumed)")
+        from radiant.plan import load_profiles
+        from radiant.runtime.calibration import check_calibrated_fields
+
+        check_calibrated_fields(load_profiles(profile).document, Path(profile))  # now, not after a baseline
+
+
+def check_experiment_scene(scene: Path) -> None:
+    """The scene an experiment is given, read before any of its work (a folder that is no scene
+    failed inside the first lane, as a traceback, after the output folder was made)."""
+    from radiant.data import load_scene
+
+    if not scene.is_dir():
+        raise ValueError(f"--scene {scene}: " + ("is a file; give a scene folder (COLMAP, transforms.json or "
+                                                 "Mega-NeRF)" if scene.exists() else "no such scene folder"))
+    load_scene(scene)  # a SceneError names the file and the problem
 
 
 def settings_from_args(args: argparse.Namespace):
@@ -62,13 +81,10 @@ def settings_from_args(args: argparse.Namespace):
         raise ValueError("--systems must name at least one system")
     for system in systems:
         resolve_system_path(system)  # an unknown name or a missing file, now
-    scene = Path(args.scene)
-    if not scene.is_dir():
-        raise ValueError(f"--scene {scene}: " + ("is a file; give a scene folder (COLMAP, transforms.json or "
-                                                 "Mega-NeRF)" if scene.exists() else "no such scene folder"))
     if (why := threads_problem(args.threads)) is not None:
         raise ValueError(f"--threads {why}")
     check_experiment_folder(args.out, args.profile)
+    check_experiment_scene(Path(args.scene))
     jobs = getattr(args, "jobs", None)  # only `paper` has --jobs
     if jobs is None:
         jobs = min(len(systems) + 1, os.cpu_count() or 1) if args.experiment == "paper" else 1
