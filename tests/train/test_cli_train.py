@@ -78,7 +78,7 @@ def test_train_with_image_list_random_init_and_resume(scene_dir: Path, tmp_path:
     assert main(args) == 0
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["images"] == 4 and summary["init"]["method"] == "random"
-    ckpt = out.with_suffix(".ckpt") / "checkpoint.pt"
+    ckpt = out.with_suffix(".ckpt") / "checkpoint.npz"
     assert ckpt.is_file()
     # Resuming a finished run reproduces the same model; the options come from the checkpoint.
     out2 = tmp_path / "dev2.ply"

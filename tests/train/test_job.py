@@ -20,7 +20,13 @@ from radiant.train import (
     train_from_images,
     train_gaussians,
 )
-from radiant.train.checkpoint import capture_global_rng, load_checkpoint, seeded_global_rng, views_digest
+from radiant.train.checkpoint import (
+    capture_global_rng,
+    load_checkpoint,
+    save_checkpoint,
+    seeded_global_rng,
+    views_digest,
+)
 
 BASE = dict(sh_degree=1, num_threads=1, backend="native")
 
@@ -170,9 +176,9 @@ def test_checkpoint_with_an_unusable_configuration_is_a_checkpoint_error(tiny_sc
     model, views, _ = tiny_scene
     cfg = TrainConfig(iters=2, densify=False, **BASE)
     state = TrainState.fresh(model, views, cfg, scene_extent=1.0)
-    state.to_checkpoint(tmp_path / "ok.pt")
-    data = load_checkpoint(tmp_path / "ok.pt")
+    state.to_checkpoint(tmp_path / "ok.npz")
+    data = load_checkpoint(tmp_path / "ok.npz")
     data["config"] = data["config"].replace('"iters": 2', '"iters": 2, "no_such_field": 1')
-    torch.save(data, tmp_path / "bad.pt")
-    with pytest.raises(CheckpointError, match="bad.pt: checkpoint holds an unusable configuration"):
-        TrainState.from_checkpoint(tmp_path / "bad.pt")
+    save_checkpoint(tmp_path / "bad.npz", {k: v for k, v in data.items() if k not in ("format", "version")})
+    with pytest.raises(CheckpointError, match="bad.npz: checkpoint holds an unusable configuration"):
+        TrainState.from_checkpoint(tmp_path / "bad.npz")

@@ -6,6 +6,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -94,7 +95,7 @@ def test_densification_clones_splits_prunes_and_resets_on_schedule(tiny_scene, t
 
     def grab(rec: dict) -> None:
         if rec["step"] == 50:
-            seen[50] = load_checkpoint(tmp_path / "checkpoint.pt")["params"]["opacities"]
+            seen[50] = load_checkpoint(tmp_path / "checkpoint.npz")["params"]["opacities"]
 
     res = train_gaussians(start, views, cfg, scene_extent=_extent(views), progress=grab)
     events = res.stats["densification_events"]
@@ -278,8 +279,8 @@ def test_resume_is_bit_exact(tiny_scene, tmp_path: Path) -> None:
     ck = replace(cfg, checkpoint_every=30, checkpoint_dir=str(tmp_path))
     with pytest.raises(Interrupt):
         train_gaussians(start, views, ck, scene_extent=_extent(views), progress=stop_at_30)
-    assert load_checkpoint(tmp_path / "checkpoint.pt")["step"] == 30
-    resumed = train_gaussians(start, views, ck, scene_extent=_extent(views), resume=tmp_path / "checkpoint.pt")
+    assert load_checkpoint(tmp_path / "checkpoint.npz")["step"] == 30
+    resumed = train_gaussians(start, views, ck, scene_extent=_extent(views), resume=tmp_path / "checkpoint.npz")
     assert resumed.stats["resumed_from_step"] == 30
     for name, a in full.model.tensors().items():
         b = getattr(resumed.model, name)
@@ -313,7 +314,7 @@ def test_a_checkpoint_from_before_a_new_field_resumes(tiny_scene, tmp_path: Path
         older = json.loads(where["config"])
         del older["visible_adam"]  # as a checkpoint of session 18's code holds it
         where["config"] = json.dumps(older, sort_keys=True)
-    save_checkpoint(tmp_path / "checkpoint.pt", {k: v for k, v in data.items() if k not in ("format", "version")})
+    save_checkpoint(tmp_path / "checkpoint.npz", {k: v for k, v in data.items() if k not in ("format", "version")})
     resumed = train_gaussians(model, views, ck, scene_extent=_extent(views), resume=tmp_path)
     assert all(torch.equal(a, getattr(resumed.model, k)) for k, a in full.model.tensors().items())
     with pytest.raises(CheckpointError, match=r"differs in \['visible_adam'\]"):
@@ -331,7 +332,7 @@ def test_until_trains_the_first_steps_of_the_full_schedule(tiny_scene, tmp_path:
     assert [h["loss"] for h in part.history] == [h["loss"] for h in full.history[:90]]
     assert len(part.model) == full.history[89]["n_gaussians"]
     assert part.stats["densification_events"] == [e for e in full.stats["densification_events"] if e[0] < 90]
-    resumed = train_gaussians(start, views, ck, scene_extent=_extent(views), resume=tmp_path / "checkpoint.pt")
+    resumed = train_gaussians(start, views, ck, scene_extent=_extent(views), resume=tmp_path / "checkpoint.npz")
     for name, a in full.model.tensors().items():
         assert torch.equal(a, getattr(resumed.model, name)), name
     assert train_gaussians(start, views, cfg, scene_extent=_extent(views), until=500).steps == 120  # at most the run
@@ -343,7 +344,7 @@ def test_mismatched_or_corrupt_checkpoints_are_clear_errors(tiny_scene, tmp_path
     model, views, _ = tiny_scene
     cfg = TrainConfig(iters=10, densify=False, checkpoint_dir=str(tmp_path), **BASE)
     train_gaussians(model, views, cfg, scene_extent=_extent(views))
-    ckpt = tmp_path / "checkpoint.pt"
+    ckpt = tmp_path / "checkpoint.npz"
     ext = _extent(views)
     with pytest.raises(CheckpointError, match="different configuration.*ssim_lambda"):
         train_gaussians(model, views, replace(cfg, ssim_lambda=0.5), scene_extent=ext, resume=ckpt)
@@ -361,9 +362,16 @@ def test_mismatched_or_corrupt_checkpoints_are_clear_errors(tiny_scene, tmp_path
     with pytest.raises(CheckpointError, match="corrupt or truncated"):
         train_gaussians(model, views, cfg, scene_extent=ext, resume=bad)
     junk = tmp_path / "junk.pt"
-    torch.save({"hello": 1}, junk)
-    with pytest.raises(CheckpointError, match="not a Radiant training checkpoint"):
+    torch.save({"hello": 1}, junk)  # a torch archive (the format before 2026-12-25): never unpickled
+    with pytest.raises(CheckpointError, match="older, pickled format"):
         load_checkpoint(junk)
+    other = tmp_path / "other.npz"
+    np.savez(other, x=np.zeros(3))  # an archive of ours' kind, but no checkpoint
+    with pytest.raises(CheckpointError, match="not a readable training checkpoint"):
+        load_checkpoint(other)
+    np.savez(other, structure=np.frombuffer(b'{"hello": 1}', dtype=np.uint8))
+    with pytest.raises(CheckpointError, match="not a Radiant training checkpoint"):
+        load_checkpoint(other)
     with pytest.raises(CheckpointError, match="not found"):
         load_checkpoint(tmp_path / "missing.pt")
     ply = tmp_path / "model.ply"  # the model given for the checkpoint, a user's slip

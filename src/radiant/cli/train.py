@@ -48,7 +48,7 @@ def parse_image_list(spec: str) -> list[str]:
 _HELP = {
     "checkpoint_every": "save a checkpoint every N steps into --checkpoint-dir (default there: OUT.ckpt/); "
                         "0 (the default): none, or only at the end where --checkpoint-dir is given",
-    "checkpoint_dir": "folder for checkpoint.pt (default, with --checkpoint-every: OUT.ckpt/ beside --out)",
+    "checkpoint_dir": "folder for checkpoint.npz (default, with --checkpoint-every: OUT.ckpt/ beside --out)",
 }
 
 

@@ -1,16 +1,22 @@
 """Training checkpoints: one file holding everything needed to continue a run exactly.
 
-A checkpoint is a ``torch.save`` archive (loaded with ``weights_only=True``: tensors, and plain
-JSON-able values) with the parameters, the Adam states, the densification state, every RNG
-state (torch, numpy, python, the view-order generator and the background generator), the view
+A checkpoint holds the parameters, the Adam states, the densification state, every RNG state
+(torch, numpy, python, the view-order generator and the background generator), the view
 permutation and position in it, the step, the history, the configuration and fingerprints of the
 initial model and the training views, so a mismatched resume is refused. Writes are atomic.
+
+The file is pickle-free: a NumPy ``.npz`` archive (read with ``allow_pickle=False``) holding one
+array per tensor and, as UTF-8 JSON in the array ``structure``, the payload with each tensor
+replaced by a reference to its array (:func:`encode` / :func:`decode`). Until session 21 it was a
+``torch.save`` archive; one of those is refused with a clear error (loading it would unpickle).
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 import os
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -21,10 +27,9 @@ import torch
 from radiant._atomic import atomic_path
 
 FORMAT = "radiant-train-checkpoint"
-VERSION = 1
-FILENAME = "checkpoint.pt"
-
-
+VERSION = 2
+FILENAME = "checkpoint.npz"
+STRUCTURE = "structure"
 class CheckpointError(ValueError):
     """A checkpoint that cannot be read, or that belongs to another run."""
 
@@ -53,11 +58,54 @@ def views_digest(views: Sequence[Any]) -> str:
     return h.hexdigest()
 
 
+def encode(value: Any, arrays: list[np.ndarray]) -> Any:
+    """``value`` as JSON-able data, its tensors and arrays appended to ``arrays`` and replaced by
+    ``{"__tensor__": i}`` / ``{"__array__": i}``; a dict whose keys are not all plain strings (Adam's
+    state is keyed by integers) becomes ``{"__items__": [[key, value], ...]}``. Tuples become lists."""
+    if isinstance(value, torch.Tensor):
+        arrays.append(value.detach().to("cpu").contiguous().numpy())
+        return {"__tensor__": len(arrays) - 1}
+    if isinstance(value, np.ndarray):
+        arrays.append(np.ascontiguousarray(value))
+        return {"__array__": len(arrays) - 1}
+    if isinstance(value, dict):
+        if all(isinstance(k, str) and not k.startswith("__") for k in value):
+            return {k: encode(v, arrays) for k, v in value.items()}
+        return {"__items__": [[encode(k, arrays), encode(v, arrays)] for k, v in value.items()]}
+    if isinstance(value, (list, tuple)):
+        return [encode(v, arrays) for v in value]
+    if isinstance(value, (np.integer, np.floating, np.bool_)):
+        return value.item()
+    if value is None or isinstance(value, (str, bool, int, float)):
+        return value
+    raise TypeError(f"a checkpoint cannot hold a {type(value).__name__}")
+
+
+def decode(value: Any, arrays: Any) -> Any:
+    """The inverse of :func:`encode` (``arrays[f"a{i}"]`` the i-th array)."""
+    if isinstance(value, dict):
+        if "__tensor__" in value:
+            return torch.from_numpy(np.array(arrays[f"a{int(value['__tensor__'])}"]))
+        if "__array__" in value:
+            return np.array(arrays[f"a{int(value['__array__'])}"])
+        if "__items__" in value:
+            return {decode(k, arrays): decode(v, arrays) for k, v in value["__items__"]}
+        return {k: decode(v, arrays) for k, v in value.items()}
+    if isinstance(value, list):
+        return [decode(v, arrays) for v in value]
+    return value
+
+
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
     """Write ``payload`` to ``path`` atomically and durably (synced before the rename: a checkpoint
     exists to survive a crash)."""
+    arrays: list[np.ndarray] = []
+    structure = encode({"format": FORMAT, "version": VERSION, **payload}, arrays)
+    text = json.dumps(structure, allow_nan=True).encode()
+    members = {f"a{i}": a for i, a in enumerate(arrays)}
+    members[STRUCTURE] = np.frombuffer(text, dtype=np.uint8)
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        torch.save({"format": FORMAT, "version": VERSION, **payload}, f)
+        np.savez(f, allow_pickle=False, **members)  # type: ignore[arg-type]
         f.flush()
         os.fsync(f.fileno())
 
@@ -71,17 +119,24 @@ def load_checkpoint(path: Path | str) -> dict[str, Any]:
         raise CheckpointError(f"{path}: checkpoint file not found")
     with open(path, "rb") as fh:
         head = fh.read(4)
-    if head != b"PK\x03\x04":  # a torch.save archive is a zip file
+    if head != b"PK\x03\x04":  # an .npz archive is a zip file
         what = f" (it is a PLY model; a checkpoint is OUT.ckpt/{FILENAME})" if head[:3] == b"ply" else ""
         raise CheckpointError(f"{path}: not a Radiant training checkpoint{what}")
     try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many kinds (zip, pickle, EOF, runtime) for a damaged file
-        # (only the first sentence of torch's message: the rest advises weights_only=False, which
-        # would let a crafted file run code)
-        first = (str(exc).strip().splitlines() or [""])[0].split(". ")[0]
+        with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise CheckpointError(f"{path}: not a readable training checkpoint (corrupt or truncated?): {exc}") from None
+    if any(n.endswith("data.pkl") for n in names):
+        raise CheckpointError(f"{path}: a checkpoint of the older, pickled format (torch.save), which is not "
+                              "read; start that training again (checkpoints are pickle-free since 2026-12-25)")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            structure = json.loads(bytes(npz[STRUCTURE]).decode())
+            data = decode(structure, npz)
+    except (KeyError, ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
         raise CheckpointError(f"{path}: not a readable training checkpoint (corrupt or truncated?): "
-                              f"{type(exc).__name__}: {first}") from None
+                              f"{type(exc).__name__}: {exc}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a Radiant training checkpoint")
     if data.get("version") != VERSION:

@@ -99,7 +99,7 @@ class TrainConfig:
     checkpoint_every: int = 0
     """Save a checkpoint every this many steps (0: only at the end); needs checkpoint_dir."""
     checkpoint_dir: str | None = None
-    """Folder for checkpoint.pt (none: no checkpoints)."""
+    """Folder for checkpoint.npz (none: no checkpoints)."""
     num_threads: int | None = None
     """CPU threads for torch and the native rasterizer (default: leave as is)."""
 
