@@ -66,6 +66,11 @@ def test_local_run_writes_every_output_and_reuses_devices(tiny_scene: Path, tiny
     assert train["emulated_s"] == pytest.approx(2 * train["cpu_s"])
     assert 0 < train["cpu_s"] <= train["host_s"] * 1.0001
     assert d["node_id"] == "local" and lat["executor"] == "local"
+    from radiant.runtime.progress import read_device_progress
+
+    for name in ("ea-d0", "ea-d1", "eb-d0"):  # what the driver's progress line reads, up to the last step
+        steps = lat["devices"][name]["steps"]
+        assert steps > 0 and read_device_progress(out / "devices" / name) == (steps, steps)
     up = d["stages"]["upload"]
     assert up["emulated_s"] == pytest.approx(up["bytes"] / 2.5e5)
     e2e = lat["end_to_end"]["emulated_s"]

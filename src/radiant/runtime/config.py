@@ -165,7 +165,8 @@ class RunConfig:
     train_overrides: dict[str, Any] = field(default_factory=dict)
     sfm_overrides: dict[str, Any] = field(default_factory=dict)
     progress: bool = True
-    """Per-step progress bars."""
+    """While the devices train, a line in the log every 30 s with each one's step (runtime.progress);
+    False: none."""
 
     def step_rule_of(self) -> StepRule:
         """The device step rule of this run."""

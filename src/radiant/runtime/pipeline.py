@@ -42,6 +42,7 @@ from radiant.runtime.messages import (
     RegionAssignment,
     RegionPlan,
 )
+from radiant.runtime.progress import DeviceProgress, finished_devices
 from radiant.runtime.runner import Handle, RoleRunner
 from radiant.runtime.settings import RoleSettings, settings_line
 from radiant.runtime.store import clear_run_results, write_json
@@ -340,6 +341,16 @@ class Pipeline:
 
         return latency_document(self, outcome, include_planning)
 
+    def device_progress(self, out: Path, every_s: float = 30.0) -> DeviceProgress | None:
+        """A running :class:`~radiant.runtime.progress.DeviceProgress` over the devices given images,
+        or None: with ``--no-progress``, or where the devices' folders are on other machines."""
+        if not self.cfg.progress or (self.cfg.executor == "ray" and self.cfg.address is not None):
+            return None
+        folders = {n: out / "devices" / n for n, t in self.tasks.items() if t.cameras}
+        if not folders:
+            return None
+        return DeviceProgress(folders, self.log, lambda: finished_devices(folders), every_s).start()
+
     # -------------------------------------------------------------------- run
     def run(self) -> dict[str, Any]:
         """The whole pipeline; writes plan.json, latency.json, metrics.json, global.ply, report.md."""
@@ -355,9 +366,14 @@ class Pipeline:
             self.plan()
             self.write_plan(out)
             t0 = time.perf_counter()
-            dev = self.train_devices()
-            edge_h, cloud_h = self.schedule_fusion(dev)
-            outcome = self.collect(dev, edge_h, cloud_h)
+            progress = self.device_progress(out)
+            try:
+                dev = self.train_devices()
+                edge_h, cloud_h = self.schedule_fusion(dev)
+                outcome = self.collect(dev, edge_h, cloud_h)
+            finally:
+                if progress is not None:
+                    progress.stop()
             self.timings["devices_and_fusion_s"] = time.perf_counter() - t0
         except BaseException:
             self.runner.cancel_all()

@@ -134,6 +134,7 @@ class Device:
         return result
 
     def _train(self, task: DeviceTask, key: str, wd: Path | None) -> DeviceResult:
+        from radiant.runtime.progress import should_write, write_device_progress
         from radiant.train import train_from_images
         from radiant.train.checkpoint import FILENAME as CKPT
 
@@ -166,6 +167,9 @@ class Device:
                 fh.write(f"train from step {resumed_step} on node {self.node_id} (pid {os.getpid()})\n")
 
         def progress(rec: dict) -> None:
+            step = int(rec["step"]) + 1
+            if wd is not None and should_write(step, int(rec["total"])):  # read by the run's driver
+                write_device_progress(wd, step, int(rec["total"]), int(rec["n_gaussians"]))
             if fault is not None:
                 fault(int(rec["step"]))
 
