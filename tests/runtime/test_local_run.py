@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -91,6 +92,14 @@ def test_local_run_writes_every_output_and_reuses_devices(tiny_scene: Path, tiny
     logs2: list[str] = []
     LocalExecutor(config(tiny_scene, tiny_system, out), log=logs2.append).run()
     assert sum("reused its finished result" in line for line in logs2) == 3
+    assert not any("trained its devices otherwise" in line for line in logs2)
+    # the same folder with other device settings: said before the kept devices train again
+    logs3: list[str] = []
+    ex3 = LocalExecutor(config(tiny_scene, tiny_system, out), log=logs3.append)
+    ex3.setup()
+    ex3.cfg = replace(ex3.cfg, steps_scaler=2.0)  # (as a command with --steps-scaler 2 would give)
+    ex3.clear_results(out)
+    assert any("the run kept there trained its devices otherwise (steps_scaler 1.0 -> 2.0)" in line for line in logs3)
 
 
 @pytest.mark.slow

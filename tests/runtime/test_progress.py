@@ -35,7 +35,7 @@ def test_the_line_names_each_device_and_what_is_finished(tmp_path: Path) -> None
     (folders["c"] / "progress.json").write_text("{damaged")
     done = finished_devices(folders)
     assert done == {"b", "d"}
-    assert progress_line(folders, done) == "devices: a 1,100/4,400 steps (25 %), b done, c starting, d done"
+    assert progress_line(folders, done) == "devices: a 1,100/4,400 steps (25 %), b done, c not started, d done"
     # a device training again after a reused run rewrites its progress, newer than its old result
     later = time.time() + 5
     write_device_progress(folders["d"], 10, 100, 1)

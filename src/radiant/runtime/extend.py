@@ -34,6 +34,7 @@ from radiant.runtime.evaluation import Evaluator, summarize
 from radiant.runtime.messages import CloudResult
 from radiant.runtime.pipeline import FusionOutcome, Log, Pipeline, print_log, save_edge_models
 from radiant.runtime.runner import LocalRunner
+from radiant.runtime.settings import device_settings_changes, recorded_device_settings
 from radiant.runtime.store import write_json
 
 
@@ -114,30 +115,15 @@ class ExtensionPipeline(Pipeline):
         self.timings["calibrate_s"] = time.perf_counter() - t_cal
         self.device_specs = {d.name: (e.name, d) for e in self.system.edges for d in e.devices}
 
-    #: The device settings whose difference from the base run's changes what a new device makes.
-    COMPARED_DEVICE_SETTINGS = ("step_rule", "steps_per_image", "iters", "steps_scaler", "schedule", "absgrad",
-                                "grow_grad2d", "downscale", "overrides")
-
     def note_device_settings(self) -> None:
         """Say so when the new devices train otherwise than the base run's did (its latency.json's
         ``device_training``): the extension goes on as asked, but its new area is then trained unlike
         the old (``radiant run``'s default steps per image changed from 100 to 220 in session 20)."""
         path = self.run_dir / "latency.json"
-        try:
-            old = json.loads(path.read_text()).get("device_training") if path.is_file() else None
-        except (OSError, ValueError):
-            old = None
-        if not isinstance(old, dict):
-            return
-        new = self.settings.device_settings()
-        # under the same rule, the step count it does not read is no difference (iters under
-        # per_image, steps_per_image under fixed)
-        unused = {"per_image": "iters", "fixed": "steps_per_image"}.get(str(new["step_rule"])) \
-            if old.get("step_rule") == new["step_rule"] else None
-        differ = [k for k in self.COMPARED_DEVICE_SETTINGS if k != unused and k in old and old[k] != new.get(k)]
+        old = recorded_device_settings(path)
+        differ = device_settings_changes(old, self.settings.device_settings()) if old is not None else []
         if differ:
-            pairs = ", ".join(f"{k} {old[k]!r} -> {new.get(k)!r}" for k in differ)
-            self.log(f"extend: the new devices train otherwise than the base run's ({pairs}; {path}); "
+            self.log(f"extend: the new devices train otherwise than the base run's ({', '.join(differ)}; {path}); "
                      "give the base run's options to train the new area as the old")
 
     def check_old_cameras(self, old_cams: set[str]) -> None:

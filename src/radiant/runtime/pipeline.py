@@ -44,7 +44,12 @@ from radiant.runtime.messages import (
 )
 from radiant.runtime.progress import DeviceProgress, finished_devices
 from radiant.runtime.runner import Handle, RoleRunner
-from radiant.runtime.settings import RoleSettings, settings_line
+from radiant.runtime.settings import (
+    RoleSettings,
+    device_settings_changes,
+    recorded_device_settings,
+    settings_line,
+)
 from radiant.runtime.store import clear_run_results, write_json
 from radiant.runtime.transport import Link, Transport
 
@@ -294,7 +299,14 @@ class Pipeline:
         return FusionOutcome(edges, cloud_result, r.transport, devices, failed)  # type: ignore[arg-type]
 
     def clear_results(self, out: Path) -> None:
-        """Remove the earlier run's top-level results from ``out`` (``store.clear_run_results``), saying which."""
+        """Remove the earlier run's top-level results from ``out`` (``store.clear_run_results``), saying which,
+        and saying first when that run's devices trained otherwise (its latency.json ``device_training``):
+        its kept devices then train again, and its results are replaced by another run's."""
+        before = recorded_device_settings(out / "latency.json")
+        differ = device_settings_changes(before, self.settings.device_settings()) if before is not None else []
+        if differ:
+            self.log(f"{out}: the run kept there trained its devices otherwise ({', '.join(differ)}): they "
+                     "train again with this run's settings (give that run's options to continue it instead)")
         stale = clear_run_results(out, RESULT_FILES)
         if stale:
             self.log(f"{out}: replaced the results of the run there before ({', '.join(stale)})")

@@ -61,7 +61,7 @@ def finished_devices(folders: Mapping[str, Path]) -> set[str]:
 
 
 def progress_line(folders: Mapping[str, Path], done: set[str]) -> str:
-    """``devices: a 1,200/4,400 steps (27 %), b done, c starting`` for the devices of ``folders``."""
+    """``devices: a 1,200/4,400 steps (27 %), b done, c not started`` for the devices of ``folders``."""
     parts = []
     for name, folder in folders.items():
         if name in done:
@@ -69,7 +69,7 @@ def progress_line(folders: Mapping[str, Path], done: set[str]) -> str:
             continue
         seen = read_device_progress(folder)
         if seen is None:
-            parts.append(f"{name} starting")
+            parts.append(f"{name} not started")
         else:
             step, total = seen
             parts.append(f"{name} {step:,}/{total:,} steps ({100 * step / max(total, 1):.0f} %)")

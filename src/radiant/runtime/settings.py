@@ -5,7 +5,8 @@ arguments. The log, latency.json and report.md state the device training setting
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import json
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
@@ -156,3 +157,29 @@ def settings_line(d: dict[str, Any]) -> str:
     return (f"device training ({d['step_rule']} step rule): {steps} steps for a mean share of "
             f"{d['mean_share_images']} images, schedule {d['schedule']}, densify steps {start}-{stop} every {every}"
             f"{none}, absgrad {d['absgrad']}, grow_grad2d {d['grow_grad2d']}")
+
+
+#: The device settings whose difference changes what a device trains into (``device_settings``).
+COMPARED_DEVICE_SETTINGS = ("step_rule", "steps_per_image", "iters", "steps_scaler", "schedule", "absgrad",
+                            "grow_grad2d", "downscale", "overrides")
+
+
+def device_settings_changes(before: Mapping[str, Any], now: Mapping[str, Any]) -> list[str]:
+    """``"key before -> now"`` for each of :data:`COMPARED_DEVICE_SETTINGS` in which ``now`` differs
+    from ``before`` (two ``device_settings`` records, e.g. an earlier run's latency.json
+    ``device_training``); under the same step rule the step count it does not read is no difference
+    (``iters`` under per_image, ``steps_per_image`` under fixed)."""
+    unused = {"per_image": "iters", "fixed": "steps_per_image"}.get(str(now.get("step_rule"))) \
+        if before.get("step_rule") == now.get("step_rule") else None
+    return [f"{k} {before[k]!r} -> {now.get(k)!r}" for k in COMPARED_DEVICE_SETTINGS
+            if k != unused and k in before and before[k] != now.get(k)]
+
+
+def recorded_device_settings(latency_json: Path) -> dict[str, Any] | None:
+    """The ``device_training`` record of a run's latency.json, or None (no file, or none in it)."""
+    try:
+        doc = json.loads(latency_json.read_text()) if latency_json.is_file() else None
+    except (OSError, ValueError):
+        return None
+    record = doc.get("device_training") if isinstance(doc, dict) else None
+    return record if isinstance(record, dict) else None
