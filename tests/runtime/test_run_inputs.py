@@ -218,3 +218,16 @@ def test_run_refuses_to_write_into_somebody_elses_folder(tmp_path: Path, capsys:
     (foreign / "plan.json").write_text("{}")
     check_run_folder(foreign)
     check_run_folder(tmp_path / "new")  # a new folder
+
+
+def test_run_names_the_option_a_bad_value_came_from(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from radiant.cli import main
+
+    for option, value, message in (("--steps-per-image", "0", "--steps-per-image must be >= 1, got 0"),
+                                   ("--iters", "0", "--iters must be >= 1, got 0"),
+                                   ("--seed", "-1", "--seed must be >= 0, got -1"),
+                                   ("--edge-epochs", "-2", "--edge-epochs must be >= 0, got -2")):
+        assert main(["run", "--scene", str(tmp_path), "--system", "system1", "--out", str(tmp_path / "r"),
+                     option, value]) == 2
+        assert f"radiant run: error: {message}" in capsys.readouterr().err, option
+    assert not (tmp_path / "r").exists()

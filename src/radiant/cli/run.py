@@ -86,19 +86,33 @@ def run_config_from_args(args: argparse.Namespace, out: Path | None = None) -> A
     from radiant.runtime.config import Fault, RunConfig
 
     run_dir = Path(out if out is not None else args.out)
-    return RunConfig(
-        scene=Path(args.scene), system=resolve_system_path(args.system), out=run_dir, planner=args.planner,
-        steps_scaler=1.0 if args.steps_scaler is None else args.steps_scaler, iters=args.iters,
-        epochs=args.epochs, edge_epochs=args.edge_epochs, cloud_epochs=args.cloud_epochs, downscale=args.downscale, sfm_max_size=args.sfm_max_size, sfm_fallback_per_image=args.sfm_fallback_per_image, edge_mode=args.edge_fusion, cloud_mode=args.cloud_fusion,
-        schedule=args.schedule, optimise=args.optimise,
-        aggregation=args.aggregation, fusion_adam=args.fusion_adam, seed=args.seed, backend=args.backend, num_threads=args.threads,
-        with_lpips=not args.no_lpips, progress=not args.no_progress, executor=args.executor, address=args.address,
-        checkpoint_every=args.checkpoint_every, retries=args.retries, on_device_failure=args.on_device_failure,
-        faults=tuple(Fault.parse(f) for f in args.inject_fault or ()),
-        image_roots=parse_image_roots(args.images_root), step_rule=args.step_rule,
-        steps_per_image=args.steps_per_image, profile=args.profile,
-        profile_cache=None if args.profile_cache is None else Path(args.profile_cache),
-        profile_counts=parse_counts(args.profile_counts))
+    try:
+        return RunConfig(
+            scene=Path(args.scene), system=resolve_system_path(args.system), out=run_dir, planner=args.planner,
+            steps_scaler=1.0 if args.steps_scaler is None else args.steps_scaler, iters=args.iters,
+            epochs=args.epochs, edge_epochs=args.edge_epochs, cloud_epochs=args.cloud_epochs, downscale=args.downscale, sfm_max_size=args.sfm_max_size, sfm_fallback_per_image=args.sfm_fallback_per_image, edge_mode=args.edge_fusion, cloud_mode=args.cloud_fusion,
+            schedule=args.schedule, optimise=args.optimise,
+            aggregation=args.aggregation, fusion_adam=args.fusion_adam, seed=args.seed, backend=args.backend, num_threads=args.threads,
+            with_lpips=not args.no_lpips, progress=not args.no_progress, executor=args.executor, address=args.address,
+            checkpoint_every=args.checkpoint_every, retries=args.retries, on_device_failure=args.on_device_failure,
+            faults=tuple(Fault.parse(f) for f in args.inject_fault or ()),
+            image_roots=parse_image_roots(args.images_root), step_rule=args.step_rule,
+            steps_per_image=args.steps_per_image, profile=args.profile,
+            profile_cache=None if args.profile_cache is None else Path(args.profile_cache),
+            profile_counts=parse_counts(args.profile_counts))
+    except ValueError as exc:  # RunConfig names its fields: name the option the user gave instead
+        raise ValueError(_option_named(str(exc), args)) from None
+
+
+def _option_named(message: str, args: argparse.Namespace) -> str:
+    """``message`` with a leading RunConfig field name (``steps_per_image must be ...``) written as the
+    command's option (``--steps-per-image must be ...``) where the command has one."""
+    field, sep, rest = message.partition(" ")
+    renamed = {"num_threads": "threads", "edge_mode": "edge_fusion", "cloud_mode": "cloud_fusion"}
+    dest = renamed.get(field, field)
+    if sep and rest.startswith("must ") and hasattr(args, dest) and field.isidentifier():
+        return f"--{dest.replace('_', '-')} {rest}"
+    return message
 
 
 def parse_counts(text: str | None) -> tuple[int, ...]:

@@ -198,6 +198,10 @@ class RunConfig:
             raise ValueError(f"unknown step rule {self.step_rule!r} (fixed or per_image)")
         if self.steps_per_image < 1:
             raise ValueError(f"steps_per_image must be >= 1, got {self.steps_per_image}")
+        if self.iters < 1:  # (read by the fixed rule; a step count all the same)
+            raise ValueError(f"iters must be >= 1, got {self.iters}")
+        if self.seed < 0:
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
         if any(int(k) < 1 for k in self.profile_counts):
             raise ValueError(f"profile counts must be positive, got {list(self.profile_counts)}")
         if self.faults and self.executor != "ray":
