@@ -52,7 +52,7 @@ def test_local_run_writes_every_output_and_reuses_devices(tiny_scene: Path, tiny
     assert {r["edge"] for r in plan["regions"]} == {"ea", "eb"}
     assigned = [c for r in plan["regions"] for d in r["devices"] for c in d["cameras"]]
     assert sorted(assigned) == sorted(ex.train_names)  # every training camera on exactly one device
-    assert plan["scene"] == str(tiny_scene.resolve())
+    assert plan["scene"] == str(tiny_scene.resolve()) and plan["system"] == str(tiny_system.resolve())
     # the imbalance reported is the kept plan's (ARP keeps its best iteration, not its last)
     totals = np.array([r["predicted"]["total"] for r in plan["regions"] if r["cameras"]])
     assert plan["final_imbalance"] == pytest.approx(np.max(np.abs(totals - totals.mean())) / totals.mean())

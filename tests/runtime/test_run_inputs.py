@@ -231,3 +231,22 @@ def test_run_names_the_option_a_bad_value_came_from(tmp_path: Path, capsys: pyte
                      option, value]) == 2
         assert f"radiant run: error: {message}" in capsys.readouterr().err, option
     assert not (tmp_path / "r").exists()
+
+
+def test_resume_takes_the_runs_scene_and_system_from_its_plan(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    import argparse
+
+    from radiant.cli import main
+    from radiant.cli.run import fill_from_run
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "plan.json").write_text(json.dumps({"scene": "/data/survey", "system": "/systems/s.yaml"}))
+    args = argparse.Namespace(scene=None, system="/other.yaml")
+    fill_from_run(args, run)
+    assert (args.scene, args.system) == ("/data/survey", "/other.yaml")  # what is given stays
+    (run / "plan.json").write_text(json.dumps({"scene": "/data/survey"}))  # a plan of before 2026-12-25
+    with pytest.raises(ValueError, match="does not record the run's system"):
+        fill_from_run(argparse.Namespace(scene=None, system=None), run)
+    assert main(["run", "--out", str(tmp_path / "new")]) == 2
+    assert "required: --scene, --system (or --resume RUNDIR)" in capsys.readouterr().err

@@ -115,6 +115,26 @@ def _option_named(message: str, args: argparse.Namespace) -> str:
     return message
 
 
+def fill_from_run(args: argparse.Namespace, run_dir: Path) -> None:
+    """``--scene`` and ``--system`` not given with ``--resume``: the run's own, from its plan.json (the
+    other options are the command's; a device setting unlike the run's is named before its devices
+    train again, ``Pipeline.clear_results``)."""
+    import json
+
+    path = run_dir / "plan.json"
+    try:
+        plan = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--resume {run_dir}: {path} is not readable ({exc})") from None
+    for key in ("scene", "system"):
+        if getattr(args, key) is None:
+            value = plan.get(key) if isinstance(plan, dict) else None
+            if not isinstance(value, str):
+                raise ValueError(f"--resume {run_dir}: {path} does not record the run's {key} (written before "
+                                 f"2026-12-25): give --{key}")
+            setattr(args, key, value)
+
+
 def parse_counts(text: str | None) -> tuple[int, ...]:
     """``--profile-counts 4,8,16`` -> (4, 8, 16)."""
     if not text:
@@ -171,6 +191,11 @@ def run_main(args: argparse.Namespace) -> int:
         raise ValueError("--out RUNDIR is required (or --resume RUNDIR)")
     if args.resume is not None and not Path(args.resume, "plan.json").is_file():
         raise ValueError(f"--resume {args.resume}: not a run folder (no plan.json); start it with --out")
+    if args.resume is not None:
+        fill_from_run(args, Path(args.resume))
+    missing = [f"--{k}" for k in ("scene", "system") if getattr(args, k) is None]
+    if missing:
+        raise ValueError(f"the following arguments are required: {', '.join(missing)} (or --resume RUNDIR)")
     check_run_folder(Path(out))
     cfg = run_config_from_args(args, Path(out))
     ex = make_executor(cfg)
@@ -188,8 +213,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                     "RUNDIR/{plan.json, latency.json, metrics.json, global.ply, report.md}. Each role keeps its "
                     "work in RUNDIR as it goes (devices/, edges/, cloud/); the same command again, or --resume "
                     "RUNDIR, reuses finished devices and continues interrupted ones from their checkpoints.")
-    p.add_argument("--scene", required=True, help=_doc("scene"))
-    p.add_argument("--system", required=True, help=_doc("system"))
+    p.add_argument("--scene", default=None, help=_doc("scene") + " (required, but with --resume: the run's)")
+    p.add_argument("--system", default=None, help=_doc("system") + " (required, but with --resume: the run's)")
     p.add_argument("--out", default=None, help=_doc("out"))
     p.add_argument("--resume", default=None, metavar="RUNDIR", help="continue a stopped run in RUNDIR")
     add_epoch_options(p)

@@ -205,6 +205,7 @@ class Pipeline:
                              rp.cloud_aggregate, rp.bounds, rp.step, rp.iterations, rp.converged, rp.start_times)
         self.plan_json = self.plan_obj.to_json(self.train_names)
         self.plan_json["scene"] = str(Path(self.cfg.scene).resolve())  # where `radiant view RUNDIR` finds the cameras
+        self.plan_json["system"] = str(Path(self.cfg.system).resolve())  # what `radiant run --resume RUNDIR` runs
         self.timings["plan_s"] = time.perf_counter() - t0
         how = ("no ARP: the even split" if rp.planner == "even" else f"after {rp.iterations} ARP iterations"
                f"{'' if rp.converged else ' (the best plan seen; short of its threshold)'}")
