@@ -131,3 +131,8 @@ def test_cli_extends_with_test_between(pair: tuple[Path, Path], tmp_path: Path,
     assert main(["scene", "synth", "--extend-of", str(base), "--out", str(out), "--test-between", "--quiet"]) == 0
     assert "wrote extended synthetic scene" in capsys.readouterr().out
     assert json.loads((out / "scene.json").read_text())["extension"]["test_between"]
+    # what an extension takes from BASE is not an option of it
+    assert main(["scene", "synth", "--extend-of", str(base), "--out", str(tmp_path / "x"), "--cameras", "50",
+                 "--width", "64"]) == 2
+    assert "--cameras, --width: an extension takes these from BASE's scene.json" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

@@ -20,10 +20,14 @@ from radiant.cli import CLIError
 
 
 def _read_doc(path: Path) -> dict[str, Any]:
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder, not a profiles file")
     try:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
         raise FileNotFoundError(f"profiles file {path} not found") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text file (a profiles file is JSON)") from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not valid JSON: {exc}") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("classes"), dict):

@@ -8,6 +8,10 @@ import os
 import time
 from pathlib import Path
 
+#: ``scene synth``'s defaults for what an extension takes from BASE instead (given with --extend-of: an error).
+SYNTH_DEFAULTS: dict[str, object] = {"seed": 0, "cameras": 200, "width": 160, "height": 120, "points": 10000,
+                                     "extent": 50.0, "binary": False}
+
 
 def _positive_int(text: str) -> int:
     try:
@@ -29,16 +33,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
         "it as a COLMAP scene: images/, sparse/0/ (cameras, images, points3D) and scene.json.",
     )
     s.add_argument("--out", required=True, type=Path, help="output scene folder (created)")
-    s.add_argument("--seed", type=int, default=0, help="world and survey seed (default 0)")
-    s.add_argument("--cameras", type=_positive_int, default=200, help="number of views (default 200)")
-    s.add_argument("--width", type=_positive_int, default=160, help="image width in pixels (default 160)")
-    s.add_argument("--height", type=_positive_int, default=120, help="image height in pixels (default 120)")
+    d = SYNTH_DEFAULTS
+    s.add_argument("--seed", type=int, default=d["seed"], help="world and survey seed (default 0)")
+    s.add_argument("--cameras", type=_positive_int, default=d["cameras"], help="number of views (default 200)")
+    s.add_argument("--width", type=_positive_int, default=d["width"], help="image width in pixels (default 160)")
+    s.add_argument("--height", type=_positive_int, default=d["height"], help="image height in pixels (default 120)")
     s.add_argument("--binary", action="store_true", help="write sparse/0/*.bin instead of *.txt")
     s.add_argument(
-        "--points", type=int, default=10000, help="sparse points, split over the images (default 10000)"
+        "--points", type=int, default=d["points"], help="sparse points, split over the images (default 10000)"
     )
     s.add_argument(
-        "--extent", type=float, default=50.0, help="half-size of the square ground area (default 50)"
+        "--extent", type=float, default=d["extent"], help="half-size of the square ground area (default 50)"
     )
     s.add_argument(
         "--workers",
@@ -79,6 +84,12 @@ def _run_synth(args: argparse.Namespace) -> int:
         raise ValueError("--fraction and --test-between describe an extension: give --extend-of BASE with them")
     if args.extend_of is not None:
         from radiant.data.synth.extend import extend_synthetic_scene
+
+        given = [f"--{k}" for k in ("cameras", "width", "height", "seed", "points", "extent", "binary")
+                 if getattr(args, k) != SYNTH_DEFAULTS[k]]
+        if given:  # the extension takes all of these from BASE (its new cameras: --fraction of BASE's)
+            raise ValueError(f"{', '.join(given)}: an extension takes these from BASE's scene.json; leave them out "
+                             "with --extend-of (--fraction sets the new cameras, as a share of BASE's)")
 
         out = extend_synthetic_scene(
             args.extend_of, args.out, fraction=0.5 if args.fraction is None else args.fraction, test_between=args.test_between, workers=args.workers,
