@@ -72,6 +72,7 @@ def test_local_run_writes_every_output_and_reuses_devices(tiny_scene: Path, tiny
     for name in ("ea-d0", "ea-d1", "eb-d0"):  # what the driver's progress line reads, up to the last step
         steps = lat["devices"][name]["steps"]
         assert steps > 0 and read_device_progress(out / "devices" / name) == (steps, steps)
+        assert not (out / "devices" / name / "checkpoint").exists()  # finished: its result is what is kept
     up = d["stages"]["upload"]
     assert up["emulated_s"] == pytest.approx(up["bytes"] / 2.5e5)
     e2e = lat["end_to_end"]["emulated_s"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -131,6 +132,8 @@ class Device:
         result = self._train(task, key, wd)
         if wd is not None:
             store.save_message(wd / "result.rdnt", result, key)
+            # the result is what a rerun reuses: the checkpoints it was trained through are not read again
+            shutil.rmtree(wd / "checkpoint", ignore_errors=True)
         return result
 
     def _train(self, task: DeviceTask, key: str, wd: Path | None) -> DeviceResult:
