@@ -212,6 +212,13 @@ def test_a_host_that_is_not_this_machine_s_is_an_error_with_any_port() -> None:
         check_port("127.0.0.1", 70000)
 
 
+def test_a_host_that_is_no_address_is_refused_without_the_exposure_warning(tmp_path: Path,
+                                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["view", str(tmp_path / "m.ply"), "--host", "999.0.0.1"]) == 2
+    err = capsys.readouterr().err
+    assert "--host 999.0.0.1: not an address of this machine" in err and "warning" not in err
+
+
 @pytest.mark.parametrize("case", ["missing", "not_3dgs", "unknown_model", "not_ply", "no_global", "bad_plan",
                                   "wrong_scene"])
 def test_bad_input_errors(run_dir: Path, tmp_path: Path, case: str, capsys: pytest.CaptureFixture[str]) -> None:

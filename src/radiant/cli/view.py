@@ -32,11 +32,11 @@ def run(args: argparse.Namespace) -> int:
     def log(msg: str) -> None:
         print(f"[radiant view] {msg}", file=sys.stderr, flush=True)
 
-    if not is_loopback(args.host):
-        log(f"warning: serving on {args.host}, not loopback: anyone who can reach this machine on port "
-            f"{args.port} can see the model and the camera poses")
     try:
         check_port(args.host, args.port)  # before the models load (start_viewer checks again, at once)
+        if not is_loopback(args.host):  # (after the check: a host that is no address is refused, not warned of)
+            log(f"warning: serving on {args.host}, not loopback: anyone who can reach this machine on port "
+                f"{args.port} can see the model and the camera poses")
         content = load_view_content(args.target, args.scene)
         for note in content.notes:
             log(note)
