@@ -282,3 +282,14 @@ def test_held_out_views_skip_line_starts_on_the_default_survey() -> None:
     assert moved and {index[n] for n in names} == (plain - moved) | {i + 1 for i in moved}
     with pytest.raises(ValueError, match="every must be"):
         held_out_views(survey, every=0)
+
+
+def test_cli_names_the_option_of_a_bad_value(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from radiant.cli import main
+
+    for option, value, message in (("--points", "-1", "--points must be >= 0, got -1"),
+                                   ("--extent", "0", "--extent must be a positive number, got 0.0"),
+                                   ("--seed", "-3", "--seed must be >= 0, got -3")):
+        assert main(["scene", "synth", "--out", str(tmp_path / "s"), option, value, "--quiet"]) == 2
+        assert f"radiant scene: error: {message}" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()

@@ -77,6 +77,24 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
 
 
 def _run_synth(args: argparse.Namespace) -> int:
+    try:
+        return _synth(args)
+    except ValueError as exc:  # the generator names its parameters: name the command's options
+        raise ValueError(_option_named(str(exc), args)) from None
+
+
+def _option_named(message: str, args: argparse.Namespace) -> str:
+    """``synthetic scene: points must be >= 0, got -1`` -> ``--points must be >= 0, got -1`` where the
+    command has that option."""
+    for prefix in ("synthetic scene: ", "synthetic extension: "):
+        if message.startswith(prefix):
+            field, sep, rest = message[len(prefix):].partition(" ")
+            if sep and rest.startswith("must ") and hasattr(args, field):
+                return f"--{field.replace('_', '-')} {rest}"
+    return message
+
+
+def _synth(args: argparse.Namespace) -> int:
     from radiant.data.synth import make_synthetic_scene
 
     t0 = time.perf_counter()
