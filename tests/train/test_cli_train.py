@@ -133,8 +133,9 @@ def test_eval_and_render_refuse_bad_options_and_empty_models(scene_dir: Path, tm
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
     for command, out, option, message in (
-            ("eval", tmp_path / "e.json", ["--threads", "0"], "--threads must be >= 1, got 0"),
-            ("render", tmp_path / "r", ["--threads", "-1"], "--threads must be >= 1, got -1"),
+            ("eval", tmp_path / "e.json", ["--threads", "0"], "--threads must be positive, got 0"),
+            ("render", tmp_path / "r", ["--threads", "-1"], "--threads must be positive, got -1"),
+            ("eval", tmp_path / "e.json", ["--threads", "100000"], "--threads must be at most 1024"),
             ("eval", tmp_path, [], f"--out {tmp_path}: is a folder; give the file to write"),
             ("eval", a_file / "e.json", [], f"{a_file} is a file, not a folder"),
             ("render", a_file, [], f"--out {a_file}: is a file; give the folder to write")):

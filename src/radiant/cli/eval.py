@@ -43,12 +43,13 @@ def split_cameras(scene: Any, split: str) -> list[Any]:
 
 def run(args: argparse.Namespace) -> int:
     from radiant._atomic import check_output, write_json_atomic
+    from radiant._threads import threads_problem
     from radiant.data import ImageLoader, load_scene
     from radiant.gaussians.ply import load_ply
     from radiant.train import evaluate, set_threads
 
-    if args.threads is not None and args.threads < 1:
-        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    if (why := threads_problem(args.threads)) is not None:
+        raise ValueError(f"--threads {why}")
     check_output(args.out, "--out")
     set_threads(args.threads)
     scene = load_scene(args.scene)

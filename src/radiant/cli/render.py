@@ -39,13 +39,14 @@ def _write_png_atomic(path: Path, pixels: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from radiant._atomic import check_output, write_json_atomic
+    from radiant._threads import threads_problem
     from radiant.cli.eval import split_cameras
     from radiant.data import ImageLoader, load_scene
     from radiant.gaussians.ply import load_ply
     from radiant.train import iter_renders, parse_background, set_threads, to_uint8
 
-    if args.threads is not None and args.threads < 1:
-        raise ValueError(f"--threads must be >= 1, got {args.threads}")
+    if (why := threads_problem(args.threads)) is not None:
+        raise ValueError(f"--threads {why}")
     check_output(args.out, "--out", folder=True)
     set_threads(args.threads)
     scene = load_scene(args.scene)

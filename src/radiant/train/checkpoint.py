@@ -30,6 +30,8 @@ FORMAT = "radiant-train-checkpoint"
 VERSION = 2
 FILENAME = "checkpoint.npz"
 STRUCTURE = "structure"
+
+
 class CheckpointError(ValueError):
     """A checkpoint that cannot be read, or that belongs to another run."""
 
@@ -85,9 +87,9 @@ def decode(value: Any, arrays: Any) -> Any:
     """The inverse of :func:`encode` (``arrays[f"a{i}"]`` the i-th array)."""
     if isinstance(value, dict):
         if "__tensor__" in value:
-            return torch.from_numpy(np.array(arrays[f"a{int(value['__tensor__'])}"]))
+            return torch.from_numpy(arrays[f"a{int(value['__tensor__'])}"])  # (each read is a fresh array)
         if "__array__" in value:
-            return np.array(arrays[f"a{int(value['__array__'])}"])
+            return arrays[f"a{int(value['__array__'])}"]
         if "__items__" in value:
             return {decode(k, arrays): decode(v, arrays) for k, v in value["__items__"]}
         return {k: decode(v, arrays) for k, v in value.items()}
@@ -123,17 +125,15 @@ def load_checkpoint(path: Path | str) -> dict[str, Any]:
         what = f" (it is a PLY model; a checkpoint is OUT.ckpt/{FILENAME})" if head[:3] == b"ply" else ""
         raise CheckpointError(f"{path}: not a Radiant training checkpoint{what}")
     try:
-        with zipfile.ZipFile(path) as zf:
-            names = zf.namelist()
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise CheckpointError(f"{path}: not a readable training checkpoint (corrupt or truncated?): {exc}") from None
-    if any(n.endswith("data.pkl") for n in names):
-        raise CheckpointError(f"{path}: a checkpoint of the older, pickled format (torch.save), which is not "
-                              "read; start that training again (checkpoints are pickle-free since 2026-12-25)")
-    try:
         with np.load(path, allow_pickle=False) as npz:
+            if any(n.endswith("data.pkl") for n in npz.files):  # a torch.save archive: never unpickled
+                raise CheckpointError(f"{path}: a checkpoint of the older, pickled format (torch.save), which is "
+                                      "not read; start that training again (checkpoints are pickle-free since "
+                                      "2026-12-25)")
             structure = json.loads(bytes(npz[STRUCTURE]).decode())
             data = decode(structure, npz)
+    except CheckpointError:
+        raise
     except (KeyError, ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
         raise CheckpointError(f"{path}: not a readable training checkpoint (corrupt or truncated?): "
                               f"{type(exc).__name__}: {exc}") from None

@@ -22,6 +22,7 @@ import torch
 from torch import Tensor
 
 from radiant._malloc import retain_freed_memory
+from radiant._threads import threads_problem
 from radiant.data import Camera
 from radiant.gaussians import GaussianModel
 from radiant.train.checkpoint import FILENAME
@@ -68,8 +69,8 @@ def set_threads(n: int | None) -> None:
     """Use ``n`` CPU threads in torch and, if it has the setting, the native rasterizer."""
     if n is None:
         return
-    if n < 1:
-        raise ValueError(f"the number of threads must be >= 1, got {n}")
+    if (why := threads_problem(n)) is not None:
+        raise ValueError(f"the number of threads {why}")
     torch.set_num_threads(n)
     import radiant.render as render
 
