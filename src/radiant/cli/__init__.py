@@ -53,6 +53,21 @@ class CLIError(Exception):
     """A user-facing error: printed without a traceback, exit code 2."""
 
 
+def option_named(message: str, args: argparse.Namespace, *, prefixes: Sequence[str] = ("",),
+                 renamed: dict[str, str] | None = None) -> str:
+    """``message`` of a configuration's own check, whose first word after one of ``prefixes`` names
+    its parameter (``steps_per_image must be >= 1``), with that word written as the command's option
+    (``--steps-per-image must be >= 1``) where ``args`` has it (``renamed``: parameter -> option
+    destination where they differ); any other message as it is."""
+    for prefix in prefixes:
+        if message.startswith(prefix):
+            field, sep, rest = message[len(prefix):].partition(" ")
+            dest = (renamed or {}).get(field, field)
+            if sep and rest.startswith("must ") and field.isidentifier() and hasattr(args, dest):
+                return f"--{dest.replace('_', '-')} {rest}"
+    return message
+
+
 def build_parser(load: Iterable[str] | None = None) -> argparse.ArgumentParser:
     """The parser with every subcommand; the full sub-parsers of ``load`` (default: all of them).
 

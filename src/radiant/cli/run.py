@@ -12,6 +12,8 @@ import functools
 from pathlib import Path
 from typing import Any
 
+from radiant.cli import option_named
+
 #: ``radiant.aggregate.strategy.FUSION_MODES``, spelled out: importing it loads torch (a test checks they agree)
 FUSION_CHOICES = ("aggregate", "merge", "merge-footprint")
 
@@ -81,6 +83,10 @@ def parse_image_roots(items: list[str] | None) -> dict[str, Path]:
     return out
 
 
+#: RunConfig fields whose option has another destination (``option_named``).
+OPTION_DESTS = {"num_threads": "threads", "edge_mode": "edge_fusion", "cloud_mode": "cloud_fusion"}
+
+
 def run_config_from_args(args: argparse.Namespace, out: Path | None = None) -> Any:
     from radiant.plan.system import resolve_system_path
     from radiant.runtime.config import Fault, RunConfig
@@ -101,18 +107,7 @@ def run_config_from_args(args: argparse.Namespace, out: Path | None = None) -> A
             profile_cache=None if args.profile_cache is None else Path(args.profile_cache),
             profile_counts=parse_counts(args.profile_counts))
     except ValueError as exc:  # RunConfig names its fields: name the option the user gave instead
-        raise ValueError(_option_named(str(exc), args)) from None
-
-
-def _option_named(message: str, args: argparse.Namespace) -> str:
-    """``message`` with a leading RunConfig field name (``steps_per_image must be ...``) written as the
-    command's option (``--steps-per-image must be ...``) where the command has one."""
-    field, sep, rest = message.partition(" ")
-    renamed = {"num_threads": "threads", "edge_mode": "edge_fusion", "cloud_mode": "cloud_fusion"}
-    dest = renamed.get(field, field)
-    if sep and rest.startswith("must ") and hasattr(args, dest) and field.isidentifier():
-        return f"--{dest.replace('_', '-')} {rest}"
-    return message
+        raise ValueError(option_named(str(exc), args, renamed=OPTION_DESTS)) from None
 
 
 def fill_from_run(args: argparse.Namespace, run_dir: Path) -> None:

@@ -8,6 +8,8 @@ import os
 import time
 from pathlib import Path
 
+from radiant.cli import option_named
+
 #: ``scene synth``'s defaults for what an extension takes from BASE instead (given with --extend-of: an error).
 SYNTH_DEFAULTS: dict[str, object] = {"seed": 0, "cameras": 200, "width": 160, "height": 120, "points": 10000,
                                      "extent": 50.0, "binary": False}
@@ -80,18 +82,7 @@ def _run_synth(args: argparse.Namespace) -> int:
     try:
         return _synth(args)
     except ValueError as exc:  # the generator names its parameters: name the command's options
-        raise ValueError(_option_named(str(exc), args)) from None
-
-
-def _option_named(message: str, args: argparse.Namespace) -> str:
-    """``synthetic scene: points must be >= 0, got -1`` -> ``--points must be >= 0, got -1`` where the
-    command has that option."""
-    for prefix in ("synthetic scene: ", "synthetic extension: "):
-        if message.startswith(prefix):
-            field, sep, rest = message[len(prefix):].partition(" ")
-            if sep and rest.startswith("must ") and hasattr(args, field):
-                return f"--{field.replace('_', '-')} {rest}"
-    return message
+        raise ValueError(option_named(str(exc), args, prefixes=("synthetic scene: ", "synthetic extension: "))) from None
 
 
 def _synth(args: argparse.Namespace) -> int:
