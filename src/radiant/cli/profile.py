@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 from pathlib import Path
 from typing import Any
@@ -20,16 +19,12 @@ from radiant.cli import CLIError
 
 
 def _read_doc(path: Path) -> dict[str, Any]:
-    if path.is_dir():
-        raise ValueError(f"{path}: is a folder, not a profiles file")
+    from radiant.plan.profiles import read_profiles_document
+
     try:
-        doc = json.loads(path.read_text())
+        doc = read_profiles_document(path)
     except FileNotFoundError:
         raise FileNotFoundError(f"profiles file {path} not found") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"{path}: not a text file (a profiles file is JSON)") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON: {exc}") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("classes"), dict):
         raise ValueError(f"{path}: not a profiles file (no 'classes' mapping)")
     return doc

@@ -117,18 +117,24 @@ def parse_profiles(doc: Any, source: str = "<profiles>") -> Profiles:
     return Profiles(host, classes, dict(root))
 
 
-def load_profiles(path: str | Path) -> Profiles:
+def read_profiles_document(path: str | Path) -> Any:
+    """The JSON document of a profiles file, unchecked (:func:`parse_profiles` checks it);
+    :class:`PlanFileError` for a folder, a binary file or invalid JSON. FileNotFoundError
+    propagates: callers name the option it came from."""
     p = Path(path)
     if p.is_dir():
         raise PlanFileError(f"{p}: is a folder, not a profiles file")
     try:
-        text = p.read_text()  # FileNotFoundError propagates; callers name the field
+        text = p.read_text()
     except UnicodeDecodeError:
         raise PlanFileError(f"{p}: not a text file (a profiles file is JSON)") from None
     try:
-        doc = json.loads(text)
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise PlanFileError(f"{p}: not valid JSON: {exc}") from None
-    return parse_profiles(doc, str(p))
+
+
+def load_profiles(path: str | Path) -> Profiles:
+    return parse_profiles(read_profiles_document(path), str(Path(path)))
 
 

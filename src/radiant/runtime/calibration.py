@@ -363,9 +363,7 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
         return system, ProfileChoice("assumed", system.source)
     if profile != "calibrate":
         path = Path(profile)
-        if path.is_dir():
-            raise ValueError(f"--profile {path}: is a folder, not a profiles file")
-        if not path.is_file():
+        if not path.exists():  # (a folder is refused by load_profiles, naming it)
             raise FileNotFoundError(f"--profile {path}: profiles file not found")
         sys2, _host, doc = apply_profile(system, path, job)
         return sys2, _choice("file", path, doc, 0.0)
