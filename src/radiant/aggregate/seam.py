@@ -12,8 +12,8 @@ change. With the new regions' union ``U_new`` and a margin ``m``:
   plain concatenation and retraining (:func:`~radiant.aggregate.retrain.aggregate_models`).
   ``radiant extend`` retrains the plain concatenation on every seam view and then compacts it
   (``ownership="none"``, ``retrain="all"``: docs/hierarchy.md, sessions 20 and 21). The old
-  part's views are the old model's seam Gaussians rendered alone at the old cameras whose footprint meets ``Z``, each new model's
-  are its own renderings at its cameras; no image is read;
+  part's views are the old model's seam Gaussians rendered alone at the old cameras whose
+  footprint meets ``Z``, each new model's are its own renderings at its cameras; no image is read;
 * every other old Gaussian is kept as it is, bit for bit, and concatenated back first;
 * a new model's Gaussians whose ground position lies outside ``Z`` are dropped: no new view shows
   that ground (its footprints end within ``Z``), so they are floaters of the new devices' training,

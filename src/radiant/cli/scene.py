@@ -36,16 +36,16 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     )
     s.add_argument("--out", required=True, type=Path, help="output scene folder (created)")
     d = SYNTH_DEFAULTS
-    s.add_argument("--seed", type=int, default=d["seed"], help="world and survey seed (default 0)")
-    s.add_argument("--cameras", type=_positive_int, default=d["cameras"], help="number of views (default 200)")
-    s.add_argument("--width", type=_positive_int, default=d["width"], help="image width in pixels (default 160)")
-    s.add_argument("--height", type=_positive_int, default=d["height"], help="image height in pixels (default 120)")
+    s.add_argument("--seed", type=int, default=d["seed"], help=f"world and survey seed (default {d['seed']})")
+    s.add_argument("--cameras", type=_positive_int, default=d["cameras"], help=f"number of views (default {d['cameras']})")
+    s.add_argument("--width", type=_positive_int, default=d["width"], help=f"image width in pixels (default {d['width']})")
+    s.add_argument("--height", type=_positive_int, default=d["height"], help=f"image height in pixels (default {d['height']})")
     s.add_argument("--binary", action="store_true", help="write sparse/0/*.bin instead of *.txt")
     s.add_argument(
-        "--points", type=int, default=d["points"], help="sparse points, split over the images (default 10000)"
+        "--points", type=int, default=d["points"], help=f"sparse points, split over the images (default {d['points']})"
     )
     s.add_argument(
-        "--extent", type=float, default=d["extent"], help="half-size of the square ground area (default 50)"
+        "--extent", type=float, default=d["extent"], help=f"half-size of the square ground area (default {d['extent']})"
     )
     s.add_argument(
         "--workers",
