@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -169,6 +170,58 @@ def test_a_run_stopped_by_sigint_resumes_without_retraining_finished_devices(tin
         assert f"device {name}: reused its finished result" in again.stderr
         assert len((out / "devices" / name / "attempts.log").read_text().splitlines()) == 1
     assert np.isfinite(json.loads((out / "metrics.json").read_text())["overall"]["psnr"])
+
+
+def ray_processes() -> set[str]:
+    """(pid, command line) of this machine's Ray processes: raylets, GCS servers, workers."""
+    found = set()
+    for proc in Path("/proc").iterdir():
+        try:
+            cmdline = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if proc.name.isdigit() and ("ray::" in cmdline or "/raylet" in cmdline or "gcs_server" in cmdline):
+            found.add(f"{proc.name} {cmdline[:120]}")
+    return found
+
+
+@pytest.mark.parametrize("sig, code, how", [(signal.SIGTERM, 143, "SIGTERM"), (signal.SIGINT, 130, "Ctrl-C")])
+def test_a_ray_run_stopped_by_a_signal_ends_in_one_line_and_leaves_no_actor(
+        sig: int, code: int, how: str, tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    """Under Ray, SIGTERM met Ray's native failure-signal handler (a stack dump, no clean-up), and
+    either signal left Ray's "Task RoleActor.call failed ... will be retried" line for every
+    unfinished call; now each ends as the local executor does, in the command's one line."""
+    out = tmp_path / "run"
+    cmd = [str(Path(sys.executable).parent / "radiant"), "run", "--scene", str(tiny_scene), "--system",
+           str(tiny_system), "--out", str(out), "--executor", "ray", "--iters", "3000", "--epochs", "1",
+           "--no-lpips", "--no-progress", "--threads", "1", "--profile", "assumed"]
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}  # its own local instance
+    before = ray_processes()
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
+                            env={**env, "PYTHONUNBUFFERED": "1"},
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # (as above)
+    assert proc.stderr is not None
+    lines = []
+    for line in proc.stderr:  # the devices have their tasks once their images are listed
+        lines.append(line)
+        if re.match(r"\[radiant\] device \S+ \(.*\): \d+ images", line):
+            break
+    else:
+        pytest.fail("the run ended before its devices started:\n" + "".join(lines))
+    time.sleep(2.0)
+    proc.send_signal(sig)
+    rest, = proc.communicate(timeout=120)[1:]
+    err = "".join(lines) + rest
+    assert proc.returncode == code, err[-3000:]
+    assert f"radiant run: interrupted ({how})" in err
+    for noise in ("will be retried", "SIGTERM received", "Traceback", "stack trace"):
+        assert noise not in err, err[-3000:]
+    assert not (out / "metrics.json").exists()
+    # its Ray instance (raylet, GCS, the role actors) went with it
+    deadline = time.time() + 20
+    while (left := ray_processes() - before) and time.time() < deadline:
+        time.sleep(0.5)
+    assert not left, left
 
 
 def test_fault_injection_needs_the_ray_executor(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:

@@ -121,10 +121,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"radiant {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt as exc:
-        how = "SIGTERM" if isinstance(exc, Terminated) else "Ctrl-C"
+        # (a native wait that the handler's exception interrupts may raise a plain KeyboardInterrupt
+        # in its place: Ray's ray.get does; so the handler's record decides)
+        terminated = isinstance(exc, Terminated) or _sigterm_received.is_set()
+        how = "SIGTERM" if terminated else "Ctrl-C"
         print(f"radiant {args.command}: interrupted ({how}){INTERRUPTED_HINT.get(args.command, '')}",
               file=sys.stderr)
-        return 143 if isinstance(exc, Terminated) else 130
+        return 143 if terminated else 130
 
 
 #: Set (to anything) to get the traceback of an error the command would print as one line.
@@ -138,6 +141,10 @@ INTERRUPTED_HINT = {
     "experiment": "; finished runs are kept: the same command again reuses them",
     "demo": "; the same command again reuses the finished devices",
 }
+
+
+#: Set by the SIGTERM handler of :func:`terminate_as_interrupt`.
+_sigterm_received = threading.Event()
 
 
 def terminate_as_interrupt() -> None:
@@ -154,6 +161,7 @@ def terminate_as_interrupt() -> None:
         pass
 
     def interrupt(signum: int, frame: object) -> None:
+        _sigterm_received.set()
         raise Terminated()
 
     if threading.current_thread() is threading.main_thread():  # (signal.signal is main-thread only)

@@ -241,7 +241,8 @@ class Pipeline:
         r = self.runner
         for name, task in self.tasks.items():
             edge, spec = self.device_specs[name]
-            self.log(f"device {name} ({spec.cls.name}, edge {edge}): {len(task.cameras)} images")
+            n = len(task.cameras)
+            self.log(f"device {name} ({spec.cls.name}, edge {edge}): {n} image{'' if n == 1 else 's'}")
             self.device_handles[name] = r.call(name, "run", r.send(edge, name, task))
         return self.device_handles
 

@@ -19,8 +19,10 @@ in this Ray version (see docs/cluster.md).
 from __future__ import annotations
 
 import os
+import signal
 import threading
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -102,6 +104,27 @@ class RoleActor:
         return plan.encode(), [s.as_dict() for s in transport.log]
 
 
+@contextmanager
+def kept_sigterm_handler() -> Iterator[None]:
+    """Keep the Python SIGTERM handler across ``ray.init``: Ray's driver installs a handler that exits
+    with status 15 and then a native failure-signal handler that turns SIGTERM into a stack dump and
+    an exit with no clean-up, where the ``radiant`` command's handler
+    (``radiant.cli.terminate_as_interrupt``) ends it as Ctrl-C does."""
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGTERM) if main else None
+    try:
+        yield
+    except SystemExit as exc:
+        # ray.init's own first step is a Python handler that exits with the signal's number: a
+        # SIGTERM while it starts goes to the handler it was meant for
+        if exc.code == signal.SIGTERM and callable(previous):
+            previous(signal.SIGTERM, None)
+        raise
+    finally:
+        if callable(previous):
+            signal.signal(signal.SIGTERM, previous)
+
+
 class PlacementError(RuntimeError):
     """Roles that no node of the cluster can host."""
 
@@ -125,6 +148,10 @@ class RayRunner:
         # object reference (its id: holding the reference would keep its object in Ray's store) ->
         # the role whose call it is, to name it in its errors
         self._role_of: dict[str, str] = {}
+        # calls not known to be finished (id -> reference), cancelled before an interruption kills
+        # the actors; finished ones are dropped at the next call, so their objects are not held
+        self._in_flight: dict[str, Any] = {}
+        self._in_flight_lock = threading.Lock()
 
     # ------------------------------------------------------------------ start
     def _init_ray(self, setup: RoleSetup) -> None:
@@ -134,11 +161,13 @@ class RayRunner:
             return
         if self.cfg.address:
             probe_head(self.cfg.address)
-            ray.init(address=self.cfg.address, include_dashboard=False, log_to_driver=False)
+            with kept_sigterm_handler():
+                ray.init(address=self.cfg.address, include_dashboard=False, log_to_driver=False)
             return
         needed = {r: 1.0 for _, r in system_roles(setup.cloud.system).values()}
-        ray.init(num_cpus=os.cpu_count() or 1, resources=needed, _node_ip_address=LOOPBACK,
-                 include_dashboard=False, log_to_driver=False)
+        with kept_sigterm_handler():
+            ray.init(num_cpus=os.cpu_count() or 1, resources=needed, _node_ip_address=LOOPBACK,
+                     include_dashboard=False, log_to_driver=False)
         self._started_ray = True
         ip = ray.util.get_node_ip_address()
         if ip != LOOPBACK:
@@ -199,6 +228,7 @@ class RayRunner:
         edges = {n: a for n, a in self.actors.items() if self._tiers[n] == "edge"}
         ref = self.actors["cloud"].plan.remote(np.asarray(camera_xy), edges, self.transport.nodes, self.transport.links)
         self._role_of[ref.hex()] = "cloud"
+        self._track(ref)
         data, sent = self.get(ref)
         self.transport.log.extend(Sent(**s) for s in sent)
         return RegionPlan.decode(data)
@@ -206,9 +236,21 @@ class RayRunner:
     def call(self, role: str, method: str, *args: Handle) -> Handle:
         ref = self.actors[role].call.remote(method, *[_wire_out(a) for a in args])
         self._role_of[ref.hex()] = role
+        self._track(ref)
         if self._tiers[role] == "device" and method == "run":
             self._watch_device(role, ref)
         return ref
+
+    def _track(self, ref: Any) -> None:
+        import ray
+
+        with self._in_flight_lock:
+            if self._in_flight:
+                held = list(self._in_flight.values())
+                done, _ = ray.wait(held, num_returns=len(held), timeout=0, fetch_local=False)
+                for r in done:
+                    self._in_flight.pop(r.hex(), None)
+            self._in_flight[ref.hex()] = ref
 
     def _watch_device(self, name: str, ref: Any) -> None:
         """Log a device's end and free its CPU reservation (the next waiting device starts)."""
@@ -291,6 +333,16 @@ class RayRunner:
         import ray
 
         self._cancelled = True
+        # Cancelled first, an unfinished call is not retried when its actor is killed below: else
+        # Ray's driver prints "Task RoleActor.call failed ... so the task will be retried" for each
+        # (a call that is running still runs until the kill; Ray does not interrupt actor calls)
+        with self._in_flight_lock:
+            refs, self._in_flight = list(self._in_flight.values()), {}
+        for ref in refs:
+            try:
+                ray.cancel(ref)
+            except Exception:
+                pass
         for actor in self.actors.values():
             try:
                 ray.kill(actor, no_restart=True)
