@@ -101,7 +101,7 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
                 sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None)
             in_view = visible_rows(info["radii"])
             seen[in_view.long()] = True
-            loss, _l1, _ssim = photometric_loss(render[0], view.image, config.ssim_lambda)
+            loss, _l1, _ssim = photometric_loss(render.squeeze(0), view.image, config.ssim_lambda)
             loss.backward()
             if config.adam == "visible":  # the Gaussians the view saw, of those trainable
                 rows = in_view if trainable_mask is None else in_view[trainable_mask[in_view.long()]]

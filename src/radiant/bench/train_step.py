@@ -146,7 +146,7 @@ def run_train(spec: dict[str, Any], scene_dir: Path) -> dict[str, Any]:
             params["sh0"], vm[None], K[None], w, h, sh_degree=3, sh_rest=params["shN"], backend="native",
         )  # fmt: skip
         t1, c1 = time.perf_counter(), time.process_time()
-        loss, _, _ = photometric_loss(render[0], gt, 0.2)
+        loss, _, _ = photometric_loss(render.squeeze(0), gt, 0.2)  # as the trainer
         t2, c2 = time.perf_counter(), time.process_time()
         loss.backward()
         t3, c3 = time.perf_counter(), time.process_time()

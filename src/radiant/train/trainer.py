@@ -226,7 +226,7 @@ def train_gaussians(
                 sh_rest=params["shN"] if params["shN"].shape[1] > 0 else None, absgrad=densifying and config.absgrad)
             if densifying:
                 strategy.step_pre_backward(params, optimizers, state.strategy_state, step, info)
-            pred = render[0]  # [H, W, 3]
+            pred = render.squeeze(0)  # [H, W, 3] (a view; render[0]'s backward fills a zero image)
             gt = view.image
             loss, l1, ssim_val = photometric_loss(pred, gt, config.ssim_lambda)
             if config.opacity_reg > 0:
