@@ -323,6 +323,57 @@ def test_profile_cache_is_reused_and_invalidated(tiny_scene: Path, tiny_system: 
         prepare(profile=str(tmp_path / "nope.json"))
 
 
+def test_a_reused_profile_says_its_age_and_recalibrate_measures_it_again(
+        tiny_scene: Path, tiny_system: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A cache entry is keyed by configuration and host, not by the host's speed that day (a shared VM
+    trained the same job 1.4-1.5x slower a day after calibrating it): a reuse says how old the profile
+    is, and ``recalibrate`` measures it again and replaces the entry."""
+    import os
+    from datetime import UTC, datetime
+
+    calls: list[tuple[int, ...]] = []
+    monkeypatch.setattr(calibration, "measure_costs", _fake_points(calls))
+    cache = tmp_path / "cache"
+    logs: list[str] = []
+
+    def prepare(**kw) -> LocalExecutor:
+        ex = LocalExecutor(config(tiny_scene, tiny_system, tmp_path / "run", cache, **kw), log=logs.append)
+        ex.prepare()
+        return ex
+
+    first = prepare()
+    doc_path = Path(first.profile_choice.path or "")
+    doc = json.loads(doc_path.read_text())
+    measured = datetime.fromisoformat(doc["measured_at"])
+    assert abs((datetime.now(UTC) - measured).total_seconds()) < 60
+    assert first.profile_choice.measured_at == doc["measured_at"] and first.profile_choice.age_h is None
+
+    doc["measured_at"] = "2026-01-01T00:00:00+00:00"  # an old entry
+    doc_path.write_text(json.dumps(doc))
+    again = prepare()
+    assert again.profile_choice.source == "cached" and len(calls) == 1
+    age = (datetime.now(UTC) - datetime(2026, 1, 1, tzinfo=UTC)).total_seconds() / 3600
+    assert again.profile_choice.age_h == pytest.approx(age, abs=0.1)
+    assert again.profile_choice.as_dict()["measured_at"] == "2026-01-01T00:00:00+00:00"
+    assert any("reusing the calibrated profile" in m and "days ago" in m and "--recalibrate" in m for m in logs)
+
+    del doc["measured_at"]  # written before the field existed: the file's time
+    doc_path.write_text(json.dumps(doc))
+    os.utime(doc_path, (1.7e9, 1.7e9))
+    old = prepare()
+    assert old.profile_choice.measured_at == datetime.fromtimestamp(1.7e9, UTC).isoformat(timespec="seconds")
+
+    fresh = prepare(recalibrate=True)
+    assert fresh.profile_choice.source == "calibrated" and len(calls) == 2
+    assert any("measuring again as asked (--recalibrate)" in m for m in logs)
+    redone = json.loads(doc_path.read_text())  # the entry replaced, under the same key
+    assert redone["key"] == doc["key"] and "measured_at" in redone and list(cache.glob("*.json")) == [doc_path]
+    assert prepare().profile_choice.source == "cached" and len(calls) == 2
+
+    with pytest.raises(ValueError, match="recalibrate must come with profile calibrate"):
+        config(tiny_scene, tiny_system, tmp_path / "run", cache, profile="assumed", recalibrate=True)
+
+
 @pytest.mark.slow
 def test_run_reports_prediction_beside_outcome(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
@@ -355,6 +406,9 @@ def test_run_reports_prediction_beside_outcome(tiny_scene: Path, tiny_system: Pa
     # the second run with the same configuration reuses the profile
     lat2 = LocalExecutor(cfg, log=lambda _m: None).run()["latency"]
     assert lat2["profile"]["source"] == "cached" and lat2["profile"]["host_s"] == 0.0
+    assert lat2["profile"]["age_h"] < 1.0 and lat2["profile"]["measured_at"] == lat["profile"]["measured_at"]
+    assert re.search(r"cache reused\)[^\n]*, measured 0\.\d h before this run \(.*`--recalibrate`",
+                     (out / "report.md").read_text())
 
 
 def test_plan_calibrate_plans_on_the_run_profile(tiny_scene: Path, tiny_system: Path, tmp_path: Path,
@@ -591,6 +645,8 @@ def test_departures_name_fallbacks_and_growth_but_not_idle_devices() -> None:
     (lambda d: d.update(aggregate_growth={"gaussians": 1.0}), r"aggregate_growth: missing owned_per_view"),
     (lambda d: d.update(aggregate_epochs="ten"), r"aggregate_epochs: must be a finite number \(got 'ten'\)"),
     (lambda d: d.update(cloud_aggregate_factor=-1.0), r"cloud_aggregate_factor: must be >= 0"),
+    (lambda d: d.update(measured_at="yesterday"), r"measured_at: must be an ISO 8601 time \(got 'yesterday'\)"),
+    (lambda d: d.update(measured_at=1798171922), r"measured_at: must be an ISO 8601 time"),
 ])
 def test_a_calibrated_profile_of_a_wrong_shape_names_the_key(tmp_path: Path, change: Any, message: str) -> None:
     doc = {"host": "host", "aggregate_epochs": 10.0, "cloud_aggregate_factor": 1.2,

@@ -230,6 +230,9 @@ def test_run_names_the_option_a_bad_value_came_from(tmp_path: Path, capsys: pyte
         assert main(["run", "--scene", str(tmp_path), "--system", "system1", "--out", str(tmp_path / "r"),
                      option, value]) == 2
         assert f"radiant run: error: {message}" in capsys.readouterr().err, option
+    assert main(["run", "--scene", str(tmp_path), "--system", "system1", "--out", str(tmp_path / "r"),
+                 "--profile", "assumed", "--recalibrate"]) == 2
+    assert "radiant run: error: --recalibrate must come with profile calibrate" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
 
 

@@ -105,7 +105,7 @@ def run_config_from_args(args: argparse.Namespace, out: Path | None = None) -> A
             image_roots=parse_image_roots(args.images_root), step_rule=args.step_rule,
             steps_per_image=args.steps_per_image, profile=args.profile,
             profile_cache=None if args.profile_cache is None else Path(args.profile_cache),
-            profile_counts=parse_counts(args.profile_counts))
+            profile_counts=parse_counts(args.profile_counts), recalibrate=args.recalibrate)
     except ValueError as exc:  # RunConfig names its fields: name the option the user gave instead
         raise ValueError(option_named(str(exc), args, renamed=OPTION_DESTS)) from None
 
@@ -168,6 +168,7 @@ def add_profile_options(p: argparse._ActionsContainer) -> None:
     p.add_argument("--steps-per-image", type=int, default=220, help=_doc("steps_per_image", 220))
     p.add_argument("--profile-cache", default=None, metavar="DIR", help=_doc("profile_cache"))
     p.add_argument("--profile-counts", default=None, metavar="K,K,K", help=_doc("profile_counts"))
+    p.add_argument("--recalibrate", action="store_true", help=_doc("recalibrate"))
 
 
 def run_main(args: argparse.Namespace) -> int:

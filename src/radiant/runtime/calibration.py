@@ -26,6 +26,7 @@ import platform
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Literal, NoReturn
 
@@ -64,12 +65,18 @@ class ProfileChoice:
     gaussians_per_image: float | None = None
     """The measured Gaussians per image of the host profile (for spotting unusual growth)."""
     fit_error: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    measured_at: str | None = None
+    """When the profile was measured (UTC, ISO 8601; a cached profile written before 2026-12-25: its
+    file's modification time), None for an assumed one."""
+    age_h: float | None = None
+    """Hours between its measurement and this run's use of it (a cached profile's only)."""
 
     def as_dict(self) -> dict[str, Any]:
         return {"source": self.source, "path": self.path, "host_s": self.host_s, "key": self.key,
                 "counts": list(self.counts), "fallback_counts": list(self.fallback_counts),
                 "gaussians_per_image": self.gaussians_per_image,
-                "fit_error": {k: dict(v) for k, v in self.fit_error.items()}}
+                "fit_error": {k: dict(v) for k, v in self.fit_error.items()},
+                "measured_at": self.measured_at, "age_h": self.age_h}
 
 
 def host_identity() -> dict[str, Any]:
@@ -106,9 +113,30 @@ def profile_document(points: Mapping[str, Sequence[float]], key: str, configurat
                                   for k in ("k", "train_s", "init_s", "gaussians")}
     epochs = points.get("aggregate_epochs") or [0.0]
     return {"host": "host", "machine": platform.platform(), "key": key, "configuration": dict(configuration),
-            "host_identity": dict(host), "calibration_s": seconds, "aggregate_epochs": float(epochs[0]),
+            "host_identity": dict(host), "measured_at": utc_now(), "calibration_s": seconds,
+            "aggregate_epochs": float(epochs[0]),
             "cloud_aggregate_factor": cloud_aggregate_factor(points), "aggregate_growth": aggregate_growth(points),
             "classes": {"host": entry}}
+
+
+def utc_now() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+def measured_at(doc: Mapping[str, Any], path: Path) -> datetime | None:
+    """When the profile ``doc`` (read from ``path``) was measured: its ``measured_at``, else (a file
+    written before the field existed, or hand-made) the file's modification time."""
+    text = doc.get("measured_at")
+    if isinstance(text, str):
+        try:
+            when = datetime.fromisoformat(text)
+            return when if when.tzinfo is not None else when.replace(tzinfo=UTC)
+        except ValueError:
+            pass
+    try:
+        return datetime.fromtimestamp(path.stat().st_mtime, UTC)
+    except OSError:
+        return None
 
 
 def aggregate_growth(points: Mapping[str, Sequence[float]]) -> dict[str, float] | None:
@@ -289,6 +317,14 @@ def check_calibrated_fields(doc: Mapping[str, Any], path: Path) -> None:
             for i, item in enumerate(items):
                 number(f"{key}.{name}[{i}]", item)
 
+    when = doc.get("measured_at")
+    if when is not None:
+        if not isinstance(when, str):
+            fail("measured_at", f"must be an ISO 8601 time (got {when!r})")
+        try:
+            datetime.fromisoformat(when)
+        except ValueError:
+            fail("measured_at", f"must be an ISO 8601 time (got {when!r})")
     for key in ("aggregate_epochs", "cloud_aggregate_factor"):
         if doc.get(key) is not None and number(key, doc[key]) < 0:
             fail(key, f"must be >= 0 (got {doc[key]!r})")
@@ -342,6 +378,10 @@ def _host_entry(doc: Mapping[str, Any]) -> Mapping[str, Any]:
 
 
 def _choice(source: ProfileSource, path: Path, doc: Mapping[str, Any], seconds: float) -> ProfileChoice:
+    when = measured_at(doc, path)
+    age = None
+    if when is not None and source == "cached":
+        age = max(0.0, (datetime.now(UTC) - when).total_seconds() / 3600.0)
     entry = _host_entry(doc)
     pts = entry.get("points", {})
     gpi = None
@@ -349,16 +389,20 @@ def _choice(source: ProfileSource, path: Path, doc: Mapping[str, Any], seconds: 
         gpi = float(np.sum(pts["gaussians"]) / np.sum(pts["k"]))
     fallback = tuple(int(k) for k in (entry.get("excluded_fallback") or {}).get("k", []))
     return ProfileChoice(source, str(path), seconds, doc.get("key"), tuple(int(k) for k in pts.get("k", [])),
-                         fallback, gpi, entry.get("fit_error", {}))
+                         fallback, gpi, entry.get("fit_error", {}),
+                         None if when is None else when.isoformat(timespec="seconds"), age)
 
 
 def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache: Path | None = None,
-                    counts: Sequence[int], lanes: int = 1,
-                    log: Log | None = None) -> tuple[System, ProfileChoice]:
+                    counts: Sequence[int], lanes: int = 1, log: Log | None = None,
+                    recalibrate: bool = False) -> tuple[System, ProfileChoice]:
     """The system the plan uses and which profile it is on (see the module docstring); a
     calibration measures ``counts`` (:func:`radiant.runtime.cost_measurement.default_counts` unless
     the run names them; part of the key through ``job.configuration``, as ``lanes`` is, which is as
-    in :func:`measure_costs`)."""
+    in :func:`measure_costs`). ``recalibrate``: measure even where the cache holds the key, and
+    replace the entry (the key names the configuration and the host, not the host's speed that day)."""
+    if recalibrate and profile != "calibrate":
+        raise ValueError(f"recalibrate needs profile calibrate (got {profile!r})")
     if profile == "assumed":
         return system, ProfileChoice("assumed", system.source)
     if profile != "calibrate":
@@ -370,12 +414,18 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
     host = host_identity()
     key = fingerprint({"configuration": dict(job.configuration), "host": host})
     path = cache_dir(cache) / f"{key}.json"
-    if path.is_file():
+    if path.is_file() and recalibrate:
+        if log is not None:
+            log(f"profile: measuring again as asked (--recalibrate), replacing {path}")
+    elif path.is_file():
         try:
             sys2, _host, doc = apply_profile(system, path, job)
+            choice = _choice("cached", path, doc, 0.0)
             if log is not None:
-                log(f"profile: reusing the calibrated profile {path}")
-            return sys2, _choice("cached", path, doc, 0.0)
+                age = "" if choice.age_h is None else f", measured {_age_text(choice.age_h)} ago"
+                log(f"profile: reusing the calibrated profile {path}{age} (--recalibrate measures it again, "
+                    f"should this host's speed have changed since)")
+            return sys2, choice
         except ValueError as exc:  # a damaged cache entry is measured again, not trusted
             if log is not None:
                 log(f"profile: cached {path} unusable ({exc}); measuring again")
@@ -388,3 +438,11 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
     write_json_atomic(path, profile_document(points, key, job.configuration, host, seconds))
     sys2, _host, doc = apply_profile(system, path, job)
     return sys2, _choice("calibrated", path, doc, seconds)
+
+
+def _age_text(hours: float) -> str:
+    if hours < 1.0:
+        return f"{hours * 60.0:.0f} min"
+    if hours < 48.0:
+        return f"{hours:.1f} h"
+    return f"{hours / 24.0:.1f} days"

@@ -112,6 +112,8 @@ class RunConfig:
     """Folder of cached calibrated profiles (default $RADIANT_PROFILE_CACHE, else ~/.cache/radiant/profiles)."""
     profile_counts: tuple[int, ...] = ()
     """Image counts the calibration measures (default: 1/8, 1/4, 1/2 and 3/4 times the mean device share; under the fixed step rule 1/2 and 1 times it)."""
+    recalibrate: bool = False
+    """With profile calibrate: measure the profile again even where the cache holds one for this configuration and host, and replace it (this host's speed may have moved since: a shared VM's trained 1.4-1.5x slower a day later, docs/plan.md)."""
     epochs: int | None = None
     """Aggregation epochs at edges and cloud (default: 10 at edges, the system file's at the cloud)."""
     edge_epochs: int | None = None
@@ -202,6 +204,9 @@ class RunConfig:
             raise ValueError(f"iters must be >= 1, got {self.iters}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
+        if self.recalibrate and self.profile != "calibrate":
+            raise ValueError(f"recalibrate must come with profile calibrate, whose cached profile it measures "
+                             f"again (got profile {self.profile!r})")
         if any(int(k) < 1 for k in self.profile_counts):
             raise ValueError(f"profile counts must be positive, got {list(self.profile_counts)}")
         if self.faults and self.executor != "ray":

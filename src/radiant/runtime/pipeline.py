@@ -173,7 +173,7 @@ class Pipeline:
         job, counts, lanes = run_calibration(self.cfg, self.scene, system, self.train_names, self.loader,
                                              self.train_xy)
         return resolve_profile(self.cfg.profile, system, job, cache=self.cfg.profile_cache, counts=counts,
-                               lanes=lanes, log=self.log)
+                               lanes=lanes, log=self.log, recalibrate=self.cfg.recalibrate)
 
     # ------------------------------------------------------------------- plan
     def plan(self) -> dict[str, Any]:

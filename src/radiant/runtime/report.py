@@ -111,6 +111,9 @@ def profile_line(profile: dict | None) -> str:
             "cached": "calibrated earlier on this host for this configuration (cache reused)",
             "file": "given with --profile", "assumed": "the system file's assumed classes"}[profile["source"]]
     line = f"- cost profile: {what} (`{profile.get('path')}`)"
+    if profile["source"] == "cached" and profile.get("age_h") is not None:
+        line += (f", measured {profile['age_h']:.1f} h before this run ({profile.get('measured_at')}; "
+                 f"`--recalibrate` measures it again)")
     if profile["source"] == "calibrated":
         share = profile.get("share_of_run")
         fell_back = list(profile.get("fallback_counts") or [])
