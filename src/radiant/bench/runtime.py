@@ -63,8 +63,8 @@ def _ray_overheads(calls: int = 50) -> dict[str, float]:
     import ray
 
     t0 = time.perf_counter()
-    ray.init(num_cpus=os.cpu_count() or 1, _node_ip_address="127.0.0.1", include_dashboard=False,
-             log_to_driver=False)
+    ray.init(address="local", num_cpus=os.cpu_count() or 1, _node_ip_address="127.0.0.1", include_dashboard=False,
+             log_to_driver=False)  # its own instance, as radiant run's (runtime.ray_runner)
     init_s = time.perf_counter() - t0
 
     @ray.remote(num_cpus=0)

@@ -165,8 +165,11 @@ class RayRunner:
                 ray.init(address=self.cfg.address, include_dashboard=False, log_to_driver=False)
             return
         needed = {r: 1.0 for _, r in system_roles(setup.cloud.system).values()}
+        # address "local": a new instance of this run's own, where ray.init() without an address joins
+        # the last cluster started on this machine (a `ray start --head` of the user's, read from
+        # /tmp/ray/ray_current_cluster, or RAY_ADDRESS) and then refuses num_cpus
         with kept_sigterm_handler():
-            ray.init(num_cpus=os.cpu_count() or 1, resources=needed, _node_ip_address=LOOPBACK,
+            ray.init(address="local", num_cpus=os.cpu_count() or 1, resources=needed, _node_ip_address=LOOPBACK,
                      include_dashboard=False, log_to_driver=False)
         self._started_ray = True
         ip = ray.util.get_node_ip_address()
