@@ -31,6 +31,7 @@ import torch
 
 from radiant._malloc import retain_freed_memory
 from radiant.aggregate.retrain import AggregateConfig, retrain_config
+from radiant.errors import raise_lost_interrupt
 from radiant.gaussians import GaussianModel, spatial_order
 
 
@@ -87,6 +88,7 @@ def refine(model: GaussianModel, views: Sequence, trainable: torch.Tensor, confi
     for _epoch in range(config.epochs):
         total = 0.0
         for vi in rng.permutation(len(views)):
+            raise_lost_interrupt()  # a Ctrl-C the last step's finalisers swallowed (radiant.errors)
             view = views[int(vi)]
             viewmat, K = cams[int(vi)]
             f = 1.0 if decay is None else decay ** (step / max_steps)

@@ -109,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     from radiant.errors import RunFailure, Terminated
 
     terminate_as_interrupt()
+    keep_interrupts_from_finalisers()
     try:
         return int(args.func(args) or 0)
     except BrokenPipeError:  # (stdout closed by the reader, e.g. `| head`): not the user's error
@@ -141,6 +142,26 @@ INTERRUPTED_HINT = {
     "experiment": "; finished runs are kept: the same command again reuses them",
     "demo": "; the same command again reuses the finished devices",
 }
+
+
+def keep_interrupts_from_finalisers() -> None:
+    """An interrupt raised inside a finaliser is not lost (``radiant.errors.keep_lost_interrupt``): no
+    "Exception ignored in ... KeyboardInterrupt" traceback, and the training loop stops at its next
+    step. Other unraisable exceptions go to the hook that was there before."""
+    from radiant.errors import keep_lost_interrupt
+
+    previous = sys.unraisablehook
+    if getattr(previous, "_radiant", False):
+        return
+
+    def hook(unraisable: sys.UnraisableHookArgs) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            keep_lost_interrupt(unraisable.exc_value)
+            return
+        previous(unraisable)
+
+    hook._radiant = True  # type: ignore[attr-defined]
+    sys.unraisablehook = hook
 
 
 #: Set by the SIGTERM handler of :func:`terminate_as_interrupt`.

@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 from radiant.data import Camera
+from radiant.errors import raise_lost_interrupt
 from radiant.gaussians import GaussianModel
 
 RENDER_BATCH = 4
@@ -62,6 +63,7 @@ def iter_renders(
     colors = model.colors()
     i = 0
     while i < len(cameras):
+        raise_lost_interrupt()  # a Ctrl-C the last batch's finalisers swallowed (radiant.errors)
         group = [cameras[i]]
         while (len(group) < batch and i + len(group) < len(cameras)
                and (cameras[i + len(group)].width, cameras[i + len(group)].height)

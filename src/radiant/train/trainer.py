@@ -24,6 +24,7 @@ from torch import Tensor
 from radiant._malloc import retain_freed_memory
 from radiant._threads import threads_problem
 from radiant.data import Camera
+from radiant.errors import raise_lost_interrupt
 from radiant.gaussians import GaussianModel
 from radiant.train.checkpoint import FILENAME
 from radiant.train.config import Schedule, TrainConfig, parse_background
@@ -206,6 +207,7 @@ def train_gaussians(
     loss_avg = psnr_avg = None
     try:
         for step in range(start, end):
+            raise_lost_interrupt()  # a Ctrl-C the last step's finalisers swallowed (radiant.errors)
             if state.order_pos >= len(state.order):
                 state.order = [int(i) for i in state.order_rng.permutation(len(views))]
                 state.order_pos = 0
