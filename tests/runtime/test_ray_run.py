@@ -224,6 +224,58 @@ def test_a_ray_run_stopped_by_a_signal_ends_in_one_line_and_leaves_no_actor(
     assert not left, left
 
 
+def children_of(pid: int) -> list[int]:
+    """The processes whose parent is ``pid``."""
+    out = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and int((proc / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(proc.name))
+        except (OSError, ValueError, IndexError):
+            continue
+    return out
+
+
+def test_ctrl_c_at_a_terminal_during_the_calibration_stops_its_workers_quietly(
+        tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    """Under Ray the calibration measures its counts in worker processes. Ctrl-C at a terminal
+    reaches the whole process group: each worker printed a traceback (often from inside torch's
+    import), and the parent's stop let a worker train on after the command had ended."""
+    out = tmp_path / "run"
+    cmd = [str(Path(sys.executable).parent / "radiant"), "run", "--scene", str(tiny_scene), "--system",
+           str(tiny_system), "--out", str(out), "--executor", "ray", "--epochs", "1", "--no-lpips",
+           "--no-progress", "--steps-per-image", "3000", "--profile-cache", str(tmp_path / "profiles")]
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
+                            env={**env, "PYTHONUNBUFFERED": "1"}, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # (as above)
+    assert proc.stderr is not None
+    lines = []
+    for line in proc.stderr:
+        lines.append(line)
+        if "calibrating this host" in line:
+            break
+    else:
+        pytest.fail("the run did not calibrate:\n" + "".join(lines))
+    deadline = time.time() + 60
+    while len(workers := children_of(proc.pid)) < 2 and time.time() < deadline:  # the pool's two lanes
+        time.sleep(0.1)
+    assert len(workers) >= 2, workers
+    time.sleep(1.0)
+    os.killpg(proc.pid, signal.SIGINT)
+    rest = proc.communicate(timeout=120)[1]
+    err = "".join(lines) + rest
+    assert proc.returncode == 130, err[-3000:]
+    assert "radiant run: interrupted (Ctrl-C)" in err
+    for noise in ("Traceback", "Aborted", "SIGTERM", "stack trace"):
+        assert noise not in err, err[-3000:]
+    deadline = time.time() + 10
+    while (alive := [w for w in workers if Path(f"/proc/{w}").exists()
+                     and "(Z" not in Path(f"/proc/{w}/stat").read_text()]) and time.time() < deadline:
+        time.sleep(0.2)
+    assert not alive, alive
+
+
 def test_fault_injection_needs_the_ray_executor(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="executor ray"):
         config(tiny_scene, tiny_system, tmp_path, faults=(Fault("device", "ea-d0", 3),))

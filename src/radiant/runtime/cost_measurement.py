@@ -13,8 +13,11 @@ nothing crosses a tier.
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -234,6 +237,24 @@ def measure_count(task: CountTask) -> dict[str, Any]:
             "aggregate_timed_epochs": agg_timed}
 
 
+@contextmanager
+def ctrl_c_left_to_this_process() -> Iterator[None]:
+    """Processes started in the block ignore SIGINT (a disposition they inherit across exec, so from
+    their first instruction: a terminal sends Ctrl-C to the whole process group, and each calibration
+    worker printed a traceback of its own, most often from inside torch's import). A SIGINT that
+    reaches this process meanwhile waits, blocked, and is delivered when the block ends."""
+    if threading.current_thread() is not threading.main_thread():  # (signal.signal: main thread only)
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+
+
 def warm_up(task: CountTask) -> None:
     """Not measured: the first job of a process pays one-time costs (kernel loading, allocator growth,
     SfM set-up) that would otherwise be fitted as the cost of the smallest count. (Counts measured
@@ -286,7 +307,6 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
     else:
         tasks = [task(k, ids) for k, ids in zip(ks, patches, strict=True)]
         import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
 
         from radiant.runtime.roles.device import prepare_device_process
 
@@ -295,17 +315,28 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
         # each worker process starts as a device's actor does (its first SfM is then timed, as a
         # device's is). Its arguments are small: a spawned worker's arguments go down a pipe the
         # parent blocks on until the worker has imported, so a count's images there (the warm-up
-        # on the smallest count, until session 17) started the workers one after another, 2 s apart
-        pool = ProcessPoolExecutor(max_workers=min(lanes, len(tasks)), mp_context=ctx,
-                                   initializer=prepare_device_process, initargs=(tasks[0].train.num_threads,))
+        # on the smallest count, until session 17) started the workers one after another, 2 s apart.
+        # The workers leave Ctrl-C to this process, which stops them (ctrl_c_left_to_this_process)
+        before = set(multiprocessing.active_children())
+        with ctrl_c_left_to_this_process():
+            pool = ctx.Pool(min(lanes, len(tasks)), initializer=prepare_device_process,
+                            initargs=(tasks[0].train.num_threads,))
+        workers = [w for w in multiprocessing.active_children() if w not in before]
         try:
             # the largest first: the smaller ones share the other lanes
             order = sorted(range(len(tasks)), key=lambda i: -tasks[i].k)
-            futures = {i: pool.submit(measure_count, tasks[i]) for i in order}
-            results = [futures[i].result() for i in range(len(tasks))]
-        finally:
-            # the workers exit on their own (0.5-0.7 s of torch's teardown the run need not wait for)
-            pool.shutdown(wait=False, cancel_futures=True)
+            pending = {i: pool.apply_async(measure_count, (tasks[i],)) for i in order}
+            results = [pending[i].get() for i in range(len(tasks))]
+        except BaseException:
+            # interrupted, or a count failed: the other workers stop now rather than train on after
+            # the command has ended (a ProcessPoolExecutor's shutdown let them finish their counts);
+            # killed, as SIGTERM met pycolmap's glog handler there and printed a stack dump per worker
+            for w in workers:
+                w.kill()
+            pool.terminate()
+            raise
+        # the workers exit on their own (0.5-0.7 s of torch's teardown the run need not wait for)
+        pool.close()
     out: dict[str, list[float]] = {key: [float(r[key]) for r in results]
                                    for key in ("k", "train_s", "init_s", "model_bytes", "gaussians", "aggregate_s",
                                                "aggregate_cloud_s", "owned_per_view", "aggregate_step_per_gaussian_s",
