@@ -15,13 +15,12 @@ two-thread process does. Each lane's roles get ``cores // jobs`` threads unless 
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
+from radiant._workers import run_in_workers
 from radiant.experiments.scale import ExperimentSettings
 
 Log = Callable[[str], None]
@@ -87,6 +86,15 @@ def run_lane(settings: ExperimentSettings, units: Sequence[Unit], name: str) -> 
     return time.perf_counter() - t0, time.process_time() - cpu0
 
 
+def lane_outcome(job: tuple[ExperimentSettings, Sequence[str], str]) -> tuple[float, float, str | None]:
+    """:func:`run_lane` of ``(settings, units, name)`` in a lane's process: its wall and CPU seconds,
+    or its error in one line."""
+    try:
+        return (*run_lane(*job), None)
+    except Exception as exc:  # noqa: BLE001 - every lane's error is reported together
+        return 0.0, 0.0, f"{type(exc).__name__}: {exc}"
+
+
 def train_in_lanes(settings: ExperimentSettings, log: Log) -> dict[str, dict[str, float]]:
     """Run :func:`run_lane` for each lane of :func:`assign` at once; each lane's ``wall_s`` and
     ``cpu_s``. Any lane's failure is raised here, after the others have finished (their kept work
@@ -97,19 +105,19 @@ def train_in_lanes(settings: ExperimentSettings, log: Log) -> dict[str, dict[str
     settings = replace(lane_settings(settings), progress=False)  # interleaved bars help no one
     for i, units in enumerate(lanes):
         log(f"lane {i + 1}/{len(lanes)}: {', '.join(units)} ({settings.num_threads} thread(s) per role)")
-    # spawned: a fork of a process whose torch and kernel thread pools have run can hang
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=len(lanes), mp_context=ctx) as pool:
-        futures = {f"lane {i + 1}": pool.submit(run_lane, settings, units, f"lane {i + 1}")
-                   for i, units in enumerate(lanes)}
-        seconds: dict[str, dict[str, float]] = {}
-        errors: list[str] = []
-        for name, fut in futures.items():
-            try:
-                wall, cpu = fut.result()
-                seconds[name] = {"wall_s": wall, "cpu_s": cpu}
-            except Exception as exc:  # noqa: BLE001 - every lane's error is reported together
-                errors.append(f"{name}: {type(exc).__name__}: {exc}")
+    # spawned lanes that leave Ctrl-C to this process and stop with it (radiant._workers: each lane
+    # printed a traceback of its own, and a stop of this process alone waited for the lanes to end);
+    # a lane reports its error as its outcome, so the others finish theirs
+    names = [f"lane {i + 1}" for i in range(len(lanes))]
+    outcomes = run_in_workers(lane_outcome, [(settings, units, name) for units, name in zip(lanes, names,
+                                                                                        strict=True)], len(lanes))
+    seconds: dict[str, dict[str, float]] = {}
+    errors: list[str] = []
+    for name, (wall, cpu, error) in zip(names, outcomes, strict=True):
+        if error is None:
+            seconds[name] = {"wall_s": wall, "cpu_s": cpu}
+        else:
+            errors.append(f"{name}: {error}")
     if errors:
         raise RuntimeError("experiment lanes failed: " + "; ".join(errors))
     for name, t in seconds.items():

@@ -13,11 +13,8 @@ nothing crosses a tier.
 
 from __future__ import annotations
 
-import signal
-import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -237,24 +234,6 @@ def measure_count(task: CountTask) -> dict[str, Any]:
             "aggregate_timed_epochs": agg_timed}
 
 
-@contextmanager
-def ctrl_c_left_to_this_process() -> Iterator[None]:
-    """Processes started in the block ignore SIGINT (a disposition they inherit across exec, so from
-    their first instruction: a terminal sends Ctrl-C to the whole process group, and each calibration
-    worker printed a traceback of its own, most often from inside torch's import). A SIGINT that
-    reaches this process meanwhile waits, blocked, and is delivered when the block ends."""
-    if threading.current_thread() is not threading.main_thread():  # (signal.signal: main thread only)
-        yield
-        return
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous if previous is not None else signal.SIG_DFL)
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-
-
 def warm_up(task: CountTask) -> None:
     """Not measured: the first job of a process pays one-time costs (kernel loading, allocator growth,
     SfM set-up) that would otherwise be fitted as the cost of the smallest count. (Counts measured
@@ -306,37 +285,20 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
         results = [measure_count(task(k, ids)) for k, ids in zip(ks, patches, strict=True)]
     else:
         tasks = [task(k, ids) for k, ids in zip(ks, patches, strict=True)]
-        import multiprocessing
-
+        from radiant._workers import run_in_workers
         from radiant.runtime.roles.device import prepare_device_process
 
-        # spawned, not forked: a fork of a process whose torch and kernel thread pools have run can hang
-        ctx = multiprocessing.get_context("spawn")
         # each worker process starts as a device's actor does (its first SfM is then timed, as a
         # device's is). Its arguments are small: a spawned worker's arguments go down a pipe the
         # parent blocks on until the worker has imported, so a count's images there (the warm-up
         # on the smallest count, until session 17) started the workers one after another, 2 s apart.
-        # The workers leave Ctrl-C to this process, which stops them (ctrl_c_left_to_this_process)
-        before = set(multiprocessing.active_children())
-        with ctrl_c_left_to_this_process():
-            pool = ctx.Pool(min(lanes, len(tasks)), initializer=prepare_device_process,
-                            initargs=(tasks[0].train.num_threads,))
-        workers = [w for w in multiprocessing.active_children() if w not in before]
-        try:
-            # the largest first: the smaller ones share the other lanes
-            order = sorted(range(len(tasks)), key=lambda i: -tasks[i].k)
-            pending = {i: pool.apply_async(measure_count, (tasks[i],)) for i in order}
-            results = [pending[i].get() for i in range(len(tasks))]
-        except BaseException:
-            # interrupted, or a count failed: the other workers stop now rather than train on after
-            # the command has ended (a ProcessPoolExecutor's shutdown let them finish their counts);
-            # killed, as SIGTERM met pycolmap's glog handler there and printed a stack dump per worker
-            for w in workers:
-                w.kill()
-            pool.terminate()
-            raise
-        # the workers exit on their own (0.5-0.7 s of torch's teardown the run need not wait for)
-        pool.close()
+        # The workers leave Ctrl-C to this process, and stop with it (radiant._workers); they exit on
+        # their own once done (0.5-0.7 s of torch's teardown the run need not wait for)
+        order = sorted(range(len(tasks)), key=lambda i: -tasks[i].k)  # the largest first: the smaller
+        measured = run_in_workers(measure_count, [tasks[i] for i in order], min(lanes, len(tasks)),  # share
+                                  prepare_device_process, (tasks[0].train.num_threads,))  # the other lanes
+        by_task = dict(zip(order, measured, strict=True))
+        results = [by_task[i] for i in range(len(tasks))]
     out: dict[str, list[float]] = {key: [float(r[key]) for r in results]
                                    for key in ("k", "train_s", "init_s", "model_bytes", "gaussians", "aggregate_s",
                                                "aggregate_cloud_s", "owned_per_view", "aggregate_step_per_gaussian_s",
