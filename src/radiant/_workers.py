@@ -96,13 +96,19 @@ def run_in_workers(fn: Callable[[T], R], tasks: Sequence[T], processes: int,
         results: list[Any] = [None] * len(tasks)
         busy: dict[multiprocessing.connection.Connection, int] = {}
         following = 0
-        for conn in conns:
+
+        def give(conn: multiprocessing.connection.Connection) -> None:
+            """The next task to ``conn``'s worker, or None (it ends) when there is none."""
+            nonlocal following
             if following < len(tasks):
                 conn.send((following, tasks[following]))
                 busy[conn] = following
                 following += 1
             else:
                 conn.send(None)
+
+        for conn in conns:
+            give(conn)
         while busy:
             for ready in multiprocessing.connection.wait(list(busy)):
                 assert isinstance(ready, multiprocessing.connection.Connection)
@@ -117,12 +123,7 @@ def run_in_workers(fn: Callable[[T], R], tasks: Sequence[T], processes: int,
                     raise value
                 results[i] = value
                 del busy[ready]
-                if following < len(tasks):
-                    ready.send((following, tasks[following]))
-                    busy[ready] = following
-                    following += 1
-                else:
-                    ready.send(None)
+                give(ready)
         return results
     except BaseException:
         for proc in procs:
