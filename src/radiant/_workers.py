@@ -2,8 +2,8 @@
 
 A terminal sends Ctrl-C to the whole process group. A spawned worker then raised its own
 KeyboardInterrupt and printed a traceback of its own under the command's one line (most often from
-inside torch's import), and a stop of the parent alone (``kill -INT``, SIGTERM) left the workers
-running their tasks after the command had ended. :func:`run_in_workers` starts its workers with
+inside torch's import), and a stop of the parent alone (``kill -INT``, SIGTERM) waited for the
+workers to finish their tasks before the command could end. :func:`run_in_workers` starts its workers with
 SIGINT ignored and kills them when it ends by an exception.
 
 Not a ``multiprocessing.Pool``: its workers share the task queue's lock, which an idle worker holds

@@ -240,7 +240,7 @@ def test_ctrl_c_at_a_terminal_during_the_calibration_stops_its_workers_quietly(
         tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
     """Under Ray the calibration measures its counts in worker processes. Ctrl-C at a terminal
     reaches the whole process group: each worker printed a traceback (often from inside torch's
-    import), and the parent's stop let a worker train on after the command had ended."""
+    import), and a stop of the parent alone waited for the workers to finish their counts."""
     out = tmp_path / "run"
     cmd = [str(Path(sys.executable).parent / "radiant"), "run", "--scene", str(tiny_scene), "--system",
            str(tiny_system), "--out", str(out), "--executor", "ray", "--epochs", "1", "--no-lpips",
