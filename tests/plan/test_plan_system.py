@@ -111,6 +111,9 @@ def test_missing_and_invalid_yaml(tmp_path: Path) -> None:
                                               r"\(while parsing a flow sequence, from line 3\)$") as info:
         load_system(tmp_path / "colon.yaml")
     assert "<unicode string>" not in str(info.value)
+    (tmp_path / "bin.yaml").write_bytes(b"\x89PNG\x00\xff")  # named, not "'utf-8' codec can't decode"
+    with pytest.raises(SystemFileError, match=r"bin\.yaml: not a text file \(a system file is YAML\)$"):
+        load_system(tmp_path / "bin.yaml")
 
 
 def test_a_profiles_file_that_is_not_json_text_is_named(tmp_path: Path) -> None:

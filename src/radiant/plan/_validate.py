@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from radiant.plan.costs import DeviceClass, Polynomial
@@ -11,6 +12,18 @@ from radiant.plan.costs import DeviceClass, Polynomial
 
 class PlanFileError(ValueError):
     """An invalid system or profiles file; the message names the file and the offending field."""
+
+
+def read_text_file(path: Path, what: str, language: str) -> str:
+    """The text of the ``what`` file (a system file, a profiles file) at ``path``, written in
+    ``language``: :class:`PlanFileError` for a folder or a file that is not text. FileNotFoundError
+    propagates: callers say where the path came from."""
+    if path.is_dir():
+        raise PlanFileError(f"{path}: is a folder, not a {what}")
+    try:
+        return path.read_text()
+    except UnicodeDecodeError:
+        raise PlanFileError(f"{path}: not a text file (a {what} is {language})") from None
 
 
 def _err(src: str, where: str, msg: str) -> PlanFileError:

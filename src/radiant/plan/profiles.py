@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from radiant.plan._validate import PlanFileError, _err, _mapping, _parse_class
+from radiant.plan._validate import PlanFileError, _err, _mapping, _parse_class, read_text_file
 from radiant.plan.costs import DeviceClass, fit_polynomial
 
 #: Polynomial degree of each fitted cost function (train and init may be super-linear,
@@ -122,12 +122,7 @@ def read_profiles_document(path: str | Path) -> Any:
     :class:`PlanFileError` for a folder, a binary file or invalid JSON. FileNotFoundError
     propagates: callers name the option it came from."""
     p = Path(path)
-    if p.is_dir():
-        raise PlanFileError(f"{p}: is a folder, not a profiles file")
-    try:
-        text = p.read_text()
-    except UnicodeDecodeError:
-        raise PlanFileError(f"{p}: not a text file (a profiles file is JSON)") from None
+    text = read_text_file(p, "profiles file", "JSON")
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:

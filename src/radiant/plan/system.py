@@ -39,6 +39,7 @@ from radiant.plan._validate import (
     _number,
     _parse_class,
     _poly,
+    read_text_file,
 )
 from radiant.plan.costs import ZERO, DeviceClass, Polynomial
 from radiant.plan.profiles import load_profiles
@@ -323,10 +324,8 @@ def resolve_system_path(text: str | Path) -> Path:
 def load_system(path: str | Path) -> System:
     """Read and validate a system file (YAML)."""
     p = Path(path)
-    if p.is_dir():
-        raise SystemFileError(f"{p}: is a folder, not a system file")
     try:
-        text = p.read_text()
+        text = read_text_file(p, "system file", "YAML")
     except FileNotFoundError:
         raise SystemFileError(f"{p}: system file not found") from None
     try:
