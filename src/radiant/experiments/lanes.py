@@ -106,11 +106,11 @@ def train_in_lanes(settings: ExperimentSettings, log: Log) -> dict[str, dict[str
     for i, units in enumerate(lanes):
         log(f"lane {i + 1}/{len(lanes)}: {', '.join(units)} ({settings.num_threads} thread(s) per role)")
     # spawned lanes that leave Ctrl-C to this process and stop with it (radiant._workers: a stop of
-    # this process alone waited for the lanes to finish all their work);
-    # a lane reports its error as its outcome, so the others finish theirs
+    # this process alone waited for the lanes to finish all their work); a lane reports its error as
+    # its outcome, so the others finish theirs
     names = [f"lane {i + 1}" for i in range(len(lanes))]
-    outcomes = run_in_workers(lane_outcome, [(settings, units, name) for units, name in zip(lanes, names,
-                                                                                        strict=True)], len(lanes))
+    jobs = [(settings, units, name) for units, name in zip(lanes, names, strict=True)]
+    outcomes = run_in_workers(lane_outcome, jobs, len(lanes))
     seconds: dict[str, dict[str, float]] = {}
     errors: list[str] = []
     for name, (wall, cpu, error) in zip(names, outcomes, strict=True):

@@ -294,9 +294,10 @@ def measure_costs(job: CalibrationJob, counts: Sequence[int], log: Log | None = 
         # on the smallest count, until session 17) started the workers one after another, 2 s apart.
         # The workers leave Ctrl-C to this process, and stop with it (radiant._workers); they exit on
         # their own once done (0.5-0.7 s of torch's teardown the run need not wait for)
-        order = sorted(range(len(tasks)), key=lambda i: -tasks[i].k)  # the largest first: the smaller
-        measured = run_in_workers(measure_count, [tasks[i] for i in order], min(lanes, len(tasks)),  # share
-                                  prepare_device_process, (tasks[0].train.num_threads,))  # the other lanes
+        # the largest first: the smaller ones share the other lanes
+        order = sorted(range(len(tasks)), key=lambda i: -tasks[i].k)
+        measured = run_in_workers(measure_count, [tasks[i] for i in order], min(lanes, len(tasks)),
+                                  prepare_device_process, (tasks[0].train.num_threads,))
         by_task = dict(zip(order, measured, strict=True))
         results = [by_task[i] for i in range(len(tasks))]
     out: dict[str, list[float]] = {key: [float(r[key]) for r in results]

@@ -45,16 +45,6 @@ def _worker_init(world: SyntheticWorld, image_dir: Path, supersample: int, seed:
     _WORKER_STATE[:] = [(world, image_dir, supersample, seed)]
 
 
-def _pool_worker_init(world: SyntheticWorld, image_dir: Path, supersample: int, seed: int) -> None:
-    """:func:`_worker_init` in a pool's worker process, which leaves Ctrl-C to the parent: the
-    terminal sends it to the whole process group, and each worker printed a traceback of its own
-    under the command's one line. The parent stops the pool."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _worker_init(world, image_dir, supersample, seed)
-
-
 def _render_job(job: tuple[int, Camera, int]) -> tuple[int, np.ndarray]:
     """Render and write image ``i``; pick the pixels its points are sampled at: (i, uv [k, 2])."""
     i, cam, k = job
@@ -118,9 +108,14 @@ def render_workers(world: SyntheticWorld, image_dir: Path, supersample: int, see
     else:
         import multiprocessing as mp
 
-        # spawn, not fork: the parent may hold OpenMP/torch threads that a fork would break
-        pool = mp.get_context("spawn").Pool(
-            n_workers, initializer=_pool_worker_init, initargs=(world, image_dir, supersample, seed))
+        from radiant._workers import ctrl_c_left_to_this_process
+
+        # spawn, not fork: the parent may hold OpenMP/torch threads that a fork would break. The workers
+        # leave Ctrl-C to this process, which stops the pool: a terminal sends it to the whole process
+        # group, and each worker printed a traceback of its own under the command's one line
+        with ctrl_c_left_to_this_process():
+            pool = mp.get_context("spawn").Pool(
+                n_workers, initializer=_worker_init, initargs=(world, image_dir, supersample, seed))
     try:
         yield pool, n_workers
     finally:
