@@ -131,3 +131,27 @@ def placements(system: System, nodes: Sequence[Mapping[str, Any]]) -> list[Place
             offered.append((str(n.get("NodeID", "?")), res))
     return [Placement(role, tier, r, tuple(nid for nid, res in offered if r in res))
             for role, (tier, r) in system_roles(system).items()]
+
+
+def fusion_leases(found: Sequence[Placement], nodes: Sequence[Mapping[str, Any]],
+                  threads: Mapping[str, int]) -> dict[str, int]:
+    """The CPUs each edge holds while it fuses (:mod:`radiant._cpu_lease`): its ``threads``, at most
+    its node's CPUs, for an edge whose every node (of the placements ``found``) also hosts a device
+    and has a CPU; none for the others.
+
+    A device actor holds its CPUs, an edge's none (it waits for its devices most of its life). Where
+    an edge shares a machine with devices (every role of a local instance), its fusion otherwise ran
+    beside the devices the machine's CPUs admitted: more processes than cores, whose CPU times, the
+    emulated times, count each other's cache evictions (docs/plan.md, round sixteen). An edge on a
+    machine of its own (a real deployment, or a node of no CPUs) computes alone and holds nothing."""
+    cpus = {str(n.get("NodeID", "?")): float((n.get("Resources") or {}).get("CPU", 0.0)) for n in nodes
+            if n.get("Alive", True)}
+    device_nodes = {nid for p in found if p.tier == "device" for nid in p.nodes}
+    leases: dict[str, int] = {}
+    for p in found:
+        if p.tier != "edge" or not p.nodes or not set(p.nodes) <= device_nodes:
+            continue
+        most = min(cpus.get(nid, 0.0) for nid in p.nodes)
+        if most >= 1:
+            leases[p.role] = int(min(max(int(threads.get(p.role, 1)), 1), most))
+    return leases

@@ -68,6 +68,9 @@ def latency_document(p: Pipeline, outcome: FusionOutcome, include_planning: bool
     doc = clock.as_dict()
     doc["executor"] = p.cfg.executor
     doc["nodes"] = node_of
+    held = p.runner.fusion_cpus()
+    if held:  # edges that fused on CPUs they held, beside devices on their node
+        doc["edge_fusion_cpus"] = held
     if outcome.failed:
         doc["failed"] = dict(outcome.failed)
     if include_planning:

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from radiant.errors import RunFailure
-from radiant.runtime.cluster import placements, probe_head, resource_name, system_roles
+from radiant.runtime.cluster import fusion_leases, placements, probe_head, resource_name, system_roles
 from radiant.runtime.codec import MAGIC
 from radiant.runtime.config import RunConfig
 from radiant.runtime.messages import Message, PlanAnswer, RegionAssignment, RegionPlan, decode_message
@@ -82,6 +82,13 @@ class RoleActor:
 
     def call(self, method: str, *args: Any) -> Any:
         return _wire_out(getattr(self.role, method)(*[_wire_in(a) for a in args]))
+
+    def call_holding(self, cpus: int, method: str, *args: Any) -> Any:
+        """:meth:`call` holding ``cpus`` CPUs of this actor's node (``radiant._cpu_lease``)."""
+        from radiant._cpu_lease import cpu_lease
+
+        with cpu_lease(cpus, self.role.node_id):
+            return self.call(method, *args)
 
     def plan(self, camera_xy: np.ndarray, edges: Mapping[str, Any], nodes: Mapping[str, str],
              links: Mapping[tuple[str, str], Link]) -> tuple[bytes, list[dict]]:
@@ -152,6 +159,7 @@ class RayRunner:
         # the actors; finished ones are dropped at the next call, so their objects are not held
         self._in_flight: dict[str, Any] = {}
         self._in_flight_lock = threading.Lock()
+        self._leases: dict[str, int] = {}  # edge -> the CPUs it holds while it fuses (cluster.fusion_leases)
 
     # ------------------------------------------------------------------ start
     def _init_ray(self, setup: RoleSetup) -> None:
@@ -183,7 +191,9 @@ class RayRunner:
 
         self.transport = transport
         self._init_ray(setup)
-        missing = [p for p in placements(setup.cloud.system, ray.nodes()) if not p.nodes]
+        nodes = ray.nodes()
+        found = placements(setup.cloud.system, nodes)
+        missing = [p for p in found if not p.nodes]
         if missing:
             raise PlacementError("no node of the Ray cluster offers the resource of: "
                                  + ", ".join(f"{p.role} ({p.resource})" for p in missing)
@@ -191,6 +201,8 @@ class RayRunner:
         for name, cfg in setup.devices.items():
             threads = int(cfg.train.num_threads or 1)
             self._create(name, "device", cfg, num_cpus=threads, initializer=self.initializer)
+        self._leases = fusion_leases(found, nodes, {n: int(c.aggregation.num_threads or 1)
+                                                     for n, c in setup.edges.items()})
         self._fusion_actors(setup)
 
     def _create(self, name: str, tier: str, config: Any, *, num_cpus: float, initializer: Initializer | None = None,
@@ -206,7 +218,8 @@ class RayRunner:
 
     def _fusion_actors(self, setup: RoleSetup) -> None:
         # edges and the cloud hold no CPU reservation: a device's reservation is what a waiting
-        # device queues behind, and an edge must be able to fuse while others still train
+        # device queues behind, and an edge waits for its devices most of its life. An edge that
+        # shares its node with devices holds CPUs for its fusion only (self._leases)
         for name, cfg in setup.edges.items():
             self._create(name, "edge", cfg, num_cpus=0)
         self._create("cloud", "cloud", setup.cloud, num_cpus=0)
@@ -237,7 +250,11 @@ class RayRunner:
         return RegionPlan.decode(data)
 
     def call(self, role: str, method: str, *args: Handle) -> Handle:
-        ref = self.actors[role].call.remote(method, *[_wire_out(a) for a in args])
+        wired = [_wire_out(a) for a in args]
+        if method == "fuse" and role in self._leases:  # an edge beside devices fuses on CPUs it holds
+            ref = self.actors[role].call_holding.remote(self._leases[role], method, *wired)
+        else:
+            ref = self.actors[role].call.remote(method, *wired)
         self._role_of[ref.hex()] = role
         self._track(ref)
         if self._tiers[role] == "device" and method == "run":
@@ -326,6 +343,9 @@ class RayRunner:
 
     def delivered(self, sender: str, receiver: str) -> Message | None:
         return self._delivered.get((sender, receiver))
+
+    def fusion_cpus(self) -> dict[str, int]:
+        return dict(self._leases)
 
     def node_ids(self) -> dict[str, str]:
         for name in self.actors:

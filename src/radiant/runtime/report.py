@@ -104,6 +104,15 @@ def metrics_table(rows: Sequence[tuple[str, dict]]) -> list[str]:
     return out
 
 
+def held_line(held: dict[str, int] | None) -> str:
+    """What report.md says of the CPUs edges held while they fused (latency.json ``edge_fusion_cpus``)."""
+    if not held:
+        return ""
+    cpus = " or ".join(str(c) for c in sorted(set(held.values())))
+    return (f" and a core is free: {', '.join(sorted(held))} share a node with devices and fuse on {cpus} "
+            "CPU(s) held for the fusion, never beside more devices than the node has cores")
+
+
 def profile_line(profile: dict | None) -> str:
     if not profile:
         return "- cost profile: n/a"
@@ -174,7 +183,8 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
         f"({ex.settings.edge_epochs()} epochs), cloud {outcome.cloud.mode} ({ex.settings.cloud_epochs()} epochs), "
         f"{cfg.aggregation} aggregation" + fusion_line(outcome),
         f"- executor: {cfg.executor}"
-        + (" (every role a Ray actor; devices in parallel, each edge fusing as soon as its devices are done)"
+        + (" (every role a Ray actor; devices in parallel, each edge fusing as soon as its devices are done"
+           + held_line(latency.get("edge_fusion_cpus")) + ")"
            if cfg.executor == "ray" else " (every role in one process, one after another)"),
         f"- host wall time of this run: {fmt(ex.timings.get('total_s'), 1)} s (setup "
         f"{fmt(ex.timings.get('setup_s'), 1)} s, planning {fmt(ex.timings.get('plan_s'), 1)} s, devices and "

@@ -70,6 +70,11 @@ class RoleRunner(Protocol):
 
     def node_ids(self) -> dict[str, str]: ...
 
+    def fusion_cpus(self) -> dict[str, int]:
+        """The CPUs each edge holds while it fuses, for the edges that hold any (the Ray runner's
+        edges beside devices on one node, :func:`radiant.runtime.cluster.fusion_leases`)."""
+        ...
+
     def restart_fusion(self, setup: RoleSetup, transport: Transport, plan: RegionPlan,
                        assignments: Mapping[str, RegionAssignment]) -> None:
         """Fresh edges and cloud (for fusing the same device results another way)."""
@@ -161,6 +166,9 @@ class LocalRunner:
 
     def node_ids(self) -> dict[str, str]:
         return {name: "local" for name in self.roles}
+
+    def fusion_cpus(self) -> dict[str, int]:
+        return {}  # one role at a time: a fusion has the process's threads to itself
 
     def cancel_all(self) -> None:
         return None
