@@ -209,7 +209,8 @@ class Pipeline:
         self.timings["plan_s"] = time.perf_counter() - t0
         how = ("no ARP: the even split" if rp.planner == "even" else f"after {rp.iterations} ARP iterations"
                f"{'' if rp.converged else ' (the best plan seen; short of its threshold)'}")
-        self.log(f"plan ({rp.planner}): {len(rp.regions)} regions, {len(self.tasks)} devices, "
+        nr, nd = len(rp.regions), len(self.tasks)
+        self.log(f"plan ({rp.planner}): {nr} region{'' if nr == 1 else 's'}, {nd} device{'' if nd == 1 else 's'}, "
                  f"predicted imbalance {self.plan_obj.final_imbalance:.3f} ({how}), predicted latency "
                  f"{rp.predicted_latency:.1f} s")
         return self.plan_json
