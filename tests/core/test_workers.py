@@ -18,7 +18,10 @@ import os, sys, time
 from radiant._workers import run_in_workers
 
 def nap(s):
-    print("worker", os.getpid(), flush=True)
+    # one write of the whole line: print's separate writes of "worker", " " and the pid from the two
+    # workers interleaved on the shared pipe ("workerworker 15029")
+    sys.stdout.write(f"worker {os.getpid()}\\n")
+    sys.stdout.flush()
     time.sleep(s)
     return os.getpid()
 
