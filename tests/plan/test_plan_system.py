@@ -49,6 +49,9 @@ def test_derived_class_is_scaled() -> None:
     (lambda d: d["classes"].update({"a": {"derive": "b", "speed": 1}, "b": {"derive": "a", "speed": 1}}),
      "derive"),
     (lambda d: d["arp"].update({"threshold": -1}), "arp.threshold"),
+    # overflowed to inf in the planner's sums and scalings: an AssertionError, until session 25
+    (lambda d: d["classes"]["fast"].update({"train_s": [1e308, 9.0]}), "classes.fast.train_s[0]: 1e+308 is beyond"),
+    (lambda d: d["classes"]["slow"].update({"speed": 1e-320}), "classes.slow.speed: must be between"),
     (lambda d: d.update({"bogus": 1}), "top level"),
 ])
 def test_invalid_files_name_the_field(mutate, field: str) -> None:
@@ -58,6 +61,33 @@ def test_invalid_files_name_the_field(mutate, field: str) -> None:
         parse_system(doc, "bad.yaml")
     msg = str(info.value)
     assert msg.startswith("bad.yaml: ") and field in msg, msg
+
+
+@pytest.mark.parametrize("where, name, problem", [
+    ("edge", "../../escaped", "not a usable name"),
+    ("device", "/tmp/abs", "not a usable name"),
+    ("device", "..", "not a usable name"),
+    ("edge", "", "not a usable name"),
+    ("edge", ".hidden", "not a usable name"),
+    ("device", "a b", "not a usable name"),
+    ("device", "x" * 101, "not a usable name"),
+    ("edge", None, "must be a string"),
+    ("device", 5, "must be a string"),
+    ("device", [1], "must be a string"),
+    ("edge", "cloud", "the cloud's name"),
+])
+def test_edge_and_device_names_must_be_usable_as_file_names(where: str, name: object, problem: str) -> None:
+    """A role's name is a folder and a file of the run (devices/NAME/, edge_models/NAME.ply): one
+    with a slash or '..' wrote outside the run folder."""
+    doc = copy.deepcopy(system_doc([_edge()]))
+    target = doc["edges"][0] if where == "edge" else doc["edges"][0]["devices"][0]
+    target["name"] = name
+    field = "edges[0].name" if where == "edge" else ".devices[0].name"
+    with pytest.raises(SystemFileError) as info:
+        parse_system(doc, "bad.yaml")
+    msg = str(info.value)
+    assert msg.startswith("bad.yaml: ") and field in msg and problem in msg, msg
+    parse_system(copy.deepcopy(system_doc([_edge("Region_2.a", dev="inst1-gpu0.B_7")])), "ok.yaml")
 
 
 def test_edge_far_outside_the_scene_is_an_error() -> None:

@@ -47,6 +47,14 @@ def _number(src: str, where: str, value: Any, *, positive: bool = False, allow_z
     return v
 
 
+#: The largest cost coefficient a file may give (seconds, or bytes, per image to a power): far past
+#: any real job (1e15 s is 30 million years), and small enough that the planner's sums over
+#: thousands of images and the speeds' scaling stay finite.
+MAX_COEFFICIENT = 1e15
+#: The range of a derived class's relative speed (a millionth to a million times the base's).
+SPEED_RANGE = (1e-6, 1e6)
+
+
 def _poly(src: str, where: str, value: Any) -> Polynomial:
     if not isinstance(value, Sequence) or isinstance(value, str) or len(value) == 0:
         raise _err(src, where, f"must be a non-empty list of coefficients [c0, c1, ...] (got {value!r})")
@@ -54,7 +62,17 @@ def _poly(src: str, where: str, value: Any) -> Polynomial:
     for i, c in enumerate(coeffs):
         if c < 0:
             raise _err(src, f"{where}[{i}]", f"coefficients must be non-negative (got {c})")
+        if c > MAX_COEFFICIENT:
+            raise _err(src, f"{where}[{i}]", f"{c:g} is beyond any real cost (at most {MAX_COEFFICIENT:g})")
     return Polynomial.of(coeffs)
+
+
+def _speed(src: str, where: str, value: Any) -> float:
+    speed = _number(src, where, value, positive=True, allow_zero=False)
+    lo, hi = SPEED_RANGE
+    if not lo <= speed <= hi:
+        raise _err(src, where, f"must be between {lo:g} and {hi:g} (a relative speed; got {value!r})")
+    return speed
 
 
 def _int_cap(src: str, where: str, value: Any) -> int | None:
@@ -95,7 +113,7 @@ def _parse_class(src: str, name: str, spec: Mapping[str, Any]) -> DeviceClass:
         max_images=_int_cap(src, f"{where}.max_images", spec.get("max_images")),
         max_gaussians=None if max_g is None else _number(src, f"{where}.max_gaussians", max_g, positive=True,
                                                           allow_zero=False),
-        speed=_number(src, f"{where}.speed", spec.get("speed", 1.0), positive=True, allow_zero=False),
+        speed=_speed(src, f"{where}.speed", spec.get("speed", 1.0)),
         aggregate_s=None if spec.get("aggregate_s") is None else _poly(src, f"{where}.aggregate_s",
                                                                        spec["aggregate_s"]),
     )

@@ -21,6 +21,7 @@ Every error is a :class:`SystemFileError` (a ValueError) naming the file and the
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +40,7 @@ from radiant.plan._validate import (
     _number,
     _parse_class,
     _poly,
+    _speed,
     read_text_file,
 )
 from radiant.plan.costs import ZERO, DeviceClass, Polynomial
@@ -164,7 +166,7 @@ def _resolve_classes(src: str, raw: Mapping[str, Any], base: Mapping[str, Device
         parent = resolve(str(spec["derive"]), stack + (name,))
         if "speed" not in spec:
             raise _err(src, f"classes.{name}", "a derived class needs speed")
-        speed = _number(src, f"classes.{name}.speed", spec["speed"], positive=True, allow_zero=False)
+        speed = _speed(src, f"classes.{name}.speed", spec["speed"])
         max_g = spec.get("max_gaussians")
         cls = parent.derive(
             name, speed,
@@ -180,6 +182,24 @@ def _resolve_classes(src: str, raw: Mapping[str, Any], base: Mapping[str, Device
         if name in pending:
             resolve(name, ())
     return out
+
+
+#: What an edge or device may be called: its name is a folder and a file name of the run
+#: (``devices/NAME/``, ``edge_models/NAME.ply``), so one that held ``/`` or ``..`` wrote outside it.
+ROLE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
+#: The cloud's own name in a run (its node, its messages).
+RESERVED_NAMES = frozenset({"cloud"})
+
+
+def _role_name(src: str, where: str, value: Any) -> str:
+    if not isinstance(value, str):
+        raise _err(src, where, f"must be a string (got {value!r})")
+    if not ROLE_NAME.fullmatch(value):
+        raise _err(src, where, f"{value!r} is not a usable name: letters, digits, '.', '_' and '-', "
+                               "starting with a letter or digit, at most 100 characters (it names files of the run)")
+    if value in RESERVED_NAMES:
+        raise _err(src, where, f"{value!r} is the cloud's name in a run: choose another")
+    return value
 
 
 def parse_system(data: Any, source: str = "<system>", base_dir: Path | None = None) -> System:
@@ -244,7 +264,7 @@ def parse_system(data: Any, source: str = "<system>", base_dir: Path | None = No
             raise _err(src, where, f"unknown keys {sorted(unknown)}")
         if "name" not in e:
             raise _err(src, where, "missing name")
-        ename = str(e["name"])
+        ename = _role_name(src, f"{where}.name", e["name"])
         if ename in names:
             raise _err(src, f"{where}.name", f"duplicate name {ename!r} (also {names[ename]})")
         names[ename] = where
@@ -291,7 +311,7 @@ def parse_system(data: Any, source: str = "<system>", base_dir: Path | None = No
             for k in ("name", "class", "uplink"):
                 if k not in d:
                     raise _err(src, dwhere, f"missing {k}")
-            dname = str(d["name"])
+            dname = _role_name(src, f"{dwhere}.name", d["name"])
             if dname in names:
                 raise _err(src, f"{dwhere}.name", f"duplicate name {dname!r} (also {names[dname]})")
             names[dname] = dwhere
