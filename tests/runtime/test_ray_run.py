@@ -287,13 +287,18 @@ def test_fault_injection_needs_the_ray_executor(tiny_scene: Path, tiny_system: P
 
 
 def test_a_role_s_error_on_the_ray_path_reaches_the_driver_as_the_local_runner_raises_it(
-        ray_cluster, tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+        ray_cluster, tiny_scene: Path, tiny_system: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Bad input found by a role (here the cloud's planner: a system too small for the scene) is the
     role's own ValueError, in one line, as on the local path; not Ray's wrapper with the remote
     traceback in its message."""
     system = tmp_path / "small.yaml"
     system.write_text(tiny_system.read_text().replace("    model_bytes: [1.0e5, 1.0e4]\n",
                                                       "    model_bytes: [1.0e5, 1.0e4]\n    max_images: 1\n"))
+    # the driver refuses such a system itself before any work (test_run_inputs); here it lets it
+    # through, so that the cloud's actor, in its own process, is the one to raise
+    import radiant.runtime.pipeline as pipeline
+
+    monkeypatch.setattr(pipeline, "check_system_capacity", lambda *a, **k: None)
     with pytest.raises(ValueError, match="small.yaml.*cannot hold the scene") as info:
         run(config(tiny_scene, system, tmp_path / "run", executor="ray"))
     import ray

@@ -253,3 +253,35 @@ def test_resume_takes_the_runs_scene_and_system_from_its_plan(tmp_path: Path, ca
         fill_from_run(argparse.Namespace(scene=None, system=None), run)
     assert main(["run", "--out", str(tmp_path / "new")]) == 2
     assert "required: --scene, --system (or --resume RUNDIR)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("profile", ["calibrate", "assumed"])
+def test_a_system_too_small_for_the_scene_is_refused_before_the_calibration_and_leaves_no_folder(
+        profile: str, tiny_scene: Path, tiny_system: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import radiant.runtime.calibration as calibration
+
+    def no_calibration(*a, **k):
+        raise AssertionError("calibrated")
+
+    monkeypatch.setattr(calibration, "measure_costs", no_calibration)
+    system = tmp_path / "small.yaml"
+    system.write_text(tiny_system.read_text().replace("    model_bytes: [1.0e5, 1.0e4]\n",
+                                                      "    model_bytes: [1.0e5, 1.0e4]\n    max_images: 1\n"))
+    out = tmp_path / "run"
+    with pytest.raises(ValueError, match=r"small\.yaml: the system cannot hold the scene: its devices can take "
+                                         r"\d+ cameras in all"):
+        LocalExecutor(config(tiny_scene, system, out, profile=profile), log=lambda m: None).run()
+    assert not out.exists()
+
+
+def test_a_memory_cap_known_only_from_the_measured_model_size_is_checked_before_the_folder_exists(
+        tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    """max_gaussians becomes an image cap through the model size per image: on the profile the run
+    plans with (here the system file's own, 1e5 + 1e4 k bytes: 400 Gaussians hold no image)."""
+    system = tmp_path / "small.yaml"
+    system.write_text(tiny_system.read_text().replace("    model_bytes: [1.0e5, 1.0e4]\n",
+                                                      "    model_bytes: [1.0e5, 1.0e4]\n    max_gaussians: 400\n"))
+    out = tmp_path / "run"
+    with pytest.raises(ValueError, match=r"small\.yaml: the system cannot hold the scene: its devices can take 0 "):
+        LocalExecutor(config(tiny_scene, system, out), log=lambda m: None).run()
+    assert not out.exists()

@@ -22,7 +22,7 @@ from radiant.plan.costs import (
     fit_polynomial,
 )
 from radiant.plan.edge import DevicePlan, EdgeOracle, EdgePlan, LocalEdge
-from radiant.plan.planner import Plan, RegionTiling, make_plan, plan_regions
+from radiant.plan.planner import Plan, RegionTiling, check_system_capacity, make_plan, plan_regions
 from radiant.plan.profiles import Profiles, derive_entry, fit_profile, load_profiles
 from radiant.plan.rtp import Allocation, edge_times, even_allocate, rtp_allocate, sub_regions
 from radiant.plan.system import (
@@ -39,7 +39,7 @@ from radiant.plan.system import (
 __all__ = [
     "Allocation", "ArpResult", "ArpSettings", "CloudSettings", "Device", "DeviceClass", "DevicePlan",
     "DeviceTimes", "Edge", "EdgeOracle", "EdgePlan", "EdgeTimes", "FitResult", "InfeasibleSystemError",
-    "LocalEdge", "Plan", "RegionTiling", "check_feasible", "plan_regions", "Polynomial", "Profiles", "System", "SystemFileError", "camera_spacing", "run_arp",
+    "LocalEdge", "Plan", "RegionTiling", "check_feasible", "check_system_capacity", "plan_regions", "Polynomial", "Profiles", "System", "SystemFileError", "camera_spacing", "run_arp",
     "derive_entry", "device_times", "edge_times", "even_allocate", "fit_polynomial", "fit_profile",
     "imbalance", "load_profiles", "load_system", "make_plan", "parse_system", "rtp_allocate", "sub_regions",
     "write_json_atomic",

@@ -24,6 +24,7 @@ from shapely.geometry.base import BaseGeometry
 from radiant.plan.arp import (
     ArpResult,
     InfeasibleSystemError,
+    _check_total_capacity,
     check_feasible,
     imbalance,
     run_arp,
@@ -154,6 +155,22 @@ def _named(system: System) -> Iterator[None]:
         yield
     except InfeasibleSystemError as exc:
         raise InfeasibleSystemError(f"{system.source}: {exc}") from None
+
+
+def check_system_capacity(system: System, n: int, *, memory_caps: bool = True) -> None:
+    """InfeasibleSystemError naming the system file unless its devices can hold ``n`` cameras in all.
+
+    ``memory_caps=False`` counts the ``max_images`` caps only: an upper bound on what the devices
+    hold, known from the file alone, where a ``max_gaussians`` cap needs the model size per image
+    that a calibration measures. A run checks that bound before calibrating and the whole caps
+    after it, so an impossible system is refused before any work and before its run folder exists."""
+    total = 0.0
+    for edge in system.edges:
+        for device in edge.devices:
+            cap = device.cls.image_cap() if memory_caps else device.cls.max_images
+            total += math.inf if cap is None else float(cap)
+    with _named(system):
+        _check_total_capacity(total, n)
 
 
 def plan_regions(camera_xy: npt.ArrayLike, system: System, oracles: Sequence[EdgeOracle],

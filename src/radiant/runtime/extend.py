@@ -74,7 +74,7 @@ class ExtensionPipeline(Pipeline):
     def prepare(self) -> None:
         from radiant.data import load_scene
         from radiant.data.images import ImageLoader
-        from radiant.plan import load_system
+        from radiant.plan import check_system_capacity, load_system
 
         cfg = self.cfg
         self.scene = load_scene(cfg.scene)
@@ -110,9 +110,11 @@ class ExtensionPipeline(Pipeline):
             raise ExtensionError(f"{cfg.scene}: {int(inside.sum())} new camera(s) stand inside the old regions "
                                  f"(e.g. {self.train_names[int(np.argmax(inside))]}); survey new ground")
         self.old_union = old_union
+        check_system_capacity(self.system, len(self.train_names), memory_caps=False)  # as radiant run's
         t_cal = time.perf_counter()
         self.system, self.profile_choice = self.calibrate(self.system)
         self.timings["calibrate_s"] = time.perf_counter() - t_cal
+        check_system_capacity(self.system, len(self.train_names))
         self.device_specs = {d.name: (e.name, d) for e in self.system.edges for d in e.devices}
 
     def note_device_settings(self) -> None:

@@ -29,6 +29,7 @@ import numpy as np
 from radiant.aggregate.strategy import FusionMode
 from radiant.errors import RunFailure
 from radiant.gaussians import GaussianModel
+from radiant.plan import check_system_capacity
 from radiant.plan.system import System
 from radiant.runtime.calibration import ProfileChoice
 from radiant.runtime.config import RunConfig
@@ -134,10 +135,14 @@ class Pipeline:
         self.up = np.asarray(self.scene.up, dtype=np.float64)
         self.train_names = [c.name for c in self.scene.train_cameras]
         self.check_inputs()
+        # a system too small for the scene is refused before the calibration, and again on the
+        # calibrated model sizes where a class has a max_gaussians cap (radiant.plan.check_system_capacity)
+        check_system_capacity(self.system, len(self.train_names), memory_caps=False)
         self.train_xy = self.scene.ground_xy(self.scene.train_cameras)
         t_cal = time.perf_counter()
         self.system, self.profile_choice = self.calibrate(self.system)
         self.timings["calibrate_s"] = time.perf_counter() - t_cal
+        check_system_capacity(self.system, len(self.train_names))
         self.device_specs = {d.name: (e.name, d) for e in self.system.edges for d in e.devices}
         unknown = sorted(set(cfg.image_roots) - set(self.device_specs))
         if unknown:
