@@ -138,13 +138,16 @@ def test_eval_and_render_refuse_bad_options_and_empty_models(scene_dir: Path, tm
             ("eval", tmp_path / "e.json", ["--threads", "100000"], "--threads must be at most 1024"),
             ("eval", tmp_path, [], f"--out {tmp_path}: is a folder; give the file to write"),
             ("eval", a_file / "e.json", [], f"{a_file} is a file, not a folder"),
-            ("render", a_file, [], f"--out {a_file}: is a file; give the folder to write")):
+            ("render", a_file, [], f"--out {a_file}: is a file; give the folder to write"),
+            ("render", scene_dir / "images", [], "is the scene's image folder"),
+            ("render", scene_dir / "images" / "sub", [], "is the scene's image folder")):
         assert main([command, "--scene", str(scene_dir), "--model", str(model), "--out", str(out), *option]) == 2
         assert message in capsys.readouterr().err
     for command, out in (("eval", tmp_path / "e.json"), ("render", tmp_path / "r")):
         assert main([command, "--scene", str(scene_dir), "--model", str(tmp_path / "empty.ply"), "--out", str(out)]) == 2
         assert "the model has no Gaussians" in capsys.readouterr().err
     assert not (tmp_path / "e.json").exists() and not (tmp_path / "r").exists()
+    assert not (scene_dir / "images" / "render.json").exists() and not (scene_dir / "images" / "sub").exists()
 
 
 def test_train_benchmark_runs_and_reports(scene_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:

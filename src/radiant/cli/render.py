@@ -37,6 +37,16 @@ def _write_png_atomic(path: Path, pixels: Any) -> None:
         Image.fromarray(pixels, mode="RGB").save(tmp, format="PNG")
 
 
+def check_not_the_scene_images(out: Path, scene: Any) -> None:
+    """ValueError where ``out`` (resolved) is the scene's image folder or inside it: the renders
+    would replace the scene's own PNGs (which ``radiant eval`` would then score at inf dB) or sit
+    among them."""
+    images = Path(scene.image_dir).resolve()
+    if out == images or images in out.parents:
+        raise ValueError(f"--out {out}: is the scene's image folder {images}{'' if out == images else ' or inside it'}; "
+                         "the renders would overwrite or mix with the scene's own images: choose another folder")
+
+
 def run(args: argparse.Namespace) -> int:
     from radiant._atomic import check_output, write_json_atomic
     from radiant._threads import threads_problem
@@ -66,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     cameras = [loader.camera(c.name) for c in split_cameras(scene, args.split)]
     outputs = []
     root = args.out.resolve()
+    check_not_the_scene_images(root, scene)
     for cam, img in iter_renders(model, cameras, background=background, backend=args.backend):
         rel = png_name(cam.name)
         path = (args.out / rel).resolve()
