@@ -81,11 +81,17 @@ def check_output(path: str | Path, option: str, *, folder: bool = False) -> None
     if p.exists() and p.is_dir() != folder:
         raise ValueError(f"{option} {p}: is a {'file' if folder else 'folder'}; give the "
                          f"{'folder' if folder else 'file'} to write")
-    for parent in p.parents:
+    # the folder the first write creates its entry in: the output folder itself where it exists,
+    # else the nearest one above it that does (the rest is made below it)
+    where = p if folder and p.is_dir() else None
+    for parent in p.parents if where is None else ():
         if parent.exists():
             if not parent.is_dir():
                 raise ValueError(f"{option} {p}: {parent} is a file, not a folder")
+            where = parent
             break
+    if where is not None and not os.access(where, os.W_OK | os.X_OK):
+        raise ValueError(f"{option} {p}: {where} is not writable")
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> Path:

@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,3 +104,23 @@ def test_a_killed_process_s_temporaries_go_with_the_next_write_to_the_target(tmp
     with atomic_directory(tmp_path / "scene") as d:
         (d / "a.png").write_bytes(b"png")
     assert {f.name for f in tmp_path.iterdir()} == {"model.ply", "scene", live.name, other.name}
+
+
+def test_an_output_in_a_folder_that_is_not_writable_is_refused_before_any_work(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Checked up front (``check_output``), so that a long job does not end in ``Permission denied``
+    on a temporary name. ``os.access`` is what is asked: as root the permission bits would not stop
+    the write, so the test makes ``os.access`` say no for one folder."""
+    import os
+
+    from radiant._atomic import check_output
+
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode, **k: False if Path(p) == locked else real(p, mode, **k))
+    for target, folder in ((locked / "m.ply", False), (locked / "run" / "deeper", True), (locked, True)):
+        with pytest.raises(ValueError, match=rf"--out {target}: {locked} is not writable"):
+            check_output(target, "--out", folder=folder)
+    check_output(tmp_path / "free" / "m.ply", "--out")  # a missing folder under a writable one is fine
+    check_output(tmp_path, "--out", folder=True)
