@@ -168,6 +168,9 @@ def test_points2d_lines(text_model: Path) -> None:
         (lambda f: [*f, "0.1"], r"camera 1: PINHOLE takes 4 parameters \(fx, fy, cx, cy\), got 5$"),
         (_set(4, "inf"), r"camera 1: fx is not finite \('inf'\)$"),
         (_set(6, "2O"), r"camera 1: cx is not a number \('2O'\)$"),
+        # reported against images.txt and the first image of the camera, until session 25
+        (_set(4, "0"), r"camera 1: focal length fx must be positive, got 0$"),
+        (_set(5, "-380.5"), r"camera 1: focal length fy must be positive, got -380.5$"),
         (_set(3, "0"), r"camera 1: height must be >= 1, got 0$"),
         (lambda f: f[:3], r"expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS\[\], got 3 fields$"),
     ],
@@ -253,7 +256,7 @@ POINT_RECORD = 51 + 8 * N_IMAGES
         ("cameras", 5, "the number of cameras"),
         ("cameras", 8 + 24 + 10, r"the 4 parameters of camera 1 \(PINHOLE, 1 of 4\)"),
         ("rigs", 8 + 3, "rig 1 of 4"),
-        ("frames", 8 + 4 + 20, r"the rig id and pose of frame 1 \(1 of 4\)"),
+        ("frames", 8 + 4 + 20, r"the pose of frame 1 \(1 of 4\)"),
         ("images", 5, "the number of images"),
         ("images", 8 + 2, "image 1 of 4"),
         ("images", 8 + 4 + 60 + 5, r"the name of image id 1 \(1 of 4\)"),
@@ -266,6 +269,39 @@ def test_truncated_binary_names_what_was_read(binary_model: Path, name: str, siz
     path = binary_model / f"{name}.bin"
     path.write_bytes(path.read_bytes()[:size])
     _raises(binary_model, rf"sparse/0/{name}\.bin: the file ends \(at byte {size}\) inside {what}: truncated\?$")
+
+
+def test_a_zero_quaternion_is_not_taken_for_the_identity(text_model: Path) -> None:
+    """COLMAP's readers make the identity rotation of QW QX QY QZ = 0 0 0 0, silently; a quaternion
+    of another wrong length was already refused (as a pose that is not a rotation)."""
+    zero = lambda f: f[:1] + ["0", "0", "0", "0"] + f[5:]  # noqa: E731
+    line = _edit(text_model / "images.txt", _image_line("img_002.png"), zero)
+    _raises(text_model, rf"sparse/0/images\.txt:{line}: image 'img_002\.png': QW QX QY QZ 0 0 0 0 is not a "
+                        r"rotation \(its length is 0, not 1\)$")
+    line = _edit(text_model / "frames.txt", _data(1), lambda f: f[:2] + ["0", "0", "0", "0"] + f[6:])
+    _raises(text_model, rf"frames\.txt:{line}: frame 2: QW QX QY QZ 0 0 0 0 is not a rotation")
+
+
+def test_a_zero_quaternion_in_a_binary_model_is_not_taken_for_the_identity(binary_model: Path) -> None:
+    images = binary_model / "images.bin"
+    data = bytearray(images.read_bytes())
+    data[8 + 4 : 8 + 4 + 32] = struct.pack("<4d", 0.0, 0.0, 0.0, 0.0)  # image 1's QW QX QY QZ
+    images.write_bytes(bytes(data))
+    _raises(binary_model, r"sparse/0/images\.bin: the pose of image id 1 \(1 of 4\): QW QX QY QZ 0 0 0 0 is not a "
+                          r"rotation")
+    frames = binary_model / "frames.bin"
+    data = bytearray(frames.read_bytes())
+    data[8 + 4 + 4 : 8 + 4 + 4 + 32] = struct.pack("<4d", 0.0, 0.0, 0.0, 1e-9)  # frame 1's, after its rig id
+    frames.write_bytes(bytes(data))
+    _raises(binary_model, r"frames\.bin: the pose of frame 1 \(1 of 4\): QW QX QY QZ 0 0 0 1e-09 is not a rotation")
+
+
+def test_a_binary_camera_without_a_positive_focal_length_is_named(binary_model: Path) -> None:
+    path = binary_model / "cameras.bin"
+    data = bytearray(path.read_bytes())
+    data[8 + 24 + 8 : 8 + 24 + 16] = struct.pack("<d", -2.0)  # camera 1's fy
+    path.write_bytes(bytes(data))
+    _raises(binary_model, r"cameras\.bin: camera 1 \(1 of 4\): focal length fy must be positive, got -2$")
 
 
 def test_binary_unknown_model_and_trailing_bytes(binary_model: Path) -> None:

@@ -227,6 +227,9 @@ def test_transforms_bad_input(tmp_path: Path) -> None:
     m = json.loads(json.dumps(good))
     del m["fl_x"]
     bad(m, "no focal length")
+    for angle in (0, -0.5, 3.5):  # 0 divided by zero, until session 25
+        m["camera_angle_x"] = angle
+        bad(m, rf"frames\[0\]\.camera_angle_x must be a field of view in radians, between 0 and pi \(got {angle}\)")
     m = json.loads(json.dumps(good))
     m["frames"][0]["transform_matrix"][0][0] = 3.0  # scaled rotation: not a rigid pose
     bad(m, "proper rotation")

@@ -17,7 +17,7 @@ import struct
 from pathlib import Path
 from typing import NoReturn
 
-from radiant.data.colmap_text import camera_models
+from radiant.data.colmap_text import FOCAL_PARAMETERS, camera_models, check_quaternion
 from radiant.data.errors import SceneError
 
 
@@ -43,6 +43,13 @@ class _Reader:
             self.fail(f"the file ends (at byte {len(self.data):,}) inside {what}: truncated?")
         self.pos += size
 
+    def pose(self, what: str) -> None:
+        """A pose (QW QX QY QZ TX TY TZ, f64): its quaternion must not be zero (:func:`check_quaternion`)."""
+        start = self.pos
+        self.skip(56, what)
+        q = struct.unpack_from("<4d", self.data, start)
+        check_quaternion(q, lambda problem: self.fail(f"{what}: {problem}"))
+
     def count(self, what: str) -> int:
         """A record count (u64). A wrong one shows as a file that ends early or goes on too long."""
         (n,) = self.take("Q", f"the number of {what}")
@@ -63,15 +70,19 @@ class _Reader:
 
 
 def _check_cameras(path: Path) -> None:
-    by_id = {model_id: (name, len(params)) for name, (model_id, params) in camera_models().items()}
+    by_id = {model_id: (name, params) for name, (model_id, params) in camera_models().items()}
     f = _Reader(path)
     n = f.count("cameras")
     for i in range(n):
         camera_id, model_id, _, _ = f.take("IiQQ", f"camera {i + 1} of {n}")
         if model_id not in by_id:
             f.fail(f"camera {camera_id} ({i + 1} of {n}) has unknown camera model id {model_id}")
-        model, n_params = by_id[model_id]
-        f.skip(8 * n_params, f"the {n_params} parameters of camera {camera_id} ({model}, {i + 1} of {n})")
+        model, names = by_id[model_id]
+        start = f.pos
+        f.skip(8 * len(names), f"the {len(names)} parameters of camera {camera_id} ({model}, {i + 1} of {n})")
+        for name, value in zip(names, struct.unpack_from(f"<{len(names)}d", f.data, start), strict=True):
+            if name in FOCAL_PARAMETERS and value <= 0:  # (a NaN is reported with the images that use it)
+                f.fail(f"camera {camera_id} ({i + 1} of {n}): focal length {name} must be positive, got {value:g}")
     f.finish("camera")
 
 
@@ -86,7 +97,7 @@ def _check_rigs(path: Path) -> None:
             what = f"sensor {s + 1} of {n_sensors} of rig {rig_id} ({i + 1} of {n})"
             _, _, has_pose = f.take("iIB", what)
             if has_pose:
-                f.skip(56, f"the pose of {what}")
+                f.pose(f"the pose of {what}")
     f.finish("rig")
 
 
@@ -96,7 +107,8 @@ def _check_frames(path: Path) -> None:
     for i in range(n):
         (frame_id,) = f.take("I", f"frame {i + 1} of {n}")
         what = f"frame {frame_id} ({i + 1} of {n})"
-        f.skip(4 + 56, f"the rig id and pose of {what}")
+        f.skip(4, f"the rig id of {what}")
+        f.pose(f"the pose of {what}")
         (n_data,) = f.take("I", f"the number of data ids of {what}")
         f.skip(16 * int(n_data), f"the {n_data} data ids of {what}")
     f.finish("frame")
@@ -107,7 +119,8 @@ def _check_images(path: Path) -> None:
     n = f.count("images")
     for i in range(n):
         (image_id,) = f.take("I", f"image {i + 1} of {n}")
-        f.skip(56 + 4, f"the pose and camera id of image id {image_id} ({i + 1} of {n})")
+        f.pose(f"the pose of image id {image_id} ({i + 1} of {n})")
+        f.skip(4, f"the camera id of image id {image_id} ({i + 1} of {n})")
         name = f.name(f"the name of image id {image_id} ({i + 1} of {n})")
         what = f"image {name!r} ({i + 1} of {n})"
         (n_points,) = f.take("Q", f"the number of keypoints of {what}")

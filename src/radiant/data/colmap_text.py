@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -38,6 +38,7 @@ INTEGER = re.compile(r"[+-]?\d+\Z")
 # has an exponent.
 POINTS2D_LINE = re.compile(rf"(?:{_NUM}\s++{_NUM}\s++(?>-1|\d++)(?:\s++|\Z))*+\Z")
 POINT3D_LINE = re.compile(rf"\d++(?:\s++{_NUM}){{3}}(?:\s++{_BYTE}){{3}}\s++{_NUM}(?:\s++\d++\s++\d++)*+\Z")
+FOCAL_PARAMETERS = frozenset({"f", "fx", "fy"})  # of COLMAP's camera models (camera_models)
 POSE_FIELDS = ("qw", "qx", "qy", "qz", "tx", "ty", "tz")
 SENSOR_TYPES = ("CAMERA", "IMU")
 IMAGE_FIELDS = "IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME"
@@ -97,8 +98,17 @@ class _Where:
         return value
 
     def pose(self, tokens: list[str]) -> None:
-        for name, token in zip(POSE_FIELDS, tokens, strict=True):
-            self.number(token, name)
+        values = [self.number(token, name) for name, token in zip(POSE_FIELDS, tokens, strict=True)]
+        check_quaternion(values[:4], self.fail)
+
+
+def check_quaternion(q: Sequence[float], fail: Callable[[str], NoReturn]) -> None:
+    """``fail`` where a pose's QW QX QY QZ is (near) zero: COLMAP's readers turn it into the identity
+    rotation without a word, where a quaternion of another length shows as a pose that is not a
+    rotation (``Camera``)."""
+    norm = math.sqrt(sum(float(v) * float(v) for v in q))
+    if math.isfinite(norm) and norm < 0.5:
+        fail(f"QW QX QY QZ {' '.join(f'{float(v):g}' for v in q)} is not a rotation (its length is {norm:g}, not 1)")
 
 
 def _lines(path: Path) -> Iterator[tuple[int, str]]:
@@ -146,7 +156,9 @@ def _check_cameras(path: Path) -> dict[int, int]:
         if len(params) != len(names):
             where.fail(f"{tokens[1]} takes {len(names)} parameters ({', '.join(names)}), got {len(params)}")
         for name, token in zip(names, params, strict=True):
-            where.number(token, name)
+            # a focal length that is not positive was reported against the image using the camera
+            if where.number(token, name) <= 0 and name in FOCAL_PARAMETERS:
+                where.fail(f"focal length {name} must be positive, got {token}")
         _check_unique(cameras, camera_id, where, f"camera id {camera_id}")
     return cameras
 

@@ -48,6 +48,14 @@ def _number(src: Path, where: str, value: Any) -> float:
     return x
 
 
+def _view_angle(src: Path, where: str, value: Any) -> float:
+    """A field of view in radians, strictly between 0 and pi (0 was a division by zero)."""
+    x = _number(src, where, value)
+    if not 0.0 < x < math.pi:
+        raise SceneError(src, f"{where} must be a field of view in radians, between 0 and pi (got {value!r})")
+    return x
+
+
 def _resolve_image(json_dir: Path, file_path: str) -> Path:
     p = (json_dir / file_path).resolve()
     if p.is_file() or p.suffix:
@@ -100,9 +108,9 @@ def read_transforms(json_path: Path) -> tuple[list[Camera], Path, np.ndarray, np
             fx = _number(json_path, f"{where}.fl_x", get("fl_x"))
             fy = _number(json_path, f"{where}.fl_y", get("fl_y")) if get("fl_y") is not None else fx
         elif get("camera_angle_x") is not None:
-            fx = 0.5 * w / math.tan(0.5 * _number(json_path, f"{where}.camera_angle_x", get("camera_angle_x")))
+            fx = 0.5 * w / math.tan(0.5 * _view_angle(json_path, f"{where}.camera_angle_x", get("camera_angle_x")))
             if get("camera_angle_y") is not None:
-                fy = 0.5 * h / math.tan(0.5 * _number(json_path, f"{where}.camera_angle_y", get("camera_angle_y")))
+                fy = 0.5 * h / math.tan(0.5 * _view_angle(json_path, f"{where}.camera_angle_y", get("camera_angle_y")))
             else:
                 fy = fx
         else:
