@@ -125,6 +125,10 @@ def test_plan_command_errors(tmp_path: Path, capsys) -> None:  # type: ignore[no
     assert main(["plan", "--scene", str(tmp_path / "bad.csv"), "--system", "system1",
                  "--out", str(tmp_path / "p.json")]) == 2
     assert "bad.csv:2" in capsys.readouterr().err
+    (tmp_path / "latin1.csv").write_bytes(b"a,1,2\nb,2,3\nc\xff,3,4\n")
+    assert main(["plan", "--scene", str(tmp_path / "latin1.csv"), "--system", "system1",
+                 "--out", str(tmp_path / "p.json")]) == 2
+    assert "latin1.csv:3: not UTF-8 text (byte 0xff)" in capsys.readouterr().err
     for option, value, message in (("--threshold", "-1", "positive fraction"), ("--step", "0", "positive distance"),
                                    ("--max-iterations", "-3", "must be >= 0")):
         assert main(["plan", "--scene", str(tmp_path / "cams.csv"), "--system", "system1",

@@ -69,7 +69,12 @@ def read_colmap_centres(scene: Path) -> tuple[list[str], FloatArray]:
 def read_positions_csv(path: Path) -> tuple[list[str], FloatArray]:
     """``name,x,y`` rows (an optional header row is skipped; extra columns, blank lines and
     ``#`` comment lines are allowed)."""
-    text = path.read_text()
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        line = path.read_bytes()[: exc.start].count(b"\n") + 1
+        raise ValueError(f"{path}:{line}: not UTF-8 text (byte {exc.object[exc.start]:#04x}); a positions "
+                         "file is a UTF-8 CSV of name,x,y") from None
     plain = _parse_plain_csv(text)
     names, xy = plain if plain is not None else _parse_csv_rows(path, text)
     if not names:
