@@ -658,3 +658,64 @@ def test_a_calibrated_profile_of_a_wrong_shape_names_the_key(tmp_path: Path, cha
     change(doc)
     with pytest.raises(ValueError, match=rf"^{re.escape(str(path))}: {message}"):
         calibration.check_calibrated_fields(doc, path)
+
+
+@pytest.mark.parametrize("fallback_k", [1.0, 4.0])
+def test_a_one_image_job_is_priced_with_the_initialisation_its_fallback_measured(
+        tiny_system: Path, tmp_path: Path, fallback_k: float) -> None:
+    """One image is not triangulated: its device starts from random points at once, which the
+    one-image count measured (0.05 s here). The SfM fit, extrapolated, said what two images' SfM
+    costs; ARP then balanced a one-camera edge on that (session 25, strecha-herzjesu-P25). A
+    fallback inside the fitted counts caps nothing."""
+    from types import SimpleNamespace
+
+    from radiant.plan import load_system
+
+    ks = [fallback_k, 2.0, 3.0, 6.0] if fallback_k < 2 else [2.0, 3.0, fallback_k, 6.0]
+    sfm = [k != fallback_k for k in ks]
+    points = {"k": ks, "train_s": [5.0 * k for k in ks],
+              "init_s": [0.05 if k == fallback_k else 1.0 + 0.2 * k for k in ks],
+              "model_bytes": [1e4 * k for k in ks], "gaussians": [40.0 * k for k in ks],
+              "aggregate_s": [0.1 * k for k in ks], "aggregate_epochs": [1.0] * 4, "sfm": sfm}
+    path = tmp_path / "profile.json"
+    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    job = SimpleNamespace(aggregation=SimpleNamespace(epochs=1), edge_mode="aggregate", cloud_mode="aggregate",
+                          cloud_epochs=1, configuration={"step_rule": {"kind": "per_image"}})
+    system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
+    assert host.init_s.at(2) == pytest.approx(1.4, rel=1e-3) and host.init_s.at(6) == pytest.approx(2.2, rel=1e-3)
+    device = system.edges[0].devices[1]  # the derived class, at half the speed
+    if fallback_k < 2:
+        assert host.init_s.at(1) == pytest.approx(0.05)
+        assert float(host.init_s(np.array([1.0]))[0]) == pytest.approx(0.05)
+        assert device.cls.init_s.at(1) == pytest.approx(0.05 / device.cls.speed)
+    else:
+        assert host.init_s.at(1) == pytest.approx(1.2, rel=1e-2)
+    assert host.init_s.at(0) == pytest.approx(host.init_s.coeffs[0])  # (the cap is for 0 < k < 2 only)
+
+
+def test_a_profile_fitted_on_fallen_back_counts_says_so(tiny_system: Path, tmp_path: Path) -> None:
+    """Where fewer than two counts triangulate every count is fitted, random-point runs included: the
+    log and the report say so (they said nothing, and the triangulating devices came in at 0.28x)."""
+    from types import SimpleNamespace
+
+    from radiant.plan import load_system
+    from radiant.runtime.report import profile_line
+
+    ks = [1.0, 2.0, 3.0, 4.0]
+    points = {"k": ks, "train_s": [1.0 * k for k in ks], "init_s": [0.0] * 4, "model_bytes": [1e4 * k for k in ks],
+              "gaussians": [1000.0 * k for k in ks], "aggregate_s": [0.1 * k for k in ks],
+              "aggregate_epochs": [1.0] * 4, "sfm": [False, False, False, True]}
+    path = tmp_path / "profile.json"
+    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    job = SimpleNamespace(aggregation=SimpleNamespace(epochs=1), edge_mode="aggregate", cloud_mode="aggregate",
+                          cloud_epochs=1, configuration={"step_rule": {"kind": "per_image"}})
+    _system, choice = calibration.resolve_profile(str(path), load_system(tiny_system), job, counts=())  # type: ignore[arg-type]
+    assert choice.fitted_fallback == (1, 2, 3) and choice.fallback_counts == ()
+    warning = calibration.fitted_fallback_warning(choice)
+    assert warning is not None and "SfM fell back to random points on the counts [1, 2, 3]" in warning
+    line = profile_line({**choice.as_dict(), "source": "calibrated", "share_of_run": 0.1})
+    assert "SfM fell back to random points on the counts [1, 2, 3] and they were fitted" in line
+    points["sfm"] = [False, True, True, True]  # two or more triangulated: the fallback is left out, no warning
+    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    _system, choice = calibration.resolve_profile(str(path), load_system(tiny_system), job, counts=())  # type: ignore[arg-type]
+    assert choice.fitted_fallback == () and calibration.fitted_fallback_warning(choice) is None

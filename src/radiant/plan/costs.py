@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -39,6 +39,11 @@ class Polynomial:
     non-decreasing); for a job whose smallest sizes cost more than the fit says (a device too
     small to triangulate trains from random points).
 
+    ``below``: ``(k1, most)``: for ``0 < k < k1`` the value is at most ``most``, ``min(p(k), most)``
+    (still non-decreasing: it only lowers values below ``k1``); for a job whose smallest sizes skip a
+    step the fit prices (one image is not triangulated: its device starts from random points at once,
+    where the SfM fit says what two images' SfM costs, :meth:`at_most_below`).
+
     ``growth``: ``(q, k1)`` adds ``q k (k - k1)`` for ``k > k1`` (``q >= 0``, so still
     non-decreasing) on top of everything above: a fusion whose every step also pays for each
     Gaussian of its model once the model is larger than the one the fit was measured on
@@ -50,6 +55,7 @@ class Polynomial:
     least: float = 0.0
     slope: float | None = None
     growth: tuple[float, float] | None = None
+    below: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         assert len(self.coeffs) >= 1, "a polynomial needs at least one coefficient"
@@ -58,6 +64,7 @@ class Polynomial:
         assert math.isfinite(self.least) and self.least >= 0.0, self.least
         assert self.slope is None or (math.isfinite(self.slope) and self.slope >= 0.0), self.slope
         assert self.growth is None or all(math.isfinite(v) and v >= 0.0 for v in self.growth), self.growth
+        assert self.below is None or all(math.isfinite(v) and v >= 0.0 for v in self.below), self.below
 
     @classmethod
     def of(cls, coeffs: Sequence[float]) -> Polynomial:
@@ -93,6 +100,9 @@ class Polynomial:
             if np.any(beyond):
                 p0 = float(self._horner(np.asarray(x0, dtype=np.float64)))
                 acc = np.where(beyond, p0 + self._slope_beyond(x0) * (x - x0), acc)
+        if self.below is not None:
+            k1, most = self.below
+            acc = np.where((x > 0) & (x < k1), np.minimum(acc, most), acc)
         if self.least > 0.0:
             acc = np.where(x > 0, np.maximum(acc, self.least), acc)
         if self.growth is not None:
@@ -109,6 +119,8 @@ class Polynomial:
             acc = self._horner_at(x0) + self._slope_beyond(x0) * (x - x0)
         else:
             acc = self._horner_at(x)
+        if self.below is not None and 0 < x < self.below[0]:
+            acc = min(acc, self.below[1])
         if self.least > 0.0 and x > 0:
             acc = max(acc, self.least)
         if self.growth is not None and x > self.growth[1]:
@@ -120,7 +132,8 @@ class Polynomial:
         assert factor > 0.0 and math.isfinite(factor), factor
         return Polynomial(tuple(c * factor for c in self.coeffs), self.linear_from, self.least * factor,
                           None if self.slope is None else self.slope * factor,
-                          None if self.growth is None else (self.growth[0] * factor, self.growth[1]))
+                          None if self.growth is None else (self.growth[0] * factor, self.growth[1]),
+                          None if self.below is None else (self.below[0], self.below[1] * factor))
 
     def linear_beyond(self, x0: float, slope_scale: float = 1.0) -> Polynomial:
         """This polynomial, continued past ``x0`` along its tangent there with the slope times
@@ -137,15 +150,19 @@ class Polynomial:
     def line_beyond(self, x0: float, slope: float) -> Polynomial:
         """This polynomial, continued past ``x0`` as the line of slope ``slope >= 0`` from its value there."""
         assert math.isfinite(slope) and slope >= 0.0, slope
-        return Polynomial(self.coeffs, float(x0), self.least, float(slope), self.growth)
+        return replace(self, linear_from=float(x0), slope=float(slope))
 
     def at_least(self, value: float) -> Polynomial:
         """This polynomial, at least ``value`` for every ``k > 0``."""
-        return Polynomial(self.coeffs, self.linear_from, float(value), self.slope, self.growth)
+        return replace(self, least=float(value))
+
+    def at_most_below(self, k1: float, value: float) -> Polynomial:
+        """This polynomial, at most ``value`` for every ``0 < k < k1`` (see the class docstring)."""
+        return replace(self, below=(float(k1), float(value)))
 
     def with_growth(self, q: float, k1: float) -> Polynomial:
         """This polynomial plus ``q k (k - k1)`` for ``k > k1`` (see the class docstring)."""
-        return Polynomial(self.coeffs, self.linear_from, self.least, self.slope, (float(q), float(k1)))
+        return replace(self, growth=(float(q), float(k1)))
 
     def as_list(self) -> list[float]:
         return list(self.coeffs)

@@ -34,7 +34,7 @@ from radiant.plan.costs import DeviceClass, fit_polynomial
 #: e.g. through densification and pairwise matching; sizes and aggregation are linear).
 FIT_DEGREES: dict[str, int] = {"train_s": 2, "init_s": 2, "model_bytes": 1, "aggregate_s": 1}
 _REQUIRED_POINTS = ("k", "train_s", "init_s", "model_bytes")
-_ENTRY_EXTRA_KEYS = {"points", "fit_error", "derived_from", "excluded_fallback"}
+_ENTRY_EXTRA_KEYS = {"points", "fit_error", "derived_from", "excluded_fallback", "fitted_fallback"}
 
 
 @dataclass(frozen=True)

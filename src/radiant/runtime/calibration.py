@@ -62,6 +62,10 @@ class ProfileChoice:
     fallback_counts: tuple[int, ...] = ()
     """Counts measured too, whose SfM fell back to random points: not fitted (below the fitted ones, a
     floor on the training price: :func:`_fallback_floor`)."""
+    fitted_fallback: tuple[int, ...] = ()
+    """Counts whose SfM fell back and which were fitted all the same, because fewer than two counts
+    triangulated: the profile then prices random-point jobs, and a device whose SfM succeeds (with
+    more images than the counts had, or other ones) may depart from it far."""
     gaussians_per_image: float | None = None
     """The measured Gaussians per image of the host profile (for spotting unusual growth)."""
     fit_error: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
@@ -74,6 +78,7 @@ class ProfileChoice:
     def as_dict(self) -> dict[str, Any]:
         return {"source": self.source, "path": self.path, "host_s": self.host_s, "key": self.key,
                 "counts": list(self.counts), "fallback_counts": list(self.fallback_counts),
+                "fitted_fallback": list(self.fitted_fallback),
                 "gaussians_per_image": self.gaussians_per_image,
                 "fit_error": {k: dict(v) for k, v in self.fit_error.items()},
                 "measured_at": self.measured_at, "age_h": self.age_h}
@@ -111,6 +116,8 @@ def profile_document(points: Mapping[str, Sequence[float]], key: str, configurat
     entry["points"]["gaussians"] = [float(v) for v, kept in zip(points["gaussians"], keep, strict=True) if kept]
     entry["excluded_fallback"] = {k: [float(v) for v, kept in zip(points[k], keep, strict=True) if not kept]
                                   for k in ("k", "train_s", "init_s", "gaussians")}
+    # fell back, and fitted all the same (fewer than two counts triangulated): the report says so
+    entry["fitted_fallback"] = [float(k) for k, kept, s in zip(points["k"], keep, sfm, strict=True) if kept and not s]
     epochs = points.get("aggregate_epochs") or [0.0]
     return {"host": "host", "machine": platform.platform(), "key": key, "configuration": dict(configuration),
             "host_identity": dict(host), "measured_at": utc_now(), "calibration_s": seconds,
@@ -182,6 +189,21 @@ def _fallback_floor(entry: Mapping[str, Any], smallest_fitted: float) -> float:
     excluded = entry.get("excluded_fallback") or {}
     pairs = zip(excluded.get("k", []), excluded.get("train_s", []), strict=False)
     return max((float(t) for k, t in pairs if float(k) < smallest_fitted), default=0.0)
+
+
+def _fallback_init(entry: Mapping[str, Any]) -> float | None:
+    """The measured initialisation of a job below ``MIN_DEVICE_IMAGES`` images whose SfM fell back
+    (the one-image count), or None where none was measured.
+
+    One image is not triangulated: its device starts from random points at once. The SfM fit
+    extrapolated to one image priced it at what two images' SfM costs: on strecha-herzjesu-P25 at
+    20 steps per image (session 25) the one-image count measured 0.0 s of initialisation, the plan
+    said 1.8 s, and ARP balanced an edge of one camera on it (2.3 % predicted imbalance, 72.9 %
+    emulated)."""
+    excluded = entry.get("excluded_fallback") or {}
+    pairs = zip(excluded.get("k", []), excluded.get("init_s", []), strict=False)
+    below = [float(t) for k, t in pairs if float(k) < MIN_DEVICE_IMAGES]
+    return max(below) if below else None
 
 
 def _one_image_floor(train_s: Polynomial, entry: Mapping[str, Any]) -> float:
@@ -341,6 +363,8 @@ def check_calibrated_fields(doc: Mapping[str, Any], path: Path) -> None:
     for name in ("points", "excluded_fallback"):
         if entry.get(name) is not None:
             lists_of_numbers(f"{where}.{name}", entry[name])
+    if entry.get("fitted_fallback") is not None:
+        lists_of_numbers(where, {"fitted_fallback": entry["fitted_fallback"]})
     fit_error = entry.get("fit_error")
     if fit_error is not None:
         if not isinstance(fit_error, Mapping) or not all(isinstance(v, Mapping) for v in fit_error.values()):
@@ -360,6 +384,8 @@ def apply_profile(system: System, doc_path: Path, job: CalibrationJob) -> tuple[
         floor = max(_fallback_floor(entry, min(ks)), _one_image_floor(host.train_s, entry))
         fixed = (job.configuration.get("step_rule") or {}).get("kind") == "fixed"
         host = replace(host, train_s=_train(host.train_s, largest, floor, None if fixed else tangent_weight(entry)))
+        if (init_one := _fallback_init(entry)) is not None:
+            host = replace(host, init_s=host.init_s.at_most_below(MIN_DEVICE_IMAGES, init_one))
     growth = profiles.document.get("aggregate_growth")
     edge = _with_growth(_aggregate(host, measured, job.aggregation.epochs, job.edge_mode, largest),
                         growth, job.aggregation.epochs, job.edge_mode)
@@ -388,9 +414,21 @@ def _choice(source: ProfileSource, path: Path, doc: Mapping[str, Any], seconds: 
     if pts.get("gaussians") and pts.get("k"):
         gpi = float(np.sum(pts["gaussians"]) / np.sum(pts["k"]))
     fallback = tuple(int(k) for k in (entry.get("excluded_fallback") or {}).get("k", []))
+    fitted_fallback = tuple(int(k) for k in entry.get("fitted_fallback") or [])
     return ProfileChoice(source, str(path), seconds, doc.get("key"), tuple(int(k) for k in pts.get("k", [])),
-                         fallback, gpi, entry.get("fit_error", {}),
+                         fallback, fitted_fallback, gpi, entry.get("fit_error", {}),
                          None if when is None else when.isoformat(timespec="seconds"), age)
+
+
+def fitted_fallback_warning(choice: ProfileChoice) -> str | None:
+    """One line where the profile was fitted on counts whose SfM fell back (:attr:`ProfileChoice.fitted_fallback`)."""
+    if not choice.fitted_fallback:
+        return None
+    every = len(choice.fitted_fallback) == len(choice.counts)
+    return (f"profile: SfM fell back to random points on {'every count' if every else 'the counts'} "
+            f"{list(choice.fitted_fallback)} measured, and fewer than two counts triangulated, so the profile "
+            "prices random-point jobs: devices whose SfM succeeds may take far from their prices (the scene's "
+            "views may overlap too little for a few of them, or `--profile-counts` can name larger counts)")
 
 
 def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache: Path | None = None,
@@ -425,6 +463,8 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
                 age = "" if choice.age_h is None else f", measured {_age_text(choice.age_h)} ago"
                 log(f"profile: reusing the calibrated profile {path}{age} (--recalibrate measures it again, "
                     f"should this host's speed have changed since)")
+                if (warning := fitted_fallback_warning(choice)) is not None:
+                    log(warning)
             return sys2, choice
         except ValueError as exc:  # a damaged cache entry is measured again, not trusted
             if log is not None:
@@ -437,7 +477,10 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
     seconds = time.perf_counter() - t0
     write_json_atomic(path, profile_document(points, key, job.configuration, host, seconds))
     sys2, _host, doc = apply_profile(system, path, job)
-    return sys2, _choice("calibrated", path, doc, seconds)
+    choice = _choice("calibrated", path, doc, seconds)
+    if log is not None and (warning := fitted_fallback_warning(choice)) is not None:
+        log(warning)
+    return sys2, choice
 
 
 def _age_text(hours: float) -> str:

@@ -131,6 +131,11 @@ def profile_line(profile: dict | None) -> str:
                 if fell_back else "")
         line += (f"; measuring {measured} images{note} took {fmt(profile['host_s'], 1)} s"
                  + (f", {share:.1%} of the run's host wall time" if share is not None else ""))
+    fitted = list(profile.get("fitted_fallback") or [])
+    if fitted:
+        line += (f". **SfM fell back to random points on the counts {fitted} and they were fitted** (fewer than "
+                 "two counts triangulated): the profile prices random-point jobs, and devices whose SfM "
+                 "succeeds may take far from their prices")
     return line
 
 
