@@ -82,6 +82,25 @@ def test_growth_adds_q_k_times_k_past_k1_and_stays_monotone(coeffs: list[float],
     assert g.at_least(least + 1).growth == g.growth and g.proportional_beyond(x0).growth == g.growth
 
 
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(0.0, 10.0), min_size=1, max_size=4), st.floats(0.5, 5.0), st.floats(0.0, 20.0),
+       st.floats(0.0, 5.0))
+def test_a_cap_below_k1_lowers_only_the_values_below_it_and_stays_monotone(
+        coeffs: list[float], k1: float, most: float, least: float) -> None:
+    """A job whose smallest sizes skip a step the fit prices (one image: no SfM)."""
+    p = Polynomial.of(coeffs).at_least(least)
+    c = p.at_most_below(k1, most)
+    k = np.linspace(0.0, 4 * k1 + 5, 201)
+    inside = (k > 0) & (k < k1)
+    assert np.array_equal(c(k[~inside]), p(k[~inside]))  # unchanged from k1 on, and at 0
+    assert np.all(c(k[inside]) <= np.maximum(np.minimum(p(k[inside]), most), least) + 1e-12)
+    jobs = c(k[1:])  # a job has a camera or more (k = 0 costs nothing whatever the polynomial says)
+    assert np.all(np.diff(jobs) >= -1e-9 * max(1.0, float(jobs.max())))
+    assert [c.at(v) for v in k] == c(k).tolist()  # the scalar and array paths agree bit for bit
+    assert c.scaled(2.0).at(k1 / 2) == pytest.approx(2.0 * c.at(k1 / 2))
+    assert c.proportional_beyond(k1).below == c.below and c.with_growth(0.1, 1.0).below == c.below
+
+
 def test_proportional_beyond_a_constant_still_grows_with_the_count() -> None:
     flat = Polynomial.of([2.0])  # a fit with no slope at all: the tangent would stay at 2
     assert flat.linear_beyond(4.0).at(8.0) == 2.0

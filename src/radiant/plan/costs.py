@@ -40,7 +40,8 @@ class Polynomial:
     small to triangulate trains from random points).
 
     ``below``: ``(k1, most)``: for ``0 < k < k1`` the value is at most ``most``, ``min(p(k), most)``
-    (still non-decreasing: it only lowers values below ``k1``); for a job whose smallest sizes skip a
+    (still non-decreasing over ``k > 0``, the counts a job has: it only lowers values below ``k1``;
+    a device of no camera costs nothing anyway, Eqns. 13-16); for a job whose smallest sizes skip a
     step the fit prices (one image is not triangulated: its device starts from random points at once,
     where the SfM fit says what two images' SfM costs, :meth:`at_most_below`).
 
