@@ -286,6 +286,18 @@ def test_fault_injection_needs_the_ray_executor(tiny_scene: Path, tiny_system: P
         ex.setup()
 
 
+def test_a_role_killed_by_an_injected_fault_is_said_to_be(tiny_scene: Path, tiny_system: Path, tmp_path: Path) -> None:
+    """The hook ends the process as a crash would, and Ray reports it as any dead worker: the run's
+    error names the fault that was asked for."""
+    from radiant.runtime.pipeline import Pipeline
+    from radiant.runtime.runner import LocalRunner
+
+    cfg = config(tiny_scene, tiny_system, tmp_path, executor="ray", faults=(Fault("device", "ea-d0", 3),))
+    p = Pipeline(cfg, LocalRunner())
+    assert p._injected("device", "ea-d0") == " (the fault injected with --inject-fault device:ea-d0:step=3)"
+    assert p._injected("device", "ea-d1") == "" and p._injected("edge", "ea-d0") == ""
+
+
 def test_a_role_s_error_on_the_ray_path_reaches_the_driver_as_the_local_runner_raises_it(
         ray_cluster, tiny_scene: Path, tiny_system: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Bad input found by a role (here the cloud's planner: a system too small for the scene) is the
@@ -318,5 +330,5 @@ def test_role_failure_names_the_role_in_one_line() -> None:
     bug = role_failure("edge e1", ray.exceptions.RayTaskError("call", "Traceback ...", KeyError("views")))
     assert isinstance(bug, RunFailure) and str(bug) == "edge e1 failed: KeyError: 'views'"
     died = role_failure("cloud", ray.exceptions.ActorDiedError())
-    assert isinstance(died, RunFailure) and str(died).startswith("cloud failed: ActorDiedError: ")
-    assert "\n" not in str(died)
+    assert isinstance(died, RunFailure) and str(died).startswith("cloud failed: its process died (Ray's ActorDiedError")
+    assert "\n" not in str(died) and "OOM killer" not in str(died)

@@ -265,6 +265,12 @@ class Pipeline:
             r.call("cloud", "receive", r.send(e.name, "cloud", edge_handles[e.name]))
         return edge_handles, r.call("cloud", "fuse")
 
+    def _injected(self, role: str, name: str) -> str:
+        """A note naming the ``--inject-fault`` that killed ``role`` ``name``, where one was asked for
+        (its death reads as any other: the hook ends the process as a crash would)."""
+        asked = [f for f in self.cfg.faults if f.role == role and f.name == name]
+        return "".join(f" (the fault injected with --inject-fault {f.role}:{f.name}:step={f.step})" for f in asked)
+
     def collect(self, device_handles: dict[str, Handle], edge_handles: dict[str, Handle], cloud: Handle) -> FusionOutcome:
         """Wait for the global model; what the transport delivered is the outcome."""
         r = self.runner
@@ -275,13 +281,14 @@ class Pipeline:
                 if err is not None:
                     r.cancel_all()
                     retried = f" past its {self.cfg.retries} retries" if self.cfg.executor == "ray" else ""
-                    raise RunFailure(f"device {name} failed{retried}: {err}; {self._kept()}") from None
+                    raise RunFailure(f"device {name} failed{retried}: {err}{self._injected('device', name)}; "
+                                     f"{self._kept()}") from None
         try:
             cloud_result: CloudResult = r.get(cloud)
         except RuntimeError as exc:  # the cloud's failure often follows from its edges': say theirs
             edge_errors = {n: err for n, h in edge_handles.items() if (err := r.error(h)) is not None}
-            edges_said = "; failed edges: " + "; ".join(f"{n}: {err}" for n, err in edge_errors.items()) \
-                if edge_errors else ""
+            edges_said = "; failed edges: " + "; ".join(f"{n}: {err}{self._injected('edge', n)}"
+                                                         for n, err in edge_errors.items()) if edge_errors else ""
             raise RunFailure(f"{exc}{edges_said}; {self._kept()}") from None
         r.flush()
         devices: dict[str, DeviceResult] = {}

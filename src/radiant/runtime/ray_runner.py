@@ -19,6 +19,7 @@ in this Ray version (see docs/cluster.md).
 from __future__ import annotations
 
 import os
+import re
 import signal
 import threading
 from collections.abc import Iterator, Mapping
@@ -396,5 +397,12 @@ def role_failure(role: str, exc: BaseException) -> BaseException:
 
 
 def _short(exc: BaseException) -> str:
+    import ray
+
+    if isinstance(exc, ray.exceptions.ActorDiedError):
+        # Ray's one long line (its guesses at the cause: OOM killer, ray stop, a crash) says no more
+        kind = re.search(r"Worker exit type: (\w+)", str(exc))
+        return (f"its process died (Ray's ActorDiedError{', exit type ' + kind.group(1) if kind else ''}: "
+                "killed, crashed, or out of memory; the worker's log is under /tmp/ray/session_latest/logs)")
     text = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {text[-1] if text else ''}"
