@@ -123,6 +123,8 @@ def test_a_resumed_device_reports_the_compute_of_its_whole_training(
         LocalExecutor(config(tiny_scene, tiny_system, out, checkpoint_every=10), log=lambda m: None).run()
     resumed = LocalExecutor(config(tiny_scene, tiny_system, out, checkpoint_every=10), log=lambda m: None).run()
     assert resumed["latency"]["devices"]["ea-d0"]["resumed_from_step"] == 10
+    for field in ("init_method", "points", "verified_pairs", "sfm_long_side"):  # its SfM, as the clean run's
+        assert resumed["latency"]["devices"]["ea-d0"][field] == clean["latency"]["devices"]["ea-d0"][field], field
     # the device's own CPU figure, from which the latency's emulated times are made (there it is
     # capped by the wall time, which this virtual clock does not move)
     kept = [store.load_message(run / "devices" / "ea-d0" / "result.rdnt", DeviceResult) for run in (out, tmp_path / "clean")]
@@ -188,16 +190,20 @@ def test_a_kept_initialisation_comes_back_as_it_was_with_its_cpu_time(tmp_path: 
         calls.append(1)
         sum(i * i for i in range(200_000))  # some CPU time
         return InitResult(points=np.ones((5, 3), np.float32), colors=np.zeros((5, 3), np.uint8), seconds=0.25,
-                          method="sfm", message="ok", n_images=2)
+                          method="sfm", message="ok", n_images=2, n_verified_pairs=1)
+
+    from types import SimpleNamespace
 
     path = tmp_path / "init-key.npz"
-    first = store.cached_initializer(path, sfm)([], [])
-    again = store.cached_initializer(path, sfm)([], [])
+    cams = [SimpleNamespace(width=768, height=512), SimpleNamespace(width=512, height=768)]
+    first = store.cached_initializer(path, sfm)(cams, [])
+    again = store.cached_initializer(path, sfm)(cams, [])
     assert calls == [1] and isinstance(again, InitResult)
     assert again.seconds == first.seconds and again.method == "sfm" and again.n_images == 2
     np.testing.assert_array_equal(again.points, first.points)
     kept = store.kept_init(path)
     assert kept is not None and kept.points == 5 and kept.seconds == 0.25
+    assert kept.verified_pairs == 1 and kept.long_side == 768  # what a resumed device reports of its SfM
     assert kept.cpu_seconds is not None and kept.cpu_seconds > 0
 
 

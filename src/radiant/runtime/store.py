@@ -76,7 +76,8 @@ def cached_initializer(path: Path, initializer: Callable[..., Any] | None) -> Ca
         if path.is_file():
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
-                meta.pop("cpu_seconds", None)  # the role's record (kept_init), not the result's
+                for role_only in ("cpu_seconds", "long_side"):  # the role's record (kept_init), not the result's
+                    meta.pop(role_only, None)
                 return InitResult(points=np.array(z["points"]), colors=np.array(z["colors"]), **meta)
         c0 = time.process_time()
         res = (initializer or initialize_points)(cameras, images, **kw)
@@ -84,6 +85,7 @@ def cached_initializer(path: Path, initializer: Callable[..., Any] | None) -> Ca
                                               "n_verified_pairs", "n_triangulated", "n_sfm_points",
                                               "n_fallback_points", "matcher", "matching") if hasattr(res, k)}
         meta["cpu_seconds"] = time.process_time() - c0  # the process's, as the roles' clock counts
+        meta["long_side"] = max((max(int(c.width), int(c.height)) for c in cameras), default=0)  # SfM's size
         import io
 
         buf = io.BytesIO()
@@ -104,6 +106,10 @@ class KeptInit:
     points: int
     cpu_seconds: float | None
     """The process's CPU time it took (None: kept before this was recorded)."""
+    verified_pairs: int | None = None
+    """The image pairs SfM verified (None: not SfM's, or not recorded)."""
+    long_side: int = 0
+    """The long side in pixels of the images SfM saw (0: not recorded, kept before session 25)."""
 
 
 def kept_init(path: Path) -> KeptInit | None:
@@ -112,9 +118,10 @@ def kept_init(path: Path) -> KeptInit | None:
         return None
     with np.load(path, allow_pickle=False) as z:
         meta = json.loads(str(z["meta"]))
-        cpu = meta.get("cpu_seconds")
+        cpu, pairs = meta.get("cpu_seconds"), meta.get("n_verified_pairs")
         return KeptInit(float(meta.get("seconds", 0.0)), str(meta.get("method", "")), int(z["points"].shape[0]),
-                        None if cpu is None else float(cpu))
+                        None if cpu is None else float(cpu), None if pairs is None else int(pairs),
+                        int(meta.get("long_side") or 0))
 
 
 class Inbox(Generic[M]):

@@ -194,6 +194,8 @@ class Device:
             kept = store.kept_init(wd / f"init-{key}.npz") if wd is not None else None
             if kept is not None:
                 init_s, init_method, n_points = kept.seconds, kept.method, kept.points
+                # (reported as "-" before session 25: the SfM facts came from this attempt's init, which it skipped)
+                pairs, sfm_long_side = kept.verified_pairs, kept.long_side
                 # (an initialisation kept before its CPU time was recorded: its wall time stands in)
                 cpu_before += kept.seconds if kept.cpu_seconds is None else kept.cpu_seconds
             self.log.append(f"device {self.name}: resumed from its checkpoint at step {resumed_step}")
