@@ -37,7 +37,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                     "(every role a Ray actor on a local Ray instance), evaluates, compares merge with aggregate and writes DIR/{report.md, metrics.json, "
                     "latency.json, plan.json, global.ply} with figures.")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--cameras", type=int, default=DEMO_CAMERAS, help=f"synthetic cameras (default {DEMO_CAMERAS})")
+    p.add_argument("--cameras", type=int, default=DEMO_CAMERAS, help=f"synthetic cameras, at least 16 (default {DEMO_CAMERAS})")
     add_size_options(p)
     p.add_argument("--system", default="system2", help="system file or shipped name (default system2)")
     p.add_argument("--threads", type=int, default=None, help="CPU threads")

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from radiant._text import counted
 from radiant.data.ground import estimate_up, to_ground
 
 if TYPE_CHECKING:  # imported where they run: `radiant plan -h` loads neither
@@ -253,6 +254,9 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
     system = load_system(resolve_system_path(args.system))
     if args.calibrate or args.profile is not None:
         system = calibrated_system(args)
+    elif unpriced := system.unpriced_fusions():
+        print(f"note: {system.source} gives no aggregate_s for {', '.join(unpriced)}: the plan prices "
+              f"{'that fusion' if len(unpriced) == 1 else 'those fusions'} at 0 s (--calibrate measures them)")
     plan = make_plan(xy, system, args.planner, seed=args.seed, step=args.step, threshold=args.threshold,
                      max_iterations=args.max_iterations)
     if figures is not None:
@@ -276,7 +280,7 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
         print(f"even: imbalance {plan.final_imbalance:.1%}")
     for e in plan.edges:
         devs = ", ".join(f"{d.device} {len(d.cameras)}" for d in e.devices)
-        print(f"  {e.edge}: {len(e.cameras)} cameras ({devs}); predicted {e.times.total:.1f} s "
+        print(f"  {e.edge}: {counted(len(e.cameras), 'camera')} ({devs}); predicted {e.times.total:.1f} s "
               f"(train {e.times.train:.1f}, aggregate {e.times.aggregate:.1f}, com {e.times.com:.1f})")
     print(f"predicted latency {plan.predicted_latency:.1f} s (cloud aggregation {plan.cloud_aggregate:.1f} s)")
     if figures is not None:

@@ -29,6 +29,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from radiant._text import counted
 from radiant.aggregate.strategy import FusionMode
 from radiant.experiments.system_runs import FOOTPRINT_MERGE, MissingStrategy, require_fusion_mode
 from radiant.figures import save_figure
@@ -131,7 +132,7 @@ def plot_epochs(result: dict, path: Path) -> None:
 def table_lines(result: dict) -> list[str]:
     L = ["| method | PSNR ↑ | SSIM ↑ | LPIPS ↓ | boundary PSNR ↑ | Gaussians | seconds (host) |",
          "|---|---|---|---|---|---|---|"]
-    for key, label in (("merge", "Merge (camera boundaries)"), ("merge_footprint", "Merge (footprints)"), ("aggregate", f"Aggregate ({result['aggregate']['epochs']} epochs)"),
+    for key, label in (("merge", "Merge (camera boundaries)"), ("merge_footprint", "Merge (footprints)"), ("aggregate", f"Aggregate ({counted(result['aggregate']['epochs'], 'epoch')})"),
                        ("centralized", "Centralized 3DGS")):
         r = result.get(key)
         if r is None:
@@ -199,7 +200,7 @@ def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, cen
                       edge_retrain_s=sum(r.retrain_s for r in o.edge_results.values()),
                       cloud_s=o.cloud.aggregate_s)
         sweep.append(fig)
-        _log_figures(log, f"aggregate ({e} epochs)", fig)
+        _log_figures(log, f"aggregate ({counted(e, 'epoch')})", fig)
         audits[f"aggregate_{e}"] = o.transport.audit().as_dict()
         if e == main_e:
             metrics["aggregate"] = m

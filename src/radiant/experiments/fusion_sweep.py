@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from radiant._text import counted
 from radiant.experiments.quality import centralized
 from radiant.experiments.scale import ExperimentSettings
 from radiant.experiments.system_runs import MissingStrategy, SystemRuns
@@ -103,7 +104,7 @@ def run_fusion_sweep(settings: ExperimentSettings, log: Log, runs: dict[str, Sys
         doc["systems"][r.name] = {"fusions": {k: {m: v[m] for m in KEYS} for k, v in rows.items()}, "epochs": sweep,
                                   "crops": crop, "gains": gains, "figures": [f"fig11_{r.name}.png", f"fig12_{r.name}.png"]}
         for k, v in rows.items():
-            label = f"aggregate ({settings.scale.epochs} epochs)" if k == "radiant" else k
+            label = f"aggregate ({counted(settings.scale.epochs, 'epoch')})" if k == "radiant" else k
             md.append(f"| {r.name} | {label} | {fmt(v['psnr'])} | {fmt(v['ssim'], 3)} | {fmt(v['lpips'], 3)} | "
                       f"{fmt(v['boundary_psnr'])} | {v['gaussians']} |")
     md.append("")

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from radiant._text import counted
 from radiant.aggregate.strategy import FusionMode
 from radiant.errors import RunFailure
 from radiant.gaussians import GaussianModel
@@ -215,7 +216,7 @@ class Pipeline:
         how = ("no ARP: the even split" if rp.planner == "even" else f"after {rp.iterations} ARP iterations"
                f"{'' if rp.converged else ' (the best plan seen; short of its threshold)'}")
         nr, nd = len(rp.regions), len(self.tasks)
-        self.log(f"plan ({rp.planner}): {nr} region{'' if nr == 1 else 's'}, {nd} device{'' if nd == 1 else 's'}, "
+        self.log(f"plan ({rp.planner}): {counted(nr, 'region')}, {counted(nd, 'device')}, "
                  f"predicted imbalance {self.plan_obj.final_imbalance:.3f} ({how}), predicted latency "
                  f"{rp.predicted_latency:.1f} s")
         return self.plan_json

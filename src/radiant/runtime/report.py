@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from radiant._text import counted
 from radiant.figures import save_figure
 from radiant.runtime.store import write_text
 
@@ -72,7 +73,8 @@ def plot_latency(latency: dict, path: Path) -> None:
     ax.set_yticks(range(len(rows)))
     ax.set_yticklabels([r[0] for r in rows])
     ax.invert_yaxis()
-    ax.set_xlabel("emulated time (s): compute = host time / class speed, transfer = bytes / bandwidth")
+    ax.set_xlabel("emulated time (s): compute = CPU time per thread (at most the wall time) / class speed, "
+                  "transfer = bytes / bandwidth")
     pred = latency["end_to_end"].get("predicted_s")
     if pred:
         ax.axvline(pred, color="k", ls="--", lw=1, label="plan's prediction")
@@ -185,7 +187,8 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
         f"and the experiments' centralized baseline)",
         profile_line(latency.get("profile")),
         f"- fusion: edges {outcome.edge_results[next(iter(outcome.edge_results))].mode} "
-        f"({ex.settings.edge_epochs()} epochs), cloud {outcome.cloud.mode} ({ex.settings.cloud_epochs()} epochs), "
+        f"({counted(ex.settings.edge_epochs(), 'epoch')}), cloud {outcome.cloud.mode} "
+        f"({counted(ex.settings.cloud_epochs(), 'epoch')}), "
         f"{cfg.aggregation} aggregation" + fusion_line(outcome),
         f"- executor: {cfg.executor}"
         + (" (every role a Ray actor; devices in parallel, each edge fusing as soon as its devices are done"

@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import viser
 
+from radiant._text import counted
 from radiant.gaussians import PlyFormatError, load_ply
 from radiant.view.content import ShownRegion, ViewContent, ViewerError
 from radiant.view.splats import SplatArrays, drawable, splat_arrays
@@ -58,7 +59,7 @@ def _legend(content: ViewContent) -> str:
     lines = [f"**{content.source.name}**" + (f" · scene `{content.scene}`" if content.scene else "")]
     for r in content.regions:
         devs = ", ".join(f"{d} ({n})" for d, (n, _) in r.devices.items())
-        lines.append(f"- **{r.edge}**: {r.cameras} cameras: {devs}")
+        lines.append(f"- **{r.edge}**: {counted(r.cameras, 'camera')}: {devs}")
     unplanned = sum(c.edge is None for c in content.cameras)
     if unplanned and content.regions:
         lines.append(f"- grey: {unplanned} cameras no device trains on (held-out test views)")

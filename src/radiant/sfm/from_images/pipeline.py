@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from radiant._atomic import atomic_directory, write_json_atomic
+from radiant._text import counted
 from radiant.data.errors import SceneError
 from radiant.sfm.from_images import mapping
 from radiant.sfm.from_images.align import MIN_GPS_IMAGES, align_to_gps, is_collinear, level_by_estimated_up
@@ -119,7 +120,7 @@ def scene_from_images(
 
         def on_image(k: int) -> None:
             if k % step == 0:
-                say(f"[4/6 map] {k} photos registered ({time.perf_counter() - t0:.0f} s)")
+                say(f"[4/6 map] {counted(k, 'photo')} registered ({time.perf_counter() - t0:.0f} s)")
 
         models = mapping.incremental_mapping(database, images, work / "mapper", opts, on_image)
         seconds["map"] = time.perf_counter() - t0
