@@ -145,3 +145,19 @@ def test_outputs_and_options_a_command_cannot_use_are_refused_before_its_work(
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err, (argv, err)
     assert not (tmp_path / "r").exists() and not (tmp_path / "m.ply").exists()
+
+
+def test_an_interrupted_run_says_it_kept_work_only_where_its_folder_exists(tmp_path: Path) -> None:
+    """A Ctrl-C during a run's calibration comes before its folder: nothing is kept, and the line said
+    the finished work was."""
+    import argparse
+
+    from radiant.cli import interrupted_hint
+
+    missing = argparse.Namespace(command="run", out=tmp_path / "run", resume=None)
+    assert interrupted_hint(missing) == "; nothing was written yet"
+    (tmp_path / "run").mkdir()
+    assert "the finished work is kept in the run folder" in interrupted_hint(missing)
+    assert "kept in the run folder" in interrupted_hint(argparse.Namespace(command="run", out=None, resume=tmp_path / "run"))
+    assert interrupted_hint(argparse.Namespace(command="extend", out=tmp_path / "new")) == "; nothing was written yet"
+    assert "--resume continues" in interrupted_hint(argparse.Namespace(command="train", out=tmp_path / "m.ply"))

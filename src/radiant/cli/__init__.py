@@ -18,6 +18,7 @@ import sys
 import threading
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 
 @dataclass(frozen=True)
@@ -126,8 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         # in its place: Ray's ray.get does; so the handler's record decides)
         terminated = isinstance(exc, Terminated) or _sigterm_received.is_set()
         how = "SIGTERM" if terminated else "Ctrl-C"
-        print(f"radiant {args.command}: interrupted ({how}){INTERRUPTED_HINT.get(args.command, '')}",
-              file=sys.stderr)
+        print(f"radiant {args.command}: interrupted ({how}){interrupted_hint(args)}", file=sys.stderr)
         return 143 if terminated else 130
 
 
@@ -142,6 +142,16 @@ INTERRUPTED_HINT = {
     "experiment": "; finished runs are kept: the same command again reuses them",
     "demo": "; the same command again reuses the finished devices",
 }
+
+
+def interrupted_hint(args: argparse.Namespace) -> str:
+    """What an interrupted command leaves (:data:`INTERRUPTED_HINT`); for a run or an extension only
+    once its folder exists (a Ctrl-C during the calibration comes before it: nothing is kept)."""
+    if args.command in ("run", "extend"):
+        folder = getattr(args, "out", None) or getattr(args, "resume", None)
+        if folder is None or not Path(folder).is_dir():
+            return "; nothing was written yet"
+    return INTERRUPTED_HINT.get(args.command, "")
 
 
 def keep_interrupts_from_finalisers() -> None:
