@@ -157,3 +157,14 @@ def test_a_profiles_file_that_is_not_json_text_is_named(tmp_path: Path) -> None:
     (tmp_path / "bad.json").write_text("{nope")
     with pytest.raises(ValueError, match=r"bad\.json: not valid JSON"):
         load_profiles(tmp_path / "bad.json")
+
+
+def test_fusions_the_file_gives_no_cost_are_listed() -> None:
+    """The plan prices them at 0 s; `radiant plan` and an assumed-profile run say so."""
+    doc = copy.deepcopy(system_doc([_edge(), {**_edge("e1"), "position": [5.0, 0.0]}]))
+    doc["edges"][1].pop("aggregate_s")
+    doc["cloud"] = {"fusion": "aggregate", "epochs": 2}
+    assert parse_system(doc, "x.yaml").unpriced_fusions() == ["e1", "cloud"]
+    doc["cloud"]["fusion"] = "merge"  # a merge costs ~nothing: not a missing price
+    doc["edges"][1]["aggregate_s"] = [0.0, 0.5]
+    assert parse_system(doc, "x.yaml").unpriced_fusions() == []

@@ -136,6 +136,16 @@ class System:
     def devices(self) -> list[Device]:
         return [d for e in self.edges for d in e.devices]
 
+    def unpriced_fusions(self) -> list[str]:
+        """The edges, and the cloud where it aggregates, whose file gives no aggregation cost (no
+        ``aggregate_s``, or all zero): the plan prices their fusion at 0 s. A calibrated profile
+        measures it (``radiant plan --calibrate``, ``radiant run``'s default)."""
+        def free(p: Polynomial) -> bool:
+            return not any(p.coeffs)
+
+        names = [e.name for e in self.edges if free(e.aggregate_s)]
+        return names + (["cloud"] if self.cloud.fusion == "aggregate" and free(self.cloud.aggregate_s) else [])
+
 
 # ----------------------------------------------------------------------------- parsing
 

@@ -442,6 +442,9 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
     if recalibrate and profile != "calibrate":
         raise ValueError(f"recalibrate needs profile calibrate (got {profile!r})")
     if profile == "assumed":
+        if log is not None and (unpriced := system.unpriced_fusions()):
+            log(f"profile: {system.source} gives no aggregate_s for {', '.join(unpriced)}: the plan prices "
+                "their fusion at 0 s (the default --profile calibrate measures it)")
         return system, ProfileChoice("assumed", system.source)
     if profile != "calibrate":
         path = Path(profile)
