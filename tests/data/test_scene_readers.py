@@ -227,6 +227,13 @@ def test_transforms_bad_input(tmp_path: Path) -> None:
     m = json.loads(json.dumps(good))
     del m["fl_x"]
     bad(m, "no focal length")
+    m = json.loads(json.dumps(good))
+    m["frames"][1]["file_path"] = 5
+    bad(m, r"frames\[1\]\.file_path must be an image path \(got 5\)")
+    m["frames"][1]["file_path"] = "images/nowhere.png"
+    bad(m, r"frames\[1\]\.file_path 'images/nowhere.png': no image file at .*nowhere\.png")
+    m = json.loads(json.dumps(good))
+    del m["fl_x"]
     for angle in (0, -0.5, 3.5):  # 0 divided by zero, until session 25
         m["camera_angle_x"] = angle
         bad(m, rf"frames\[0\]\.camera_angle_x must be a field of view in radians, between 0 and pi \(got {angle}\)")

@@ -99,7 +99,11 @@ def read_transforms(json_path: Path) -> tuple[list[Camera], Path, np.ndarray, np
             if get(key) is not None and _number(json_path, f"{where}.{key}", get(key)) != 0.0:
                 raise SceneError(json_path, f"{where} has non-zero distortion {key}={get(key)}; Radiant renders "
                                  "pinhole cameras only: undistort the images first")
-        img_path = _resolve_image(json_dir, str(frame["file_path"]))
+        if not isinstance(frame["file_path"], str) or not frame["file_path"].strip():
+            raise SceneError(json_path, f"{where}.file_path must be an image path (got {frame['file_path']!r})")
+        img_path = _resolve_image(json_dir, frame["file_path"])
+        if not img_path.is_file():  # named here with its frame, not as one of the folder's missing images
+            raise SceneError(json_path, f"{where}.file_path {frame['file_path']!r}: no image file at {img_path}")
         if get("w") is not None and get("h") is not None:
             w, h = int(_number(json_path, f"{where}.w", get("w"))), int(_number(json_path, f"{where}.h", get("h")))
         else:
