@@ -136,6 +136,19 @@ def test_truncated_ply(tmp_path: Path) -> None:
             load_ply(bad)
 
 
+def test_a_ply_that_goes_on_past_its_records_is_refused(tmp_path: Path) -> None:
+    """plyfile reads the records the header counts and ignores the rest: a count too small loaded a
+    model short of Gaussians without a word."""
+    path = save_ply(random_model(50, 3), tmp_path / "m.ply")
+    data = path.read_bytes()
+    (tmp_path / "junk.ply").write_bytes(data + b"\0" * 17)
+    with pytest.raises(PlyFormatError, match=r"junk\.ply: 17 byte\(s\) after the last record"):
+        load_ply(tmp_path / "junk.ply")
+    (tmp_path / "short.ply").write_bytes(data.replace(b"element vertex 50\n", b"element vertex 49\n", 1))
+    with pytest.raises(PlyFormatError, match=r"short\.ply: \d+ byte\(s\) after the last record.*wrong vertex count"):
+        load_ply(tmp_path / "short.ply")
+
+
 def test_malformed_plys(tmp_path: Path) -> None:
     def write(name: str, props: list[str], n: int = 3, special: dict[str, float] | None = None) -> Path:
         el = np.zeros(n, dtype=[(p, "f4") for p in props])

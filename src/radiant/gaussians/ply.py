@@ -16,12 +16,16 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from radiant._atomic import atomic_path
 from radiant.gaussians.model import GaussianModel, num_sh_bases, sh_degree_from_bases
+
+if TYPE_CHECKING:
+    from plyfile import PlyData
 
 
 class PlyFormatError(ValueError):
@@ -85,6 +89,28 @@ def save_ply(model: GaussianModel, path: str | Path) -> Path:
     return path
 
 
+def _check_binary_length(path: Path, ply: PlyData) -> None:
+    """PlyFormatError where a binary PLY of fixed-size records goes on past them: its header's counts
+    are then not the file's (plyfile reads the records the counts say and ignores the rest, so a
+    count too small loaded a model short of Gaussians, without a word)."""
+    from plyfile import PlyListProperty
+
+    if ply.text or any(isinstance(p, PlyListProperty) for el in ply.elements for p in el.properties):
+        return  # ASCII, or list properties (records of varying size): nothing to compare
+    with open(path, "rb") as fh:  # the header as written (plyfile's .header is its own rendering of it)
+        head = fh.read(1 << 20)
+    end = head.find(b"end_header")
+    newline = head.find(b"\n", end) if end >= 0 else -1
+    if newline < 0:
+        return  # (plyfile read it: a header longer than 1 MiB is not worth the check)
+    header = newline + 1
+    body = sum(len(el.data) * el.data.dtype.itemsize for el in ply.elements)
+    extra = path.stat().st_size - header - body
+    if extra > 0:
+        raise PlyFormatError(path, f"{extra:,} byte(s) after the last record: the file does not end where its "
+                                   "header's counts say (a wrong vertex count?)")
+
+
 def load_ply(path: str | Path, device: torch.device | str = "cpu") -> GaussianModel:
     """Read a 3DGS PLY (ours or another tool's; binary or ASCII) into a :class:`GaussianModel`.
 
@@ -108,6 +134,7 @@ def load_ply(path: str | Path, device: torch.device | str = "cpu") -> GaussianMo
         raise PlyFormatError(path, f"not a readable PLY file ({type(e).__name__}: {e})") from None
     if "vertex" not in [el.name for el in ply.elements]:
         raise PlyFormatError(path, "PLY has no 'vertex' element")
+    _check_binary_length(path, ply)
     v = ply["vertex"].data
     names = list(v.dtype.names or ())
     required = ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity",
