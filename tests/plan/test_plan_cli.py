@@ -32,6 +32,9 @@ def test_plan_command_writes_plan_and_figures(tmp_path: Path, planner: str, caps
     assert doc["planner"] == planner
     assert {"planner", "regions", "imbalance", "predicted_latency"} <= set(doc)
     assert len(doc["regions"]) == 4
+    # absolute, as a run's: `radiant run --resume` on this folder reads them from wherever it runs
+    assert doc["scene"] == str((tmp_path / "cams.csv").resolve())
+    assert Path(doc["system"]).is_absolute() and Path(doc["system"]).name == "system2.yaml"
     seen: list[str] = []
     for region in doc["regions"]:
         assert {"edge", "polygon", "cameras", "predicted", "devices"} <= set(region)

@@ -266,8 +266,9 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
         figures.draw((plot_plan, (plan, xy, out.parent / "plan.png")),
                      (plot_convergence, (plan, out.parent / "convergence.png", threshold)))
     doc = plan.to_json(names)
-    doc["scene"] = str(args.scene)
-    doc["system"] = str(args.system)
+    # absolute, as radiant run records them: `radiant run --resume` reads them from another folder
+    doc["scene"] = str(Path(args.scene).resolve())
+    doc["system"] = str(resolve_system_path(args.system).resolve())
     doc["seed"] = args.seed
     write_json_atomic(out, doc)
     if plan.planner == "radiant":
