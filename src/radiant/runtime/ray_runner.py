@@ -205,6 +205,16 @@ class RayRunner:
         self._leases = fusion_leases(found, nodes, {n: int(c.aggregation.num_threads or 1)
                                                      for n, c in setup.edges.items()})
         self._fusion_actors(setup)
+        # the edges and the cloud up before the plan (it asks them): their start-up (a process each,
+        # its imports) is the set-up's, not the planning's host time (8-13 s of it on a 2-core host,
+        # against ARP's 0.1-1.5 s). The devices start as their CPUs free up, after the plan
+        fusion = [*setup.edges, "cloud"]
+        try:
+            for name, node in zip(fusion, ray.get([self.actors[n].node.remote() for n in fusion]), strict=True):
+                with self._lock:
+                    self._nodes[name] = node
+        except ray.exceptions.RayError as exc:
+            raise role_failure("an edge or the cloud", exc) from None
 
     def _create(self, name: str, tier: str, config: Any, *, num_cpus: float, initializer: Initializer | None = None,
                 restarts: int | None = None) -> None:
