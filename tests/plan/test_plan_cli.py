@@ -178,6 +178,34 @@ def test_profile_derive(tmp_path: Path) -> None:
     assert path.read_text() == before
 
 
+def test_profile_derive_never_writes_over_another_file(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """--out that holds something else (a scene's JSON, a model) was replaced by a profiles file; a
+    folder or a bad --speed was found only at the write. A profiles file there gets the class added."""
+    from radiant.plan import write_json_atomic
+
+    path = _profiles(tmp_path)
+    victim = tmp_path / "scene.json"
+    victim.write_text('{"survey": {}}')
+    derive = ["profile", "--derive", "slow", "--from", str(path)]
+    assert main([*derive, "--speed", "0.5", "--out", str(victim)]) == 2
+    assert "scene.json: not a profiles file" in capsys.readouterr().err and victim.read_text() == '{"survey": {}}'
+    (tmp_path / "folder").mkdir()
+    assert main([*derive, "--speed", "0.5", "--out", str(tmp_path / "folder")]) == 2
+    assert "--out " in capsys.readouterr().err
+    for speed, message in (("1e-300", "--speed must be between"), ("0.5", "")):
+        args = [*derive, "--speed", speed, "--out", str(tmp_path / "new.json")]
+        assert main(args) == (2 if message else 0)
+        assert message in capsys.readouterr().err
+    assert main(["profile", "--derive", "", "--speed", "0.5", "--from", str(path), "--out", str(path)]) == 2
+    assert "--derive must name the class" in capsys.readouterr().err
+    # an existing profiles file as --out: the new class is added to it, its own classes kept
+    other = tmp_path / "other.json"
+    write_json_atomic(other, {"host": "host", "classes": {"host": json.loads(path.read_text())["classes"]["host"],
+                                                          "mine": json.loads(path.read_text())["classes"]["host"]}})
+    assert main([*derive, "--speed", "0.25", "--out", str(other)]) == 0
+    assert set(json.loads(other.read_text())["classes"]) == {"host", "mine", "slow"}
+
+
 def test_profile_measure_without_trainer_fails_clearly(tmp_path: Path, monkeypatch, capsys) -> None:  # type: ignore[no-untyped-def]
     monkeypatch.setitem(sys.modules, "radiant.experiments.profiling", None)
     rc = main(["profile", "--scene", str(tmp_path), "--out", str(tmp_path / "p.json")])

@@ -32,21 +32,37 @@ def _read_doc(path: Path) -> dict[str, Any]:
 
 def _parse_counts(text: str) -> list[int]:
     try:
-        counts = sorted({int(t) for t in text.split(",") if t.strip()})
+        items = [int(t) for t in text.split(",")]
     except ValueError:
         raise ValueError(f"--counts must be comma-separated integers (got {text!r})") from None
-    if not counts or counts[0] < 1:
+    if not items or min(items) < 1:
         raise ValueError(f"--counts must be positive integers (got {text!r})")
-    return counts
+    if len(set(items)) != len(items):
+        raise ValueError(f"--counts names a count twice (got {text!r})")
+    return sorted(items)
+
+
+def _check_class_name(option: str, name: str) -> None:
+    if not name.strip():
+        raise ValueError(f"{option} must name the class (got {name!r})")
 
 
 def run_derive(args: argparse.Namespace) -> int:
-    from radiant._atomic import write_json_atomic
+    from radiant._atomic import check_output, write_json_atomic
     from radiant.plan import derive_entry
+    from radiant.plan._validate import SPEED_RANGE
     from radiant.plan.profiles import parse_profiles
 
     if args.speed is None:
         raise ValueError("--derive needs --speed")
+    _check_class_name("--derive", args.derive)
+    lo, hi = SPEED_RANGE
+    if not lo <= args.speed <= hi:  # (a class the system files could not derive either)
+        raise ValueError(f"--speed must be between {lo:g} and {hi:g}, a relative speed (got {args.speed:g})")
+    if args.scene is not None:
+        raise ValueError("--derive scales a class of --from (or --out); it measures nothing: drop --scene")
+    check_output(args.out, "--out")
+    out = Path(args.out)
     src = Path(args.from_ or args.out)
     doc = _read_doc(src)
     parse_profiles(doc, str(src))  # validate before deriving
@@ -56,7 +72,12 @@ def run_derive(args: argparse.Namespace) -> int:
     if args.derive in (base, doc.get("host")):
         raise ValueError(f"--derive {args.derive}: would replace the class it is derived from or the measured "
                          f"host class of {src} (and lose its measurements); give the new class another name")
-    doc["classes"][args.derive] = derive_entry(doc["classes"][base], base, args.speed, args.max_images)
+    entry = derive_entry(doc["classes"][base], base, args.speed, args.max_images)
+    if out.exists() and out.resolve() != src.resolve():
+        # the class goes into the profiles file already there (updated in place), never over another file
+        doc = _read_doc(out)
+        parse_profiles(doc, str(out))
+    doc["classes"][args.derive] = entry
     parse_profiles(doc, str(args.out))
     write_json_atomic(args.out, doc)
     print(f"{args.out}: class {args.derive} = {base} at speed {args.speed:g} "
@@ -78,6 +99,7 @@ def run_measure(args: argparse.Namespace) -> int:
     from radiant._atomic import check_output
 
     counts = _parse_counts(args.counts)
+    _check_class_name("--name", args.name)
     if not args.steps_scaler > 0:
         raise ValueError(f"--steps-scaler must be positive, got {args.steps_scaler}")
     check_output(args.out, "--out")
