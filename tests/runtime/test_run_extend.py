@@ -124,7 +124,8 @@ def test_new_regions_do_not_overlap_old_ones_and_cover_every_new_camera(extensio
 @pytest.mark.slow
 def test_no_new_edge_or_no_new_camera_is_a_clear_error(extension: dict, tiny_scene: Path, tiny_system: Path,
                                                       tmp_path: Path) -> None:
-    from radiant.runtime.extend import ExtensionError, ExtensionPipeline
+    from radiant.runtime.extend import ExtensionPipeline
+    from radiant.runtime.extend_plan import ExtensionError
 
     with pytest.raises(ExtensionError, match="adds no edge"):
         ExtensionPipeline(config(extension["scene"], tiny_system, tmp_path / "a"), extension["base_run"]).run()
@@ -144,7 +145,8 @@ def test_an_unfinished_run_another_world_or_a_reused_device_name_is_refused_befo
 
     from radiant.data.synth import make_synthetic_scene
     from radiant.data.synth.extend import extend_synthetic_scene
-    from radiant.runtime.extend import ExtensionError, ExtensionPipeline
+    from radiant.runtime.extend import ExtensionPipeline
+    from radiant.runtime.extend_plan import ExtensionError
 
     unfinished = tmp_path / "unfinished"
     unfinished.mkdir()

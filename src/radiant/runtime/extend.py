@@ -15,45 +15,25 @@ extended scene, with ``old_area``, ``new_area`` and ``seam`` beside ``overall``,
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import shapely
-from shapely.geometry.base import BaseGeometry
 
-from radiant.aggregate.regions import ground_height, polygon_from_ring
+from radiant.aggregate.regions import ground_height
 from radiant.aggregate.retrain import AggregationPart
 from radiant.aggregate.seam import fuse_at_seam, seam_margin
 from radiant.gaussians import GaussianModel
 from radiant.runtime.config import RunConfig
 from radiant.runtime.evaluation import Evaluator, summarize
+from radiant.runtime.extend_plan import ExtensionError, read_old_plan
 from radiant.runtime.messages import CloudResult
 from radiant.runtime.pipeline import FusionOutcome, Log, Pipeline, print_log, save_edge_models
 from radiant.runtime.runner import LocalRunner
 from radiant.runtime.settings import device_settings_changes, recorded_device_settings
 from radiant.runtime.store import write_json
-
-
-class ExtensionError(ValueError):
-    """The run, scene or system cannot be extended; the message names the file and the problem."""
-
-
-def read_old_plan(run_dir: Path) -> tuple[dict[str, Any], dict[str, BaseGeometry]]:
-    """The finished run's plan.json and its regions by edge name."""
-    path = run_dir / "plan.json"
-    try:
-        plan = json.loads(path.read_text())
-        regions = {r["edge"]: shapely.union_all([polygon_from_ring(p[0]) for p in r["parts"]])
-                   for r in plan["regions"]}
-    except FileNotFoundError:
-        raise ExtensionError(f"{path}: no such file (--run must be a finished run folder)") from None
-    except (OSError, ValueError, KeyError, TypeError, IndexError) as e:
-        raise ExtensionError(f"{path}: not a readable plan ({type(e).__name__}: {e})") from None
-    return plan, regions
 
 
 class ExtensionPipeline(Pipeline):

@@ -1,0 +1,50 @@
+"""The base run's plan.json an extension reads and copies: damage is named, not a traceback."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from radiant.runtime.extend_plan import ExtensionError, read_old_plan
+
+RING = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0], [0.0, 0.0]]
+PLAN: dict[str, Any] = {"planner": "radiant", "regions": [
+    {"edge": "e0", "position": [5.0, 5.0], "polygon": RING, "parts": [[RING]], "cameras": ["a.png", "b.png"],
+     "devices": [{"device": "e0-d0", "cameras": ["a.png", "b.png"]}]}]}
+
+
+def _mutated(change: Any) -> dict[str, Any]:
+    plan = copy.deepcopy(PLAN)
+    change(plan["regions"][0] if callable(change) else plan)
+    return plan
+
+
+@pytest.mark.parametrize("change, field", [
+    (lambda r: r.pop("cameras"), r" \(e0\)\.cameras: must be a list of image names"),
+    (lambda r: r.update(cameras=None), r" \(e0\)\.cameras"),
+    (lambda r: r.update(edge=5), r"\.edge: must be the edge's name"),
+    (lambda r: r["parts"][0][0][0].__setitem__(0, math.nan), r"parts\[0\]\[0\]\[0\]: must be a finite \[x, y\]"),
+    (lambda r: r.update(parts=[]), r"parts: must be a non-empty list"),
+    (lambda r: r.update(polygon="abc"), r"polygon: must be a ring of three"),
+    (lambda r: r.update(polygon=[[0, 0]]), r"polygon: must be a ring of three"),
+    (lambda r: r.update(position=[math.nan, 0.0]), r"position: must be a finite"),
+    (lambda r: r["devices"][0].pop("device"), r"devices\[0\]: must name its device"),
+])
+def test_a_damaged_region_is_named(tmp_path: Path, change: Any, field: str) -> None:
+    (tmp_path / "plan.json").write_text(json.dumps(_mutated(change)))
+    with pytest.raises(ExtensionError, match=rf"plan\.json: regions\[0\].*{field}"):
+        read_old_plan(tmp_path)
+
+
+def test_no_regions_and_a_sound_plan(tmp_path: Path) -> None:
+    (tmp_path / "plan.json").write_text(json.dumps({"regions": []}))
+    with pytest.raises(ExtensionError, match=r"plan\.json: regions: must be a non-empty list"):
+        read_old_plan(tmp_path)
+    (tmp_path / "plan.json").write_text(json.dumps(PLAN))
+    _plan, regions = read_old_plan(tmp_path)
+    assert list(regions) == ["e0"] and regions["e0"].area == pytest.approx(100.0)
