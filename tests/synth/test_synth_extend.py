@@ -84,6 +84,36 @@ def test_bad_extension_inputs_are_clear_errors(pair: tuple[Path, Path], tmp_path
     assert [p.name for p in mine.iterdir()] == ["keep.txt"]
 
 
+@pytest.mark.parametrize("change, message", [
+    (lambda m: m.pop("survey"), r"survey: missing"),
+    (lambda m: m.pop("seed"), r"seed: must be an integer"),
+    (lambda m: m.pop("bounds"), r"bounds\.min: must be \[x, y, z\]"),
+    (lambda m: m["survey"].update(tilt_deg=None), r"survey\.tilt_deg: must be a finite number"),
+    (lambda m: m.update(supersample=0), r"supersample: must be an integer >= 1"),
+    (lambda m: m.update(extent="big"), r"extent: must be a finite number \(got 'big'\)"),
+    (lambda m: m.update(width=-4), r"width: must be an integer >= 1"),
+    (lambda m: m.update(generator_version=99), r"generator_version: is 99"),
+])
+def test_a_damaged_base_scene_json_is_named(pair: tuple[Path, Path], tmp_path: Path, change, message: str) -> None:
+    """Each was a KeyError, TypeError or ZeroDivisionError traceback, or was copied into the new scene."""
+    import shutil
+
+    base, _ext = pair
+    bad = tmp_path / "bad"
+    shutil.copytree(base, bad)
+    meta = json.loads((bad / "scene.json").read_text())
+    change(meta)
+    (bad / "scene.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=rf"bad/scene\.json: {message}"):
+        extend_synthetic_scene(bad, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+    (bad / "scene.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match=r"BASE must be a synthetic scene"):
+        extend_synthetic_scene(bad, tmp_path / "out")
+    with pytest.raises(ValueError, match=r"--extend-of .*scene\.json: is a file; give the scene's folder"):
+        extend_synthetic_scene(bad / "scene.json", tmp_path / "out")
+
+
 def test_a_denser_new_test_split_keeps_bases_views(pair: tuple[Path, Path], tmp_path: Path) -> None:
     base, ext8 = pair
     ext4 = extend_synthetic_scene(base, tmp_path / "every4", fraction=0.5, test_every=4)

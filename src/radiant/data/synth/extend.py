@@ -29,6 +29,7 @@ import math
 import shutil
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 
@@ -38,6 +39,7 @@ from radiant.data.colmap import write_colmap_model
 from radiant.data.synth.noise import hash01
 from radiant.data.synth.raycast import pixel_rays
 from radiant.data.synth.scene import (
+    GENERATOR_VERSION,
     ProgressFn,
     check_scene_output,
     covisible_points,
@@ -226,6 +228,49 @@ def _render_new(
     return pts, cols, tracks
 
 
+def check_base_meta(path: Path, meta: dict) -> None:
+    """ValueError naming ``path`` and the field, unless BASE's scene.json holds what the extension
+    regenerates its world from and copies (a damaged one was a KeyError or a ZeroDivisionError
+    traceback, or was copied into the new scene as it was)."""
+    def fail(field: str, problem: str) -> NoReturn:
+        raise ValueError(f"{path}: {field}: {problem}")
+
+    def number(field: str, value: object, *, positive: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            fail(field, f"must be a finite number (got {value!r})")
+        if positive and float(value) <= 0:
+            fail(field, f"must be positive (got {value!r})")
+        return float(value)
+
+    version = meta.get("generator_version", 1)
+    # a later generator's world would not match BASE here (version 2 changed only the split)
+    if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= GENERATOR_VERSION:
+        fail("generator_version", f"is {version!r}; this Radiant's generator is version {GENERATOR_VERSION} and "
+                                  "renders the worlds of versions 1 to it")
+    if isinstance(meta.get("seed"), bool) or not isinstance(meta.get("seed"), int):
+        fail("seed", f"must be an integer (got {meta.get('seed')!r})")
+    number("extent", meta.get("extent"), positive=True)
+    survey = meta.get("survey")
+    if not isinstance(survey, dict):
+        fail("survey", "missing (the survey's altitude and tilt)")
+    number("survey.altitude_above_terrain_max", survey.get("altitude_above_terrain_max"), positive=True)
+    if not 0.0 <= number("survey.tilt_deg", survey.get("tilt_deg")) < 90.0:
+        fail("survey.tilt_deg", f"must be in [0, 90) degrees (got {survey.get('tilt_deg')!r})")
+    bounds = meta.get("bounds")
+    for end in ("min", "max"):
+        corner = bounds.get(end) if isinstance(bounds, dict) else None
+        if not isinstance(corner, list) or len(corner) != 3:
+            fail(f"bounds.{end}", f"must be [x, y, z] (got {corner!r})")
+        for i, v in enumerate(corner):
+            number(f"bounds.{end}[{i}]", v)
+    for field, low in (("supersample", 1), ("points", 0), ("width", 1), ("height", 1)):
+        value = meta.get(field)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < low):
+            fail(field, f"must be an integer >= {low} (got {value!r})")
+    if meta.get("format", "txt") not in ("txt", "bin"):
+        fail("format", f"must be txt or bin (got {meta.get('format')!r})")
+
+
 def extend_synthetic_scene(
     base_dir: str | Path,
     out_dir: str | Path,
@@ -250,6 +295,8 @@ def extend_synthetic_scene(
     if not 0.0 < fraction <= MAX_FRACTION or not math.isfinite(fraction):
         raise ValueError(f"synthetic extension: fraction must be in (0, {MAX_FRACTION:g}], got {fraction}")
     meta_path = base_root / "scene.json"
+    if base_root.is_file():
+        raise ValueError(f"--extend-of {base_root}: is a file; give the scene's folder")
     if not base_root.is_dir():
         raise ValueError(f"--extend-of {base_root}: no such scene folder")
     if not meta_path.is_file():
@@ -259,8 +306,9 @@ def extend_synthetic_scene(
         meta = json.loads(meta_path.read_text())
     except (OSError, ValueError) as e:
         raise ValueError(f"{meta_path}: not a readable scene.json ({e})") from None
-    if meta.get("generator") != "radiant.data.synth" or "extension" in meta:
+    if not isinstance(meta, dict) or meta.get("generator") != "radiant.data.synth" or "extension" in meta:
         raise ValueError(f"{meta_path}: BASE must be a synthetic scene made by `radiant scene synth` (not an extension)")
+    check_base_meta(meta_path, meta)
     if out.resolve() == base_root.resolve():
         raise ValueError(f"{out}: the extended scene must not replace its BASE")
     check_scene_output(out)
