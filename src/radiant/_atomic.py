@@ -73,17 +73,19 @@ def temporary_prefix(target: Path) -> str:
     return f"{mine}{os.getpid()}@{_HOST}."
 
 
-def check_output(path: str | Path, option: str, *, folder: bool = False) -> None:
+def check_output(path: str | Path, option: str, *, folder: bool = False, replaced: bool = False) -> None:
     """``ValueError`` naming ``option`` unless ``path`` can be written as a file (``folder``: as a
-    folder): it is not the other kind, and no folder above it is a file. Called before a command's
-    work, so that a wrong path is not found only when the result is written."""
+    folder): it is not the other kind, no folder above it is a file, and the folder its first write
+    goes into is writable (``replaced``: a folder made beside ``path`` and moved in place,
+    :func:`atomic_directory`, so the one above it). Called before a command's work, so that a wrong
+    path is not found only when the result is written."""
     p = Path(path)
     if p.exists() and p.is_dir() != folder:
         raise ValueError(f"{option} {p}: is a {'file' if folder else 'folder'}; give the "
                          f"{'folder' if folder else 'file'} to write")
-    # the folder the first write creates its entry in: the output folder itself where it exists,
-    # else the nearest one above it that does (the rest is made below it)
-    where = p if folder and p.is_dir() else None
+    # the folder the first write creates its entry in: the output folder itself where it exists
+    # (and is written into), else the nearest one above it that does (the rest is made below it)
+    where = p if folder and not replaced and p.is_dir() else None
     for parent in p.parents if where is None else ():
         if parent.exists():
             if not parent.is_dir():

@@ -124,3 +124,9 @@ def test_an_output_in_a_folder_that_is_not_writable_is_refused_before_any_work(
             check_output(target, "--out", folder=folder)
     check_output(tmp_path / "free" / "m.ply", "--out")  # a missing folder under a writable one is fine
     check_output(tmp_path, "--out", folder=True)
+    # a folder made beside its path and moved in place (atomic_directory): the one above must be writable
+    (locked / "scene").mkdir()
+    monkeypatch.setattr(os, "access", lambda p, mode, **k: Path(p) != locked)
+    check_output(locked / "scene", "--out", folder=True)  # written into: its own folder counts
+    with pytest.raises(ValueError, match=rf"--out {locked / 'scene'}: {locked} is not writable"):
+        check_output(locked / "scene", "--out", folder=True, replaced=True)

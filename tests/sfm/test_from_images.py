@@ -133,6 +133,9 @@ def test_errors_name_the_folder_and_leave_nothing(tmp_path: Path) -> None:
     with pytest.raises(SceneError, match=r"scene: exists and is not empty \(pass --overwrite"):
         scene_from_images(photos, out)
     assert (out / "keep.txt").read_text() == "mine"
+    with pytest.raises(SceneError, match=r"inside the photos' folder .*photos: give a folder outside it"):
+        scene_from_images(photos, photos / "scene")  # a rerun would take its images for photos
+    assert not (photos / "scene").exists()
 
 
 def test_too_few_registered_says_which(survey: tuple[list, list], tmp_path: Path) -> None:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from radiant._atomic import atomic_directory, atomic_path, write_json_atomic
+from radiant._atomic import atomic_directory, atomic_path, check_output, write_json_atomic
 from radiant.data.camera import Camera
 from radiant.data.colmap import write_colmap_model
 from radiant.data.synth.raycast import covisible_observations, render_image, trace_views
@@ -158,6 +158,7 @@ def check_scene_output(out: Path) -> None:
     synthetic scene (base or extension) to replace; a folder of anything else is never emptied."""
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: output path exists and is not a folder")
+    check_output(out, "--out", folder=True, replaced=True)  # (atomic_directory: written beside it)
     if out.is_dir() and any(out.iterdir()) and not _is_synthetic_scene(out):
         raise ValueError(f"{out}: the folder is not empty and holds no synthetic scene to replace; "
                          f"give a new or empty folder")

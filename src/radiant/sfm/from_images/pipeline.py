@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from radiant._atomic import atomic_directory, write_json_atomic
+from radiant._atomic import atomic_directory, check_output, write_json_atomic
 from radiant._text import counted
 from radiant.data.errors import SceneError
 from radiant.sfm.from_images import mapping
@@ -54,6 +54,9 @@ def _check_out(images: Path, out: Path, overwrite: bool) -> None:
     src, dst = images.resolve(), out.resolve()
     if src == dst or dst in src.parents:
         raise SceneError(out, f"the scene folder would replace the photos' folder {images}")
+    if src in dst.parents:  # a rerun would find the scene's undistorted images among the photos
+        raise SceneError(out, f"is inside the photos' folder {images}: give a folder outside it")
+    check_output(out, "--out", folder=True, replaced=True)  # (atomic_directory: written beside it)
 
 
 def scene_from_images(
