@@ -27,7 +27,8 @@ def test_every_role_gets_a_line_offering_its_resource() -> None:
         line = next(c for m, c in lines if m.startswith(f"device {d.name} "))
         assert resource_name("device", d.name) in line and "--num-cpus=2" in line
     assert start_commands(system, "head.example.org")[0][1].count("head.example.org") == 1
-    assert start_commands(system, "::1")  # IPv6 too
+    six = start_commands(system, "::1")  # IPv6 too, in brackets where a port follows it
+    assert "--node-ip-address=::1 " in six[0][1] and all("--address=[::1]:6379 " in c for _, c in six[1:])
 
 
 @pytest.mark.parametrize(("options", "message"), [

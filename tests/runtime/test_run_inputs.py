@@ -158,6 +158,11 @@ def test_an_address_with_no_cluster_behind_it_is_an_error_at_once() -> None:
             probe_head(f"127.0.0.1:{port}", timeout=2.0)
     with pytest.raises(ClusterUnreachable, match="expected HOST:PORT"):
         probe_head("127.0.0.1:port")
+    for bad in ("127.0.0.1:0", "localhost:99999"):  # were "no Ray cluster answers" after a connection try
+        with pytest.raises(ClusterUnreachable, match=r"a port is 1\.\.65535"):
+            probe_head(bad)
+    with pytest.raises(ClusterUnreachable, match="--address is empty"):
+        probe_head(" ")
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()

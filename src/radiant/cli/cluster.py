@@ -12,7 +12,7 @@ HELP = "Ray cluster for a system: the ray start line of each machine; which role
 
 def commands_main(args: argparse.Namespace) -> int:
     from radiant.plan.system import load_system, resolve_system_path
-    from radiant.runtime.cluster import start_commands
+    from radiant.runtime.cluster import head_address, start_commands
 
     system = load_system(resolve_system_path(args.system))
     lines = start_commands(system, args.head_ip, args.port, args.device_cpus)
@@ -25,7 +25,7 @@ def commands_main(args: argparse.Namespace) -> int:
     for machine, cmd in lines:
         print(f"\n# {machine}\n{cmd}")
     print(f"\n# then, on the head:\nradiant run --scene SCENE --system {args.system} --out RUNDIR "
-          f"--address {args.head_ip}:{args.port}")
+          f"--address {head_address(args.head_ip, args.port)}")
     return 0
 
 

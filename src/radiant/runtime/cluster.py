@@ -35,13 +35,17 @@ def probe_head(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:
     it ignores SIGTERM while it does; a connection attempt answers in at most ``timeout`` seconds."""
     if address == "auto" or "://" in address:
         return
+    if not address.strip():
+        raise ClusterUnreachable("--address is empty: expected HOST:PORT (or auto)")
     host, sep, port_text = address.rpartition(":")
-    if not sep or not host:
+    if not sep or not host or (host.count(":") and not host.startswith("[")):  # a bare IPv6 address
         host, port_text = address, str(HEAD_PORT)
     try:
         port = int(port_text)
     except ValueError:
         raise ClusterUnreachable(f"--address {address}: expected HOST:PORT") from None
+    if not 1 <= port <= 65535:
+        raise ClusterUnreachable(f"--address {address}: a port is 1..65535 (got {port})")
     try:
         with socket.create_connection((host.strip("[]"), port), timeout=timeout):
             pass
@@ -88,6 +92,13 @@ def check_head_address(host: str, port: int) -> None:
         raise ValueError(f"--head-ip {host!r}: not an IP address or host name")
 
 
+def head_address(head_ip: str, port: int) -> str:
+    """``HOST:PORT`` for ``ray start --address`` and ``radiant run --address``, an IPv6 host in
+    brackets (``[::1]:6379``; ``::1:6379`` reads as another address)."""
+    host = f"[{head_ip}]" if ":" in head_ip and not head_ip.startswith("[") else head_ip
+    return f"{host}:{port}"
+
+
 def start_commands(system: System, head_ip: str = HEAD_PLACEHOLDER, port: int = HEAD_PORT,
                    device_cpus: int = 1) -> list[tuple[str, str]]:
     """(machine, shell line) for the cloud (head), every edge and every device; ``ValueError`` for a
@@ -101,14 +112,15 @@ def start_commands(system: System, head_ip: str = HEAD_PLACEHOLDER, port: int = 
     def res(r: str) -> str:
         return shlex.quote(json.dumps({r: 1}))
 
+    head = head_address(head_ip, port)
     lines = [("cloud (head)", "RAY_AUTH_MODE=token ray start --head "
               f"--node-ip-address={head_ip} --port={port} --resources={res(resource_name('cloud', 'cloud'))}")]
     for e in system.edges:
-        lines.append((f"edge {e.name}", f"RAY_AUTH_MODE=token ray start --address={head_ip}:{port} "
+        lines.append((f"edge {e.name}", f"RAY_AUTH_MODE=token ray start --address={head} "
                       f"--resources={res(resource_name('edge', e.name))}"))
         for d in e.devices:
             lines.append((f"device {d.name} (edge {e.name}, class {d.cls.name})",
-                          f"RAY_AUTH_MODE=token ray start --address={head_ip}:{port} --num-cpus={device_cpus} "
+                          f"RAY_AUTH_MODE=token ray start --address={head} --num-cpus={device_cpus} "
                           f"--resources={res(resource_name('device', d.name))}"))
     return lines
 
