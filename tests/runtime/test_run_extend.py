@@ -193,6 +193,9 @@ def test_the_extend_command_reaches_the_extension_and_its_errors(extension: dict
     code = main([*base, "--system", str(extension["system"]), "--out", str(foreign), "--profile", "assumed"])
     assert code == 2 and "holds other files (todo.txt) and no run" in capsys.readouterr().err
     assert sorted(p.name for p in foreign.iterdir()) == ["todo.txt"]
+    inside = extension["base_run"] / "grown"  # the base run's folder holds its own work only
+    code = main([*base, "--system", str(extension["system"]), "--out", str(inside), "--profile", "assumed"])
+    assert code == 2 and "is inside the base run" in capsys.readouterr().err and not inside.exists()
 
 
 @pytest.mark.slow

@@ -72,6 +72,9 @@ def test_bad_extension_inputs_are_clear_errors(pair: tuple[Path, Path], tmp_path
         extend_synthetic_scene(tmp_path, tmp_path / "z")
     with pytest.raises(ValueError, match="no such scene folder"):
         extend_synthetic_scene(tmp_path / "missing", tmp_path / "z")
+    with pytest.raises(ValueError, match="is inside BASE .*which the extension leaves unchanged"):
+        extend_synthetic_scene(base, base / "grown")
+    assert not (base / "grown").exists()
     with pytest.raises(ValueError, match="all held out as test views: no new training image"):
         extend_synthetic_scene(base, tmp_path / "w", fraction=0.01)  # one new camera, a test view
     assert not (tmp_path / "w").exists()

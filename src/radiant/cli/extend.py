@@ -17,6 +17,8 @@ def extend_main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.resolve() == run_dir.resolve():
         raise ValueError(f"--out {out}: must be a new folder, not the base run --run {run_dir}")
+    if run_dir.resolve() in out.resolve().parents:  # (the base run's folder holds only its own work)
+        raise ValueError(f"--out {out}: is inside the base run --run {run_dir}: give a folder outside it")
     check_run_folder(out)
     cfg = run_config_from_args(args, out)
     ExtensionPipeline(cfg, run_dir).run()

@@ -311,6 +311,9 @@ def extend_synthetic_scene(
     check_base_meta(meta_path, meta)
     if out.resolve() == base_root.resolve():
         raise ValueError(f"{out}: the extended scene must not replace its BASE")
+    if base_root.resolve() in out.resolve().parents:  # BASE stays as it was, folders included
+        raise ValueError(f"{out}: is inside BASE {base_root}, which the extension leaves unchanged: "
+                         "give a folder outside it")
     check_scene_output(out)
     base = load_scene(base_root)
     seed, extent = int(meta["seed"]), float(meta["extent"])
