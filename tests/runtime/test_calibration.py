@@ -169,6 +169,10 @@ def test_the_largest_count_times_the_cloud_on_its_threads(tiny_scene: Path, tiny
     assert factor == pytest.approx(pts["aggregate_cloud_s"][1] / pts["aggregate_s"][1])
     assert calibration.cloud_aggregate_factor({**pts, "aggregate_cloud_s": [0.0, 0.0]}) == 1.0
     assert calibration.cloud_aggregate_factor({k: v for k, v in pts.items() if k != "aggregate_cloud_s"}) == 1.0
+    # CPU per thread on two threads is no less than half of one thread's: a timing below is noise
+    fast = {**pts, "aggregate_cloud_s": [0.0, 0.1 * pts["aggregate_s"][1]]}
+    assert calibration.cloud_aggregate_factor(fast, 2) == 0.5
+    assert calibration.cloud_aggregate_factor(fast) == pytest.approx(0.1)  # (threads unknown: as measured)
     # how the fusion grows with its model: the largest count's owned Gaussians (ownership against the
     # scene's other cameras keeps at most all of them), the second largest times an unseen Gaussian
     assert pts["owned_per_view"][0] == 0.0 and 0 < pts["owned_per_view"][1] <= pts["gaussians"][1] / 4

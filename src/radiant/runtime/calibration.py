@@ -122,7 +122,8 @@ def profile_document(points: Mapping[str, Sequence[float]], key: str, configurat
     return {"host": "host", "machine": platform.platform(), "key": key, "configuration": dict(configuration),
             "host_identity": dict(host), "measured_at": utc_now(), "calibration_s": seconds,
             "aggregate_epochs": float(epochs[0]),
-            "cloud_aggregate_factor": cloud_aggregate_factor(points), "aggregate_growth": aggregate_growth(points),
+            "cloud_aggregate_factor": cloud_aggregate_factor(points, configuration.get("cloud_threads")),
+            "aggregate_growth": aggregate_growth(points),
             "classes": {"host": entry}}
 
 
@@ -159,9 +160,10 @@ def aggregate_growth(points: Mapping[str, Sequence[float]]) -> dict[str, float] 
             "step_per_gaussian_s": float(max(per))}  # one count timed it (the second largest)
 
 
-def cloud_aggregate_factor(points: Mapping[str, Sequence[float]]) -> float:
+def cloud_aggregate_factor(points: Mapping[str, Sequence[float]], cloud_threads: int | None = None) -> float:
     """The cloud's aggregation time on its own threads over the edges' on theirs, as the largest
-    count measured it (1 where it was not measured: the cloud computes as the edges do).
+    count measured it (1 where it was not measured: the cloud computes as the edges do), and at least
+    ``1 / cloud_threads`` where they are given.
 
     Under a local Ray instance an edge fuses on one core, beside the devices still training, and
     the cloud on every core once they are done; the fitted aggregation is the edges', so the cloud
@@ -172,7 +174,11 @@ def cloud_aggregate_factor(points: Mapping[str, Sequence[float]]) -> float:
     i = int(np.argmax(ks))
     if len(cloud) <= i or float(cloud[i]) <= 0 or float(edge[i]) <= 0:
         return 1.0
-    return float(cloud[i]) / float(edge[i])
+    # at least 1/threads: CPU time per thread on n threads is no less than 1/n of one thread's. A
+    # fusion of a few hundredths of a second timed below that (0.14 on two threads, session 25: the
+    # edges' timing, first, paid the one-time costs) and priced the cloud at a third of its time
+    factor = float(cloud[i]) / float(edge[i])
+    return factor if not cloud_threads else max(factor, 1.0 / int(cloud_threads))
 
 
 def _fallback_floor(entry: Mapping[str, Any], smallest_fitted: float) -> float:
