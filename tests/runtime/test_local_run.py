@@ -148,7 +148,11 @@ def test_a_device_that_keeps_failing_stops_the_run_or_is_skipped(tiny_scene: Pat
     assert set(res["latency"]["failed"]) == {"eb-d0", "eb"}  # eb had no other device to fuse
     assert set(res["latency"]["devices"]) == {"ea-d0", "ea-d1"}
     assert any("eb-d0 failed and is missing from the global model" in n for n in res["metrics"]["notes"])
-    assert "missing from the global model" in (tmp_path / "skip" / "report.md").read_text()
+    report = (tmp_path / "skip" / "report.md").read_text()
+    assert "missing from the global model" in report
+    # named in the plan's table and the latency table too, not only in the notes
+    assert "eb-d0 (" in report and "; **failed**, missing)" in report
+    assert "| eb-d0 (**failed**: missing from the global model) |" in report
     assert res["metrics"]["gaussians"] > 0
 
 

@@ -298,6 +298,23 @@ def test_a_role_killed_by_an_injected_fault_is_said_to_be(tiny_scene: Path, tiny
     assert p._injected("device", "ea-d1") == "" and p._injected("edge", "ea-d0") == ""
 
 
+def test_a_fault_past_the_device_s_last_step_is_said_not_to_fire(tiny_scene: Path, tiny_system: Path,
+                                                                  tmp_path: Path) -> None:
+    """It was accepted in silence, and the run ended as if no fault had been asked for."""
+    from radiant.runtime.pipeline import Pipeline
+    from radiant.runtime.runner import LocalRunner
+
+    logs: list[str] = []
+    cfg = config(tiny_scene, tiny_system, tmp_path / "run", executor="ray",
+                 faults=(Fault("device", "ea-d0", 10_000), Fault("device", "ea-d1", 1)))
+    p = Pipeline(cfg, LocalRunner(), log=logs.append)
+    p.setup()
+    p.plan()
+    steps = p.settings.train_config(len(p.tasks["ea-d0"].cameras)).schedule().total
+    assert any(f"device:ea-d0:step=10000 will not fire: the device trains {steps} steps" in m for m in logs), logs
+    assert not any("ea-d1:step=1 will not fire" in m for m in logs)
+
+
 def test_a_role_s_error_on_the_ray_path_reaches_the_driver_as_the_local_runner_raises_it(
         ray_cluster, tiny_scene: Path, tiny_system: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Bad input found by a role (here the cloud's planner: a system too small for the scene) is the

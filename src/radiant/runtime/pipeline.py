@@ -109,6 +109,8 @@ class Pipeline:
         self.reused: list[str] = []
         self.notes: list[str] = []
         self.device_handles: dict[str, Handle] = {}
+        self.receipts: list[Handle] = []
+        """The edges' and the cloud's receiving calls (:meth:`schedule_fusion`)."""
 
     @property
     def settings(self) -> RoleSettings:
@@ -219,7 +221,25 @@ class Pipeline:
         self.log(f"plan ({rp.planner}): {counted(nr, 'region')}, {counted(nd, 'device')}, "
                  f"predicted imbalance {self.plan_obj.final_imbalance:.3f} ({how}), predicted latency "
                  f"{rp.predicted_latency:.1f} s")
+        self.note_idle_faults()
         return self.plan_json
+
+    def note_idle_faults(self) -> None:
+        """Say where an ``--inject-fault`` on a device will not fire: its step is past the device's last
+        (the plan sets its images, so its steps), or the device got no camera. (An edge's aggregation
+        steps depend on its stopping rule: not known here.)"""
+        for f in self.cfg.faults:
+            if f.role != "device":
+                continue
+            task = self.tasks.get(f.name)
+            if task is None or not task.cameras:
+                self.log(f"--inject-fault device:{f.name}:step={f.step} will not fire: the plan gives the device "
+                         "no camera")
+                continue
+            steps = self.settings.train_config(len(task.cameras)).schedule().total
+            if f.step >= steps:
+                self.log(f"--inject-fault device:{f.name}:step={f.step} will not fire: the device trains "
+                         f"{steps} steps (0..{steps - 1})")
 
     def write_plan(self, out: Path) -> None:
         write_json(out / "plan.json", self.plan_json)
@@ -258,12 +278,15 @@ class Pipeline:
         and fuses. Returns the handles of the edges' and the cloud's results."""
         r = self.runner
         edge_handles: dict[str, Handle] = {}
+        # the receiving calls' outcomes are read in collect: one whose input failed (a device skipped
+        # past its retries) is an error Ray prints as "Unhandled error" with a traceback if never read
+        self.receipts = []
         for e in self.system.edges:
             for d in e.devices:
                 if d.name in device_handles:
-                    r.call(e.name, "receive", r.send(d.name, e.name, device_handles[d.name]))
+                    self.receipts.append(r.call(e.name, "receive", r.send(d.name, e.name, device_handles[d.name])))
             edge_handles[e.name] = r.call(e.name, "fuse")
-            r.call("cloud", "receive", r.send(e.name, "cloud", edge_handles[e.name]))
+            self.receipts.append(r.call("cloud", "receive", r.send(e.name, "cloud", edge_handles[e.name])))
         return edge_handles, r.call("cloud", "fuse")
 
     def _injected(self, role: str, name: str) -> str:
@@ -281,7 +304,8 @@ class Pipeline:
                 err = r.error(h)
                 if err is not None:
                     r.cancel_all()
-                    retried = f" past its {self.cfg.retries} retries" if self.cfg.executor == "ray" else ""
+                    retried = "" if self.cfg.executor != "ray" else (
+                        f" past its {self.cfg.retries} retries" if self.cfg.retries else " (no retries)")
                     raise RunFailure(f"device {name} failed{retried}: {err}{self._injected('device', name)}; "
                                      f"{self._kept()}") from None
         try:
@@ -292,19 +316,21 @@ class Pipeline:
                                                          for n, err in edge_errors.items()) if edge_errors else ""
             raise RunFailure(f"{exc}{edges_said}; {self._kept()}") from None
         r.flush()
+        for h in self.receipts:
+            r.error(h)  # read, so that a failed one is not reported again by Ray (schedule_fusion)
         devices: dict[str, DeviceResult] = {}
         for name in device_handles:
             edge = self.device_specs[name][0]
             res = r.delivered(name, edge)
             if res is None:
-                failed[name] = r.error(device_handles[name]) or "no result"
+                failed[name] = (r.error(device_handles[name]) or "no result") + self._injected("device", name)
             else:
                 devices[name] = res  # type: ignore[assignment]
         edges = {}
         for e in self.system.edges:
             res = r.delivered(e.name, "cloud")
             if res is None:
-                failed[e.name] = r.error(edge_handles[e.name]) or "no result"
+                failed[e.name] = (r.error(edge_handles[e.name]) or "no result") + self._injected("edge", e.name)
             else:
                 edges[e.name] = res
         for name, why in failed.items():

@@ -205,8 +205,10 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
         "| edge | cameras | devices (cameras) | predicted T^m (s) |",
         "|---|---|---|---|",
     ]
+    failed = latency.get("failed") or {}
     for r in pj["regions"]:
-        devs = ", ".join(f"{d['device']} ({len(d['cameras'])})" for d in r["devices"])
+        devs = ", ".join(f"{d['device']} ({len(d['cameras'])}{'; **failed**, missing' if d['device'] in failed else ''})"
+                         for d in r["devices"])
         L.append(f"| {r['edge']} | {len(r['cameras'])} | {devs} | {fmt(r['predicted']['total'], 1)} |")
     imb = pj["imbalance"]
     balance = (f"ARP imbalance: {fmt(imb[0], 3)} at the start, {fmt(pj['final_imbalance'], 3)} in the plan it "
@@ -244,6 +246,9 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
                  f"{fmt(st['aggregate']['host_s'], 1)} / {fmt(st['aggregate']['emulated_s'], 1)} | "
                  f"{fmt(st['upload']['emulated_s'], 2)} | {fmt(e['total']['emulated_s'], 1)} | "
                  f"{fmt(e['total']['predicted_s'], 1)} |")
+    for name in failed:  # (no figures: the device or edge gave no result)
+        if name not in latency["devices"] and name not in latency["edges"]:
+            L.append(f"| {name} (**failed**: missing from the global model) | | | | | | | | |")
     c = latency["cloud"]
     L.append(f"| cloud ({c.get('mode')}) | | | {c.get('gaussians')} | | aggregate "
              f"{fmt(c['stages']['aggregate']['host_s'], 1)} / {fmt(c['stages']['aggregate']['emulated_s'], 1)} | | "
