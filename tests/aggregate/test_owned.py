@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import shapely
 import torch
 
 from radiant.aggregate.compact import blend_weight_sums, compact
+from radiant.aggregate.merge import CloudMergePolicy
 from radiant.aggregate.refine import refine
 from radiant.aggregate.retrain import AggregateConfig, AggregationPart
 from radiant.aggregate.strategy import ViewsCache, make_strategy
@@ -157,7 +159,14 @@ def test_aggregation_owns_retrains_the_overlap_and_reads_no_image(no_images: Non
     assert cache.hits == 1 and torch.equal(again.model.means, out.model.means)
     paper = make_strategy("aggregate", aggregation=AggregateConfig.paper_defaults(epochs=1, backend="native"),
                           merge_policy=None, up=UP).fuse(parts)  # type: ignore[arg-type]
-    assert paper.details == {} and paper.gaussians_in == 300
+    assert paper.gaussians_in == 300 and "stopped" not in paper.details  # the paper's: its epochs and pruning
+    assert paper.details["gaussians_in"] - paper.details["pruned_transparent"] == paper.details["gaussians_out"]
+    assert paper.details["epochs"] == 1 and paper.details["gaussians_out"] == len(paper.model)
+    for mode, dropped in (("merge-footprint", "dropped_by_ownership"), ("merge", "dropped_by_cut")):
+        policy = CloudMergePolicy({"a": shapely.box(-20, -20, 0, 20), "b": shapely.box(0, -20, 20, 20)})
+        merged = make_strategy(mode, aggregation=cfg, merge_policy=policy, up=UP).fuse(parts)  # type: ignore[arg-type]
+        d = merged.details  # Gaussians in and out reconcile for the merges too
+        assert d["gaussians_in"] == 300 and d["gaussians_in"] - d[dropped] == d["gaussians_out"] == len(merged.model)
 
 
 def test_gaussians_outside_the_overlap_that_a_retraining_view_sees_are_retrained(no_images: None) -> None:

@@ -47,8 +47,9 @@ class FusionOutput:
     gaussians_in: int
     pruned: int
     details: dict = field(default_factory=dict)
-    """What the fusion did, in counts (issue 17: ownership, retraining views and epochs, stopping
-    rule, compaction); empty for the paper's aggregation and the merges."""
+    """What the fusion did, in counts, so that Gaussians in and out reconcile: the owned
+    aggregation's ownership, retraining views and epochs, stopping rule and compaction (issue 17);
+    the paper's epochs, steps and transparent Gaussians pruned; a merge's Gaussians cut away."""
 
 
 class FusionStrategy(Protocol):
@@ -115,7 +116,9 @@ class MergeStrategy:
         cuts = self.cut_regions(parts)
         model = merge_models([p.model for p in parts], [cuts[p.name] for p in parts], self.up)
         dt = time.perf_counter() - t0
-        return FusionOutput(model, dt, 0.0, dt, "merge", sum(len(p.model) for p in parts), 0)
+        n_in = sum(len(p.model) for p in parts)
+        return FusionOutput(model, dt, 0.0, dt, "merge", n_in, n_in - len(model),
+                            {"gaussians_in": n_in, "dropped_by_cut": n_in - len(model), "gaussians_out": len(model)})
 
 
 class FootprintMergeStrategy:
@@ -136,7 +139,9 @@ class FootprintMergeStrategy:
         own = ownership(parts, self.up)
         model = owned_model(parts, own)
         dt = time.perf_counter() - t0
-        return FusionOutput(model, dt, 0.0, dt, "merge-footprint", sum(len(p.model) for p in parts), own.dropped)
+        n_in = sum(len(p.model) for p in parts)
+        return FusionOutput(model, dt, 0.0, dt, "merge-footprint", n_in, own.dropped,
+                            {"gaussians_in": n_in, "dropped_by_ownership": own.dropped, "gaussians_out": len(model)})
 
 
 class AggregateStrategy:
@@ -164,7 +169,9 @@ class AggregateStrategy:
         agg = aggregate_models(parts, cfg, views=views, progress=self.progress or False)
         # views rendered once and cached still count, so the time is that of a real run
         dt = time.perf_counter() - t0 + (agg.render_s if views is not None else 0.0)
-        return FusionOutput(agg.model, dt, agg.render_s, agg.retrain_s, "aggregate", agg.gaussians_in, agg.pruned)
+        return FusionOutput(agg.model, dt, agg.render_s, agg.retrain_s, "aggregate", agg.gaussians_in, agg.pruned,
+                            {"gaussians_in": agg.gaussians_in, "epochs": agg.epochs, "steps": agg.steps,
+                             "views": agg.n_views, "pruned_transparent": agg.pruned, "gaussians_out": len(agg.model)})
 
     def _fuse_owned(self, parts: Sequence[AggregationPart]) -> FusionOutput:
         from radiant.aggregate.owned import fuse_owned

@@ -14,16 +14,35 @@ from radiant.runtime.store import write_text
 
 
 def fusion_line(outcome) -> str:
-    """What the owned aggregation did at the edges and the cloud (epochs by the stopping rule,
-    ownership and compaction), or nothing for the paper's aggregation and the merges."""
+    """What each fusion did at the edges and the cloud, Gaussians in to out: the owned aggregation's
+    epochs by the stopping rule, ownership and compaction; the paper's epochs and pruning; a merge's
+    cut (``FusionOutput.details``)."""
     parts = [(e, r.fusion) for e, r in outcome.edge_results.items() if r.fusion]
     if outcome.cloud.fusion:
         parts.append(("cloud", outcome.cloud.fusion))
     if not parts:
         return ""
-    return "; " + ", ".join(f"{n}: {f['epochs']} epochs ({f['stopped']}), {f['views']}/{f['views_total']} views, "
-                            f"{f['dropped_by_ownership']} dropped by ownership, "
-                            f"{f['compacted_transparent'] + f['compacted_unseen']} compacted" for n, f in parts)
+    return "; " + ", ".join(f"{n}: {fusion_summary(f)}" for n, f in parts)
+
+
+def fusion_summary(f: dict) -> str:
+    """One fusion's ``details`` in words (see :func:`fusion_line`)."""
+    counts = f"{f.get('gaussians_in')} -> {f.get('gaussians_out')} Gaussians"
+    if "stopped" in f:  # the owned aggregation
+        return (f"{counted(f['epochs'], 'epoch')} ({f['stopped']}), {f['views']}/{f['views_total']} views, "
+                f"{f['dropped_by_ownership']} dropped by ownership, "
+                f"{f['compacted_transparent'] + f['compacted_unseen']} compacted, {counts}")
+    if "pruned_transparent" in f:  # the paper's aggregation
+        return (f"{counted(f['epochs'], 'epoch')} over {f['views']} views, {f['pruned_transparent']} transparent "
+                f"pruned, {counts}")
+    if "dropped_by_cut" in f:
+        return f"merged by region, {f['dropped_by_cut']} cut away, {counts}"
+    return f"merged by footprint, {f['dropped_by_ownership']} dropped by ownership, {counts}"
+
+
+def _mode_text(mode: str, epochs: int) -> str:
+    """``aggregate (3 epochs)``; a merge retrains nothing, so it has no epochs to show."""
+    return f"{mode} ({counted(epochs, 'epoch')})" if mode == "aggregate" else f"{mode} (no retraining)"
 
 
 def _plt():
@@ -186,9 +205,8 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
         f"- device densification: absgrad {tc.absgrad}, grow_grad2d {tc.grow_grad2d:g} (the same for every device "
         f"and the experiments' centralized baseline)",
         profile_line(latency.get("profile")),
-        f"- fusion: edges {outcome.edge_results[next(iter(outcome.edge_results))].mode} "
-        f"({counted(ex.settings.edge_epochs(), 'epoch')}), cloud {outcome.cloud.mode} "
-        f"({counted(ex.settings.cloud_epochs(), 'epoch')}), "
+        f"- fusion: edges {_mode_text(outcome.edge_results[next(iter(outcome.edge_results))].mode, ex.settings.edge_epochs())}"
+        f", cloud {_mode_text(outcome.cloud.mode, ex.settings.cloud_epochs())}, "
         f"{cfg.aggregation} aggregation" + fusion_line(outcome),
         f"- executor: {cfg.executor}"
         + (" (every role a Ray actor; devices in parallel, each edge fusing as soon as its devices are done"
