@@ -411,7 +411,8 @@ def test_run_reports_prediction_beside_outcome(tiny_scene: Path, tiny_system: Pa
     lat2 = LocalExecutor(cfg, log=lambda _m: None).run()["latency"]
     assert lat2["profile"]["source"] == "cached" and lat2["profile"]["host_s"] == 0.0
     assert lat2["profile"]["age_h"] < 1.0 and lat2["profile"]["measured_at"] == lat["profile"]["measured_at"]
-    assert re.search(r"cache reused\)[^\n]*, measured 0\.\d h before this run \(.*`--recalibrate`",
+    # in the words of the log's line ("measured 2 min ago"), not "0.0 h"
+    assert re.search(r"cache reused\)[^\n]*, measured \d+ min before this run \(.*`--recalibrate`",
                      (out / "report.md").read_text())
 
 

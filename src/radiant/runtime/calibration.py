@@ -469,7 +469,7 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
             sys2, _host, doc = apply_profile(system, path, job)
             choice = _choice("cached", path, doc, 0.0)
             if log is not None:
-                age = "" if choice.age_h is None else f", measured {_age_text(choice.age_h)} ago"
+                age = "" if choice.age_h is None else f", measured {age_text(choice.age_h)} ago"
                 log(f"profile: reusing the calibrated profile {path}{age} (--recalibrate measures it again, "
                     f"should this host's speed have changed since)")
                 if (warning := fitted_fallback_warning(choice)) is not None:
@@ -492,7 +492,8 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
     return sys2, choice
 
 
-def _age_text(hours: float) -> str:
+def age_text(hours: float) -> str:
+    """``"12 min"``, ``"2.8 h"``, ``"3.1 days"``: a profile's age as the log and the report give it."""
     if hours < 1.0:
         return f"{hours * 60.0:.0f} min"
     if hours < 48.0:

@@ -10,6 +10,7 @@ import numpy as np
 
 from radiant._text import counted
 from radiant.figures import save_figure
+from radiant.runtime.calibration import age_text
 from radiant.runtime.store import write_text
 
 
@@ -38,6 +39,16 @@ def fusion_summary(f: dict) -> str:
     if "dropped_by_cut" in f:
         return f"merged by region, {f['dropped_by_cut']} cut away, {counts}"
     return f"merged by footprint, {f['dropped_by_ownership']} dropped by ownership, {counts}"
+
+
+def _rest_of(timings: dict[str, float]) -> str:
+    """The host time the listed stages leave over (figures, the model's export, the files), so that
+    the breakdown adds up to the total."""
+    parts = ("setup_s", "plan_s", "devices_and_fusion_s", "evaluate_s")
+    if timings.get("total_s") is None or any(timings.get(k) is None for k in parts):
+        return ""
+    rest = timings["total_s"] - sum(timings[k] for k in parts)
+    return f", figures, export and files {rest:.1f} s" if rest >= 0.05 else ""
 
 
 def _mode_text(mode: str, epochs: int) -> str:
@@ -142,7 +153,7 @@ def profile_line(profile: dict | None) -> str:
             "file": "given with --profile", "assumed": "the system file's assumed classes"}[profile["source"]]
     line = f"- cost profile: {what} (`{profile.get('path')}`)"
     if profile["source"] == "cached" and profile.get("age_h") is not None:
-        line += (f", measured {profile['age_h']:.1f} h before this run ({profile.get('measured_at')}; "
+        line += (f", measured {age_text(profile['age_h'])} before this run ({profile.get('measured_at')}; "
                  f"`--recalibrate` measures it again)")
     if profile["source"] == "calibrated":
         share = profile.get("share_of_run")
@@ -214,7 +225,8 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
            if cfg.executor == "ray" else " (every role in one process, one after another)"),
         f"- host wall time of this run: {fmt(ex.timings.get('total_s'), 1)} s (setup "
         f"{fmt(ex.timings.get('setup_s'), 1)} s, planning {fmt(ex.timings.get('plan_s'), 1)} s, devices and "
-        f"fusion {fmt(ex.timings.get('devices_and_fusion_s'), 1)} s, evaluation {fmt(ex.timings.get('evaluate_s'), 1)} s)",
+        f"fusion {fmt(ex.timings.get('devices_and_fusion_s'), 1)} s, evaluation {fmt(ex.timings.get('evaluate_s'), 1)} s"
+        f"{_rest_of(ex.timings)})",
         "",
         "## Plan",
         "",
