@@ -25,6 +25,12 @@ RASTER_CAMERAS = 20000
 RASTER_PIXELS = 700
 
 
+
+def _seconds(t: float) -> str:
+    """Seconds to the figure's precision: whole ones from 10 s, tenths below (1.79 and 1.25 s both
+    read "1 s" and "2 s" before)."""
+    return f"{t:.0f} s" if abs(t) >= 10 else f"{t:.1f} s"
+
 def camera_image(camera_xy: npt.NDArray[np.float64], groups: Sequence[npt.NDArray[np.int64]],
                  colours: Sequence[tuple[float, float, float, float]],
                  bounds: tuple[float, float, float, float], pixels: int = RASTER_PIXELS) -> npt.NDArray[np.float32]:
@@ -75,10 +81,10 @@ def plot_plan(plan: Plan, camera_xy: npt.NDArray[np.float64], path: str | Path,
         px, py = plan.edge_xy[m]
         ax.plot(px, py, marker="o", markersize=9, markerfacecolor=colour, markeredgecolor="black")
         t = e.times.total
-        label = f"{e.edge}\n{len(e.cameras)} cams\n{t:.0f} s" if math.isfinite(t) else f"{e.edge}\ninfeasible"
+        label = f"{e.edge}\n{len(e.cameras)} cams\n{_seconds(t)}" if math.isfinite(t) else f"{e.edge}\ninfeasible"
         if emulated is not None and e.edge in emulated:
-            label = (f"{e.edge}\n{len(e.cameras)} cams\npredicted {t:.0f} s\nemulated {emulated[e.edge]:.0f} s"
-                     if math.isfinite(t) else f"{label}\nemulated {emulated[e.edge]:.0f} s")
+            label = (f"{e.edge}\n{len(e.cameras)} cams\npredicted {_seconds(t)}\nemulated {_seconds(emulated[e.edge])}"
+                     if math.isfinite(t) else f"{label}\nemulated {_seconds(emulated[e.edge])}")
         ax.annotate(label,
                     (px, py), textcoords="offset points", xytext=(8, 8), fontsize=8,
                     bbox={"boxstyle": "round", "fc": "white", "alpha": 0.7})
@@ -86,12 +92,12 @@ def plot_plan(plan: Plan, camera_xy: npt.NDArray[np.float64], path: str | Path,
     ax.set_xlim(minx, maxx)
     ax.set_ylim(miny, maxy)
     ax.set_aspect("equal")
-    title = f"{plan.planner}: predicted latency {plan.predicted_latency:.0f} s, imbalance {plan.final_imbalance:.1%}"
+    title = f"{plan.planner}: predicted latency {_seconds(plan.predicted_latency)}, imbalance {plan.final_imbalance:.1%}"
     if emulated:
         idle = set(plan.idle_edges)  # left out, as in the plan's own imbalance
         times = np.array([v for k, v in emulated.items() if k not in idle] or list(emulated.values()), dtype=np.float64)
         em_imb = float(np.max(np.abs(times - times.mean())) / times.mean()) if times.mean() > 0 else 0.0
-        title += (f"\nemulated{'' if emulated_latency is None else f' latency {emulated_latency:.0f} s,'} "
+        title += (f"\nemulated{'' if emulated_latency is None else f' latency {_seconds(emulated_latency)},'} "
                   f"region imbalance {em_imb:.1%}")
     ax.set_title(title, fontsize=10)
     ax.set_xlabel("ground x")
