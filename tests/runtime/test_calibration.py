@@ -182,7 +182,6 @@ def test_the_largest_count_times_the_cloud_on_its_threads(tiny_scene: Path, tiny
 
 
 def test_the_cloud_is_priced_on_its_own_threads(tiny_system: Path, tmp_path: Path) -> None:
-    from types import SimpleNamespace
 
     from radiant.plan import load_system
 
@@ -191,10 +190,7 @@ def test_the_cloud_is_priced_on_its_own_threads(tiny_system: Path, tmp_path: Pat
               "model_bytes": [1e4 * k for k in ks], "gaussians": [40.0 * k for k in ks],
               "aggregate_s": [0.01 * k for k in ks], "aggregate_cloud_s": [0.0, 0.06],
               "aggregate_epochs": [1.0] * 2}
-    path = tmp_path / "profile.json"
-    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
-    job = SimpleNamespace(aggregation=SimpleNamespace(epochs=1), edge_mode="aggregate", cloud_mode="aggregate",
-                          cloud_epochs=1, configuration={"step_rule": {"kind": "per_image"}})
+    path, job = _profile_file(tmp_path, points), _profile_job()
     system, _host, doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     assert doc["cloud_aggregate_factor"] == pytest.approx(0.6)
     assert system.cloud.aggregate_s.at(20) == pytest.approx(0.6 * system.edges[0].aggregate_s.at(20))
@@ -496,6 +492,21 @@ def test_calibration_runs_sfm_at_the_devices_sfm_size(tiny_scene: Path, tiny_sys
     assert sfm_view(ex1.cfg, ex1.scene, ex1.train_names) is None  # trained at full size: SfM's images are the training images
 
 
+def _profile_file(tmp_path: Path, points: dict) -> Path:
+    """A profiles.json of the calibration points ``points``, as a run's calibration writes it."""
+    path = tmp_path / "profile.json"
+    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    return path
+
+
+def _profile_job() -> Any:
+    """What :func:`calibration.apply_profile` reads of a calibration job: one epoch, the per-image rule."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(aggregation=SimpleNamespace(epochs=1), edge_mode="aggregate", cloud_mode="aggregate",
+                           cloud_epochs=1, configuration={"step_rule": {"kind": "per_image"}})
+
+
 @pytest.mark.parametrize(("fallback_k", "floored"), [(1.0, True), (4.0, False)])
 def test_a_count_too_small_to_triangulate_sets_the_least_training_time(tiny_system: Path, tmp_path: Path,
                                                                        fallback_k: float, floored: bool) -> None:
@@ -503,7 +514,6 @@ def test_a_count_too_small_to_triangulate_sets_the_least_training_time(tiny_syst
     than the fit says: every job costs at least that. A fallback inside the fitted counts is that
     patch's failure and sets no floor of its own; where no one-image count was measured, one image
     is priced as two (random points are no cheaper than SfM's)."""
-    from types import SimpleNamespace
 
     from radiant.plan import load_system
 
@@ -512,10 +522,7 @@ def test_a_count_too_small_to_triangulate_sets_the_least_training_time(tiny_syst
     points = {"k": ks, "train_s": [16.0 if k == fallback_k else 5.0 * k for k in ks],
               "init_s": [0.1 * k for k in ks], "model_bytes": [1e4 * k for k in ks], "gaussians": [40.0 * k for k in ks],
               "aggregate_s": [0.1 * k for k in ks], "aggregate_epochs": [1.0] * 4, "sfm": sfm}
-    path = tmp_path / "profile.json"
-    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
-    job = SimpleNamespace(aggregation=SimpleNamespace(epochs=1), edge_mode="aggregate", cloud_mode="aggregate",
-                          cloud_epochs=1, configuration={"step_rule": {"kind": "per_image"}})
+    path, job = _profile_file(tmp_path, points), _profile_job()
     system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     assert host.train_s.at(6) == pytest.approx(30.0, rel=1e-6)  # the fit, unchanged where it is larger
     if floored:
@@ -672,7 +679,6 @@ def test_a_one_image_job_is_priced_with_the_initialisation_its_fallback_measured
     one-image count measured (0.05 s here). The SfM fit, extrapolated, said what two images' SfM
     costs; ARP then balanced a one-camera edge on that (session 25, strecha-herzjesu-P25). A
     fallback inside the fitted counts caps nothing."""
-    from types import SimpleNamespace
 
     from radiant.plan import load_system
 
@@ -682,10 +688,7 @@ def test_a_one_image_job_is_priced_with_the_initialisation_its_fallback_measured
               "init_s": [0.05 if k == fallback_k else 1.0 + 0.2 * k for k in ks],
               "model_bytes": [1e4 * k for k in ks], "gaussians": [40.0 * k for k in ks],
               "aggregate_s": [0.1 * k for k in ks], "aggregate_epochs": [1.0] * 4, "sfm": sfm}
-    path = tmp_path / "profile.json"
-    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
-    job = SimpleNamespace(aggregation=SimpleNamespace(epochs=1), edge_mode="aggregate", cloud_mode="aggregate",
-                          cloud_epochs=1, configuration={"step_rule": {"kind": "per_image"}})
+    path, job = _profile_file(tmp_path, points), _profile_job()
     system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     assert host.init_s.at(2) == pytest.approx(1.4, rel=1e-3) and host.init_s.at(6) == pytest.approx(2.2, rel=1e-3)
     device = system.edges[0].devices[1]  # the derived class, at half the speed
@@ -701,7 +704,6 @@ def test_a_one_image_job_is_priced_with_the_initialisation_its_fallback_measured
 def test_a_profile_fitted_on_fallen_back_counts_says_so(tiny_system: Path, tmp_path: Path) -> None:
     """Where fewer than two counts triangulate every count is fitted, random-point runs included: the
     log and the report say so (they said nothing, and the triangulating devices came in at 0.28x)."""
-    from types import SimpleNamespace
 
     from radiant.plan import load_system
     from radiant.runtime.report import profile_line
@@ -710,10 +712,7 @@ def test_a_profile_fitted_on_fallen_back_counts_says_so(tiny_system: Path, tmp_p
     points = {"k": ks, "train_s": [1.0 * k for k in ks], "init_s": [0.0] * 4, "model_bytes": [1e4 * k for k in ks],
               "gaussians": [1000.0 * k for k in ks], "aggregate_s": [0.1 * k for k in ks],
               "aggregate_epochs": [1.0] * 4, "sfm": [False, False, False, True]}
-    path = tmp_path / "profile.json"
-    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
-    job = SimpleNamespace(aggregation=SimpleNamespace(epochs=1), edge_mode="aggregate", cloud_mode="aggregate",
-                          cloud_epochs=1, configuration={"step_rule": {"kind": "per_image"}})
+    path, job = _profile_file(tmp_path, points), _profile_job()
     _system, choice = calibration.resolve_profile(str(path), load_system(tiny_system), job, counts=())  # type: ignore[arg-type]
     assert choice.fitted_fallback == (1, 2, 3) and choice.fallback_counts == ()
     warning = calibration.fitted_fallback_warning(choice)
@@ -721,6 +720,6 @@ def test_a_profile_fitted_on_fallen_back_counts_says_so(tiny_system: Path, tmp_p
     line = profile_line({**choice.as_dict(), "source": "calibrated", "share_of_run": 0.1})
     assert "SfM fell back to random points on the counts [1, 2, 3] and they were fitted" in line
     points["sfm"] = [False, True, True, True]  # two or more triangulated: the fallback is left out, no warning
-    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    path = _profile_file(tmp_path, points)
     _system, choice = calibration.resolve_profile(str(path), load_system(tiny_system), job, counts=())  # type: ignore[arg-type]
     assert choice.fitted_fallback == () and calibration.fitted_fallback_warning(choice) is None
