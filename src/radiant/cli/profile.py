@@ -50,15 +50,11 @@ def _check_class_name(option: str, name: str) -> None:
 def run_derive(args: argparse.Namespace) -> int:
     from radiant._atomic import check_output, write_json_atomic
     from radiant.plan import derive_entry
-    from radiant.plan._validate import SPEED_RANGE
     from radiant.plan.profiles import parse_profiles
 
     if args.speed is None:
         raise ValueError("--derive needs --speed")
     _check_class_name("--derive", args.derive)
-    lo, hi = SPEED_RANGE
-    if not lo <= args.speed <= hi:  # (a class the system files could not derive either)
-        raise ValueError(f"--speed must be between {lo:g} and {hi:g}, a relative speed (got {args.speed:g})")
     if args.scene is not None:
         raise ValueError("--derive scales a class of --from (or --out); it measures nothing: drop --scene")
     check_output(args.out, "--out")

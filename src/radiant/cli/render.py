@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from radiant._atomic import atomic_path
 from radiant.cli.eval import add_model_view_options
+
+if TYPE_CHECKING:
+    from radiant.data import Scene
 
 
 def add_parser(subparsers: Any) -> None:
@@ -37,7 +40,7 @@ def _write_png_atomic(path: Path, pixels: Any) -> None:
         Image.fromarray(pixels, mode="RGB").save(tmp, format="PNG")
 
 
-def check_not_the_scene_images(out: Path, scene: Any) -> None:
+def check_not_the_scene_images(out: Path, scene: Scene) -> None:
     """ValueError where ``out`` (resolved) is the scene's image folder or inside it: the renders
     would replace the scene's own PNGs (which ``radiant eval`` would then score at inf dB) or sit
     among them."""

@@ -25,11 +25,11 @@ RASTER_CAMERAS = 20000
 RASTER_PIXELS = 700
 
 
-
 def _seconds(t: float) -> str:
     """Seconds to the figure's precision: whole ones from 10 s, tenths below (1.79 and 1.25 s both
     read "1 s" and "2 s" before)."""
     return f"{t:.0f} s" if abs(t) >= 10 else f"{t:.1f} s"
+
 
 def camera_image(camera_xy: npt.NDArray[np.float64], groups: Sequence[npt.NDArray[np.int64]],
                  colours: Sequence[tuple[float, float, float, float]],

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from radiant.plan._validate import PlanFileError, _err, _mapping, _parse_class, read_text_file
+from radiant.plan._validate import SPEED_RANGE, PlanFileError, _err, _mapping, _parse_class, read_text_file
 from radiant.plan.costs import DeviceClass, fit_polynomial
 
 #: Polynomial degree of each fitted cost function (train and init may be super-linear,
@@ -88,6 +88,9 @@ def derive_entry(base_entry: Mapping[str, Any], base_name: str, speed: float,
     """A ``classes`` entry for hardware ``speed`` times as fast as ``base_name``."""
     if not (speed > 0 and np.isfinite(speed)):
         raise ValueError(f"--speed must be a positive number (got {speed})")
+    lo, hi = SPEED_RANGE
+    if not lo <= speed <= hi:  # (a class the system files could not derive either)
+        raise ValueError(f"--speed must be between {lo:g} and {hi:g}, a relative speed (got {speed:g})")
     out: dict[str, Any] = {}
     for key in ("train_s", "init_s", "aggregate_s"):
         if key in base_entry and base_entry[key] is not None:
