@@ -165,6 +165,8 @@ def test_fusions_the_file_gives_no_cost_are_listed() -> None:
     doc["edges"][1].pop("aggregate_s")
     doc["cloud"] = {"fusion": "aggregate", "epochs": 2}
     assert parse_system(doc, "x.yaml").unpriced_fusions() == ["e1", "cloud"]
+    assert parse_system(doc, "x.yaml").unpriced_note() == ("x.yaml gives no aggregate_s for e1, cloud: the plan "
+                                                         "prices those fusions at 0 s")
     doc["cloud"]["fusion"] = "merge"  # a merge costs ~nothing: not a missing price
     doc["edges"][1]["aggregate_s"] = [0.0, 0.5]
-    assert parse_system(doc, "x.yaml").unpriced_fusions() == []
+    assert parse_system(doc, "x.yaml").unpriced_fusions() == [] and parse_system(doc, "x.yaml").unpriced_note() is None

@@ -296,6 +296,8 @@ def test_a_role_killed_by_an_injected_fault_is_said_to_be(tiny_scene: Path, tiny
     p = Pipeline(cfg, LocalRunner())
     assert p._injected("device", "ea-d0") == " (the fault injected with --inject-fault device:ea-d0:step=3)"
     assert p._injected("device", "ea-d1") == "" and p._injected("edge", "ea-d0") == ""
+    assert cfg.retries_text() == "past its 2 retries"
+    assert config(tiny_scene, tiny_system, tmp_path, executor="ray", retries=0).retries_text() == "(no retries)"
 
 
 def test_a_fault_past_the_device_s_last_step_is_said_not_to_fire(tiny_scene: Path, tiny_system: Path,

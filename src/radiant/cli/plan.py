@@ -254,9 +254,8 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
     system = load_system(resolve_system_path(args.system))
     if args.calibrate or args.profile is not None:
         system = calibrated_system(args)
-    elif unpriced := system.unpriced_fusions():
-        print(f"note: {system.source} gives no aggregate_s for {', '.join(unpriced)}: the plan prices "
-              f"{'that fusion' if len(unpriced) == 1 else 'those fusions'} at 0 s (--calibrate measures them)")
+    elif (unpriced := system.unpriced_note()) is not None:
+        print(f"note: {unpriced} (--calibrate measures them)")
     plan = make_plan(xy, system, args.planner, seed=args.seed, step=args.step, threshold=args.threshold,
                      max_iterations=args.max_iterations)
     if figures is not None:

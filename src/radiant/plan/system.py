@@ -146,6 +146,14 @@ class System:
         names = [e.name for e in self.edges if free(e.aggregate_s)]
         return names + (["cloud"] if self.cloud.fusion == "aggregate" and free(self.cloud.aggregate_s) else [])
 
+    def unpriced_note(self) -> str | None:
+        """The line that says so (:meth:`unpriced_fusions`), or None where every fusion has a price."""
+        unpriced = self.unpriced_fusions()
+        if not unpriced:
+            return None
+        return (f"{self.source} gives no aggregate_s for {', '.join(unpriced)}: the plan prices "
+                f"{'that fusion' if len(unpriced) == 1 else 'those fusions'} at 0 s")
+
 
 # ----------------------------------------------------------------------------- parsing
 

@@ -192,9 +192,7 @@ def _fallback_floor(entry: Mapping[str, Any], smallest_fitted: float) -> float:
     :data:`radiant.plan.rtp.MIN_DEVICE_IMAGES`, and ARP may still give an edge one; the even
     baseline gives them freely.) A count inside the fitted range that fell back is a failure of
     that patch's SfM, not a size effect, and sets no floor."""
-    excluded = entry.get("excluded_fallback") or {}
-    pairs = zip(excluded.get("k", []), excluded.get("train_s", []), strict=False)
-    return max((float(t) for k, t in pairs if float(k) < smallest_fitted), default=0.0)
+    return max(_excluded_below(entry, "train_s", smallest_fitted), default=0.0)
 
 
 def _fallback_init(entry: Mapping[str, Any]) -> float | None:
@@ -206,10 +204,15 @@ def _fallback_init(entry: Mapping[str, Any]) -> float | None:
     20 steps per image (session 25) the one-image count measured 0.0 s of initialisation, the plan
     said 1.8 s, and ARP balanced an edge of one camera on it (2.3 % predicted imbalance, 72.9 %
     emulated)."""
-    excluded = entry.get("excluded_fallback") or {}
-    pairs = zip(excluded.get("k", []), excluded.get("init_s", []), strict=False)
-    below = [float(t) for k, t in pairs if float(k) < MIN_DEVICE_IMAGES]
+    below = _excluded_below(entry, "init_s", MIN_DEVICE_IMAGES)
     return max(below) if below else None
+
+
+def _excluded_below(entry: Mapping[str, Any], field: str, limit: float) -> list[float]:
+    """``field`` of the fallen-back counts left out of the fit (``excluded_fallback``) below ``limit`` images."""
+    excluded = entry.get("excluded_fallback") or {}
+    pairs = zip(excluded.get("k", []), excluded.get(field, []), strict=False)
+    return [float(v) for k, v in pairs if float(k) < limit]
 
 
 def _one_image_floor(train_s: Polynomial, entry: Mapping[str, Any]) -> float:
@@ -448,9 +451,8 @@ def resolve_profile(profile: str, system: System, job: CalibrationJob, *, cache:
     if recalibrate and profile != "calibrate":
         raise ValueError(f"recalibrate needs profile calibrate (got {profile!r})")
     if profile == "assumed":
-        if log is not None and (unpriced := system.unpriced_fusions()):
-            log(f"profile: {system.source} gives no aggregate_s for {', '.join(unpriced)}: the plan prices "
-                "their fusion at 0 s (the default --profile calibrate measures it)")
+        if log is not None and (unpriced := system.unpriced_note()) is not None:
+            log(f"profile: {unpriced} (the default --profile calibrate measures them)")
         return system, ProfileChoice("assumed", system.source)
     if profile != "calibrate":
         path = Path(profile)

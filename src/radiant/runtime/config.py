@@ -170,6 +170,11 @@ class RunConfig:
     """While the devices train, a line in the log every 30 s with each one's step (runtime.progress);
     False: none."""
 
+    def retries_text(self) -> str:
+        """How far a role's failure went, as the log and the run's error say it: ``past its 2
+        retries``, or ``(no retries)`` under ``--retries 0``."""
+        return f"past its {self.retries} retries" if self.retries else "(no retries)"
+
     def step_rule_of(self) -> StepRule:
         """The device step rule of this run."""
         return StepRule(self.step_rule, self.iters, self.steps_per_image, self.schedule,

@@ -304,8 +304,7 @@ class Pipeline:
                 err = r.error(h)
                 if err is not None:
                     r.cancel_all()
-                    retried = "" if self.cfg.executor != "ray" else (
-                        f" past its {self.cfg.retries} retries" if self.cfg.retries else " (no retries)")
+                    retried = f" {self.cfg.retries_text()}" if self.cfg.executor == "ray" else ""
                     raise RunFailure(f"device {name} failed{retried}: {err}{self._injected('device', name)}; "
                                      f"{self._kept()}") from None
         try:

@@ -293,8 +293,7 @@ class RayRunner:
                 self.log(f"device {name}: done on node {self._node(name)}")
             except Exception as exc:
                 if not self._cancelled:  # (after cancel_all every unfinished device dies: not its failure)
-                    retries = f"past its {self.cfg.retries} retries" if self.cfg.retries else "(no retries)"
-                    self.log(f"device {name}: failed {retries}: {_short(exc)}")
+                    self.log(f"device {name}: failed {self.cfg.retries_text()}: {_short(exc)}")
             actor = self.actors.get(name)
             if actor is not None:
                 ray.kill(actor, no_restart=True)
