@@ -83,8 +83,9 @@ def test_help_imports_no_subcommand_module() -> None:
 
 
 def test_plan_help_imports_no_torch() -> None:
-    # radiant plan shares radiant run's calibration options (radiant.cli.run, a light module)
-    assert _modules_after(["plan", "-h"]) == ["radiant.cli.plan", "radiant.cli.run"]
+    # radiant plan shares radiant run's calibration options (radiant.cli.run, a light module, and
+    # the comma-list reader it uses)
+    assert _modules_after(["plan", "-h"]) == ["radiant.cli._lists", "radiant.cli.plan", "radiant.cli.run"]
 
 
 def test_run_option_help_read_without_the_runtime() -> None:

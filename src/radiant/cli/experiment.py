@@ -8,6 +8,7 @@ import argparse
 import os
 from pathlib import Path
 
+from radiant.cli._lists import integers, names
 from radiant.cli.run import add_run_options
 
 FUSION_STEPS_SCALER = 0.015
@@ -16,23 +17,13 @@ FUSION_DOWNSCALE = 2.0
 """Default image downscale of the fusion experiment (160×120 synthetic images -> 80×60)."""
 
 
-def parse_epochs(text: str) -> list[int]:
-    try:
-        eps = [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise ValueError(f"--epochs must be a comma-separated list of integers, got {text!r}") from None
-    if not eps or min(eps) < 0:
-        raise ValueError(f"--epochs must list counts >= 0, got {text!r}")
-    return eps
-
-
 def fusion_main(args: argparse.Namespace) -> int:
     from radiant._atomic import check_output
     from radiant.experiments.fusion import run_fusion
     from radiant.plan.system import resolve_system_path
     from radiant.runtime.executor import RunConfig
 
-    eps = parse_epochs(args.epochs)
+    eps = integers("--epochs", args.epochs, minimum=0)
     scaler = FUSION_STEPS_SCALER if args.steps_scaler is None else args.steps_scaler
     if not scaler > 0:
         raise ValueError(f"--steps-scaler must be positive, got {scaler}")
@@ -76,9 +67,7 @@ def settings_from_args(args: argparse.Namespace):
     from radiant.experiments.scale import DEFAULT_SCALE, QUICK_SCALE, ExperimentSettings
     from radiant.plan.system import resolve_system_path
 
-    systems = tuple(s.strip() for s in args.systems.split(",") if s.strip())
-    if not systems:
-        raise ValueError("--systems must name at least one system")
+    systems = tuple(names("--systems", args.systems))
     for system in systems:
         resolve_system_path(system)  # an unknown name or a missing file, now
     if (why := threads_problem(args.threads)) is not None:

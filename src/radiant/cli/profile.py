@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from radiant.cli import CLIError
+from radiant.cli._lists import integers
 
 
 def _read_doc(path: Path) -> dict[str, Any]:
@@ -28,18 +29,6 @@ def _read_doc(path: Path) -> dict[str, Any]:
     if not isinstance(doc, dict) or not isinstance(doc.get("classes"), dict):
         raise ValueError(f"{path}: not a profiles file (no 'classes' mapping)")
     return doc
-
-
-def _parse_counts(text: str) -> list[int]:
-    try:
-        items = [int(t) for t in text.split(",")]
-    except ValueError:
-        raise ValueError(f"--counts must be comma-separated integers (got {text!r})") from None
-    if not items or min(items) < 1:
-        raise ValueError(f"--counts must be positive integers (got {text!r})")
-    if len(set(items)) != len(items):
-        raise ValueError(f"--counts names a count twice (got {text!r})")
-    return sorted(items)
 
 
 def _check_class_name(option: str, name: str) -> None:
@@ -94,7 +83,7 @@ def run_measure(args: argparse.Namespace) -> int:
         raise
     from radiant._atomic import check_output
 
-    counts = _parse_counts(args.counts)
+    counts = integers("--counts", args.counts, minimum=1)
     _check_class_name("--name", args.name)
     if not args.steps_scaler > 0:
         raise ValueError(f"--steps-scaler must be positive, got {args.steps_scaler}")

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from radiant.cli import option_named
+from radiant.cli._lists import integers
 
 #: ``radiant.aggregate.strategy.FUSION_MODES``, spelled out: importing it loads torch (a test checks they agree)
 FUSION_CHOICES = ("aggregate", "merge", "merge-footprint")
@@ -134,12 +135,7 @@ def parse_counts(text: str | None) -> tuple[int, ...]:
     """``--profile-counts 4,8,16`` -> (4, 8, 16)."""
     if not text:
         return ()
-    try:
-        counts = tuple(sorted({int(t) for t in text.split(",") if t.strip()}))
-    except ValueError:
-        raise ValueError(f"--profile-counts must be comma-separated integers (got {text!r})") from None
-    if not counts or counts[0] < 1:
-        raise ValueError(f"--profile-counts must be positive integers (got {text!r})")
+    counts = tuple(integers("--profile-counts", text, minimum=1))
     return counts
 
 

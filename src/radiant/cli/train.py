@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from radiant._atomic import write_json_atomic  # also used by eval and render
+from radiant.cli._lists import names as name_list
 from radiant.train.config import Background, TrainConfig, field_docs, parse_background
 
 INIT_METHODS = ("sparse", "sfm", "random")  # radiant.train.job.INIT_KINDS (not imported: it pulls in torch)
@@ -38,10 +39,7 @@ def parse_image_list(spec: str) -> list[str]:
         if not names:
             raise ValueError(f"{p}: image list is empty")
         return names
-    names = [n.strip() for n in spec.split(",") if n.strip()]
-    if not names:
-        raise ValueError(f"--images {spec!r}: neither an image-list file nor a comma-separated list of names")
-    return names
+    return name_list("--images", spec)
 
 
 #: Where the command gives a field another default than the config class does.
