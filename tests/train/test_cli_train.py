@@ -140,7 +140,9 @@ def test_eval_and_render_refuse_bad_options_and_empty_models(scene_dir: Path, tm
             ("eval", a_file / "e.json", [], f"{a_file} is a file, not a folder"),
             ("render", a_file, [], f"--out {a_file}: is a file; give the folder to write"),
             ("render", scene_dir / "images", [], "is the scene's image folder"),
-            ("render", scene_dir / "images" / "sub", [], "is the scene's image folder")):
+            ("render", scene_dir / "images" / "sub", [], "is the scene's image folder"),
+            ("render", scene_dir, [], "is the scene folder itself"),
+            ("render", scene_dir / "sparse" / "0", [], "is the scene's COLMAP model folder")):
         assert main([command, "--scene", str(scene_dir), "--model", str(model), "--out", str(out), *option]) == 2
         assert message in capsys.readouterr().err
     for command, out in (("eval", tmp_path / "e.json"), ("render", tmp_path / "r")):
@@ -148,6 +150,7 @@ def test_eval_and_render_refuse_bad_options_and_empty_models(scene_dir: Path, tm
         assert "the model has no Gaussians" in capsys.readouterr().err
     assert not (tmp_path / "e.json").exists() and not (tmp_path / "r").exists()
     assert not (scene_dir / "images" / "render.json").exists() and not (scene_dir / "images" / "sub").exists()
+    assert not (scene_dir / "render.json").exists() and not (scene_dir / "sparse" / "0" / "render.json").exists()
 
 
 def test_train_benchmark_runs_and_reports(scene_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -41,13 +41,18 @@ def _write_png_atomic(path: Path, pixels: Any) -> None:
 
 
 def check_not_the_scene_images(out: Path, scene: Scene) -> None:
-    """ValueError where ``out`` (resolved) is the scene's image folder or inside it: the renders
-    would replace the scene's own PNGs (which ``radiant eval`` would then score at inf dB) or sit
-    among them."""
-    images = Path(scene.image_dir).resolve()
-    if out == images or images in out.parents:
-        raise ValueError(f"--out {out}: is the scene's image folder {images}{'' if out == images else ' or inside it'}; "
-                         "the renders would overwrite or mix with the scene's own images: choose another folder")
+    """ValueError where ``out`` (resolved) is the scene folder itself, or its image folder or its
+    COLMAP model folder (``sparse/``) or inside them: the renders would replace the scene's own
+    PNGs (which ``radiant eval`` would then score at inf dB) or mix with its files. A new folder
+    inside the scene (``SCENE/renders``) is fine."""
+    root = Path(scene.root).resolve()
+    if out == root:
+        raise ValueError(f"--out {out}: is the scene folder itself; the renders would mix with the scene's "
+                         "files: choose another folder (SCENE/renders is fine)")
+    for folder, what in ((Path(scene.image_dir).resolve(), "image folder"), (root / "sparse", "COLMAP model folder")):
+        if out == folder or folder in out.parents:
+            raise ValueError(f"--out {out}: is the scene's {what} {folder}{'' if out == folder else ' or inside it'}; "
+                             "the renders would overwrite or mix with the scene's own files: choose another folder")
 
 
 def run(args: argparse.Namespace) -> int:
