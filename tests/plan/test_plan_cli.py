@@ -52,9 +52,17 @@ def test_plan_command_writes_plan_and_figures(tmp_path: Path, planner: str, caps
     assert doc["predicted_latency"] == pytest.approx(slowest + doc["cloud"]["aggregate"])
     assert all(isinstance(v, float) for v in doc["imbalance"])
     assert (out.parent / "plan.png").stat().st_size > 1000
-    assert (out.parent / "convergence.png").stat().st_size > 1000
     text = capsys.readouterr().out
     assert "predicted latency" in text and "region4" in text
+    if planner == "radiant":
+        assert (out.parent / "convergence.png").stat().st_size > 1000 and "convergence.png" in text
+    else:  # the even baseline does not iterate: no figure, and none left from an earlier ARP plan
+        assert not (out.parent / "convergence.png").exists() and "convergence.png" not in text
+        (out.parent / "convergence.png").write_bytes(b"an earlier plan's")
+        assert main(["plan", "--scene", str(tmp_path / "cams.csv"), "--system", "system2", "--out", str(out),
+                     "--planner", "even"]) == 0
+        assert not (out.parent / "convergence.png").exists()
+        assert "removed" in capsys.readouterr().out
 
 
 def _write_colmap(folder: Path, centres: np.ndarray) -> None:

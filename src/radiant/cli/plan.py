@@ -262,8 +262,15 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
         from radiant.plan.figures import plot_convergence, plot_plan  # no matplotlib until they draw
 
         threshold = system.arp.threshold if args.threshold is None else args.threshold
-        figures.draw((plot_plan, (plan, xy, out.parent / "plan.png")),
-                     (plot_convergence, (plan, out.parent / "convergence.png", threshold)))
+        drawn = [out.parent / "plan.png"]
+        jobs: list = [(plot_plan, (plan, xy, drawn[0]))]
+        if plan.planner == "radiant":  # the even baseline does not iterate: it has no convergence
+            drawn.append(out.parent / "convergence.png")
+            jobs.append((plot_convergence, (plan, drawn[1], threshold)))
+        elif (stale := out.parent / "convergence.png").is_file():
+            stale.unlink()  # an earlier ARP plan's figure, beside a plan it does not describe
+            print(f"removed {stale} (an earlier plan's: the even planner does not iterate)")
+        figures.draw(*jobs)
     doc = plan.to_json(names)
     # absolute, as radiant run records them: `radiant run --resume` reads them from another folder
     doc["scene"] = str(Path(args.scene).resolve())
@@ -285,7 +292,7 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
     print(f"predicted latency {plan.predicted_latency:.1f} s (cloud aggregation {plan.cloud_aggregate:.1f} s)")
     if figures is not None:
         figures.wait()
-    print(f"wrote {out}" + ("" if figures is None else f", {out.parent / 'plan.png'}, {out.parent / 'convergence.png'}"))
+    print(f"wrote {out}" + ("" if figures is None else "".join(f", {p}" for p in drawn)))
     return 0
 
 
@@ -303,7 +310,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     p.add_argument("--step", type=float, default=None, help="fixed ARP step d (default: the system file's)")
     p.add_argument("--threshold", type=float, default=None, help="ARP threshold (default: the system file's)")
     p.add_argument("--max-iterations", type=int, default=None, help="ARP iteration cap (default: the system file's)")
-    p.add_argument("--no-figures", action="store_true", help="do not write plan.png and convergence.png")
+    p.add_argument("--no-figures", action="store_true", help="do not write plan.png and convergence.png (ARP's only)")
     p.add_argument("--all-cameras", action="store_true",
                    help="of a scene folder, plan every camera, its test views too (default: the training views, "
                         "which radiant run plans)")
