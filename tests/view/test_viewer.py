@@ -220,7 +220,7 @@ def test_a_host_that_is_no_address_is_refused_without_the_exposure_warning(tmp_p
 
 
 @pytest.mark.parametrize("case", ["missing", "not_3dgs", "unknown_model", "not_ply", "no_global", "bad_plan",
-                                  "wrong_scene"])
+                                  "damaged_region", "wrong_scene"])
 def test_bad_input_errors(run_dir: Path, tmp_path: Path, case: str, capsys: pytest.CaptureFixture[str]) -> None:
     argv = ["view", "--port", "0"]
     if case == "missing":
@@ -249,7 +249,16 @@ def test_bad_input_errors(run_dir: Path, tmp_path: Path, case: str, capsys: pyte
         (run / "global.ply").write_bytes((run_dir / "global.ply").read_bytes())
         (run / "plan.json").write_text("{not json")
         argv.append(str(run))
-        expect = "plan.json: not valid JSON"
+        expect = "plan.json: not a readable plan"
+    elif case == "damaged_region":  # the same check as radiant extend's (radiant.plan.plan_file)
+        run = tmp_path / "run"
+        run.mkdir()
+        (run / "global.ply").write_bytes((run_dir / "global.ply").read_bytes())
+        plan = json.loads((run_dir / "plan.json").read_text())
+        plan["regions"][0]["parts"][0][0][1] = [0.0, float("nan")]
+        (run / "plan.json").write_text(json.dumps(plan))
+        argv.append(str(run))
+        expect = r"plan\.json: regions\[0\] \(\w+\)\.parts\[0\]\[0\]\[1\]: must be a finite \[x, y\]"
     else:  # a scene that is not the one the run was planned on
         from radiant.data.synth import make_synthetic_scene
 

@@ -11,7 +11,6 @@ returns.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 from radiant.data import Camera, Scene, ground_basis, load_scene
+from radiant.plan.plan_file import PlanFileError, read_plan_file
 
 FloatArray = npt.NDArray[np.float64]
 GLOBAL_MODEL = "global"
@@ -137,17 +137,9 @@ def lift_ring(ring: Any, up: FloatArray, height: float, where: str) -> FloatArra
 
 def _read_plan(path: Path) -> dict[str, Any]:
     try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ViewerError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("regions"), list):
-        raise ViewerError(f"{path}: not a plan (no 'regions' list)")
-    for i, r in enumerate(doc["regions"]):
-        if not (isinstance(r, dict) and isinstance(r.get("edge"), str) and isinstance(r.get("devices"), list)
-                and all(isinstance(d, dict) and isinstance(d.get("device"), str)
-                        and isinstance(d.get("cameras"), list) for d in r["devices"])):
-            raise ViewerError(f"{path}: regions[{i}] needs 'edge' and 'devices' with 'device' and 'cameras'")
-    return doc
+        return read_plan_file(path)
+    except PlanFileError as e:
+        raise ViewerError(str(e)) from None
 
 
 def plan_regions(plan: dict[str, Any], scene: Scene, where: Path) -> tuple[list[ShownRegion], list[ShownCamera]]:
@@ -163,7 +155,7 @@ def plan_regions(plan: dict[str, Any], scene: Scene, where: Path) -> tuple[list[
             devices[d["device"]] = (len(d["cameras"]), j)
             for name in d["cameras"]:
                 owner[str(name)] = (r["edge"], d["device"], shades[j])
-        parts = r.get("parts") or ([[r["polygon"]]] if r.get("polygon") else [])
+        parts = r["parts"]  # checked by read_plan_file
         rings = [lift_ring(ring, scene.up, height, f"{where} region {r['edge']}") for part in parts for ring in part]
         regions.append(ShownRegion(r["edge"], rings, base, devices, shades,
                                    sum(n for n, _ in devices.values())))

@@ -1,4 +1,4 @@
-"""The base run's plan.json an extension reads and copies: damage is named, not a traceback."""
+"""A plan.json read back (radiant extend, radiant view): damage is named, not a traceback."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from radiant.plan.plan_file import PlanFileError, read_plan_file
 from radiant.runtime.extend_plan import ExtensionError, read_old_plan
 
 RING = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0], [0.0, 0.0]]
@@ -34,10 +35,13 @@ def _mutated(change: Any) -> dict[str, Any]:
     (lambda r: r.update(polygon=[[0, 0]]), r"polygon: must be a ring of three"),
     (lambda r: r.update(position=[math.nan, 0.0]), r"position: must be a finite"),
     (lambda r: r["devices"][0].pop("device"), r"devices\[0\]: must name its device"),
+    (lambda r: r.update(devices=None), r"devices: must be a list"),
 ])
 def test_a_damaged_region_is_named(tmp_path: Path, change: Any, field: str) -> None:
     (tmp_path / "plan.json").write_text(json.dumps(_mutated(change)))
-    with pytest.raises(ExtensionError, match=rf"plan\.json: regions\[0\].*{field}"):
+    with pytest.raises(PlanFileError, match=rf"plan\.json: regions\[0\].*{field}"):
+        read_plan_file(tmp_path / "plan.json")
+    with pytest.raises(ExtensionError, match=rf"plan\.json: regions\[0\].*{field}"):  # the extension says the same
         read_old_plan(tmp_path)
 
 
@@ -48,3 +52,11 @@ def test_no_regions_and_a_sound_plan(tmp_path: Path) -> None:
     (tmp_path / "plan.json").write_text(json.dumps(PLAN))
     _plan, regions = read_old_plan(tmp_path)
     assert list(regions) == ["e0"] and regions["e0"].area == pytest.approx(100.0)
+
+
+def test_a_missing_or_unreadable_plan(tmp_path: Path) -> None:
+    with pytest.raises(ExtensionError, match=r"plan\.json: no such file \(--run must be a finished run folder\)"):
+        read_old_plan(tmp_path)
+    (tmp_path / "plan.json").write_bytes(b"\xff\xfe{")
+    with pytest.raises(PlanFileError, match=r"plan\.json: not a readable plan \(UnicodeDecodeError"):
+        read_plan_file(tmp_path / "plan.json")
