@@ -242,3 +242,36 @@ def test_the_seam_retrains_the_whole_concatenation_on_all_its_views(extension: d
     fusion = json.loads((extension["run"] / "latency.json").read_text())["cloud"]["seam"]["fusion"]
     assert fusion["views"] == fusion["views_total"] > 0
     assert fusion["dropped_by_ownership"] == 0 and fusion["gaussians_in"] > 0
+
+
+def test_the_old_runs_test_views_must_be_the_extension_scenes(extension: dict, tmp_path: Path) -> None:
+    """The old area is scored on the old run's test views: one the scene lacks, one it now trains
+    on, or one whose image changed would report the old model against other views, silently (found
+    by an audit: "old area 18.26 -> 18.24 dB" for a run that had measured 21.49)."""
+    import shutil
+
+    from PIL import Image
+
+    from radiant.runtime.extend import ExtensionPipeline
+    from radiant.runtime.extend_plan import ExtensionError
+
+    base_run = extension["base_run"]
+    names = sorted(v["name"] for v in json.loads((base_run / "metrics.json").read_text())["views"])
+    changed = shutil.copytree(extension["scene"], tmp_path / "changed")
+    img = np.asarray(Image.open(changed / "images" / names[0]))
+    Image.fromarray(255 - img).save(changed / "images" / names[0])
+    with pytest.raises(ExtensionError, match=rf"image {names[0]} \(a test view of the old run\) differs"):
+        ExtensionPipeline(config(changed, extension["system"], tmp_path / "a"), base_run).run()
+    resplit = shutil.copytree(extension["scene"], tmp_path / "resplit")
+    split = json.loads((resplit / "split.json").read_text())
+    split["test"] = [n for n in split["test"] if n != names[0]]
+    (resplit / "split.json").write_text(json.dumps(split))
+    with pytest.raises(ExtensionError, match=rf"1 test view of the old run \({names[0]}\) is a training view here"):
+        ExtensionPipeline(config(resplit, extension["system"], tmp_path / "b"), base_run).run()
+    other_run = shutil.copytree(base_run, tmp_path / "other_run")
+    metrics = json.loads((other_run / "metrics.json").read_text())
+    metrics["views"].append({**metrics["views"][0], "name": "img_99999.png"})
+    (other_run / "metrics.json").write_text(json.dumps(metrics))
+    with pytest.raises(ExtensionError, match=r"lacks 1 test view of the old run \(img_99999\.png"):
+        ExtensionPipeline(config(extension["scene"], extension["system"], tmp_path / "c"), other_run).run()
+    assert not any((tmp_path / n).exists() for n in "abc")

@@ -15,6 +15,7 @@ extended scene, with ``old_area``, ``new_area`` and ``seam`` beside ``overall``,
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -22,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import shapely
 
+from radiant._text import counted
 from radiant.aggregate.regions import ground_height
 from radiant.aggregate.retrain import AggregationPart
 from radiant.aggregate.seam import fuse_at_seam, seam_margin
@@ -64,6 +66,7 @@ class ExtensionPipeline(Pipeline):
         if missing:
             raise ExtensionError(f"{cfg.scene}: lacks cameras of the old run ({missing[:3]}...): not its extension")
         self.check_old_cameras(old_cams)
+        self.check_old_test_views()
         new_edges = tuple(e for e in full.edges if e.name not in self.old_regions)
         if not new_edges:
             raise ExtensionError(f"{full.source}: adds no edge to the old plan's ({sorted(self.old_regions)}); "
@@ -143,6 +146,50 @@ class ExtensionPipeline(Pipeline):
                     name = names[int(np.argmax(moved))]
                     raise ExtensionError(f"{cfg.scene}: camera {name} of the old run stands {moved.max():.3g} "
                                          f"from where it stood in the old run's scene {old_scene}: not its extension")
+
+    def check_old_test_views(self) -> None:
+        """The old run's test views (its metrics.json) are in the extension scene, still held out,
+        and, where the old run's scene is still there, show the same images: the old area's
+        "before" and "after" are scored on them, and another image under the same name would
+        report the old model worse (or better) than its run measured it, without a word. (The old
+        training images are not read: the old model is kept, and the cloud touches no image.)"""
+        from radiant.data import load_scene
+        from radiant.data.images import ImageLoader
+
+        path = self.run_dir / "metrics.json"
+        try:
+            views = json.loads(path.read_text())["views"]
+            names = sorted({str(v["name"]) for v in views})
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            self.log(f"extend: the old run's test views not checked ({path}: {type(e).__name__})")
+            return
+        cfg = self.cfg
+        missing = sorted(set(names) - set(self.scene.names))
+        if missing:
+            raise ExtensionError(f"{cfg.scene}: lacks {counted(len(missing), 'test view')} of the old run "
+                                 f"({', '.join(missing[:3])}; {path}): not its extension")
+        trained = sorted(set(names) & {c.name for c in self.scene.train_cameras})
+        if trained:
+            raise ExtensionError(f"{cfg.scene}: {counted(len(trained), 'test view')} of the old run "
+                                 f"({', '.join(trained[:3])}) {'is a training view' if len(trained) == 1 else 'are training views'} "
+                                 "here: an extension keeps the old run's split")
+        old_scene = self.old_plan.get("scene")
+        if not old_scene or not Path(old_scene).is_dir() or Path(old_scene).resolve() == Path(cfg.scene).resolve():
+            return
+        try:
+            base = ImageLoader(load_scene(old_scene))
+        except ValueError:
+            return  # the old scene changed since the run: nothing to compare with
+        here = ImageLoader(self.scene)
+        for name in names:
+            try:
+                same = np.array_equal(base.load(name), here.load(name))
+            except (OSError, ValueError):
+                continue  # an image the old scene no longer has (the new one's is read as usual)
+            if not same:
+                raise ExtensionError(f"{cfg.scene}: image {name} (a test view of the old run) differs from the "
+                                     f"old run's scene {old_scene}: the old area would be scored against other "
+                                     "images")
 
     def clip_new_regions(self) -> None:
         """New regions = the new tiling minus the old union (every new camera stays covered)."""
@@ -319,8 +366,9 @@ def write_extension_report(out: Path, p: ExtensionPipeline, metrics: dict, laten
         f"Old regions: {', '.join(sorted(p.old_regions))} (kept). New regions: "
         f"{', '.join(p.region_plan.edge_names)} over {len(p.train_names)} new training cameras.", "",
         f"Seam margin {p.margin:.2f} (how far the new views' footprints reach past the new regions); "
-        f"{p.fusion.kept} old Gaussians kept bit-identical, {p.fusion.retrained_old} old and {p.fusion.new_in} new "
-        f"retrained on {p.fusion.old_views} old and {p.fusion.new_views} new synthetic views.", "",
+        f"{p.fusion.kept} old Gaussians kept bit-identical, {p.fusion.retrained_old} old and "
+        f"{p.fusion.new_in - p.fusion.dropped_new} new retrained on {p.fusion.old_views} old and {p.fusion.new_views} "
+        f"new synthetic views ({p.fusion.dropped_new} new ones outside the seam zone dropped).", "",
         "| test views | PSNR before | PSNR after | views |", "|---|---|---|---|", *rows, "",
         f"Emulated end-to-end latency of the extension: {latency['end_to_end']['emulated_s']:.1f} s.", "",
     ]
