@@ -50,6 +50,9 @@ def test_every_baseline_runs_and_writes_its_figures(tiny_paper) -> None:
                  "fig13_convergence.png", "fig11_tiny.png", "fig12_tiny.png", "quality.md", "latency.md",
                  "convergence.md", "fusion.md", "paper.json", "report.json", "report.html"):
         assert (out / name).is_file(), name
+    scale = settings.scale.name  # a folder shared by two scales says whose figures these are
+    assert json.loads((out / "convergence.json").read_text())["settings"]["scale"]["name"] == scale
+    assert all(f"scale `{scale}`" in (out / f).read_text() for f in ("convergence.md", "latency.md", "quality.md"))
     lat = {r["method"]: r for r in paper["latency"]["rows"] if r["system"] == "tiny"}
     for m in ("radiant", "even", "fed3dgs"):
         assert lat[m]["emulated_s"] > 0 and lat[m]["predicted_s"] is not None, m

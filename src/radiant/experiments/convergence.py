@@ -53,9 +53,12 @@ def run_convergence(settings: ExperimentSettings, log: Log, runs: dict[str, Syst
     plot_convergence(series, thresholds, out / "fig13_convergence.png")
     doc = {"imbalance": series, "threshold": thresholds,
            "iterations": {k: len(v) - 1 for k, v in series.items()},
-           "final": {k: (v[-1] if v else None) for k, v in series.items()}}
+           "final": {k: (v[-1] if v else None) for k, v in series.items()},
+           # which runs' plans these are: a folder shared by the quick and the default scale keeps both
+           "settings": {"scene": str(settings.scene), "scale": settings.scale.as_dict()}}
     write_json(out / "convergence.json", doc)
-    md = ["# ARP convergence (Fig. 13)", "", "| system | iterations | first imbalance | final imbalance | threshold |",
+    md = ["# ARP convergence (Fig. 13)", "", f"Scene `{settings.scene}`, scale `{settings.scale.name}`: the plans of "
+          "its radiant runs.", "", "| system | iterations | first imbalance | final imbalance | threshold |",
           "|---|---|---|---|---|"]
     for k, v in series.items():
         md.append(f"| {k} | {len(v) - 1} | {v[0]:.3f} | {v[-1]:.3f} | {thresholds[k]:g} |" if v else f"| {k} | 0 | — | — | |")

@@ -170,7 +170,8 @@ def write_latency(out: Path, rows: Sequence[dict], missing: Sequence[dict], sett
            "comparisons": comps, "regions": regions, "missing": list(missing), "figures": figures,
            "settings": {"scene": str(settings.scene), "scale": settings.scale.as_dict()}}
     write_json(out / "latency.json", doc)
-    md = ["# Latency (Fig. 9, Fig. 10)", "", "Emulated: the modelled hardware; predicted: the plan's calibrated cost "
+    md = ["# Latency (Fig. 9, Fig. 10)", "", f"Scene `{settings.scene}`, scale `{settings.scale.name}`.", "",
+          "Emulated: the modelled hardware; predicted: the plan's calibrated cost "
           "model; host: measured on this machine, each node as if alone on it.", "", *table_lines(table_rows, comps), "",
           "![fig9](fig9_latency.png)", "", *[f"![gantt]({g})" for g in figures["gantt"]],
           *[f"![partition]({p})" for p in figures["partition"]], ""]
