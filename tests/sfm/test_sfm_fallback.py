@@ -117,6 +117,12 @@ def test_depth_range_sources() -> None:
     assert "converge" in source and (near, far) == pytest.approx((2.5, 7.5))
     with pytest.raises(ValueError, match="near < far"):
         estimate_depth_range(ring, depth_range=(5.0, 1.0))
+    # Oblique cameras of two serpentine lines, 40 above the ground and heading apart: their axes pass
+    # each other 10 apart, 2.8 in front of either, where neither looks (it gave 1.4 to 4.2 before)
+    east = Camera("e", K, look_at(np.array([0.0, 0, 40]), np.array([40.0, 0, 0])), 64, 48)
+    west = Camera("w", K, look_at(np.array([4.0, 10, 40]), np.array([-36.0, 10, 0])), 64, 48)
+    (near, far), source = estimate_depth_range([east, west])
+    assert "no depth cue" in source and near > 5.0
 
 
 def test_sample_frusta_shares_and_bounds(scene) -> None:

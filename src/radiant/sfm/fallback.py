@@ -9,8 +9,8 @@ A point's colour is the image pixel it was drawn from (a camera that sees it).
 
 The depth range comes, in order of preference, from: an explicit ``(near, far)``; the
 points that did triangulate (5th to 95th percentile of their depths in the cameras that
-see them); the point the cameras' optical axes converge to (0.5 × nearest to 1.5 × farthest
-camera distance to it); and last, with no depth cue at all, the spread ``s`` of the camera
+see them); the point the cameras' optical axes converge to, where every camera sees it (0.5 ×
+nearest to 1.5 × farthest camera distance to it); and last, with no depth cue at all, the spread ``s`` of the camera
 centres (``[0.5 s, 2 s]``, ``s = 1`` for a single camera).
 """
 
@@ -65,9 +65,21 @@ def _convergence_depth_range(cameras: Sequence[Camera]) -> tuple[float, float] |
         return None
     x = np.linalg.solve(A, b)
     d = np.array([float(cam.forward @ (x - cam.center)) for cam in cameras])
-    if np.any(d <= 0):
+    if np.any(d <= 0) or not all(_sees(cam, x) for cam in cameras):
+        # axes that pass each other without meeting (an aerial survey's serpentine lines) have a
+        # least-squares point too, off to the side of the cameras: 3.5-12.5 m deep on every pair of
+        # neighbours of a survey flown 40-60 m above its ground, which no camera looks at
         return None
     return 0.5 * float(d.min()), 1.5 * float(d.max())
+
+
+def _sees(cam: Camera, x: np.ndarray) -> bool:
+    """Whether the world point ``x`` projects inside the camera's image, in front of it."""
+    pc = cam.R @ x + cam.t
+    if pc[2] <= 1e-9:
+        return False
+    u, v = (cam.K[:2, :2] @ (pc[:2] / pc[2])) + cam.K[:2, 2]
+    return bool(0.0 <= u <= cam.width and 0.0 <= v <= cam.height)
 
 
 def _spread_depth_range(cameras: Sequence[Camera]) -> tuple[float, float]:
