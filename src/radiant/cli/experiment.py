@@ -29,7 +29,7 @@ def fusion_main(args: argparse.Namespace) -> int:
         raise ValueError(f"--steps-scaler must be positive, got {scaler}")
     check_output(args.out, "--out", folder=True)
     check_experiment_scene(Path(args.scene))
-    cfg = RunConfig(scene=Path(args.scene), system=resolve_system_path(args.system), out=Path(args.out),
+    cfg = RunConfig(scene=Path(args.scene).resolve(), system=resolve_system_path(args.system), out=Path(args.out),
                     planner=args.planner, steps_scaler=scaler, iters=args.iters, downscale=args.downscale,
                     sfm_max_size=args.sfm_max_size, schedule=args.schedule, optimise=args.optimise, seed=args.seed, backend=args.backend, num_threads=args.threads,
                     with_lpips=not args.no_lpips, progress=not args.no_progress)
@@ -79,7 +79,7 @@ def settings_from_args(args: argparse.Namespace):
         jobs = min(len(systems) + 1, os.cpu_count() or 1) if args.experiment == "paper" else 1
     if jobs < 1:
         raise ValueError(f"--jobs must be at least 1 (got {jobs})")
-    return ExperimentSettings(scene=Path(args.scene), out=Path(args.out), scale=QUICK_SCALE if args.quick else DEFAULT_SCALE,
+    return ExperimentSettings(scene=Path(args.scene).resolve(), out=Path(args.out), scale=QUICK_SCALE if args.quick else DEFAULT_SCALE,
                               systems=systems, seed=args.seed, num_threads=args.threads, backend=args.backend,
                               with_lpips=not args.no_lpips, progress=not args.no_progress, profile=args.profile,
                               jobs=jobs)
