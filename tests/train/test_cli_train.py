@@ -91,6 +91,64 @@ def test_train_with_image_list_random_init_and_resume(scene_dir: Path, tmp_path:
                  "--resume", str(ckpt), "--no-progress", "--ssim-lambda", "0.5"]) == 2
 
 
+def test_checkpoints_are_never_written_over_another_runs(scene_dir: Path, tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    """The same command again without --resume replaced a checkpoint at step 2,000 with its own at
+    600; a resumed copy wrote over the run it was copied from; an option that could not apply was
+    silently dropped (an audit, session 26)."""
+    import argparse
+    import shutil
+
+    from radiant.cli.train import interrupted_train_hint
+
+    out = tmp_path / "m.ply"
+    args = ["train", "--scene", str(scene_dir), "--out", str(out), "--checkpoint-every", "20", *COMMON]
+    assert main(args) == 0
+    ckpt = out.with_suffix(".ckpt") / "checkpoint.npz"
+    before = ckpt.read_bytes()
+    capsys.readouterr()
+    assert main(args) == 2  # the same command again
+    err = capsys.readouterr().err
+    assert "a checkpoint of an earlier run is there (step 40)" in err and f"--resume {ckpt} continues it" in err
+    assert ckpt.read_bytes() == before
+    # a copy resumed is a branch: its checkpoints go beside its own --out, the original stays
+    branch = shutil.copy(ckpt, tmp_path / "branch.npz")
+    assert main(["train", "--scene", str(scene_dir), "--out", str(tmp_path / "b.ply"), "--resume", str(branch),
+                 "--no-progress", "--background", "black"]) == 0  # black is the scene's 0,0,0
+    text = capsys.readouterr().out
+    assert f"resuming {branch} at step 40 of 40; checkpoints to {tmp_path / 'b.ckpt'}" in text
+    assert "0 steps in" in text and "resumed at step 40" in text
+    assert (tmp_path / "b.ckpt" / "checkpoint.npz").is_file() and ckpt.read_bytes() == before
+    hint = interrupted_train_hint(argparse.Namespace(checkpoint_dir=None, resume=branch, out=tmp_path / "b.ply"))
+    assert hint == f"; --resume {tmp_path / 'b.ckpt' / 'checkpoint.npz'} continues from its step 40 (the same options, or none)"
+    assert "no checkpoint was written" in interrupted_train_hint(
+        argparse.Namespace(checkpoint_dir=None, resume=None, out=tmp_path / "none.ply"))
+    for extra, message in ((["--resume", str(ckpt), "--init", "random"], "--init: a resumed run's model comes from"),
+                           (["--random-points", "50"], "--random-points: the points of --init random"),
+                           (["--sfm-max-size", "100"], "--sfm-max-size: the image size of --init sfm's"),
+                           (["--prune-opa", "0.6", *COMMON], "prune_opa must be in [0, 0.5)")):
+        assert main(["train", "--scene", str(scene_dir), "--out", str(tmp_path / "x.ply"), "--no-progress",
+                     *extra]) == 2, extra
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "x.ply").exists()
+
+
+def test_a_training_that_pruned_every_gaussian_writes_no_model(scene_dir: Path, tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    import dataclasses
+
+    import radiant.train
+    from radiant.gaussians import GaussianModel
+
+    real = radiant.train.train_from_images
+    monkeypatch.setattr(radiant.train, "train_from_images",  # what --prune-opa 0.9 did before it was refused
+                        lambda *a, **k: dataclasses.replace(real(*a, **k), model=GaussianModel.empty(1)))
+    out = tmp_path / "m.ply"
+    assert main(["train", "--scene", str(scene_dir), "--out", str(out), *COMMON]) == 2
+    assert "training ended with no Gaussians" in capsys.readouterr().err and not out.exists()
+
+
 def test_cli_bad_inputs(scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = str(tmp_path / "m.ply")
     assert main(["train", "--scene", str(scene_dir), "--out", out, "--images", "img_001.png,nope.png", *COMMON]) == 2

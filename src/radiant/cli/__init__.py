@@ -138,7 +138,6 @@ DEBUG_ENV = "RADIANT_DEBUG"
 INTERRUPTED_HINT = {
     "run": "; the finished work is kept in the run folder: the same command again continues it",
     "extend": "; the finished work is kept in the output folder: the same command again continues it",
-    "train": "; with --checkpoint-every, --resume continues from the last checkpoint",
     "experiment": "; finished runs are kept: the same command again reuses them",
     "demo": "; the same command again reuses the finished devices",
 }
@@ -151,6 +150,10 @@ def interrupted_hint(args: argparse.Namespace) -> str:
         folder = getattr(args, "out", None) or getattr(args, "resume", None)
         if folder is None or not Path(folder).is_dir():
             return "; nothing was written yet"
+    if args.command == "train":
+        from radiant.cli.train import interrupted_train_hint
+
+        return interrupted_train_hint(args)
     return INTERRUPTED_HINT.get(args.command, "")
 
 

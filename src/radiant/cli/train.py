@@ -90,15 +90,15 @@ def add_parser(subparsers: Any) -> None:
                        help="total optimisation steps, schedule unscaled (default: 20000 x steps scaler)")
     steps.add_argument("--steps-scaler", type=float, default=None, metavar="S",
                        help="scale the step count and the whole schedule (0.35 = 7000 steps; default 1)")
-    p.add_argument("--init", choices=INIT_METHODS, default="sparse",
+    p.add_argument("--init", choices=INIT_METHODS, default=None,
                    help="initial points: the scene's sparse points, SfM on the selected images (radiant.sfm), or "
                         "random points in the camera frusta (default: sparse)")
-    p.add_argument("--random-points", type=int, default=10_000, metavar="N", help="points for --init random (default 10000)")
+    p.add_argument("--random-points", type=int, default=None, metavar="N", help="points for --init random (default 10000)")
     p.add_argument("--resume", type=Path, default=None, metavar="CKPT",
                    help="continue the run saved in this checkpoint (file or folder); options are taken from it")
     p.add_argument("--downscale", type=float, default=1.0, metavar="F", help="load images at 1/F size (default 1)")
     # radiant.sfm.DEFAULT_MAX_IMAGE_SIZE (not imported: radiant.sfm pulls in pycolmap)
-    p.add_argument("--sfm-max-size", type=int, default=1600, metavar="PX",
+    p.add_argument("--sfm-max-size", type=int, default=None, metavar="PX",
                    help="--init sfm: match features on the images at up to PX pixels on the long side, never above "
                         "the original, whatever --downscale trains at (default 1600)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -127,8 +127,12 @@ def _config_from_args(args: argparse.Namespace, scene_background: tuple[float, f
     return TrainConfig(**given)
 
 
-def _resume_config(args: argparse.Namespace, ckpt: dict[str, Any]) -> TrainConfig:
-    """The checkpoint's configuration; options given now must agree with it, except runtime-only ones."""
+def _resume_config(args: argparse.Namespace, ckpt: dict[str, Any], resumed: Path) -> TrainConfig:
+    """The checkpoint's configuration; options given now must agree with it, except runtime-only ones.
+    Its checkpoints go on in the folder of the one resumed where that is the run's own
+    ``checkpoint.npz`` (it continues it), else beside ``--out`` (a copy is a branch: the run it
+    was copied from keeps its own), unless ``--checkpoint-dir`` says where."""
+    from radiant.train.checkpoint import FILENAME
     from radiant.train.config import RUNTIME_ONLY_FIELDS
 
     saved = TrainConfig.from_dict(json.loads(ckpt["config"]))
@@ -139,13 +143,67 @@ def _resume_config(args: argparse.Namespace, ckpt: dict[str, Any]) -> TrainConfi
             continue
         if f.name in RUNTIME_ONLY_FIELDS:
             setattr(saved, f.name, v)
-        elif v != getattr(saved, f.name):
+        elif not _same_setting(f.name, v, getattr(saved, f.name)):
             conflicts.append(f"{f.name}={v!r} (checkpoint: {getattr(saved, f.name)!r})")
     if conflicts:
         raise ValueError(f"{args.resume}: options conflict with the checkpointed run: {', '.join(conflicts)}")
-    if saved.checkpoint_dir is None:
-        saved.checkpoint_dir = str(Path(args.resume).parent if Path(args.resume).is_file() else args.resume)
+    if args.checkpoint_dir is None:
+        own = resumed.name == FILENAME
+        saved.checkpoint_dir = str(resumed.parent if own else args.out.with_suffix(".ckpt"))
     return saved
+
+
+def _same_setting(name: str, given: Any, saved: Any) -> bool:
+    """``given == saved``, colours compared as colours (``black`` is ``0,0,0``)."""
+    if name == "background":
+        return _rgb(given) == _rgb(saved)
+    return bool(given == saved)
+
+
+def _rgb(background: Any) -> Any:
+    named = {"black": (0.0, 0.0, 0.0), "white": (1.0, 1.0, 1.0)}
+    value = parse_background(background)
+    return named.get(value, value) if isinstance(value, str) else tuple(float(x) for x in value)
+
+
+def _refuse_a_foreign_checkpoint(config: TrainConfig, resumed: Path | None) -> None:
+    """ValueError where this run would write its checkpoints over another run's (the same command
+    again without ``--resume`` replaced a checkpoint at step 2,000 with its own at step 600)."""
+    from radiant.train import CheckpointError, load_checkpoint
+    from radiant.train.checkpoint import FILENAME
+
+    if config.checkpoint_dir is None:
+        return
+    target = Path(config.checkpoint_dir) / FILENAME
+    if not target.exists() or (resumed is not None and target.resolve() == resumed.resolve()):
+        return
+    try:
+        step = f" (step {int(load_checkpoint(target)['step']):,})"
+    except CheckpointError:
+        step = ""
+    how = f"--resume {target} continues it" if resumed is None else "this run resumes another checkpoint"
+    raise ValueError(f"{target}: a checkpoint of an earlier run is there{step}; {how}; to start again, remove it "
+                     "or give another --checkpoint-dir")
+
+
+def interrupted_train_hint(args: argparse.Namespace) -> str:
+    """What an interrupted ``radiant train`` leaves: the checkpoint it wrote, by path and step, or none."""
+    from radiant.train import CheckpointError, load_checkpoint
+    from radiant.train.checkpoint import FILENAME
+
+    folders = [Path(args.checkpoint_dir)] if args.checkpoint_dir else []
+    if args.resume is not None:
+        resumed = Path(args.resume)
+        folders.append(resumed if resumed.is_dir() else resumed.parent)
+    folders.append(args.out.with_suffix(".ckpt"))
+    written = sorted((p for f in folders if (p := f / FILENAME).is_file()), key=lambda p: p.stat().st_mtime)
+    for path in reversed(written):  # the newest: the one this run wrote last
+        try:
+            step = int(load_checkpoint(path)["step"])
+        except CheckpointError:
+            continue
+        return f"; --resume {path} continues from its step {step:,} (the same options, or none)"
+    return "; no checkpoint was written (--checkpoint-every N keeps one every N steps)"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -154,6 +212,7 @@ def run(args: argparse.Namespace) -> int:
     from radiant.gaussians.ply import save_ply
     from radiant.sfm import sfm_downscale
     from radiant.train import load_checkpoint, scene_extent_of, set_threads, train_from_images
+    from radiant.train.checkpoint import FILENAME
 
     t_start = time.perf_counter()
     if args.out.suffix.lower() != ".ply":
@@ -171,22 +230,40 @@ def run(args: argparse.Namespace) -> int:
     if len(set(names)) != len(names):
         raise ValueError("--images lists an image more than once")
 
+    resumed: Path | None = None
     if args.resume is not None:
-        config = _resume_config(args, load_checkpoint(args.resume))
+        given = [f"--{o}" for o, v in (("init", args.init), ("random-points", args.random_points),
+                                       ("sfm-max-size", args.sfm_max_size)) if v is not None]
+        if given:
+            raise ValueError(f"{' and '.join(given)}: a resumed run's model comes from its checkpoint {args.resume}, "
+                             "not from an initialisation")
+        ckpt = load_checkpoint(args.resume)
+        resumed = Path(args.resume) / FILENAME if Path(args.resume).is_dir() else Path(args.resume)
+        config = _resume_config(args, ckpt, resumed)
+        print(f"resuming {resumed} at step {int(ckpt['step']):,} of {config.schedule().total:,}; "
+              f"checkpoints to {config.checkpoint_dir}")
     else:
+        args.init = args.init or "sparse"
+        if args.random_points is not None and args.init != "random":
+            raise ValueError(f"--random-points: the points of --init random (this run: --init {args.init})")
+        if args.sfm_max_size is not None and args.init != "sfm":
+            raise ValueError(f"--sfm-max-size: the image size of --init sfm's matching (this run: --init {args.init})")
         config = _config_from_args(args, scene.background)
         if args.init == "sparse" and len(scene.points) == 0:
             raise ValueError(f"{scene.root}: the scene has no sparse points; use --init sfm or --init random")
-        if args.init == "random" and args.random_points <= 0:
+        if args.init == "random" and args.random_points is not None and args.random_points <= 0:
             raise ValueError(f"--random-points must be positive, got {args.random_points}")
+    _refuse_a_foreign_checkpoint(config, resumed)
+    random_points = 10_000 if args.random_points is None else args.random_points
+    sfm_max_size = 1600 if args.sfm_max_size is None else args.sfm_max_size  # radiant.sfm.DEFAULT_MAX_IMAGE_SIZE
     set_threads(config.num_threads)
 
     loader = ImageLoader(scene, downscale=args.downscale)
     cameras = [loader.camera(n) for n in names]
     images = [loader.load(n) for n in names]
     sfm_cameras = sfm_images = None
-    if args.init == "sfm" and args.resume is None:  # SfM at the resolution it needs, not the training one
-        sfm_ds = sfm_downscale([scene.camera(n) for n in names], args.sfm_max_size)
+    if args.init == "sfm" and resumed is None:  # SfM at the resolution it needs, not the training one
+        sfm_ds = sfm_downscale([scene.camera(n) for n in names], sfm_max_size)
         if abs(sfm_ds - args.downscale) > 1e-9:
             sfm_loader = ImageLoader(scene, downscale=sfm_ds, memory_cache_bytes=0)
             sfm_cameras = [sfm_loader.camera(n) for n in names]
@@ -196,9 +273,9 @@ def run(args: argparse.Namespace) -> int:
     # one camera has no spread to measure: fall back to the scene's size
     extent = scene_extent_of(cameras) if len(cameras) >= 2 else scene.extent()
     job = train_from_images(
-        cameras, images, config, init=args.init, points=scene.points, colors=scene.point_colors,
-        sfm_options={"seed": config.seed, "num_threads": args.num_threads, "max_image_size": args.sfm_max_size},
-        init_cameras=sfm_cameras, init_images=sfm_images, random_points=args.random_points,
+        cameras, images, config, init=args.init or "sparse", points=scene.points, colors=scene.point_colors,
+        sfm_options={"seed": config.seed, "num_threads": args.num_threads, "max_image_size": sfm_max_size},
+        init_cameras=sfm_cameras, init_images=sfm_images, random_points=random_points,
         scene_extent=extent, progress=not args.no_progress, resume=args.resume)
     t_trained = time.perf_counter()
     result = job.result
@@ -214,6 +291,9 @@ def run(args: argparse.Namespace) -> int:
         sfm_view = (sfm_cameras or cameras)[0]
         init_info["sfm_image_size"] = [sfm_view.width, sfm_view.height]
 
+    if len(job.model) == 0:  # every Gaussian pruned: a model file of nothing is no result
+        raise ValueError(f"training ended with no Gaussians (densification pruned every one: prune_opa "
+                         f"{config.prune_opa}, prune_scale3d {config.prune_scale3d}); {args.out} not written")
     out = save_ply(job.model, args.out)
     t_saved = time.perf_counter()
     last = result.history[-50:]
@@ -244,6 +324,8 @@ def run(args: argparse.Namespace) -> int:
     }
     json_path = args.out.with_suffix(".json")
     write_json_atomic(json_path, summary)
-    print(f"wrote {out} ({len(job.model):,} Gaussians, {summary['model_bytes']:,} bytes) and {json_path}; "
-          f"{result.steps} steps in {result.seconds:.1f} s")
+    start = result.stats["resumed_from_step"] or 0
+    ran = f"{result.steps - start:,} steps in {t_trained - t_init:.1f} s" + (
+        f" (resumed at step {start:,}; {result.steps:,} in {result.seconds:.1f} s in all)" if resumed is not None else "")
+    print(f"wrote {out} ({len(job.model):,} Gaussians, {summary['model_bytes']:,} bytes) and {json_path}; {ran}")
     return 0

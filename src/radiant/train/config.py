@@ -116,6 +116,8 @@ class TrainConfig:
             raise ValueError(f"sh_degree must be 0..3, got {self.sh_degree}")
         if not 0.0 <= self.ssim_lambda <= 1.0:
             raise ValueError(f"ssim_lambda must be in [0, 1], got {self.ssim_lambda}")
+        if not 0.0 <= self.prune_opa < 0.5:  # the opacity reset sets 2 * prune_opa, an opacity below 1
+            raise ValueError(f"prune_opa must be in [0, 0.5) (opacity resets set 2 x prune_opa), got {self.prune_opa}")
         if not self.opacity_reg >= 0:
             raise ValueError(f"opacity_reg must be >= 0, got {self.opacity_reg}")
         for name in ("densify_start", "sh_increase_every", "checkpoint_every"):
