@@ -182,6 +182,13 @@ def test_up_of_a_single_flight_line_is_not_a_tilted_plane() -> None:
     assert abs(up @ [1.0, 0.0, 0.0]) < 0.01  # square to the (fitted) line
     assert up @ [0.0, 0.0, 1.0] > 0.97  # against the view, not the fitted plane's normal
     np.testing.assert_allclose(estimate_up(centres), [0.0, 0.0, 1.0])
+    # six photos of one short line, drifting sideways and a little up with it: a plane through the
+    # line fits them (singular values 16.7, 0.64, 0.17) with its normal 18 degrees off vertical
+    x = np.linspace(0.0, 20.0, 6)
+    y = np.array([0.0, 0.35, -0.25, 0.3, -0.35, 0.05])
+    short = np.stack([x, y, 40 + np.array([0.25, -0.1, 0.1, -0.25, 0.2, -0.05]) + 0.9 * y], 1)
+    nadir = np.tile([0.0, 0.0, -1.0], (6, 1))
+    assert estimate_up(short, nadir) @ [0.0, 0.0, 1.0] > 0.999  # (square to the fitted line: within 1 degree)
 
 
 def test_a_kept_initialisation_comes_back_as_it_was_with_its_cpu_time(tmp_path: Path) -> None:

@@ -36,10 +36,13 @@ def to_ground(points: np.ndarray, up: np.ndarray) -> np.ndarray:
 
 
 #: The camera centres span a plane only when their spread across it (the second singular value of
-#: the centred positions) is at least this many times their spread off it (the third). A single
+#: the centred positions) is at least this many times their spread off it (the third): the fitted
+#: normal is then uncertain by about the ratio's inverse, 1/5 rad (11 degrees) at most. A single
 #: flight line with a few metres of drift either way (singular values 97.8, 3.3 and 2.3) fits any
-#: plane through the line about as well, and its fitted normal was 22 degrees off vertical.
-PLANE_SPREAD = 2.0
+#: plane through the line about as well, and its fitted normal was 22 degrees off vertical; six
+#: photos of one line of the brighton survey (8.20, 0.33, 0.13, a ratio of 2.5, above the 2.0 this
+#: was until session 26) gave a scene 40 degrees off level.
+PLANE_SPREAD = 5.0
 
 
 def estimate_up(centers: np.ndarray, forwards: np.ndarray | None = None) -> np.ndarray:
