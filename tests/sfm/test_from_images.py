@@ -114,8 +114,12 @@ def test_errors_name_the_folder_and_leave_nothing(tmp_path: Path) -> None:
         scene_from_images(tmp_path / "survey", out)
     assert not out.exists()
     _noise(photos / "a.jpg")
-    with pytest.raises(SceneError, match=r"only one image \(a.jpg\)"):
+    with pytest.raises(SceneError, match=r"only 1 image \(a.jpg\): a scene needs at least 3"):
         scene_from_images(photos, out)
+    _noise(photos / "a2.jpg")  # two photos: a pair, which the mapper keeps no model of
+    with pytest.raises(SceneError, match=r"only 2 images \(a.jpg, a2.jpg\): a scene needs at least 3"):
+        scene_from_images(photos, out)
+    (photos / "a2.jpg").unlink()
     (photos / "b.jpg").write_bytes(b"\xff\xd8 not really a JPEG")
     (photos / "c.png").write_bytes(b"")
     with pytest.raises(SceneError, match=r"2 unreadable image file\(s\): b.jpg \(.*\); c.png"):
@@ -123,7 +127,8 @@ def test_errors_name_the_folder_and_leave_nothing(tmp_path: Path) -> None:
     (photos / "b.jpg").unlink()
     (photos / "c.png").unlink()
     _noise(photos / "b.jpg", seed=1)
-    with pytest.raises(SceneError, match=r"spatial matching needs EXIF GPS in every photo; 2 have none: a.jpg, b.jpg"):
+    _noise(photos / "c.jpg", seed=2)
+    with pytest.raises(SceneError, match=r"spatial matching needs EXIF GPS in every photo; 3 have none: a.jpg, b.jpg, c.jpg"):
         scene_from_images(photos, out, FromImagesOptions(matcher="spatial"))
     with pytest.raises(SceneError, match=r"photos: no two photos could be matched"):
         scene_from_images(photos, out, FromImagesOptions(**FAST))

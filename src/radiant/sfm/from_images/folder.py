@@ -12,8 +12,10 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
+from radiant._text import counted
 from radiant.data.errors import SceneError
 from radiant.sfm.from_images.gps import GpsFix, read_gps
+from radiant.sfm.from_images.options import MIN_PHOTOS
 
 PHOTO_EXTENSIONS = frozenset({".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp", ".webp"})
 _FRAME_NAME = re.compile(r"(?P<prefix>.*?)(?P<number>\d+)(?P<suffix>\.[^.]+)\Z")
@@ -58,8 +60,10 @@ def list_photos(folder: Path) -> list[Photo]:
     if bad:
         more = f" (and {len(bad) - 10} more)" if len(bad) > 10 else ""
         raise SceneError(folder, f"{len(bad)} unreadable image file(s): {'; '.join(bad[:10])}{more}")
-    if len(photos) < 2:
-        raise SceneError(folder, f"only one image ({photos[0].name}): structure from motion needs at least two")
+    if len(photos) < MIN_PHOTOS:
+        names = ", ".join(p.name for p in photos)
+        raise SceneError(folder, f"only {counted(len(photos), 'image')} ({names}): a scene needs at least "
+                                 f"{MIN_PHOTOS} (the mapper keeps no model of fewer)")
     return photos
 
 

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from radiant.data.errors import SceneError
-from radiant.sfm.from_images.options import FromImagesOptions
+from radiant.sfm.from_images.options import MIN_PHOTOS, FromImagesOptions
 
 if TYPE_CHECKING:
     import pycolmap
@@ -85,7 +85,7 @@ def incremental_mapping(database_path: Path, image_dir: Path, output_path: Path,
     pipeline = pycolmap.IncrementalPipelineOptions()
     pipeline.num_threads = options.num_threads or -1
     pipeline.random_seed = options.seed
-    pipeline.min_model_size = 3  # COLMAP's 10 would drop a small survey's only model
+    pipeline.min_model_size = MIN_PHOTOS
     pipeline.multiple_models = True
     pipeline.extract_colors = True
     count = [0]

@@ -10,6 +10,9 @@ from radiant.sfm.options import EXHAUSTIVE_MAX_IMAGES, MATCHERS, SfMOptions
 CAMERA_MODELS = ("SIMPLE_RADIAL", "RADIAL", "OPENCV", "FULL_OPENCV", "SIMPLE_PINHOLE", "PINHOLE")
 CAMERA_MODES = ("auto", "single", "per_image")
 DEFAULT_SFM_MAX_IMAGE_SIZE = 3200
+MIN_PHOTOS = 3
+"""The smallest model the mapper keeps (COLMAP's default is 10, which would drop a small survey's
+only model; a model of two photos is one pair, too weak to keep): fewer photos cannot make a scene."""
 """SIFT's long-side limit for the survey's SfM (COLMAP's own default): the one-off preprocessing
 can afford more than a device's initialisation (1600)."""
 
