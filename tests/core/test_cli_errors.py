@@ -160,4 +160,5 @@ def test_an_interrupted_run_says_it_kept_work_only_where_its_folder_exists(tmp_p
     assert "the finished work is kept in the run folder" in interrupted_hint(missing)
     assert "kept in the run folder" in interrupted_hint(argparse.Namespace(command="run", out=None, resume=tmp_path / "run"))
     assert interrupted_hint(argparse.Namespace(command="extend", out=tmp_path / "new")) == "; nothing was written yet"
-    assert "--resume continues" in interrupted_hint(argparse.Namespace(command="train", out=tmp_path / "m.ply"))
+    train = argparse.Namespace(command="train", out=tmp_path / "m.ply", resume=None, checkpoint_dir=None)
+    assert "no checkpoint was written" in interrupted_hint(train)  # (and one that was: tests/train)

@@ -10,6 +10,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from radiant._text import counted
+
 SPLITS = ("test", "train", "all")
 
 
@@ -41,6 +43,17 @@ def split_cameras(scene: Any, split: str) -> list[Any]:
     return list(cams)
 
 
+def check_downscaled_size(cameras: list[Any], downscale: float) -> None:
+    """ValueError naming ``--downscale`` where a view comes out smaller than SSIM's window (the
+    loss and the metric need 11 x 11 pixels), not the metric's own message from deep inside."""
+    from radiant.metrics.image import SSIM_WIN_SIZE
+
+    small = min(cameras, key=lambda c: min(c.width, c.height))
+    if min(small.width, small.height) < SSIM_WIN_SIZE:
+        raise ValueError(f"--downscale {downscale:g}: {small.name} would be {small.width}x{small.height} pixels, "
+                         f"smaller than SSIM's {SSIM_WIN_SIZE}x{SSIM_WIN_SIZE} window")
+
+
 def run(args: argparse.Namespace) -> int:
     from radiant._atomic import check_output, write_json_atomic
     from radiant._threads import threads_problem
@@ -59,12 +72,13 @@ def run(args: argparse.Namespace) -> int:
     loader = ImageLoader(scene, downscale=args.downscale)
     names = [c.name for c in split_cameras(scene, args.split)]
     cameras = [loader.camera(n) for n in names]
+    check_downscaled_size(cameras, args.downscale)
     images = [loader.load(n) for n in names]
     metrics = evaluate(model, cameras, images, background=scene.background, backend=args.backend,
                        with_lpips=not args.no_lpips)
     result = {
-        "scene": str(args.scene),
-        "model": str(args.model),
+        "scene": str(Path(args.scene).resolve()),  # absolute, as train's summary records them
+        "model": str(Path(args.model).resolve()),
         "split": args.split,
         "downscale": args.downscale,
         "background": list(scene.background),
@@ -74,6 +88,6 @@ def run(args: argparse.Namespace) -> int:
     }
     write_json_atomic(args.out, result)
     lp = "n/a" if metrics["lpips"] is None else f"{metrics['lpips']:.4f}"
-    print(f"{args.split}: {metrics['n_views']} views  PSNR {metrics['psnr']:.3f} dB  SSIM {metrics['ssim']:.4f}  "
+    print(f"{args.split}: {counted(metrics['n_views'], 'view')}  PSNR {metrics['psnr']:.3f} dB  SSIM {metrics['ssim']:.4f}  "
           f"LPIPS {lp}" + (f" ({metrics['lpips_reason']})" if metrics["lpips"] is None else "") + f"  -> {args.out}")
     return 0

@@ -93,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
         _write_png_atomic(path, to_uint8(img))
         outputs.append({"name": cam.name, "file": rel, "width": cam.width, "height": cam.height})
     write_json_atomic(args.out / "render.json", {
-        "scene": str(args.scene), "model": str(args.model), "split": args.split, "downscale": args.downscale,
+        "scene": str(Path(args.scene).resolve()), "model": str(Path(args.model).resolve()), "split": args.split, "downscale": args.downscale,
         "background": list(background), "n_gaussians": len(model), "views": outputs})
     print(f"wrote {len(outputs)} renders to {args.out}")
     return 0

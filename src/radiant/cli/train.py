@@ -20,6 +20,7 @@ import numpy as np
 
 from radiant._atomic import write_json_atomic  # also used by eval and render
 from radiant.cli._lists import names as name_list
+from radiant.cli.eval import check_downscaled_size
 from radiant.train.config import Background, TrainConfig, field_docs, parse_background
 
 INIT_METHODS = ("sparse", "sfm", "random")  # radiant.train.job.INIT_KINDS (not imported: it pulls in torch)
@@ -260,6 +261,7 @@ def run(args: argparse.Namespace) -> int:
 
     loader = ImageLoader(scene, downscale=args.downscale)
     cameras = [loader.camera(n) for n in names]
+    check_downscaled_size(cameras, args.downscale)
     images = [loader.load(n) for n in names]
     sfm_cameras = sfm_images = None
     if args.init == "sfm" and resumed is None:  # SfM at the resolution it needs, not the training one
@@ -297,13 +299,16 @@ def run(args: argparse.Namespace) -> int:
     out = save_ply(job.model, args.out)
     t_saved = time.perf_counter()
     last = result.history[-50:]
+    sizes = sorted({(c.width, c.height) for c in cameras})
     summary = {
         "model": str(out),
         "scene": str(args.scene),
         "images": len(cameras),
         "image_names": names,
         "downscale": args.downscale,
-        "image_size": [cameras[0].width, cameras[0].height],
+        # one size, or null and every size where the scene's images differ
+        "image_size": [cameras[0].width, cameras[0].height] if len(sizes) == 1 else None,
+        "image_sizes": [list(wh) for wh in sizes],
         "init": init_info,
         "phases": {"load": t_loaded - t_start, "init": t_init - t_loaded,
                    "train": t_trained - t_init, "save": t_saved - t_trained},

@@ -41,6 +41,8 @@ def run(args: argparse.Namespace) -> int:
         for note in content.notes:
             log(note)
         if args.model is not None and args.model not in content.models:
+            if len(content.models) == 1:  # a PLY, or a run without edge models
+                raise ViewerError(f"--model {args.model}: {args.target} holds one model, not a run's edge models")
             raise ViewerError(f"--model {args.model}: {args.target} has the models {', '.join(content.models)}")
         viewer = start_viewer(content, host=args.host, port=args.port, log=log, model=args.model)
     except ViewerError as exc:
