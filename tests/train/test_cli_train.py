@@ -61,6 +61,13 @@ def test_train_eval_render_agree(scene_dir: Path, tmp_path: Path) -> None:
                  "--threads", "1"]) == 0
     listing = json.loads((render_dir / "render.json").read_text())
     assert [v["file"] for v in listing["views"]] == ["img_000.png", "img_008.png"]
+    # a render of another split into the same folder replaces the earlier one's PNGs, keeps others
+    (render_dir / "notes.png").write_bytes(b"mine")
+    assert main(["render", "--scene", str(scene_dir), "--model", str(out), "--out", str(render_dir),
+                 "--threads", "1", "--split", "all"]) == 0
+    assert main(["render", "--scene", str(scene_dir), "--model", str(out), "--out", str(render_dir),
+                 "--threads", "1"]) == 0
+    assert sorted(p.name for p in render_dir.iterdir()) == ["img_000.png", "img_008.png", "notes.png", "render.json"]
     # Metrics of the written PNGs are exactly what eval reported (same 8-bit pixels).
     for view in metrics["views"]:
         png = torch.from_numpy(np.asarray(Image.open(render_dir / view["name"])).astype(np.float32) / 255)

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from radiant._atomic import atomic_path
+from radiant._text import counted
 from radiant.cli.eval import add_model_view_options
 
 if TYPE_CHECKING:
@@ -55,6 +56,18 @@ def check_not_the_scene_images(out: Path, scene: Scene) -> None:
                              "the renders would overwrite or mix with the scene's own files: choose another folder")
 
 
+def _earlier_renders(out: Path, root: Path) -> set[str]:
+    """The PNGs the folder's render.json lists (an earlier render into it), inside the folder."""
+    import json
+
+    try:
+        views = json.loads((out / "render.json").read_text())["views"]
+        files = {str(v["file"]) for v in views}
+    except (OSError, ValueError, KeyError, TypeError):
+        return set()  # none, or not ours: nothing of it is removed
+    return {f for f in files if f.endswith(".png") and root in (out / f).resolve().parents}
+
+
 def run(args: argparse.Namespace) -> int:
     from radiant._atomic import check_output, write_json_atomic
     from radiant._threads import threads_problem
@@ -92,8 +105,12 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"image name {cam.name!r} would be written outside {args.out}")
         _write_png_atomic(path, to_uint8(img))
         outputs.append({"name": cam.name, "file": rel, "width": cam.width, "height": cam.height})
+    stale = _earlier_renders(args.out, root) - {o["file"] for o in outputs}
     write_json_atomic(args.out / "render.json", {
-        "scene": str(Path(args.scene).resolve()), "model": str(Path(args.model).resolve()), "split": args.split, "downscale": args.downscale,
-        "background": list(background), "n_gaussians": len(model), "views": outputs})
-    print(f"wrote {len(outputs)} renders to {args.out}")
+        "scene": str(Path(args.scene).resolve()), "model": str(Path(args.model).resolve()), "split": args.split,
+        "downscale": args.downscale, "background": list(background), "n_gaussians": len(model), "views": outputs})
+    for rel in sorted(stale):  # an earlier render's PNGs this one did not replace (another split)
+        (args.out / rel).unlink(missing_ok=True)
+    print(f"wrote {counted(len(outputs), 'render')} to {args.out}"
+          + (f" (removed {counted(len(stale), 'render')} of the earlier render.json's)" if stale else ""))
     return 0
