@@ -130,6 +130,8 @@ def test_errors_name_the_folder_and_leave_nothing(tmp_path: Path) -> None:
     _noise(photos / "c.jpg", seed=2)
     with pytest.raises(SceneError, match=r"spatial matching needs EXIF GPS in every photo; 3 have none: a.jpg, b.jpg, c.jpg"):
         scene_from_images(photos, out, FromImagesOptions(matcher="spatial"))
+    with pytest.raises(ValueError, match=r"from-images: seed must be >= 0"):  # COLMAP's "random": no repeat
+        FromImagesOptions(seed=-1)
     with pytest.raises(SceneError, match=r"photos: no two photos could be matched"):
         scene_from_images(photos, out, FromImagesOptions(**FAST))
     assert not out.exists() and _leftovers(tmp_path) == []

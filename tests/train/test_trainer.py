@@ -53,6 +53,10 @@ def test_config_docs_cover_every_field_and_bad_values_are_errors() -> None:
     assert TrainConfig(background="0.5,0.25,1").background == (0.5, 0.25, 1.0)
     with pytest.raises(ValueError, match="densify must be true or false"):
         TrainConfig(densify="False")  # type: ignore[arg-type]  # a truthy string is not a flag
+    with pytest.raises(ValueError, match=r"seed must be >= 0, got -1"):  # (numpy's own: "expected non-negative")
+        TrainConfig(seed=-1)
+    with pytest.raises(ValueError, match=r"prune_opa must be in \[0, 0.5\)"):  # resets at 2 x: every Gaussian pruned
+        TrainConfig(prune_opa=0.5)
 
 
 def test_loss_decreases_and_psnr_rises(tiny_scene) -> None:

@@ -110,6 +110,8 @@ class TrainConfig:
                 raise ValueError(f"{f.name} must be true or false, got {getattr(self, f.name)!r}")
         if self.iters < 0:
             raise ValueError(f"iters must be >= 0, got {self.iters}")
+        if self.seed < 0:  # numpy's generators take none below 0
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
         if not self.steps_scaler > 0:
             raise ValueError(f"steps_scaler must be positive, got {self.steps_scaler}")
         if not 0 <= self.sh_degree <= 3:

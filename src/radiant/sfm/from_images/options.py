@@ -63,6 +63,8 @@ class FromImagesOptions:
                 raise ValueError(f"from-images: {name} must be positive, got {getattr(self, name)}")
         if (why := threads_problem(self.num_threads)) is not None:
             raise ValueError(f"from-images: num_threads {why}")
+        if self.seed < 0:  # COLMAP takes a negative seed for "random": a scene that would not repeat
+            raise ValueError(f"from-images: seed must be >= 0, got {self.seed}")
 
     def sfm_options(self, matcher: str) -> SfMOptions:
         """The device SfM's options for the stages both share (matching)."""
