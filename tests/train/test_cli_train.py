@@ -156,6 +156,25 @@ def test_a_training_that_pruned_every_gaussian_writes_no_model(scene_dir: Path, 
     assert "training ended with no Gaussians" in capsys.readouterr().err and not out.exists()
 
 
+def test_a_model_of_another_scene_is_noted(scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from radiant.gaussians import GaussianModel
+    from radiant.gaussians.ply import save_ply
+
+    out = tmp_path / "m.ply"
+    assert main(["train", "--scene", str(scene_dir), "--out", str(out), *COMMON]) == 0
+    assert main(["eval", "--scene", str(scene_dir), "--model", str(out), "--out", str(tmp_path / "e.json"),
+                 "--no-lpips"]) == 0
+    assert "note:" not in capsys.readouterr().err  # its own scene's cameras see its Gaussians
+    model = load_ply(out)
+    elsewhere = tmp_path / "elsewhere.ply"  # the same model 1,000 units away: in view of no camera
+    save_ply(GaussianModel(**{**model.tensors(), "means": model.means + 1000.0}), elsewhere)
+    for command, target in (("eval", tmp_path / "e2.json"), ("render", tmp_path / "r")):
+        assert main([command, "--scene", str(scene_dir), "--model", str(elsewhere), "--out", str(target),
+                     "--threads", "1"]) == 0
+        err = capsys.readouterr().err
+        assert "note: 0% of" in err and "is it this scene's model?" in err, command
+
+
 def test_cli_bad_inputs(scene_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = str(tmp_path / "m.ply")
     assert main(["train", "--scene", str(scene_dir), "--out", out, "--images", "img_001.png,nope.png", *COMMON]) == 2

@@ -54,6 +54,34 @@ def check_downscaled_size(cameras: list[Any], downscale: float) -> None:
                          f"smaller than SSIM's {SSIM_WIN_SIZE}x{SSIM_WIN_SIZE} window")
 
 
+#: Below this share of its Gaussians in view of the scene's cameras, a model is said not to look
+#: like the scene's (its own training put most of them where those cameras see them).
+SEEN_SHARE = 0.2
+
+
+def note_a_foreign_model(model: Any, scene: Any, model_path: Path) -> None:
+    """Print a note where few of the model's Gaussians lie in view of any of the scene's cameras:
+    a model of another scene is scored, or rendered, as any other (the fountain's model against
+    herzjesu's views: 6.9 dB, and not a word)."""
+    import sys
+
+    import numpy as np
+
+    means = model.means.detach().numpy().astype(np.float64)
+    sample = means[np.random.default_rng(0).choice(len(means), min(len(means), 5000), replace=False)]
+    seen = np.zeros(len(sample), dtype=bool)
+    for cam in scene.cameras:
+        pc = sample @ cam.R.T + cam.t
+        z = pc[:, 2]
+        front = z > 1e-6
+        uv = pc[:, :2] / np.where(front, z, 1.0)[:, None] @ cam.K[:2, :2].T + cam.K[:2, 2]
+        seen |= front & (uv[:, 0] >= 0) & (uv[:, 0] <= cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] <= cam.height)
+    share = float(seen.mean()) if len(seen) else 1.0
+    if share < SEEN_SHARE:
+        print(f"note: {share:.0%} of {model_path}'s Gaussians lie in view of any camera of {scene.root}: "
+              "is it this scene's model?", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     from radiant._atomic import check_output, write_json_atomic
     from radiant._threads import threads_problem
@@ -69,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
     model = load_ply(args.model)
     if len(model) == 0:
         raise ValueError(f"{args.model}: the model has no Gaussians: nothing to evaluate")
+    note_a_foreign_model(model, scene, args.model)
     loader = ImageLoader(scene, downscale=args.downscale)
     names = [c.name for c in split_cameras(scene, args.split)]
     cameras = [loader.camera(n) for n in names]

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 from radiant._atomic import atomic_path
 from radiant._text import counted
-from radiant.cli.eval import add_model_view_options
+from radiant.cli.eval import add_model_view_options, note_a_foreign_model
 
 if TYPE_CHECKING:
     from radiant.data import Scene
@@ -93,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
     model = load_ply(args.model)
     if len(model) == 0:
         raise ValueError(f"{args.model}: the model has no Gaussians: nothing to render")
+    note_a_foreign_model(model, scene, args.model)
     loader = ImageLoader(scene, downscale=args.downscale)
     cameras = [loader.camera(c.name) for c in split_cameras(scene, args.split)]
     outputs = []
