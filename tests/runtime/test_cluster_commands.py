@@ -50,3 +50,38 @@ def test_the_placeholder_prints_and_json_is_machine_readable(capsys: pytest.Capt
     assert main(["cluster", "commands", "--system", "system1", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert rows[0]["machine"] == "cloud (head)" and "HEAD_IP" in rows[0]["command"]
+
+
+def _node(nid: str, cpus: float, *resources: str, alive: bool = True) -> dict:
+    return {"NodeID": nid, "Alive": alive, "Resources": {"CPU": cpus, **{r: 1.0 for r in resources}}}
+
+
+def test_a_device_node_with_fewer_cpus_than_its_threads_is_named() -> None:
+    """A device actor reserves its training threads' CPUs: on a node with fewer it waited forever,
+    and `cluster check` said every role had a node."""
+    from radiant.runtime.cluster import placements, too_few_cpus
+
+    system = load_system(resolve_system_path("system1"))
+    devices = [d.name for e in system.edges for d in e.devices]
+    nodes = [_node("head", 4, resource_name("cloud", "cloud"), *(resource_name("edge", e.name) for e in system.edges))]
+    nodes += [_node(f"n-{d}", 1, resource_name("device", d)) for d in devices]
+    found = placements(system, nodes)
+    assert too_few_cpus(found, nodes, {d: 1 for d in devices}) == []
+    short = too_few_cpus(found, nodes, {d: 2 for d in devices})
+    assert len(short) == len(devices) and short[0] == f"{devices[0]} needs 2, its node offers 1"
+
+
+def test_a_role_whose_node_left_is_said_once_and_its_return_too() -> None:
+    from radiant.runtime.cluster import NodeWatch
+
+    system = load_system(resolve_system_path("system1"))
+    device = system.edges[0].devices[0].name
+    there = [_node("n1", 1, resource_name("device", device))]
+    gone = [_node("n1", 1, resource_name("device", device), alive=False)]
+    watch = NodeWatch(system)
+    assert watch.check(there, {device}) == []
+    (line,) = watch.check(gone, {device})
+    assert line.startswith(f"{device}: no node of the cluster offers radiant:device:{device} now")
+    assert watch.check(gone, {device}) == []  # said once
+    assert watch.check(gone, set()) == []  # a role with no unfinished call needs no node
+    assert watch.check(there, {device}) == [f"{device}: a node offering radiant:device:{device} joined; the run goes on"]

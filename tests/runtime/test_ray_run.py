@@ -127,7 +127,8 @@ def test_a_killed_device_resumes_and_a_killed_edge_fuses_again_without_retrainin
 
 
 def test_a_role_that_no_node_can_host_is_refused_before_any_training(ray_cluster, tiny_scene: Path,
-                                                                     tiny_system: Path, tmp_path: Path) -> None:
+                                                                     tiny_system: Path, tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
     from radiant.runtime.ray_runner import PlacementError
 
     system = tmp_path / "ghost.yaml"
@@ -139,6 +140,18 @@ def test_a_role_that_no_node_can_host_is_refused_before_any_training(ray_cluster
         run(config(tiny_scene, system, tmp_path / "run", executor="ray"))
     assert time.perf_counter() - t0 < 120
     assert not (tmp_path / "run" / "devices").exists()
+    # given by --address, the cluster is asked before the calibration, and the command says it in one line
+    from radiant.cli import main
+
+    rc = main(["run", "--scene", str(tiny_scene), "--system", str(system), "--out", str(tmp_path / "run2"),
+               "--address", ray_cluster.address, "--profile-cache", str(tmp_path / "cache"), "--no-lpips",
+               "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no node of the Ray cluster offers the resource of: ghost" in err and "Traceback" not in err
+    assert not (tmp_path / "cache").exists() and not (tmp_path / "run2").exists()  # no calibration, no folder
+    rc = main(["run", "--scene", str(tiny_scene), "--system", str(tiny_system), "--out", str(tmp_path / "run3"),
+               "--address", ray_cluster.address, "--profile", "assumed", "--threads", "4", "--no-lpips"])
+    assert rc == 2 and "needs 4, its node offers 1" in capsys.readouterr().err  # (it waited forever)
 
 
 def test_a_run_stopped_by_sigint_resumes_without_retraining_finished_devices(tiny_scene: Path, tiny_system: Path,

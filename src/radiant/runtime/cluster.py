@@ -145,6 +145,51 @@ def placements(system: System, nodes: Sequence[Mapping[str, Any]]) -> list[Place
             for role, (tier, r) in system_roles(system).items()]
 
 
+def too_few_cpus(found: Sequence[Placement], nodes: Sequence[Mapping[str, Any]],
+                 threads: Mapping[str, int]) -> list[str]:
+    """The devices (of the placements ``found``) none of whose nodes has the CPUs it reserves
+    (``threads``: a device actor holds its training threads' CPUs), each said with what its nodes offer."""
+    cpus = {str(n.get("NodeID", "?")): float((n.get("Resources") or {}).get("CPU", 0.0)) for n in nodes
+            if n.get("Alive", True)}
+    out = []
+    for p in found:
+        need = threads.get(p.role)
+        if p.tier != "device" or need is None or not p.nodes:
+            continue
+        most = max(cpus.get(nid, 0.0) for nid in p.nodes)
+        if most < need:
+            out.append(f"{p.role} needs {need:g}, its node{'s offer' if len(p.nodes) > 1 else ' offers'} {most:g}")
+    return out
+
+
+class NodeWatch:
+    """Which roles with unfinished work lost every node offering their resource, said once when
+    it happens and once when a node offering it joins again. Ray restarts such a role's actor only
+    where its resource is offered, so until a node joins the run waits: without a word it looked
+    hung (a device node stopped mid-run: 3 min of silence)."""
+
+    def __init__(self, system: System) -> None:
+        self.roles = system_roles(system)
+        self.lost: set[str] = set()
+
+    def check(self, nodes: Sequence[Mapping[str, Any]], busy: set[str]) -> list[str]:
+        """The lines to log for ``nodes`` (``ray.nodes()``) and the roles ``busy`` with a call."""
+        offered = {k for n in nodes if n.get("Alive", True) for k, v in (n.get("Resources") or {}).items() if v >= 1}
+        lines = []
+        for role in sorted(busy):
+            if role not in self.roles:
+                continue
+            resource = self.roles[role][1]
+            if resource not in offered and role not in self.lost:
+                self.lost.add(role)
+                lines.append(f"{role}: no node of the cluster offers {resource} now (its node left); the run waits "
+                             "for one to join (Ctrl-C stops it; the same command again continues it)")
+            elif resource in offered and role in self.lost:
+                self.lost.discard(role)
+                lines.append(f"{role}: a node offering {resource} joined; the run goes on")
+        return lines
+
+
 def fusion_leases(found: Sequence[Placement], nodes: Sequence[Mapping[str, Any]],
                   threads: Mapping[str, int]) -> dict[str, int]:
     """The CPUs each edge holds while it fuses (:mod:`radiant._cpu_lease`): its ``threads``, at most

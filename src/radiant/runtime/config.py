@@ -189,6 +189,9 @@ class RunConfig:
                 raise ValueError(f"{name} must be >= 0, got {value}")
         if self.executor not in ("ray", "local"):
             raise ValueError(f"unknown executor {self.executor!r} (ray or local)")
+        if self.address is not None and self.executor != "ray":  # it was dropped without a word
+            raise ValueError(f"--address {self.address}: a Ray cluster to run on, for the Ray executor; "
+                             f"--executor {self.executor} runs every role in this process")
         if (why := threads_problem(self.num_threads)) is not None:
             raise ValueError(f"--threads {why}")
         if self.on_device_failure not in ("fail", "skip"):

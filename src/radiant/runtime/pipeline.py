@@ -141,6 +141,7 @@ class Pipeline:
         # a system too small for the scene is refused before the calibration, and again on the
         # calibrated model sizes where a class has a max_gaussians cap (radiant.plan.check_system_capacity)
         check_system_capacity(self.system, len(self.train_names), memory_caps=False)
+        self.runner.check_placement(self.system)  # a cluster that cannot host a role: before the calibration
         self.train_xy = self.scene.ground_xy(self.scene.train_cameras)
         t_cal = time.perf_counter()
         self.system, self.profile_choice = self.calibrate(self.system)

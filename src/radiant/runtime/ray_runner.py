@@ -22,6 +22,7 @@ import os
 import re
 import signal
 import threading
+import time
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any
@@ -29,13 +30,24 @@ from typing import Any
 import numpy as np
 
 from radiant.errors import RunFailure
-from radiant.runtime.cluster import fusion_leases, placements, probe_head, resource_name, system_roles
+from radiant.plan.system import System
+from radiant.runtime.cluster import (
+    NodeWatch,
+    Placement,
+    fusion_leases,
+    placements,
+    probe_head,
+    resource_name,
+    system_roles,
+    too_few_cpus,
+)
 from radiant.runtime.codec import MAGIC
 from radiant.runtime.config import RunConfig
 from radiant.runtime.messages import Message, PlanAnswer, RegionAssignment, RegionPlan, decode_message
 from radiant.runtime.pipeline import Log
 from radiant.runtime.roles import Cloud, Device, Edge, EdgeOracle, Initializer
 from radiant.runtime.runner import Handle, RoleSetup
+from radiant.runtime.settings import role_threads
 from radiant.runtime.transport import Link, Sent, Transport
 
 LOOPBACK = "127.0.0.1"
@@ -133,8 +145,12 @@ def kept_sigterm_handler() -> Iterator[None]:
             signal.signal(signal.SIGTERM, previous)
 
 
-class PlacementError(RuntimeError):
-    """Roles that no node of the cluster can host."""
+NODE_CHECK_S = 20.0
+"""How often a cluster run checks that every role with unfinished work still has a node."""
+
+
+class PlacementError(ValueError):
+    """Roles that no node of the cluster can host (a ValueError: the command says it in one line)."""
 
 
 class RayRunner:
@@ -187,21 +203,46 @@ class RayRunner:
             raise RuntimeError(f"the local Ray instance would listen on {ip}, not {LOOPBACK} only: ray was imported "
                                f"before {LOCAL_ONLY_ENV}=0 was set (set it in the environment)")
 
+    def check_placement(self, system: System) -> None:
+        """A cluster given by ``--address`` is asked before any work (the calibration, minutes on a
+        real scene, ran before a dead address or a missing node was found): it answers, and a node
+        offers every role's resource and each device's CPUs. A local instance is made to fit."""
+        import ray
+
+        if not self.cfg.address:
+            return
+        probe_head(self.cfg.address)
+        if not ray.is_initialized():
+            with kept_sigterm_handler():
+                ray.init(address=self.cfg.address, include_dashboard=False, log_to_driver=False)
+        threads = int(role_threads(self.cfg) or 1)
+        self._placed(system, ray.nodes(), {d.name: threads for e in system.edges for d in e.devices})
+
+    @staticmethod
+    def _placed(system: System, nodes: list[dict[str, Any]], threads: Mapping[str, int]) -> list[Placement]:
+        """The placements of ``system``'s roles on ``nodes``; PlacementError where one has no node."""
+        found = placements(system, nodes)
+        missing = [p for p in found if not p.nodes]
+        if missing:
+            raise PlacementError("no node of the Ray cluster offers the resource of: "
+                                 + ", ".join(f"{p.role} ({p.resource})" for p in missing)
+                                 + "; start those nodes with `ray start --resources ...` (radiant cluster commands)")
+        if short := too_few_cpus(found, nodes, threads):
+            raise PlacementError("a device's node has fewer CPUs than the threads it trains with (its actor would "
+                                 "wait for them forever): " + "; ".join(short)
+                                 + "; give a smaller --threads, or start the node with more --num-cpus")
+        return found
+
     def start(self, setup: RoleSetup, transport: Transport) -> None:
         import ray
 
         self.transport = transport
         self._init_ray(setup)
         nodes = ray.nodes()
-        found = placements(setup.cloud.system, nodes)
-        missing = [p for p in found if not p.nodes]
-        if missing:
-            raise PlacementError("no node of the Ray cluster offers the resource of: "
-                                 + ", ".join(f"{p.role} ({p.resource})" for p in missing)
-                                 + "; start those nodes with `ray start --resources ...` (radiant cluster commands)")
+        threads = {name: int(cfg.train.num_threads or 1) for name, cfg in setup.devices.items()}
+        found = self._placed(setup.cloud.system, nodes, threads)
         for name, cfg in setup.devices.items():
-            threads = int(cfg.train.num_threads or 1)
-            self._create(name, "device", cfg, num_cpus=threads, initializer=self.initializer)
+            self._create(name, "device", cfg, num_cpus=threads[name], initializer=self.initializer)
         self._leases = fusion_leases(found, nodes, {n: int(c.aggregation.num_threads or 1)
                                                      for n, c in setup.edges.items()})
         self._fusion_actors(setup)
@@ -215,6 +256,28 @@ class RayRunner:
                     self._nodes[name] = node
         except ray.exceptions.RayError as exc:
             raise role_failure("an edge or the cloud", exc) from None
+        if self.cfg.address:  # a local instance's nodes are this process's: they do not leave
+            t = threading.Thread(target=self._watch_nodes, args=(NodeWatch(setup.cloud.system),),
+                                 name="watch-nodes", daemon=True)
+            t.start()
+            self._watchers.append(t)
+
+    def _watch_nodes(self, watch: NodeWatch) -> None:
+        """Say when a role with unfinished work has no node left to run on, and when one joins."""
+        import ray
+
+        while not self._cancelled:
+            time.sleep(NODE_CHECK_S)
+            with self._in_flight_lock:
+                held = list(self._in_flight.values())
+            try:
+                _done, waiting = ray.wait(held, num_returns=len(held), timeout=0, fetch_local=False) if held \
+                    else ([], [])
+                lines = watch.check(ray.nodes(), {self._role_of.get(r.hex(), "") for r in waiting})
+            except Exception:  # the driver shutting down: nothing left to watch
+                return
+            for line in lines:
+                self.log(line)
 
     def _create(self, name: str, tier: str, config: Any, *, num_cpus: float, initializer: Initializer | None = None,
                 restarts: int | None = None) -> None:

@@ -20,6 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from radiant.aggregate.strategy import ViewsCache
+from radiant.plan.system import System
 from radiant.runtime.messages import Message, PlanAnswer, PlanQuery, RegionAssignment, RegionPlan
 from radiant.runtime.roles import (
     Cloud,
@@ -47,6 +48,11 @@ class RoleSetup:
 
 class RoleRunner(Protocol):
     transport: Transport
+
+    def check_placement(self, system: System) -> None:
+        """Refuse, before any work, a system whose roles this runner has nowhere to run (a Ray
+        cluster without a node offering a role's resource, or its CPUs)."""
+        ...
 
     def start(self, setup: RoleSetup, transport: Transport) -> None: ...
 
@@ -101,6 +107,9 @@ class LocalRunner:
         self.views_cache = ViewsCache()
         self.roles: dict[str, Device | Edge | Cloud] = {}
         self._delivered: dict[tuple[str, str], Message] = {}
+
+    def check_placement(self, system: System) -> None:
+        """Every role runs here, in this process."""
 
     def start(self, setup: RoleSetup, transport: Transport) -> None:
         self.transport = transport
