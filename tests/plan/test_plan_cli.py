@@ -224,14 +224,16 @@ def test_profile_measure_without_trainer_fails_clearly(tmp_path: Path, monkeypat
 def test_profile_measure_fits_the_measured_points(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
     calls = {}
 
-    def measure_points(scene_dir, counts, steps_scaler):  # type: ignore[no-untyped-def]
+    def measure_points(scene_dir, counts, steps_scaler, epochs=10):  # type: ignore[no-untyped-def]
         calls["args"] = (scene_dir, list(counts), steps_scaler)
+        calls["epochs"] = epochs
         k = np.array(counts, dtype=float)
         return {"k": k.tolist(), "train_s": (4 + 2 * k + 0.01 * k**2).tolist(), "init_s": (1 + 0.5 * k).tolist(),
                 "model_bytes": (1e5 + 2e5 * k).tolist(), "aggregate_s": (3 + 0.25 * k).tolist()}
 
     fake = types.ModuleType("radiant.experiments.profiling")
     fake.measure_points = measure_points  # type: ignore[attr-defined]
+    fake.AGGREGATE_EPOCHS = 7  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, "radiant.experiments.profiling", fake)
     out = tmp_path / "profiles.json"
     rc = main(["profile", "--scene", str(tmp_path), "--out", str(out), "--counts", "4,8,16,32",
@@ -245,6 +247,8 @@ def test_profile_measure_fits_the_measured_points(tmp_path: Path, monkeypatch) -
     doc = json.loads(out.read_text())
     assert doc["classes"]["host"]["points"]["k"] == [4, 8, 16, 32]
     assert doc["classes"]["host"]["fit_error"]["train_s"]["relative"] < 1e-6
+    # the epochs the aggregation was timed at, so that a run of other epochs is priced in proportion
+    assert calls["epochs"] == 7 and doc["aggregate_epochs"] == 7.0
 
 
 @pytest.mark.parametrize(("text", "vectorised"), [

@@ -75,7 +75,7 @@ def run_measure(args: argparse.Namespace) -> int:
     from radiant.plan import fit_profile
 
     try:
-        from radiant.experiments.profiling import measure_points
+        from radiant.experiments.profiling import AGGREGATE_EPOCHS, measure_points
     except ModuleNotFoundError as exc:
         if exc.name in ("radiant.experiments", "radiant.experiments.profiling"):
             raise CLIError("measuring needs radiant.experiments.profiling (the device trainer), which is "
@@ -90,7 +90,7 @@ def run_measure(args: argparse.Namespace) -> int:
     check_output(args.out, "--out")
     if Path(args.out).exists():
         _read_doc(Path(args.out))  # the class is added to this file: refuse one that is not a profiles file now
-    points = measure_points(Path(args.scene), counts, args.steps_scaler)
+    points = measure_points(Path(args.scene), counts, args.steps_scaler, epochs=AGGREGATE_EPOCHS)
     entry = fit_profile(points, max_images=args.max_images)
     out = Path(args.out)
     doc: dict[str, Any] = _read_doc(out) if out.exists() else {"classes": {}}
@@ -98,6 +98,9 @@ def run_measure(args: argparse.Namespace) -> int:
     doc["machine"] = platform.platform()
     doc["scene"] = str(args.scene)
     doc["steps_scaler"] = args.steps_scaler
+    # what the aggregation was timed at: without it a run was priced as if measured at its own edge
+    # epochs (the edges' price never moved with them, and the cloud's moved against them)
+    doc["aggregate_epochs"] = float(AGGREGATE_EPOCHS)
     doc["classes"][args.name] = entry
     write_json_atomic(out, doc)
     for key, err in entry["fit_error"].items():

@@ -14,13 +14,17 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+AGGREGATE_EPOCHS = 10
+"""The epochs a measured aggregation retrains for (``radiant profile`` records them in the file, so
+a run of other epochs is priced in proportion)."""
+
 
 def measure_points(
     scene_dir: str | Path,
     counts: Sequence[int],
     steps_scaler: float,
     *,
-    epochs: int = 10,
+    epochs: int = AGGREGATE_EPOCHS,
     downscale: float = 1.0,
     iters: int = 20_000,
     seed: int = 0,
