@@ -59,3 +59,17 @@ def test_demo_trains_every_device_by_its_share(tmp_path: Path, monkeypatch: pyte
     cfg = seen[0]
     assert cfg.step_rule == "per_image" and cfg.steps_per_image == demo.DEMO_STEPS_PER_IMAGE
     assert round(cfg.steps_per_image * cfg.steps_scaler * 105 / 9) >= 1_900  # 105 train images, 9 devices
+
+
+def test_a_demo_rerun_with_another_scene_makes_it(tmp_path: Path) -> None:
+    """The demo's scene is kept for a rerun with the same --cameras and --seed, and made again for
+    others (it was kept, and reported as the scene asked for)."""
+    from radiant.data.synth import make_synthetic_scene
+    from radiant.experiments.demo import kept_scene
+
+    scene = tmp_path / "demo" / "scene"
+    assert kept_scene(scene) is None
+    make_synthetic_scene(scene, cameras=16, seed=0, width=16, height=16, points=100, supersample=1)
+    assert kept_scene(scene) == (16, 0)
+    (scene / "scene.json").write_text("{damaged")
+    assert kept_scene(scene) is None  # made again, as for no scene

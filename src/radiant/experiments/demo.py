@@ -38,6 +38,21 @@ def add_size_options(p: argparse.ArgumentParser) -> None:
                    help=f"train and evaluate on images downscaled by this factor (default {DEMO_DOWNSCALE:g})")
 
 
+def kept_scene(scene_dir: Path) -> tuple[int, int] | None:
+    """(cameras, seed) of the synthetic scene a demo made in ``scene_dir`` before, or None (none
+    there, or not readable). A rerun with other ``--cameras`` or ``--seed`` makes its own: it kept
+    the earlier one, without a word, and reported it as the one asked for."""
+    import json
+
+    try:
+        doc = json.loads((scene_dir / "scene.json").read_text())
+        if not (scene_dir / "sparse" / "0").is_dir():
+            return None
+        return int(doc["cameras"]), int(doc["seed"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def run_demo(out: Path, *, cameras: int = DEMO_CAMERAS, steps_per_image: int = DEMO_STEPS_PER_IMAGE,
              steps_scaler: float = DEMO_STEPS_SCALER, epochs: int = DEMO_EPOCHS, downscale: float = DEMO_DOWNSCALE, system: str = "system2", seed: int = 0, num_threads: int | None = None,
              progress: bool = True, log=print_log, executor: str = "ray") -> dict:
@@ -47,10 +62,12 @@ def run_demo(out: Path, *, cameras: int = DEMO_CAMERAS, steps_per_image: int = D
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     scene_dir = out / "scene"
-    if (scene_dir / "scene.json").exists() and (scene_dir / "sparse" / "0").exists():
+    made = kept_scene(scene_dir)
+    if made == (cameras, seed):
         log(f"reusing the synthetic scene in {scene_dir}")
     else:
-        log(f"making the synthetic aerial scene ({cameras} cameras) in {scene_dir}")
+        was = "" if made is None else f" (the one there was made with {made[0]} cameras, seed {made[1]})"
+        log(f"making the synthetic aerial scene ({cameras} cameras, seed {seed}) in {scene_dir}{was}")
         make_synthetic_scene(scene_dir, seed=seed, cameras=cameras, progress=progress)
     cfg = RunConfig(scene=scene_dir, system=resolve_system_path(system), out=out, step_rule="per_image",
                     steps_per_image=steps_per_image, steps_scaler=steps_scaler, epochs=epochs, downscale=downscale, seed=seed, num_threads=num_threads,
