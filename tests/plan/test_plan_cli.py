@@ -63,6 +63,10 @@ def test_plan_command_writes_plan_and_figures(tmp_path: Path, planner: str, caps
                      "--planner", "even"]) == 0
         assert not (out.parent / "convergence.png").exists()
         assert "removed" in capsys.readouterr().out
+    # without figures, none of an earlier plan's is left beside this one
+    assert main(["plan", "--scene", str(tmp_path / "cams.csv"), "--system", "system2", "--out", str(out),
+                 "--planner", planner, "--no-figures"]) == 0
+    assert not (out.parent / "plan.png").exists() and not (out.parent / "convergence.png").exists()
 
 
 def _write_colmap(folder: Path, centres: np.ndarray) -> None:
@@ -140,6 +144,10 @@ def test_plan_command_errors(tmp_path: Path, capsys) -> None:  # type: ignore[no
     assert main(["plan", "--scene", str(tmp_path / "latin1.csv"), "--system", "system1",
                  "--out", str(tmp_path / "p.json")]) == 2
     assert "latin1.csv:3: not UTF-8 text (byte 0xff)" in capsys.readouterr().err
+    for option in (["--all-cameras"], ["--up", "auto"]):  # a scene folder's options, dropped for a CSV
+        assert main(["plan", "--scene", str(tmp_path / "cams.csv"), "--system", "system1",
+                     "--out", str(tmp_path / "p.json"), *option]) == 2
+        assert f"{option[0]}: " in capsys.readouterr().err
     for option, value, message in (("--threshold", "-1", "positive fraction"), ("--step", "0", "positive distance"),
                                    ("--max-iterations", "-3", "must be >= 0")):
         assert main(["plan", "--scene", str(tmp_path / "cams.csv"), "--system", "system1",

@@ -247,6 +247,11 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
         raise ValueError(f"--step {args.step}: ARP's step is a positive distance")
     if args.max_iterations is not None and args.max_iterations < 0:
         raise ValueError(f"--max-iterations {args.max_iterations}: must be >= 0")
+    if Path(args.scene).is_file():  # a CSV of ground positions has no test split and no up to read
+        given = [o for o, on in (("--all-cameras", args.all_cameras), ("--up", args.up != "0,0,1")) if on]
+        if given:
+            raise ValueError(f"{' and '.join(given)}: {args.scene} is a CSV of ground positions, which has no "
+                             "test views and no up; they apply to a scene folder")
     names, xy, held_out = read_scene_ground(args.scene, args.up, training_only=not args.all_cameras)
     if held_out:
         print(f"planning the scene's {len(names)} training views ({held_out} test views left out, as "
@@ -258,6 +263,7 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
         print(f"note: {unpriced} (--calibrate measures them)")
     plan = make_plan(xy, system, args.planner, seed=args.seed, step=args.step, threshold=args.threshold,
                      max_iterations=args.max_iterations)
+    drawn: list[Path] = []
     if figures is not None:
         from radiant.plan.figures import plot_convergence, plot_plan  # no matplotlib until they draw
 
@@ -267,10 +273,12 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
         if plan.planner == "radiant":  # the even baseline does not iterate: it has no convergence
             drawn.append(out.parent / "convergence.png")
             jobs.append((plot_convergence, (plan, drawn[1], threshold)))
-        elif (stale := out.parent / "convergence.png").is_file():
-            stale.unlink()  # an earlier ARP plan's figure, beside a plan it does not describe
-            print(f"removed {stale} (an earlier plan's: the even planner does not iterate)")
         figures.draw(*jobs)
+    for stale in (out.parent / "plan.png", out.parent / "convergence.png"):
+        if stale not in drawn and stale.is_file():  # an earlier plan's, beside a plan it does not describe
+            stale.unlink()
+            print(f"removed {stale} (an earlier plan's figure; this one "
+                  f"{'draws none' if figures is None else 'is the even planner, which does not iterate'})")
     doc = plan.to_json(names)
     # absolute, as radiant run records them: `radiant run --resume` reads them from another folder
     doc["scene"] = str(Path(args.scene).resolve())
@@ -281,7 +289,7 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
         cap = system.arp.max_iterations if args.max_iterations is None else args.max_iterations
         stop = ("converged" if plan.converged else "stopped at the cap" if plan.iterations >= cap
                 else f"stopped: no better plan in {PATIENCE} moves")
-        print(f"ARP: {plan.iterations} iterations, imbalance {plan.imbalance[0]:.1%} -> "
+        print(f"ARP: {counted(plan.iterations, 'iteration')}, imbalance {plan.imbalance[0]:.1%} -> "
               f"{plan.final_imbalance:.1%} ({stop})")
     else:
         print(f"even: imbalance {plan.final_imbalance:.1%}")
@@ -292,7 +300,7 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
     print(f"predicted latency {plan.predicted_latency:.1f} s (cloud aggregation {plan.cloud_aggregate:.1f} s)")
     if figures is not None:
         figures.wait()
-    print(f"wrote {out}" + ("" if figures is None else "".join(f", {p}" for p in drawn)))
+    print(f"wrote {out}" + "".join(f", {p}" for p in drawn))
     return 0
 
 
