@@ -34,7 +34,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "demo", help="the embedded default: synthetic scene, plan, hierarchy, evaluation, report",
         description="Makes the synthetic aerial scene in DIR/scene, plans it with System 2, runs the hierarchy "
-                    "(every role a Ray actor on a local Ray instance), evaluates, compares merge with aggregate and writes DIR/{report.md, metrics.json, "
+                    "(every role a Ray actor on a local Ray instance, or in this process with --executor local), evaluates, compares merge with aggregate and writes DIR/{report.md, metrics.json, "
                     "latency.json, plan.json, global.ply} with figures.")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--cameras", type=int, default=DEMO_CAMERAS, help=f"synthetic cameras, at least 16 (default {DEMO_CAMERAS})")

@@ -36,7 +36,8 @@ def detect_layout(root: Path) -> str:
     if root.is_file() and root.suffix == ".json":
         return "transforms"
     if not root.is_dir():
-        raise SceneError(root, "scene folder does not exist")
+        raise SceneError(root, "is a file, not a scene folder (or a transforms .json)" if root.exists()
+                         else "scene folder does not exist")
     if find_model_dir(root) is not None:
         return "colmap"
     if (root / "transforms.json").is_file():

@@ -208,7 +208,7 @@ def run_report_lines(ex: Any, outcome: Any, metrics: dict, latency: dict) -> lis
         "",
         f"- scene: `{cfg.scene}` ({len(ex.scene.cameras)} images, {len(ex.train_names)} train, "
         f"{len(ex.scene.test_cameras)} test, downscale {cfg.downscale:g})",
-        f"- system: `{cfg.system}`; planner: {cfg.planner}",
+        f"- system: `{Path(cfg.system).resolve()}`; planner: {cfg.planner}",
         (f"- device training: {tc.schedule().total} steps (iters {tc.iters} × steps_scaler {tc.steps_scaler:g})"
          if cfg.step_rule == "fixed" else
          f"- device training: {cfg.steps_per_image} steps per image × steps_scaler {cfg.steps_scaler:g} "
