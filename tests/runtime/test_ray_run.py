@@ -364,3 +364,26 @@ def test_role_failure_names_the_role_in_one_line() -> None:
     died = role_failure("cloud", ray.exceptions.ActorDiedError())
     assert isinstance(died, RunFailure) and str(died).startswith("cloud failed: its process died (Ray's ActorDiedError")
     assert "\n" not in str(died) and "OOM killer" not in str(died)
+
+
+def test_cluster_check_lists_every_role_with_its_node(ray_cluster, tiny_system: Path, tmp_path: Path) -> None:
+    """`radiant cluster check` against a running cluster (its own process: it connects and disconnects)."""
+    import os
+    import subprocess
+    import sys
+
+    def check(system: Path) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "radiant", "cluster", "check", "--system", str(system),
+                               "--address", ray_cluster.address], capture_output=True, text=True, timeout=120,
+                              env=os.environ.copy())
+
+    ok = check(tiny_system)
+    assert ok.returncode == 0, ok.stderr
+    assert "6 of 6 roles have a node" in ok.stdout  # the cloud, two edges, three devices
+    ghost = tmp_path / "ghost.yaml"
+    ghost.write_text(tiny_system.read_text().replace(
+        "      - {name: eb-d0, class: fast, uplink: 5.0e5}",
+        "      - {name: eb-d0, class: fast, uplink: 5.0e5}\n      - {name: ghost, class: fast, uplink: 5.0e5}"))
+    missing = check(ghost)
+    assert missing.returncode == 1 and "NO NODE" in missing.stdout and "missing: ghost" in missing.stdout
+    assert "radiant cluster: error: no node offers the resource of 1 role;" in missing.stderr

@@ -7,6 +7,8 @@ import argparse
 import json
 import sys
 
+from radiant._text import counted
+
 HELP = "Ray cluster for a system: the ray start line of each machine; which roles have a node"
 
 
@@ -53,7 +55,7 @@ def check_main(args: argparse.Namespace) -> int:
         print(f"{len(rows) - len(missing)} of {len(rows)} roles have a node"
               + (f"; missing: {', '.join(p.role for p in missing)}" if missing else ""))
     if missing:
-        print(f"radiant: error: no node offers the resource of {len(missing)} role(s); "
+        print(f"radiant cluster: error: no node offers the resource of {counted(len(missing), 'role')}; "
               "start them with the lines of `radiant cluster commands`", file=sys.stderr)
         return 1
     return 0
