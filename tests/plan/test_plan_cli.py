@@ -314,3 +314,13 @@ def test_plan_of_a_scene_plans_what_a_run_trains(tmp_path: Path, capsys) -> None
     assert len(planned("--all-cameras")) == n
     (scene / "split.json").write_text(json.dumps({"test": ["img_0001.png", "img_0002.png"]}))
     assert len(planned()) == n - 2 and "img_0001.png" not in planned()
+
+
+def test_a_final_imbalance_over_fewer_edges_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Four cameras at one point: one edge can have them, and the final 0 % is over it alone (it was
+    printed as if over all three, beside a history that ends at 100 %)."""
+    csv = tmp_path / "same.csv"
+    csv.write_text("name,x,y\na,1,2\nb,1,2\nc,1,2\nd,1,2\n")
+    assert main(["plan", "--scene", str(csv), "--system", "system1", "--out", str(tmp_path / "p.json"),
+                 "--no-figures"]) == 0
+    assert "-> 0.0% over the 1 edge given cameras" in capsys.readouterr().out

@@ -285,14 +285,16 @@ def _plan(args: argparse.Namespace, figures: FigureWorker | None) -> int:
     doc["system"] = str(resolve_system_path(args.system).resolve())
     doc["seed"] = args.seed
     write_json_atomic(out, doc)
+    # the final figure leaves out the edges given no camera (their 0 s is no completion time)
+    over = f" over the {counted(len(plan.edges) - len(plan.idle_edges), 'edge')} given cameras" if plan.idle_edges else ""
     if plan.planner == "radiant":
         cap = system.arp.max_iterations if args.max_iterations is None else args.max_iterations
         stop = ("converged" if plan.converged else "stopped at the cap" if plan.iterations >= cap
                 else f"stopped: no better plan in {PATIENCE} moves")
         print(f"ARP: {counted(plan.iterations, 'iteration')}, imbalance {plan.imbalance[0]:.1%} -> "
-              f"{plan.final_imbalance:.1%} ({stop})")
+              f"{plan.final_imbalance:.1%}{over} ({stop})")
     else:
-        print(f"even: imbalance {plan.final_imbalance:.1%}")
+        print(f"even: imbalance {plan.final_imbalance:.1%}{over}")
     for e in plan.edges:
         devs = ", ".join(f"{d.device} {len(d.cameras)}" for d in e.devices)
         print(f"  {e.edge}: {counted(len(e.cameras), 'camera')} ({devs}); predicted {e.times.total:.1f} s "
