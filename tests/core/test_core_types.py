@@ -37,6 +37,17 @@ def test_camera_center_and_scaling():
     np.testing.assert_allclose(half.viewmat, cam.viewmat)
 
 
+def test_camera_in_view_is_in_front_and_inside_the_image() -> None:
+    cam = make_camera("a.png", [0.0, 0.0, 10.0])  # looking at the origin down -z
+    pts = np.array([[0.0, 0.0, 0.0],  # on its axis, 10 in front
+                    [0.0, 0.0, 20.0],  # behind it
+                    [50.0, 0.0, 0.0],  # in front, far outside the image
+                    [3.2, 0.0, 0.0]])  # at the image's border (u = 32 + 100 * 3.2 / 10 = 64)
+    seen, z = cam.in_view(pts)
+    assert seen.tolist() == [True, False, False, True]
+    np.testing.assert_allclose(z[[0, 1]], [10.0, -10.0])
+
+
 @pytest.mark.parametrize("bad", ["nan", "size", "rot"])
 def test_camera_rejects_bad_input(bad):
     K = np.array([[100.0, 0, 32], [0, 100.0, 24], [0, 0, 1]])

@@ -71,11 +71,7 @@ def note_a_foreign_model(model: Any, scene: Any, model_path: Path) -> None:
     sample = means[np.random.default_rng(0).choice(len(means), min(len(means), 5000), replace=False)]
     seen = np.zeros(len(sample), dtype=bool)
     for cam in scene.cameras:
-        pc = sample @ cam.R.T + cam.t
-        z = pc[:, 2]
-        front = z > 1e-6
-        uv = pc[:, :2] / np.where(front, z, 1.0)[:, None] @ cam.K[:2, :2].T + cam.K[:2, 2]
-        seen |= front & (uv[:, 0] >= 0) & (uv[:, 0] <= cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] <= cam.height)
+        seen |= cam.in_view(sample)[0]
     share = float(seen.mean()) if len(seen) else 1.0
     if share < SEEN_SHARE:
         print(f"note: {share:.0%} of {model_path}'s Gaussians lie in view of any camera of {scene.root}: "

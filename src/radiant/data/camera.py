@@ -59,6 +59,16 @@ class Camera:
         """Viewing direction (camera +z) in world coordinates [3]."""
         return self.R[2].copy()
 
+    def in_view(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Which world points [N, 3] the camera sees (in front of it, projecting inside its image,
+        borders included) [N] bool, and their depths along its axis [N]."""
+        pc = np.asarray(points, dtype=np.float64) @ self.R.T + self.t
+        z = pc[:, 2]
+        front = z > 1e-9
+        uv = pc[:, :2] / np.where(front, z, 1.0)[:, None] @ self.K[:2, :2].T + self.K[:2, 2]
+        seen = front & (uv[:, 0] >= 0) & (uv[:, 0] <= self.width) & (uv[:, 1] >= 0) & (uv[:, 1] <= self.height)
+        return seen, z
+
     def scaled(self, factor: float) -> Camera:
         """This camera for an image resized by ``factor`` (0.25 = quarter size).
 

@@ -32,12 +32,8 @@ def _points_depth_range(cameras: Sequence[Camera], points: np.ndarray) -> tuple[
         return None
     depths: list[np.ndarray] = []
     for cam in cameras:
-        pc = points.astype(np.float64) @ cam.R.T + cam.t  # [P, 3] camera coordinates
-        z = pc[:, 2]
-        front = z > 1e-9
-        uv = pc[front, :2] / z[front, None] @ cam.K[:2, :2].T + cam.K[:2, 2]
-        inside = (uv[:, 0] >= 0) & (uv[:, 0] <= cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] <= cam.height)
-        depths.append(z[front][inside])
+        seen, z = cam.in_view(points)
+        depths.append(z[seen])
     all_depths = np.concatenate(depths)
     if all_depths.size < MIN_POINTS_FOR_DEPTH:
         return None
@@ -65,21 +61,12 @@ def _convergence_depth_range(cameras: Sequence[Camera]) -> tuple[float, float] |
         return None
     x = np.linalg.solve(A, b)
     d = np.array([float(cam.forward @ (x - cam.center)) for cam in cameras])
-    if np.any(d <= 0) or not all(_sees(cam, x) for cam in cameras):
+    if not all(bool(cam.in_view(x[None])[0][0]) for cam in cameras):  # (d > 0 included: in front)
         # axes that pass each other without meeting (an aerial survey's serpentine lines) have a
         # least-squares point too, off to the side of the cameras: 3.5-12.5 m deep on every pair of
         # neighbours of a survey flown 40-60 m above its ground, which no camera looks at
         return None
     return 0.5 * float(d.min()), 1.5 * float(d.max())
-
-
-def _sees(cam: Camera, x: np.ndarray) -> bool:
-    """Whether the world point ``x`` projects inside the camera's image, in front of it."""
-    pc = cam.R @ x + cam.t
-    if pc[2] <= 1e-9:
-        return False
-    u, v = (cam.K[:2, :2] @ (pc[:2] / pc[2])) + cam.K[:2, 2]
-    return bool(0.0 <= u <= cam.width and 0.0 <= v <= cam.height)
 
 
 def _spread_depth_range(cameras: Sequence[Camera]) -> tuple[float, float]:
