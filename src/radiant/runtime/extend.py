@@ -27,6 +27,7 @@ from radiant._text import counted
 from radiant.aggregate.regions import ground_height
 from radiant.aggregate.retrain import AggregationPart
 from radiant.aggregate.seam import fuse_at_seam, seam_margin
+from radiant.data.scene import Scene
 from radiant.gaussians import GaussianModel
 from radiant.runtime.config import RunConfig
 from radiant.runtime.evaluation import Evaluator, summarize
@@ -116,8 +117,6 @@ class ExtensionPipeline(Pipeline):
         (the old plan's ground frame), and, where the old run's scene is still there, where it stood
         in it. Names alone matched a survey of another world, whose "old" cameras then scored the
         old model against other images."""
-        from radiant.data import load_scene
-
         cfg = self.cfg
         names = sorted(old_cams)
         xy = self.scene.ground_xy(self.scene.select(names))
@@ -134,18 +133,28 @@ class ExtensionPipeline(Pipeline):
                 raise ExtensionError(f"{cfg.scene}: camera {name} of the old run stands outside the region "
                                      f"{r['edge']} that held it ({int(outside.sum())} such): not an extension of "
                                      f"the scene of {self.run_dir}")
-        old_scene = self.old_plan.get("scene")
-        if old_scene and Path(old_scene).is_dir() and Path(old_scene).resolve() != Path(cfg.scene).resolve():
-            try:
-                base = load_scene(old_scene)
-            except ValueError:
-                return  # the old scene changed since the run; the regions' check above still holds
-            if set(names) <= set(base.names):
-                moved = np.linalg.norm(base.ground_xy(base.select(names)) - xy, axis=1)
-                if moved.max() > 1e-3 * diagonal:  # (the same cameras: equal up to rounding)
-                    name = names[int(np.argmax(moved))]
-                    raise ExtensionError(f"{cfg.scene}: camera {name} of the old run stands {moved.max():.3g} "
-                                         f"from where it stood in the old run's scene {old_scene}: not its extension")
+        base = self.old_scene()
+        if base is not None and set(names) <= set(base.names):
+            moved = np.linalg.norm(base.ground_xy(base.select(names)) - xy, axis=1)
+            if moved.max() > 1e-3 * diagonal:  # (the same cameras: equal up to rounding)
+                name = names[int(np.argmax(moved))]
+                raise ExtensionError(f"{cfg.scene}: camera {name} of the old run stands {moved.max():.3g} "
+                                     f"from where it stood in the old run's scene {base.root}: not its extension")
+
+    def old_scene(self) -> Scene | None:
+        """The old run's scene (its plan's ``scene``), read once, where it is still on disk, readable
+        and another folder than the extension's; None otherwise (nothing to compare with)."""
+        if not hasattr(self, "_old_scene"):
+            from radiant.data import load_scene
+
+            path = self.old_plan.get("scene")
+            self._old_scene: Scene | None = None
+            if path and Path(path).is_dir() and Path(path).resolve() != Path(self.cfg.scene).resolve():
+                try:
+                    self._old_scene = load_scene(path)
+                except ValueError:
+                    pass  # the old scene changed since the run; the regions' check still holds
+        return self._old_scene
 
     def check_old_test_views(self) -> None:
         """The old run's test views (its metrics.json) are in the extension scene, still held out,
@@ -153,7 +162,6 @@ class ExtensionPipeline(Pipeline):
         "before" and "after" are scored on them, and another image under the same name would
         report the old model worse (or better) than its run measured it, without a word. (The old
         training images are not read: the old model is kept, and the cloud touches no image.)"""
-        from radiant.data import load_scene
         from radiant.data.images import ImageLoader
 
         path = self.run_dir / "metrics.json"
@@ -173,14 +181,10 @@ class ExtensionPipeline(Pipeline):
             raise ExtensionError(f"{cfg.scene}: {counted(len(trained), 'test view')} of the old run "
                                  f"({', '.join(trained[:3])}) {'is a training view' if len(trained) == 1 else 'are training views'} "
                                  "here: an extension keeps the old run's split")
-        old_scene = self.old_plan.get("scene")
-        if not old_scene or not Path(old_scene).is_dir() or Path(old_scene).resolve() == Path(cfg.scene).resolve():
+        old_scene = self.old_scene()
+        if old_scene is None:
             return
-        try:
-            base = ImageLoader(load_scene(old_scene))
-        except ValueError:
-            return  # the old scene changed since the run: nothing to compare with
-        here = ImageLoader(self.scene)
+        base, here = ImageLoader(old_scene), ImageLoader(self.scene)
         for name in names:
             try:
                 same = np.array_equal(base.load(name), here.load(name))
@@ -188,7 +192,7 @@ class ExtensionPipeline(Pipeline):
                 continue  # an image the old scene no longer has (the new one's is read as usual)
             if not same:
                 raise ExtensionError(f"{cfg.scene}: image {name} (a test view of the old run) differs from the "
-                                     f"old run's scene {old_scene}: the old area would be scored against other "
+                                     f"old run's scene {old_scene.root}: the old area would be scored against other "
                                      "images")
 
     def clip_new_regions(self) -> None:
