@@ -145,12 +145,17 @@ def placements(system: System, nodes: Sequence[Mapping[str, Any]]) -> list[Place
             for role, (tier, r) in system_roles(system).items()]
 
 
+def node_cpus(nodes: Sequence[Mapping[str, Any]]) -> dict[str, float]:
+    """The CPUs of each alive node (``ray.nodes()`` entries), by node id."""
+    return {str(n.get("NodeID", "?")): float((n.get("Resources") or {}).get("CPU", 0.0)) for n in nodes
+            if n.get("Alive", True)}
+
+
 def too_few_cpus(found: Sequence[Placement], nodes: Sequence[Mapping[str, Any]],
                  threads: Mapping[str, int]) -> list[str]:
     """The devices (of the placements ``found``) none of whose nodes has the CPUs it reserves
     (``threads``: a device actor holds its training threads' CPUs), each said with what its nodes offer."""
-    cpus = {str(n.get("NodeID", "?")): float((n.get("Resources") or {}).get("CPU", 0.0)) for n in nodes
-            if n.get("Alive", True)}
+    cpus = node_cpus(nodes)
     out = []
     for p in found:
         need = threads.get(p.role)
@@ -169,24 +174,22 @@ class NodeWatch:
     hung (a device node stopped mid-run: 3 min of silence)."""
 
     def __init__(self, system: System) -> None:
-        self.roles = system_roles(system)
+        self.system = system
         self.lost: set[str] = set()
 
     def check(self, nodes: Sequence[Mapping[str, Any]], busy: set[str]) -> list[str]:
         """The lines to log for ``nodes`` (``ray.nodes()``) and the roles ``busy`` with a call."""
-        offered = {k for n in nodes if n.get("Alive", True) for k, v in (n.get("Resources") or {}).items() if v >= 1}
         lines = []
-        for role in sorted(busy):
-            if role not in self.roles:
+        for p in placements(self.system, nodes):
+            if p.role not in busy:
                 continue
-            resource = self.roles[role][1]
-            if resource not in offered and role not in self.lost:
-                self.lost.add(role)
-                lines.append(f"{role}: no node of the cluster offers {resource} now (its node left); the run waits "
-                             "for one to join (Ctrl-C stops it; the same command again continues it)")
-            elif resource in offered and role in self.lost:
-                self.lost.discard(role)
-                lines.append(f"{role}: a node offering {resource} joined; the run goes on")
+            if not p.nodes and p.role not in self.lost:
+                self.lost.add(p.role)
+                lines.append(f"{p.role}: no node of the cluster offers {p.resource} now (its node left); the run "
+                             "waits for one to join (Ctrl-C stops it; the same command again continues it)")
+            elif p.nodes and p.role in self.lost:
+                self.lost.discard(p.role)
+                lines.append(f"{p.role}: a node offering {p.resource} joined; the run goes on")
         return lines
 
 
@@ -201,8 +204,7 @@ def fusion_leases(found: Sequence[Placement], nodes: Sequence[Mapping[str, Any]]
     beside the devices the machine's CPUs admitted: more processes than cores, whose CPU times, the
     emulated times, count each other's cache evictions (docs/plan.md, round sixteen). An edge on a
     machine of its own (a real deployment, or a node of no CPUs) computes alone and holds nothing."""
-    cpus = {str(n.get("NodeID", "?")): float((n.get("Resources") or {}).get("CPU", 0.0)) for n in nodes
-            if n.get("Alive", True)}
+    cpus = node_cpus(nodes)
     device_nodes = {nid for p in found if p.tier == "device" for nid in p.nodes}
     leases: dict[str, int] = {}
     for p in found:

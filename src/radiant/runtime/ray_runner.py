@@ -179,7 +179,7 @@ class RayRunner:
         self._leases: dict[str, int] = {}  # edge -> the CPUs it holds while it fuses (cluster.fusion_leases)
 
     # ------------------------------------------------------------------ start
-    def _init_ray(self, setup: RoleSetup) -> None:
+    def _init_ray(self, system: System) -> None:
         import ray
 
         if ray.is_initialized():
@@ -189,7 +189,7 @@ class RayRunner:
             with kept_sigterm_handler():
                 ray.init(address=self.cfg.address, include_dashboard=False, log_to_driver=False)
             return
-        needed = {r: 1.0 for _, r in system_roles(setup.cloud.system).values()}
+        needed = {r: 1.0 for _, r in system_roles(system).values()}
         # address "local": a new instance of this run's own, where ray.init() without an address joins
         # the last cluster started on this machine (a `ray start --head` of the user's, read from
         # /tmp/ray/ray_current_cluster, or RAY_ADDRESS) and then refuses num_cpus
@@ -211,10 +211,7 @@ class RayRunner:
 
         if not self.cfg.address:
             return
-        probe_head(self.cfg.address)
-        if not ray.is_initialized():
-            with kept_sigterm_handler():
-                ray.init(address=self.cfg.address, include_dashboard=False, log_to_driver=False)
+        self._init_ray(system)
         threads = int(role_threads(self.cfg) or 1)
         self._placed(system, ray.nodes(), {d.name: threads for e in system.edges for d in e.devices})
 
@@ -237,7 +234,7 @@ class RayRunner:
         import ray
 
         self.transport = transport
-        self._init_ray(setup)
+        self._init_ray(setup.cloud.system)
         nodes = ray.nodes()
         threads = {name: int(cfg.train.num_threads or 1) for name, cfg in setup.devices.items()}
         found = self._placed(setup.cloud.system, nodes, threads)
