@@ -51,6 +51,10 @@ def test_config_docs_cover_every_field_and_bad_values_are_errors() -> None:
     with pytest.raises(ValueError, match="steps_scaler"):
         TrainConfig(steps_scaler=0)
     assert TrainConfig(background="0.5,0.25,1").background == (0.5, 0.25, 1.0)
+    from radiant.train.config import background_rgb
+
+    assert background_rgb("White") == (1.0, 1.0, 1.0) and background_rgb([0, 0, 0]) == background_rgb("black")
+    assert background_rgb("random") is None and background_rgb("0.5,0.25,1") == (0.5, 0.25, 1.0)
     with pytest.raises(ValueError, match="densify must be true or false"):
         TrainConfig(densify="False")  # type: ignore[arg-type]  # a truthy string is not a flag
     with pytest.raises(ValueError, match=r"seed must be >= 0, got -1"):  # (numpy's own: "expected non-negative")

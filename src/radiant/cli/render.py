@@ -74,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     from radiant.cli.eval import split_cameras
     from radiant.data import ImageLoader, load_scene
     from radiant.gaussians.ply import load_ply
-    from radiant.train import iter_renders, parse_background, set_threads, to_uint8
+    from radiant.train import iter_renders, set_threads, to_uint8
+    from radiant.train.config import background_rgb
 
     if (why := threads_problem(args.threads)) is not None:
         raise ValueError(f"--threads {why}")
@@ -84,12 +85,10 @@ def run(args: argparse.Namespace) -> int:
     if args.background.strip().lower() == "scene":
         background = tuple(scene.background)
     else:
-        bg = parse_background(args.background)
-        if isinstance(bg, str):
-            if bg == "random":
-                raise ValueError("--background: render needs a fixed colour (black, white or r,g,b)")
-            bg = (0.0, 0.0, 0.0) if bg == "black" else (1.0, 1.0, 1.0)
-        background = bg
+        rgb = background_rgb(args.background)
+        if rgb is None:
+            raise ValueError("--background: render needs a fixed colour (black, white or r,g,b)")
+        background = rgb
     model = load_ply(args.model)
     if len(model) == 0:
         raise ValueError(f"{args.model}: the model has no Gaussians: nothing to render")

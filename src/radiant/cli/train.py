@@ -21,7 +21,7 @@ import numpy as np
 from radiant._atomic import write_json_atomic  # also used by eval and render
 from radiant.cli._lists import names as name_list
 from radiant.cli.eval import check_downscaled_size
-from radiant.train.config import Background, TrainConfig, field_docs, parse_background
+from radiant.train.config import Background, TrainConfig, background_rgb, field_docs, parse_background
 
 INIT_METHODS = ("sparse", "sfm", "random")  # radiant.train.job.INIT_KINDS (not imported: it pulls in torch)
 # Options spelled differently from their TrainConfig field, or given by hand below.
@@ -156,21 +156,14 @@ def _resume_config(args: argparse.Namespace, ckpt: dict[str, Any], resumed: Path
 
 def _same_setting(name: str, given: Any, saved: Any) -> bool:
     """``given == saved``, colours compared as colours (``black`` is ``0,0,0``)."""
-    if name == "background":
-        return _rgb(given) == _rgb(saved)
+    if name == "background":  # (random is None on both sides: equal)
+        return background_rgb(given) == background_rgb(saved)
     return bool(given == saved)
-
-
-def _rgb(background: Any) -> Any:
-    named = {"black": (0.0, 0.0, 0.0), "white": (1.0, 1.0, 1.0)}
-    value = parse_background(background)
-    return named.get(value, value) if isinstance(value, str) else tuple(float(x) for x in value)
 
 
 def _refuse_a_foreign_checkpoint(config: TrainConfig, resumed: Path | None) -> None:
     """ValueError where this run would write its checkpoints over another run's (the same command
     again without ``--resume`` replaced a checkpoint at step 2,000 with its own at step 600)."""
-    from radiant.train import CheckpointError, load_checkpoint
     from radiant.train.checkpoint import FILENAME
 
     if config.checkpoint_dir is None:
@@ -178,18 +171,24 @@ def _refuse_a_foreign_checkpoint(config: TrainConfig, resumed: Path | None) -> N
     target = Path(config.checkpoint_dir) / FILENAME
     if not target.exists() or (resumed is not None and target.resolve() == resumed.resolve()):
         return
-    try:
-        step = f" (step {int(load_checkpoint(target)['step']):,})"
-    except CheckpointError:
-        step = ""
+    step = "" if (at := _checkpoint_step(target)) is None else f" (step {at:,})"
     how = f"--resume {target} continues it" if resumed is None else "this run resumes another checkpoint"
     raise ValueError(f"{target}: a checkpoint of an earlier run is there{step}; {how}; to start again, remove it "
                      "or give another --checkpoint-dir")
 
 
+def _checkpoint_step(path: Path) -> int | None:
+    """The step of the checkpoint at ``path``, or None where it is no readable checkpoint."""
+    from radiant.train import CheckpointError, load_checkpoint
+
+    try:
+        return int(load_checkpoint(path)["step"])
+    except CheckpointError:
+        return None
+
+
 def interrupted_train_hint(args: argparse.Namespace) -> str:
     """What an interrupted ``radiant train`` leaves: the checkpoint it wrote, by path and step, or none."""
-    from radiant.train import CheckpointError, load_checkpoint
     from radiant.train.checkpoint import FILENAME
 
     folders = [Path(args.checkpoint_dir)] if args.checkpoint_dir else []
@@ -199,11 +198,8 @@ def interrupted_train_hint(args: argparse.Namespace) -> str:
     folders.append(args.out.with_suffix(".ckpt"))
     written = sorted((p for f in folders if (p := f / FILENAME).is_file()), key=lambda p: p.stat().st_mtime)
     for path in reversed(written):  # the newest: the one this run wrote last
-        try:
-            step = int(load_checkpoint(path)["step"])
-        except CheckpointError:
-            continue
-        return f"; --resume {path} continues from its step {step:,} (the same options, or none)"
+        if (step := _checkpoint_step(path)) is not None:
+            return f"; --resume {path} continues from its step {step:,} (the same options, or none)"
     return "; no checkpoint was written (--checkpoint-every N keeps one every N steps)"
 
 

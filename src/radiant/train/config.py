@@ -208,6 +208,16 @@ def parse_background(value: Background | list[float]) -> Background:
     return rgb  # type: ignore[return-value]
 
 
+def background_rgb(value: Background | list[float]) -> tuple[float, float, float] | None:
+    """The colour of a fixed background (:func:`parse_background`'s names as their colours), None
+    for ``random``."""
+    named = {"black": (0.0, 0.0, 0.0), "white": (1.0, 1.0, 1.0)}
+    bg = parse_background(value)
+    if isinstance(bg, str):
+        return named.get(bg)
+    return (float(bg[0]), float(bg[1]), float(bg[2]))
+
+
 @functools.cache
 def field_docs() -> dict[str, str]:
     """``{field name: docstring}`` of :class:`TrainConfig`, read from the attribute docstrings in its source."""
