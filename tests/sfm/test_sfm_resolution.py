@@ -24,6 +24,9 @@ def camera(w: int, h: int) -> Camera:
 
 def test_sfm_downscale_brings_the_long_side_to_the_limit_and_never_upscales() -> None:
     assert DEFAULT_MAX_IMAGE_SIZE == SfMOptions().max_image_size == 1600
+    from radiant.cli.train import SFM_MAX_SIZE  # written out there: the command's help imports no pycolmap
+
+    assert SFM_MAX_SIZE == DEFAULT_MAX_IMAGE_SIZE
     assert sfm_downscale([camera(4000, 3000)]) == pytest.approx(2.5)
     assert sfm_downscale([camera(3000, 4000), camera(1000, 800)], 1000) == pytest.approx(4.0)
     assert sfm_downscale([camera(320, 240)]) == 1.0

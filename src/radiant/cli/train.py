@@ -23,7 +23,12 @@ from radiant.cli._lists import names as name_list
 from radiant.cli.eval import check_downscaled_size
 from radiant.train.config import Background, TrainConfig, background_rgb, field_docs, parse_background
 
-INIT_METHODS = ("sparse", "sfm", "random")  # radiant.train.job.INIT_KINDS (not imported: it pulls in torch)
+INIT_METHODS = ("sparse", "sfm", "random")
+RANDOM_POINTS = 10_000
+"""--init random's points when --random-points is not given."""
+SFM_MAX_SIZE = 1600
+"""--init sfm's matching size when --sfm-max-size is not given (radiant.sfm.DEFAULT_MAX_IMAGE_SIZE, not
+imported: radiant.sfm pulls in pycolmap)."""  # radiant.train.job.INIT_KINDS (not imported: it pulls in torch)
 # Options spelled differently from their TrainConfig field, or given by hand below.
 _RENAMED = {"num_threads": "threads"}
 _BY_HAND = {"iters", "steps_scaler"}
@@ -94,14 +99,13 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--init", choices=INIT_METHODS, default=None,
                    help="initial points: the scene's sparse points, SfM on the selected images (radiant.sfm), or "
                         "random points in the camera frusta (default: sparse)")
-    p.add_argument("--random-points", type=int, default=None, metavar="N", help="points for --init random (default 10000)")
+    p.add_argument("--random-points", type=int, default=None, metavar="N", help=f"points for --init random (default {RANDOM_POINTS})")
     p.add_argument("--resume", type=Path, default=None, metavar="CKPT",
                    help="continue the run saved in this checkpoint (file or folder); options are taken from it")
     p.add_argument("--downscale", type=float, default=1.0, metavar="F", help="load images at 1/F size (default 1)")
-    # radiant.sfm.DEFAULT_MAX_IMAGE_SIZE (not imported: radiant.sfm pulls in pycolmap)
     p.add_argument("--sfm-max-size", type=int, default=None, metavar="PX",
                    help="--init sfm: match features on the images at up to PX pixels on the long side, never above "
-                        "the original, whatever --downscale trains at (default 1600)")
+                        f"the original, whatever --downscale trains at (default {SFM_MAX_SIZE})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_config_options(p)
     p.set_defaults(func=run)
@@ -251,8 +255,8 @@ def run(args: argparse.Namespace) -> int:
         if args.init == "random" and args.random_points is not None and args.random_points <= 0:
             raise ValueError(f"--random-points must be positive, got {args.random_points}")
     _refuse_a_foreign_checkpoint(config, resumed)
-    random_points = 10_000 if args.random_points is None else args.random_points
-    sfm_max_size = 1600 if args.sfm_max_size is None else args.sfm_max_size  # radiant.sfm.DEFAULT_MAX_IMAGE_SIZE
+    random_points = RANDOM_POINTS if args.random_points is None else args.random_points
+    sfm_max_size = SFM_MAX_SIZE if args.sfm_max_size is None else args.sfm_max_size
     set_threads(config.num_threads)
 
     loader = ImageLoader(scene, downscale=args.downscale)
