@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from radiant.runtime import calibration, cost_measurement, fusion_timing
+from radiant.runtime import calibration, cost_measurement, fusion_timing, profile_document, profile_pricing
 from radiant.runtime import calibration_job as run_calibration_module
 from radiant.runtime.calibration_job import calibration_lanes, sfm_view
 from radiant.runtime.config import RunConfig, StepRule
@@ -115,7 +115,7 @@ def test_profile_predicts_a_held_out_count(tiny_scene: Path, tiny_system: Path, 
     job = calibration_job(tiny_scene, tiny_system, tmp_path, steps_per_image=25)
     pts = cost_measurement.measure_costs(job, [2, 4, 8])
     entry = fit_profile({k: v for k, v in pts.items() if k not in ("gaussians", "aggregate_epochs")},
-                        degrees=calibration.CALIBRATION_DEGREES)
+                        degrees=profile_document.CALIBRATION_DEGREES)
     k = np.linspace(0, 50, 101)
     for key in ("train_s", "init_s", "model_bytes", "aggregate_s"):
         assert np.all(np.diff(Polynomial.of(entry[key])(k)) >= 0), key  # monotone in k
@@ -165,19 +165,19 @@ def test_the_largest_count_times_the_cloud_on_its_threads(tiny_scene: Path, tiny
     pts = cost_measurement.measure_costs(job, [2, 4], log=logged.append)
     assert pts["aggregate_cloud_s"][0] == 0.0 and pts["aggregate_cloud_s"][1] > 0  # the largest count only
     assert "on the cloud's 2 threads" in logged[1] and "cloud's" not in logged[0]
-    factor = calibration.cloud_aggregate_factor(pts)
+    factor = profile_document.cloud_aggregate_factor(pts)
     assert factor == pytest.approx(pts["aggregate_cloud_s"][1] / pts["aggregate_s"][1])
-    assert calibration.cloud_aggregate_factor({**pts, "aggregate_cloud_s": [0.0, 0.0]}) == 1.0
-    assert calibration.cloud_aggregate_factor({k: v for k, v in pts.items() if k != "aggregate_cloud_s"}) == 1.0
+    assert profile_document.cloud_aggregate_factor({**pts, "aggregate_cloud_s": [0.0, 0.0]}) == 1.0
+    assert profile_document.cloud_aggregate_factor({k: v for k, v in pts.items() if k != "aggregate_cloud_s"}) == 1.0
     # CPU per thread on two threads is no less than half of one thread's: a timing below is noise
     fast = {**pts, "aggregate_cloud_s": [0.0, 0.1 * pts["aggregate_s"][1]]}
-    assert calibration.cloud_aggregate_factor(fast, 2) == 0.5
-    assert calibration.cloud_aggregate_factor(fast) == pytest.approx(0.1)  # (threads unknown: as measured)
+    assert profile_document.cloud_aggregate_factor(fast, 2) == 0.5
+    assert profile_document.cloud_aggregate_factor(fast) == pytest.approx(0.1)  # (threads unknown: as measured)
     # how the fusion grows with its model: the largest count's owned Gaussians (ownership against the
     # scene's other cameras keeps at most all of them), the second largest times an unseen Gaussian
     assert pts["owned_per_view"][0] == 0.0 and 0 < pts["owned_per_view"][1] <= pts["gaussians"][1] / 4
     assert pts["aggregate_step_per_gaussian_s"][1] == 0.0 and pts["aggregate_step_per_gaussian_s"][0] >= 0.0
-    growth = calibration.aggregate_growth(pts)
+    growth = profile_document.aggregate_growth(pts)
     assert growth is not None and growth["gaussians"] == pts["gaussians"][1]
 
 
@@ -191,7 +191,7 @@ def test_the_cloud_is_priced_on_its_own_threads(tiny_system: Path, tmp_path: Pat
               "aggregate_s": [0.01 * k for k in ks], "aggregate_cloud_s": [0.0, 0.06],
               "aggregate_epochs": [1.0] * 2}
     path, job = _profile_file(tmp_path, points), _profile_job()
-    system, _host, doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
+    system, _host, doc = profile_pricing.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     assert doc["cloud_aggregate_factor"] == pytest.approx(0.6)
     assert system.cloud.aggregate_s.at(20) == pytest.approx(0.6 * system.edges[0].aggregate_s.at(20))
 
@@ -209,16 +209,16 @@ def test_a_fusion_past_the_count_s_model_size_pays_per_gaussian(tiny_system: Pat
               "aggregate_s": [0.01 * k for k in ks], "owned_per_view": [0.0, 20.0],
               "aggregate_step_per_gaussian_s": [0.0, 1e-6], "aggregate_epochs": [1.0] * 2}
     path = tmp_path / "profile.json"
-    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    path.write_text(json.dumps(profile_document.profile_document(points, "key", {}, {}, 1.0)))
     job = SimpleNamespace(aggregation=SimpleNamespace(epochs=2), edge_mode="aggregate", cloud_mode="aggregate",
                           cloud_epochs=3, configuration={"step_rule": {"kind": "per_image"}})
-    system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
+    system, host, _doc = profile_pricing.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     per_view = 0.01  # the largest count's cost per view, one epoch
     assert system.edges[0].aggregate_s.at(40) == pytest.approx(2 * per_view * 40)  # 20 * 40 < 1000: no growth
     assert system.cloud.aggregate_s.at(200) == pytest.approx(3 * per_view * 200 + 3 * 200 * 1e-6 * (20 * 200 - 1000))
     points.pop("owned_per_view")
-    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
-    system, _host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
+    path.write_text(json.dumps(profile_document.profile_document(points, "key", {}, {}, 1.0)))
+    system, _host, _doc = profile_pricing.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     assert system.cloud.aggregate_s.at(200) == pytest.approx(3 * per_view * 200)  # not measured: per view only
 
 
@@ -495,12 +495,12 @@ def test_calibration_runs_sfm_at_the_devices_sfm_size(tiny_scene: Path, tiny_sys
 def _profile_file(tmp_path: Path, points: dict) -> Path:
     """A profiles.json of the calibration points ``points``, as a run's calibration writes it."""
     path = tmp_path / "profile.json"
-    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    path.write_text(json.dumps(profile_document.profile_document(points, "key", {}, {}, 1.0)))
     return path
 
 
 def _profile_job() -> Any:
-    """What :func:`calibration.apply_profile` reads of a calibration job: one epoch, the per-image rule."""
+    """What :func:`profile_pricing.apply_profile` reads of a calibration job: one epoch, the per-image rule."""
     from types import SimpleNamespace
 
     return SimpleNamespace(aggregation=SimpleNamespace(epochs=1), edge_mode="aggregate", cloud_mode="aggregate",
@@ -523,7 +523,7 @@ def test_a_count_too_small_to_triangulate_sets_the_least_training_time(tiny_syst
               "init_s": [0.1 * k for k in ks], "model_bytes": [1e4 * k for k in ks], "gaussians": [40.0 * k for k in ks],
               "aggregate_s": [0.1 * k for k in ks], "aggregate_epochs": [1.0] * 4, "sfm": sfm}
     path, job = _profile_file(tmp_path, points), _profile_job()
-    system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
+    system, host, _doc = profile_pricing.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     assert host.train_s.at(6) == pytest.approx(30.0, rel=1e-6)  # the fit, unchanged where it is larger
     if floored:
         assert host.train_s.at(1) == pytest.approx(16.0) and host.train_s.at(2) == pytest.approx(16.0)
@@ -565,10 +565,10 @@ def test_calibrated_costs_grow_linearly_past_the_measured_counts(tiny_system: Pa
                             "between": [400.0, 800.0, 1600.0 * 2 ** 0.5]}[density],
               "aggregate_s": [0.01 * k * k for k in ks], "aggregate_epochs": [2.0] * 3}
     path = tmp_path / "profile.json"
-    path.write_text(json.dumps(calibration.profile_document(points, "key", {}, {}, 1.0)))
+    path.write_text(json.dumps(profile_document.profile_document(points, "key", {}, {}, 1.0)))
     job = SimpleNamespace(aggregation=SimpleNamespace(epochs=4), edge_mode="aggregate", cloud_mode="aggregate",
                           cloud_epochs=2, configuration={"step_rule": {"kind": rule}})
-    system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
+    system, host, _doc = profile_pricing.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     cloud, edge = system.cloud.aggregate_s, system.edges[0].aggregate_s
     assert host.aggregate_s is not None
     fitted = host.aggregate_s
@@ -666,10 +666,10 @@ def test_a_calibrated_profile_of_a_wrong_shape_names_the_key(tmp_path: Path, cha
            "classes": {"host": {"points": {"k": [2.0, 4.0], "train_s": [1.0, 2.0], "gaussians": [10.0, 30.0]},
                                 "excluded_fallback": {"k": [], "train_s": []}, "fit_error": {"train_s": {"max": 0.1}}}}}
     path = tmp_path / "p.json"
-    calibration.check_calibrated_fields(doc, path)  # well formed
+    profile_document.check_calibrated_fields(doc, path)  # well formed
     change(doc)
     with pytest.raises(ValueError, match=rf"^{re.escape(str(path))}: {message}"):
-        calibration.check_calibrated_fields(doc, path)
+        profile_document.check_calibrated_fields(doc, path)
 
 
 @pytest.mark.parametrize("fallback_k", [1.0, 4.0])
@@ -689,7 +689,7 @@ def test_a_one_image_job_is_priced_with_the_initialisation_its_fallback_measured
               "model_bytes": [1e4 * k for k in ks], "gaussians": [40.0 * k for k in ks],
               "aggregate_s": [0.1 * k for k in ks], "aggregate_epochs": [1.0] * 4, "sfm": sfm}
     path, job = _profile_file(tmp_path, points), _profile_job()
-    system, host, _doc = calibration.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
+    system, host, _doc = profile_pricing.apply_profile(load_system(tiny_system), path, job)  # type: ignore[arg-type]
     assert host.init_s.at(2) == pytest.approx(1.4, rel=1e-3) and host.init_s.at(6) == pytest.approx(2.2, rel=1e-3)
     device = system.edges[0].devices[1]  # the derived class, at half the speed
     if fallback_k < 2:

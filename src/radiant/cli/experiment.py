@@ -46,7 +46,7 @@ def check_experiment_folder(out: str, profile: str) -> None:
         if not Path(profile).is_file():
             raise ValueError(f"--profile {profile}: no such profiles file (or give calibrate or assumed)")
         from radiant.plan import load_profiles
-        from radiant.runtime.calibration import check_calibrated_fields
+        from radiant.runtime.profile_document import check_calibrated_fields
 
         check_calibrated_fields(load_profiles(profile).document, Path(profile))  # now, not after a baseline
 

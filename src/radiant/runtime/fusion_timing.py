@@ -43,7 +43,7 @@ def owned_per_view(model: Any, cameras: Sequence[Camera], others: Sequence[Camer
     cameras (a part holding their footprints), per camera of the count.
 
     A fusion's step renders one view, whose cost is bounded once a part is wider than a view's
-    footprint (the per-view price, :func:`radiant.runtime.calibration._aggregate`), and also pays
+    footprint (the per-view price, :func:`radiant.runtime.profile_pricing._aggregate`), and also pays
     for every Gaussian of its model; a fused model holds about the *owned* Gaussians of its views,
     since where two parts' cameras see the same ground only one part's are kept
     (:mod:`radiant.aggregate.ownership`)."""
