@@ -1,10 +1,9 @@
 """The Ray runner: every device, edge and the cloud as a Ray actor on the node that offers its resource.
 
-:class:`RoleActor` is a thin shell: it builds the plain role of ``runtime.roles`` from its config,
-decodes message arguments, calls the role's method and encodes message results. No role logic
-lives here. Placement is by custom resources, one unit each, named exactly
-``radiant:cloud``, ``radiant:edge:<edge name>`` and ``radiant:device:<device name>`` (the names
-of the system file). A call returns a Ray object reference; references are passed to further calls
+:class:`~radiant.runtime.role_actor.RoleActor` is a thin shell over the plain role of
+``runtime.roles`` (no role logic lives in either module). Placement is by custom resources, one
+unit each, named exactly ``radiant:cloud``, ``radiant:edge:<edge name>`` and
+``radiant:device:<device name>`` (the names of the system file). A call returns a Ray object reference; references are passed to further calls
 directly, so Ray starts each call when its inputs exist and moves models between nodes as Ray
 objects. The driver records every cross-tier message in the one transport when it arrives.
 
@@ -41,14 +40,14 @@ from radiant.runtime.cluster import (
     system_roles,
     too_few_cpus,
 )
-from radiant.runtime.codec import MAGIC
 from radiant.runtime.config import RunConfig
-from radiant.runtime.messages import Message, PlanAnswer, RegionAssignment, RegionPlan, decode_message
+from radiant.runtime.messages import Message, RegionAssignment, RegionPlan
 from radiant.runtime.pipeline import Log
-from radiant.runtime.roles import Cloud, Device, Edge, EdgeOracle, Initializer
+from radiant.runtime.role_actor import RoleActor, wire_in, wire_out
+from radiant.runtime.roles import Initializer
 from radiant.runtime.runner import Handle, RoleSetup
 from radiant.runtime.settings import role_threads
-from radiant.runtime.transport import Link, Sent, Transport
+from radiant.runtime.transport import Sent, Transport
 
 LOOPBACK = "127.0.0.1"
 # A local Ray instance must listen on loopback only. ray.init() resolves a node IP of 127.0.0.1 to
@@ -56,72 +55,6 @@ LOOPBACK = "127.0.0.1"
 # one; this is the switch, read when ray is first imported (workers inherit it).
 LOCAL_ONLY_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
 
-
-def _wire_in(value: Any) -> Any:
-    if isinstance(value, bytes | bytearray) and bytes(value[: len(MAGIC)]) == MAGIC:
-        return decode_message(value)
-    return value
-
-
-def _wire_out(value: Any) -> Any:
-    if isinstance(value, Message):
-        return value.encode()
-    if isinstance(value, list | tuple) and value and all(isinstance(v, Message) for v in value):
-        return [v.encode() for v in value]
-    return value
-
-
-class RoleActor:
-    """The shell around one role (see module docstring)."""
-
-    def __init__(self, tier: str, config: Any, initializer: Initializer | None = None) -> None:
-        import ray
-
-        self.role: Device | Edge | Cloud
-        if tier == "device":
-            self.role = Device(config, initializer=initializer)
-        elif tier == "edge":
-            self.role = Edge(config)
-        else:
-            self.role = Cloud(config)
-        self.role.prepare()  # each actor is a process of its own: warm before its first task
-        self.role.node_id = ray.get_runtime_context().get_node_id()
-
-    def node(self) -> str:
-        return self.role.node_id
-
-    def pid(self) -> int:
-        return os.getpid()
-
-    def call(self, method: str, *args: Any) -> Any:
-        return _wire_out(getattr(self.role, method)(*[_wire_in(a) for a in args]))
-
-    def call_holding(self, cpus: int, method: str, *args: Any) -> Any:
-        """:meth:`call` holding ``cpus`` CPUs of this actor's node (``radiant._cpu_lease``)."""
-        from radiant._cpu_lease import cpu_lease
-
-        with cpu_lease(cpus, self.role.node_id):
-            return self.call(method, *args)
-
-    def plan(self, camera_xy: np.ndarray, edges: Mapping[str, Any], nodes: Mapping[str, str],
-             links: Mapping[tuple[str, str], Link]) -> tuple[bytes, list[dict]]:
-        """The cloud plans, asking each edge actor through a transport; returns the plan and what was sent."""
-        import ray
-
-        transport = Transport(nodes, links)
-
-        def asker(edge: str):
-            def ask(q):
-                data = q.encode()
-                transport.carry("cloud", edge, data)
-                return transport.carry(edge, "cloud", ray.get(edges[edge].call.remote("answer", data)), PlanAnswer)
-            return ask
-
-        cloud = self.role
-        assert isinstance(cloud, Cloud)
-        oracles = [EdgeOracle(e.name, asker(e.name)) for e in cloud.config.system.edges]
-        plan = cloud.plan(camera_xy, oracles)
-        return plan.encode(), [s.as_dict() for s in transport.log]
 
 
 @contextmanager
@@ -321,7 +254,7 @@ class RayRunner:
         return RegionPlan.decode(data)
 
     def call(self, role: str, method: str, *args: Handle) -> Handle:
-        wired = [_wire_out(a) for a in args]
+        wired = [wire_out(a) for a in args]
         if method == "fuse" and role in self._leases:  # an edge beside devices fuses on CPUs it holds
             ref = self.actors[role].call_holding.remote(self._leases[role], method, *wired)
         else:
@@ -389,8 +322,8 @@ class RayRunner:
         except ray.exceptions.RayError as exc:
             raise role_failure(self._role_of.get(handle.hex(), "a role"), exc) from None
         if isinstance(value, list):
-            return [_wire_in(v) for v in value]
-        return _wire_in(value)
+            return [wire_in(v) for v in value]
+        return wire_in(value)
 
     def error(self, handle: Handle) -> str | None:
         import ray
