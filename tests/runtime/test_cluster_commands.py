@@ -85,3 +85,15 @@ def test_a_role_whose_node_left_is_said_once_and_its_return_too() -> None:
     assert watch.check(gone, {device}) == []  # said once
     assert watch.check(gone, set()) == []  # a role with no unfinished call needs no node
     assert watch.check(there, {device}) == [f"{device}: a node offering radiant:device:{device} joined; the run goes on"]
+
+
+def test_the_run_line_names_the_system_file_as_the_head_reads_it(tmp_path, monkeypatch,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """A relative system path is printed resolved (the line is pasted on the head, in another folder);
+    a shipped system's name as given."""
+    (tmp_path / "sys.yaml").write_text(resolve_system_path("system1").read_text())
+    monkeypatch.chdir(tmp_path)
+    assert main(["cluster", "commands", "--system", "sys.yaml", "--head-ip", "10.0.0.1"]) == 0
+    assert f"radiant run --scene SCENE --system {tmp_path / 'sys.yaml'} --out RUNDIR" in capsys.readouterr().out
+    assert main(["cluster", "commands", "--system", "system1", "--head-ip", "10.0.0.1"]) == 0
+    assert "radiant run --scene SCENE --system system1 --out RUNDIR" in capsys.readouterr().out

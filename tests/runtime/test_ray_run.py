@@ -372,14 +372,21 @@ def test_cluster_check_lists_every_role_with_its_node(ray_cluster, tiny_system: 
     import subprocess
     import sys
 
-    def check(system: Path) -> subprocess.CompletedProcess:
+    def check(system: Path, *options: str) -> subprocess.CompletedProcess:
         return subprocess.run([sys.executable, "-m", "radiant", "cluster", "check", "--system", str(system),
-                               "--address", ray_cluster.address], capture_output=True, text=True, timeout=120,
-                              env=os.environ.copy())
+                               "--address", ray_cluster.address, *options], capture_output=True, text=True,
+                              timeout=120, env=os.environ.copy())
 
     ok = check(tiny_system)
     assert ok.returncode == 0, ok.stderr
     assert "6 of 6 roles have a node" in ok.stdout  # the cloud, two edges, three devices
+    assert "(1 CPU)" in ok.stdout  # the device nodes' CPUs (conftest.CLUSTER_NODES)
+    # two threads a device: the test cluster's device nodes offer one CPU each (as `radiant run
+    # --address --threads 2` refuses it before any work)
+    short = check(tiny_system, "--threads", "2")
+    assert short.returncode == 1 and "6 of 6 roles have a node" in short.stdout
+    assert "radiant cluster: error: 3 devices would wait forever for the CPUs of --threads 2:" in short.stderr
+    assert "ea-d0 needs 2, its node offers 1" in short.stderr
     ghost = tmp_path / "ghost.yaml"
     ghost.write_text(tiny_system.read_text().replace(
         "      - {name: eb-d0, class: fast, uplink: 5.0e5}",
