@@ -13,24 +13,24 @@ from render_scenes import pile_scene, random_scene
 from test_render_native import fwd_bwd
 from test_render_parity import check_parity
 
-from radiant.render import native
+from radiant.render import native_library
 
-pytestmark = pytest.mark.skipif(not native.is_available(), reason="native library not built")
+pytestmark = pytest.mark.skipif(not native_library.is_available(), reason="native library not built")
 
-AVAILABLE = native.available_isas() if native.is_available() else []
+AVAILABLE = native_library.available_isas() if native_library.is_available() else []
 
 
 @pytest.fixture
 def isa(request: pytest.FixtureRequest) -> object:
-    before = native.get_isa()
-    native.set_isa(request.param)
+    before = native_library.get_isa()
+    native_library.set_isa(request.param)
     yield request.param
-    native.set_isa(before)
+    native_library.set_isa(before)
 
 
 @pytest.mark.parametrize("isa", AVAILABLE, indirect=True)
 def test_parity_on_each_path(isa: str) -> None:
-    assert native.get_isa() == isa
+    assert native_library.get_isa() == isa
     check_parity(random_scene(90, n=600, C=2, width=45, height=37, sh_degree=2))
     check_parity(pile_scene(91, n=1500))
     check_parity(random_scene(92, n=300, C=2, width=37, height=21), render_mode="RGB+ED",
@@ -40,25 +40,25 @@ def test_parity_on_each_path(isa: str) -> None:
 @pytest.mark.parametrize("isa", AVAILABLE, indirect=True)
 def test_deterministic_across_thread_counts_on_each_path(isa: str) -> None:
     scene = random_scene(93, n=1500, C=2, width=70, height=50, sh_degree=1)
-    before = native.get_num_threads()
+    before = native_library.get_num_threads()
     try:
         outs = [fwd_bwd(scene, t) for t in (1, 2, 4)]
     finally:
-        native.set_num_threads(before)
+        native_library.set_num_threads(before)
     for a, b, c in zip(*outs, strict=True):
         assert torch.equal(a, b) and torch.equal(a, c)
 
 
 def test_paths_agree_to_rounding() -> None:
     scene = random_scene(94, n=800, C=1, width=48, height=40, sh_degree=3)
-    before = native.get_isa()
+    before = native_library.get_isa()
     outs = {}
     try:
         for name in AVAILABLE:
-            native.set_isa(name)
+            native_library.set_isa(name)
             outs[name] = fwd_bwd(scene, 1)
     finally:
-        native.set_isa(before)
+        native_library.set_isa(before)
     ref = outs[AVAILABLE[-1]]
     for name, out in outs.items():
         for a, b in zip(out, ref, strict=True):
@@ -67,20 +67,20 @@ def test_paths_agree_to_rounding() -> None:
 
 def test_default_is_the_best_path_and_bad_names_are_errors() -> None:
     assert AVAILABLE and AVAILABLE[-1] == "scalar"  # the portable path always runs
-    if os.environ.get(native.ISA_ENV) is None:
-        assert native.get_isa() == AVAILABLE[0]
+    if os.environ.get(native_library.ISA_ENV) is None:
+        assert native_library.get_isa() == AVAILABLE[0]
     with pytest.raises(ValueError, match="unknown instruction set"):
-        native.set_isa("sse9")
-    for name in set(native.ISAS) - set(AVAILABLE):
+        native_library.set_isa("sse9")
+    for name in set(native_library.ISAS) - set(AVAILABLE):
         with pytest.raises(ValueError, match="cannot run"):
-            native.set_isa(name)
+            native_library.set_isa(name)
 
 
 def test_environment_variable_forces_a_path() -> None:
-    code = "from radiant.render import native; print(native.get_isa())"
-    env = dict(os.environ, **{native.ISA_ENV: "scalar"})
+    code = "from radiant.render import native_library; print(native_library.get_isa())"
+    env = dict(os.environ, **{native_library.ISA_ENV: "scalar"})
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "scalar"
-    env[native.ISA_ENV] = "fast"
+    env[native_library.ISA_ENV] = "fast"
     bad = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
-    assert bad.returncode != 0 and native.ISA_ENV in bad.stderr and "unknown instruction set" in bad.stderr
+    assert bad.returncode != 0 and native_library.ISA_ENV in bad.stderr and "unknown instruction set" in bad.stderr

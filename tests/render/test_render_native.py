@@ -6,7 +6,7 @@ import pytest
 import torch
 from render_scenes import pile_scene, random_scene
 
-from radiant.render import get_num_threads, native, native_loss, rasterize, set_num_threads
+from radiant.render import get_num_threads, native, native_library, native_loss, rasterize, set_num_threads
 
 
 def fwd_bwd(scene: object, threads: int) -> list[torch.Tensor]:
@@ -46,11 +46,11 @@ def test_deterministic_across_thread_counts(make: object) -> None:
 
 
 def test_missing_library_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, tmp_path: object) -> None:
-    monkeypatch.setattr(native, "_lib", None)
-    monkeypatch.setattr(native, "LIB_PATH", tmp_path / "missing.so")  # type: ignore[operator]
+    monkeypatch.setattr(native_library, "_lib", None)
+    monkeypatch.setattr(native_library, "LIB_PATH", tmp_path / "missing.so")  # type: ignore[operator]
     with pytest.raises(RuntimeError, match="make native"):
-        native.library()
-    assert not native.is_available()
+        native_library.library()
+    assert not native_library.is_available()
 
 
 def test_stale_library_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, tmp_path: object) -> None:
@@ -61,11 +61,11 @@ def test_stale_library_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, tmp_pat
     src = tmp_path / "raster.cpp"  # type: ignore[operator]
     src.write_text("// newer")
     os.utime(lib, (1_000_000, 1_000_000))
-    monkeypatch.setattr(native, "_lib", None)
-    monkeypatch.setattr(native, "LIB_PATH", lib)
-    monkeypatch.setattr(native, "NATIVE_DIR", tmp_path)
+    monkeypatch.setattr(native_library, "_lib", None)
+    monkeypatch.setattr(native_library, "LIB_PATH", lib)
+    monkeypatch.setattr(native_library, "NATIVE_DIR", tmp_path)
     with pytest.raises(RuntimeError, match="older than its sources"):
-        native.library()
+        native_library.library()
 
 
 def test_bad_inputs_raise_value_error() -> None:

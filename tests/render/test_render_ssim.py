@@ -1,4 +1,4 @@
-"""Native fused SSIM (``radiant.render.native.fused_ssim``) against torch compositions."""
+"""Native fused SSIM (``radiant.render.native_loss.fused_ssim``) against torch compositions."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import torch
 
 from radiant.metrics.image import gaussian_window_1d
 from radiant.metrics.image import ssim as metrics_ssim
-from radiant.render import native, native_loss
+from radiant.render import native_library, native_loss
 
-pytestmark = pytest.mark.skipif(not native.is_available(), reason="native library not built")
+pytestmark = pytest.mark.skipif(not native_library.is_available(), reason="native library not built")
 
 C1, C2 = 0.01**2, 0.03**2
 
@@ -70,18 +70,18 @@ def test_fused_ssim_thread_count_independent() -> None:
     x = torch.rand(3, 40, 50, 3, generator=g)
     y = torch.rand(3, 40, 50, 3, generator=g)
     taps = gaussian_window_1d()
-    before = native.get_num_threads()
+    before = native_library.get_num_threads()
     outs = []
     try:
         for n in (1, 2, 4):
-            native.set_num_threads(n)
+            native_library.set_num_threads(n)
             xr = x.clone().requires_grad_()
             o = native_loss.fused_ssim(xr, y, taps, C1, C2, crop=0)
             o.sum().backward()
             assert xr.grad is not None
             outs.append((o.detach(), xr.grad))
     finally:
-        native.set_num_threads(before)
+        native_library.set_num_threads(before)
     for o, gr in outs[1:]:
         assert torch.equal(o, outs[0][0]) and torch.equal(gr, outs[0][1])
 

@@ -8,10 +8,10 @@ from collections.abc import Callable
 import pytest
 import torch
 
-from radiant.render import native
+from radiant.render import native_library
 from radiant.train.adam import CpuAdam, step_and_zero_grad
 
-pytestmark = pytest.mark.skipif(not native.is_available(), reason="native library not built")
+pytestmark = pytest.mark.skipif(not native_library.is_available(), reason="native library not built")
 
 SHAPES = {"means": (700, 3), "quats": (700, 4), "opacities": (700,), "shN": (700, 15, 3)}
 
@@ -42,14 +42,14 @@ def grads_at(step: int, g: torch.Generator) -> dict[str, torch.Tensor]:
 def on_each_thread_count(counts: tuple[int, ...], run: Callable[[], list[torch.Tensor]]) -> list[list[torch.Tensor]]:
     """``run()`` on each native thread count of ``counts`` (the count restored after); asserts every
     result is, bit for bit, the first's, and returns them."""
-    before = native.get_num_threads()
+    before = native_library.get_num_threads()
     outs = []
     try:
         for n in counts:
-            native.set_num_threads(n)
+            native_library.set_num_threads(n)
             outs.append(run())
     finally:
-        native.set_num_threads(before)
+        native_library.set_num_threads(before)
     for o in outs[1:]:
         assert all(torch.equal(a, b) for a, b in zip(o, outs[0], strict=True))
     return outs

@@ -1,8 +1,8 @@
-"""Binding of the native C++ rasterizer (``_native/libradiant_raster.so``) to torch autograd.
+"""Binding of the native C++ rasterizer's ops to torch autograd (the library:
+:mod:`radiant.render.native_library`).
 
-The library is a plain C ABI loaded with ctypes; tensors are passed as contiguous
-float32 (int32 for radii) CPU buffers.  Two private autograd functions mirror gsplat's
-split, so the gradient reaches ``means2d`` (and ``info["means2d"].grad``):
+Two private autograd functions mirror gsplat's split, so the gradient reaches ``means2d`` (and
+``info["means2d"].grad``):
 
 * ``_Project``: means, quats, scales (+ opacities, viewmats, Ks) -> radii, means2d,
   depths, conics; hand-written backward to means, quats and scales.
@@ -10,178 +10,18 @@ split, so the gradient reaches ``means2d`` (and ``info["means2d"].grad``):
   alpha; hand-written backward walking each pixel's list in reverse from the saved
   final transmittance.
 
-A missing, stale or unloadable library is a ``RuntimeError`` that says to run
-``make native``; there is no fall-back.
-
-The tile kernels exist for AVX-512, AVX2 and plain scalar code; the library runs the best one
-this CPU supports.  ``RADIANT_RASTER_ISA`` (``avx512``, ``avx2`` or ``scalar``), read when the
-library is loaded, or ``set_isa`` forces one (a ``RuntimeError`` / ``ValueError`` if the CPU
-cannot run it).
+and ``_SphericalHarmonics`` evaluates the view-dependent colours. Their torch equivalents are
+:mod:`radiant.render.reference`.
 """
 
 from __future__ import annotations
 
-import ctypes
-import os
-import threading
-from pathlib import Path
 from typing import Any
 
 import torch
 from torch import Tensor
 
-NATIVE_DIR = Path(__file__).resolve().parent / "_native"
-LIB_PATH = NATIVE_DIR / "libradiant_raster.so"
-ABI_VERSION = 5
-ISAS = ("avx512", "avx2", "scalar")
-ISA_ENV = "RADIANT_RASTER_ISA"
-
-_lib: ctypes.CDLL | None = None
-_lib_lock = threading.Lock()
-
-_f: Any = ctypes.c_float
-_i: Any = ctypes.c_int
-_p: Any = ctypes.c_void_p
-
-
-def _load() -> ctypes.CDLL:
-    global _lib
-    if _lib is not None:
-        return _lib
-    with _lib_lock:
-        if _lib is not None:
-            return _lib
-        if not LIB_PATH.exists():
-            raise RuntimeError(
-                f"native rasterizer library {LIB_PATH} is missing: build it with `make native` "
-                "in the repository root (needs g++ with OpenMP)"
-            )
-        sources = [*NATIVE_DIR.glob("*.cpp"), *NATIVE_DIR.glob("*.h")]
-        newest_src = max((p.stat().st_mtime for p in sources), default=0.0)
-        if newest_src > LIB_PATH.stat().st_mtime:
-            raise RuntimeError(
-                f"native rasterizer library {LIB_PATH} is older than its sources: rebuild it with "
-                "`make native` in the repository root"
-            )
-        try:
-            lib = ctypes.CDLL(str(LIB_PATH))
-        except OSError as err:
-            raise RuntimeError(
-                f"cannot load native rasterizer {LIB_PATH} ({err}); rebuild it with `make native`"
-            ) from err
-        if lib.rd_abi_version() != ABI_VERSION:
-            raise RuntimeError(f"native rasterizer {LIB_PATH} has the wrong ABI; rebuild with `make native`")
-        lib.rd_set_num_threads.argtypes = [_i]
-        lib.rd_get_num_threads.restype = _i
-        lib.rd_set_isa.argtypes = [ctypes.c_char_p]
-        lib.rd_set_isa.restype = _i
-        lib.rd_get_isa.restype = ctypes.c_char_p
-        lib.rd_isa_supported.argtypes = [ctypes.c_char_p]
-        lib.rd_isa_supported.restype = _i
-        lib.rd_project_fwd.argtypes = [_i, _i] + [_p] * 6 + [_i, _i, _f, _f, _f, _f] + [_p] * 4
-        lib.rd_project_bwd.argtypes = [_i, _i] + [_p] * 5 + [_i, _i, _f] + [_p] * 7
-        lib.rd_raster_fwd.argtypes = [_i, _i, _i, _i, _i] + [_p] * 9
-        lib.rd_raster_fwd.restype = _p
-        lib.rd_raster_bwd.argtypes = [_p] * 9
-        lib.rd_raster_bwd.restype = _i
-        lib.rd_sh_fwd.argtypes = [_i] * 5 + [_p] * 6
-        lib.rd_sh_bwd.argtypes = [_i] * 5 + [_p] * 9
-        lib.rd_visible_rows.argtypes = [_i, _i, _p, _p]
-        lib.rd_visible_rows.restype = _i
-        lib.rd_blur_sep.argtypes = [_i, _i, _i, _i] + [_p] * 3
-        lib.rd_l1_ssim_fwd.argtypes = [_i] * 5 + [_p] * 3 + [_f, _f, _i] + [_p] * 3
-        lib.rd_l1_ssim_fwd.restype = _i
-        lib.rd_l1_ssim_bwd.argtypes = [_i] * 4 + [_p] * 6
-        lib.rd_ctx_free.argtypes = [_p]
-        lib.rd_ctx_n_isect.argtypes = [_p]
-        lib.rd_ctx_n_isect.restype = ctypes.c_int64
-        lib.rd_ctx_n_blends.argtypes = [_p]
-        lib.rd_ctx_n_blends.restype = ctypes.c_int64
-        forced = os.environ.get(ISA_ENV)
-        if forced:
-            try:
-                _select_isa(lib, forced)
-            except ValueError as err:
-                raise RuntimeError(f"{ISA_ENV}={forced!r}: {err}") from err
-        _lib = lib
-        return lib
-
-
-def _select_isa(lib: ctypes.CDLL, name: str) -> None:
-    rc = lib.rd_set_isa(name.encode())
-    if rc == 1:
-        raise ValueError(f"unknown instruction set {name!r}; choose one of {', '.join(ISAS)}")
-    if rc == 2:
-        have = [isa for isa in ISAS if lib.rd_isa_supported(isa.encode()) == 1]
-        raise ValueError(f"this CPU cannot run the {name} kernels (it runs: {', '.join(have)})")
-
-
-def library() -> ctypes.CDLL:
-    """The loaded native library (``RuntimeError`` if it is missing or stale), for modules that
-    bind more of its functions (``radiant.train.adam``)."""
-    return _load()
-
-
-def is_available() -> bool:
-    """Whether the native library is built and loadable."""
-    try:
-        _load()
-    except RuntimeError:
-        return False
-    return True
-
-
-def set_num_threads(n: int) -> None:
-    """Number of OpenMP threads the native kernel uses (results do not depend on it)."""
-    if n < 1:
-        raise ValueError(f"number of threads must be >= 1, got {n}")
-    _load().rd_set_num_threads(int(n))
-
-
-def get_num_threads() -> int:
-    """Number of OpenMP threads the native kernel uses."""
-    return int(_load().rd_get_num_threads())
-
-
-def available_isas() -> list[str]:
-    """The instruction sets of the tile kernels this CPU runs, best first."""
-    lib = _load()
-    return [name for name in ISAS if lib.rd_isa_supported(name.encode()) == 1]
-
-
-def get_isa() -> str:
-    """The instruction set the tile kernels run on: ``avx512``, ``avx2`` or ``scalar``."""
-    return str(_load().rd_get_isa().decode())
-
-
-def set_isa(name: str) -> None:
-    """Run the tile kernels on instruction set ``name`` (results differ between sets by rounding only)."""
-    _select_isa(_load(), name)
-
-
-def ptr(t: Tensor | None) -> int | None:
-    """The buffer of a tensor made by _f32/_i32 or allocated here (contiguous, CPU)."""
-    return None if t is None else t.data_ptr()
-
-
-def _cpu_only(t: Tensor) -> None:
-    if t.device.type != "cpu":
-        raise ValueError(f"the native kernel needs CPU tensors, got one on {t.device}")
-
-
-def as_f32(t: Tensor) -> Tensor:
-    """``t`` as a contiguous float32 CPU tensor, itself when it already is one (most calls: no op)."""
-    if t.dtype is torch.float32 and t.is_contiguous() and t.device.type == "cpu":
-        return t
-    _cpu_only(t)
-    return t.detach().to(torch.float32).contiguous()
-
-
-def _i32(t: Tensor) -> Tensor:
-    if t.dtype is torch.int32 and t.is_contiguous() and t.device.type == "cpu":
-        return t
-    _cpu_only(t)
-    return t.detach().to(torch.int32).contiguous()
+from radiant.render.native_library import as_f32, as_i32, library, loaded, ptr
 
 
 class _Context:
@@ -191,17 +31,17 @@ class _Context:
         self.handle = handle
 
     def __del__(self) -> None:
-        if self.handle and _lib is not None:
-            _lib.rd_ctx_free(self.handle)
+        if self.handle and (lib := loaded()) is not None:
+            lib.rd_ctx_free(self.handle)
             self.handle = 0
 
     @property
     def n_blends(self) -> int:
-        return int(_load().rd_ctx_n_blends(self.handle))
+        return int(library().rd_ctx_n_blends(self.handle))
 
     @property
     def n_isect(self) -> int:
-        return int(_load().rd_ctx_n_isect(self.handle))
+        return int(library().rd_ctx_n_isect(self.handle))
 
 
 class _Project(torch.autograd.Function):
@@ -221,7 +61,7 @@ class _Project(torch.autograd.Function):
         far_plane: float,
         radius_clip: float,
     ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        lib = _load()
+        lib = library()
         C, N = viewmats.shape[0], means.shape[0]
         m, q, s, o = as_f32(means), as_f32(quats), as_f32(scales), as_f32(opacities)
         vm, K = as_f32(viewmats), as_f32(Ks)
@@ -252,7 +92,7 @@ class _Project(torch.autograd.Function):
         v_means = torch.empty((N, 3), dtype=torch.float32)
         v_quats = torch.empty((N, 4), dtype=torch.float32)
         v_scales = torch.empty((N, 3), dtype=torch.float32)
-        _load().rd_project_bwd(
+        library().rd_project_bwd(
             C, N, ptr(m), ptr(q), ptr(s), ptr(vm), ptr(K), ctx.width, ctx.height, ctx.eps2d,
             ptr(radii), ptr(vmd), ptr(vd), ptr(vc), ptr(v_means), ptr(v_quats), ptr(v_scales),
         )  # fmt: skip
@@ -275,11 +115,11 @@ class _RasterizeToPixels(torch.autograd.Function):
         absgrad: bool,
         stats: dict[str, int] | None,
     ) -> tuple[Tensor, Tensor]:
-        lib = _load()
+        lib = library()
         C, N, D = colors.shape
         m2, cn, col, op = as_f32(means2d), as_f32(conics), as_f32(colors), as_f32(opacities)
         bg = None if backgrounds is None else as_f32(backgrounds)
-        rd = _i32(radii)
+        rd = as_i32(radii)
         dep = as_f32(depths)
         render = torch.empty((C, height, width, D), dtype=torch.float32)
         alpha = torch.empty((C, height, width, 1), dtype=torch.float32)
@@ -320,7 +160,7 @@ class _RasterizeToPixels(torch.autograd.Function):
         v_conics = torch.empty((C, N, 3), dtype=torch.float32)
         v_colors = torch.empty((C, N, D), dtype=torch.float32)
         v_opac = torch.empty((C, N), dtype=torch.float32)
-        rc = _load().rd_raster_bwd(
+        rc = library().rd_raster_bwd(
             ctx.state.handle, ptr(bg), ptr(vr), ptr(va), ptr(v_means2d), ptr(v_abs), ptr(v_conics),
             ptr(v_colors), ptr(v_opac),
         )  # fmt: skip
@@ -345,13 +185,13 @@ class _SphericalHarmonics(torch.autograd.Function):
         viewmats: Tensor,  # [C, 4, 4]: the kernel takes the camera centres from them
         radii: Tensor | None,  # [C, N, 2] int32 (0 = culled: colour 0, no gradient) or None
     ) -> Tensor:
-        lib = _load()
+        lib = library()
         N, K0 = coeffs.shape[0], coeffs.shape[1]
         K1 = 0 if rest is None else rest.shape[1]
         C = viewmats.shape[0]
         m, cf, cp = as_f32(means), as_f32(coeffs), as_f32(viewmats)
         rs = None if rest is None else as_f32(rest)
-        rd = None if radii is None else _i32(radii)
+        rd = None if radii is None else as_i32(radii)
         colors = torch.empty((C, N, 3), dtype=torch.float32)
         lib.rd_sh_fwd(C, N, K0, K1, degree, ptr(m), ptr(cp), ptr(cf), ptr(rs), ptr(rd), ptr(colors))
         ctx.degree = degree
@@ -368,7 +208,7 @@ class _SphericalHarmonics(torch.autograd.Function):
         v_rest = None if rs is None else torch.empty_like(rs)
         v_means = torch.empty_like(m)
         vc = as_f32(v_colors)  # held: a temporary's buffer would be freed before the call
-        _load().rd_sh_bwd(
+        library().rd_sh_bwd(
             C, N, K0, K1, ctx.degree, ptr(m), ptr(cp), ptr(cf), ptr(rs), ptr(rd), ptr(vc),
             ptr(v_coeffs), ptr(v_rest), ptr(v_means),
         )  # fmt: skip
@@ -378,10 +218,10 @@ class _SphericalHarmonics(torch.autograd.Function):
 def visible_rows(radii: Tensor) -> Tensor:
     """The Gaussians seen by at least one camera of ``radii`` [C, N, 2] int32, as ascending int32
     rows: ``torch.nonzero((radii > 0).all(-1).any(0)).squeeze(1).int()`` (gsplat's test) in one pass."""
-    rd = _i32(radii)
+    rd = as_i32(radii)
     C, N = rd.shape[0], rd.shape[1]
     rows = torch.empty(N, dtype=torch.int32)
-    n = _load().rd_visible_rows(C, N, ptr(rd), ptr(rows))
+    n = library().rd_visible_rows(C, N, ptr(rd), ptr(rows))
     return rows[:n]
 
 

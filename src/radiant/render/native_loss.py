@@ -1,5 +1,5 @@
 """The native image comparisons of the training loss: the separable blur of the SSIM window and
-the fused L1 + SSIM, bound to torch autograd (the same library as :mod:`radiant.render.native`).
+the fused L1 + SSIM, bound to torch autograd (the library: :mod:`radiant.render.native_library`).
 
 Each is documented by the torch composition it is equivalent to; ``tests/render/test_render_ssim.py``
 checks them against it.
@@ -12,7 +12,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from radiant.render.native import as_f32, library, ptr
+from radiant.render.native_library import as_f32, library, ptr
 
 
 class _SeparableBlur(torch.autograd.Function):

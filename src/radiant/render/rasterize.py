@@ -18,7 +18,7 @@ from typing import Any, Literal
 import torch
 from torch import Tensor
 
-from radiant.render import native, reference
+from radiant.render import native, native_library, reference
 from radiant.render._sh import sh_to_color
 
 Backend = Literal["auto", "native", "torch", "gsplat"]
@@ -204,7 +204,7 @@ def visible_rows(radii: Tensor) -> Tensor:
     """Ascending int32 rows of the Gaussians some camera of a rasterization saw (``info["radii"]``
     [C, N, 2] above zero): natively on the CPU, else ``nonzero((radii > 0).all(-1).any(0))`` (gsplat's
     test), on the tensors' device."""
-    if radii.device.type == "cpu" and native.is_available():
+    if radii.device.type == "cpu" and native_library.is_available():
         return native.visible_rows(radii)
     return torch.nonzero((radii > 0).all(dim=-1).any(dim=0)).squeeze(1).to(torch.int32)
 

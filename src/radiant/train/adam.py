@@ -39,7 +39,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from radiant.render import native
+from radiant.render import native_library
 
 _bound: ctypes.CDLL | None = None
 
@@ -47,7 +47,7 @@ _bound: ctypes.CDLL | None = None
 def _library() -> ctypes.CDLL:
     global _bound
     if _bound is None:
-        lib = native.library()
+        lib = native_library.library()
         p, d = ctypes.c_void_p, ctypes.c_double
         lib.rd_adam_step.argtypes = [ctypes.c_int] + [p] * 7 + [d] * 3
         lib.rd_adam_step.restype = None

@@ -13,7 +13,7 @@ import torch
 
 from radiant.metrics import ssim
 from radiant.metrics.image import SSIM_K1, SSIM_K2, SSIM_RADIUS, SSIM_WIN_SIZE, gaussian_window_1d
-from radiant.render import native, native_loss
+from radiant.render import native_library, native_loss
 
 _WINDOW: torch.Tensor | None = None  # the float32 SSIM taps, made once (the loss runs every step)
 
@@ -30,7 +30,7 @@ def _native_applies(x: torch.Tensor, y: torch.Tensor) -> bool:
         return False
     if y.requires_grad or x.shape[-3] < SSIM_WIN_SIZE or x.shape[-2] < SSIM_WIN_SIZE:
         return False
-    return native.is_available()
+    return native_library.is_available()
 
 
 def _l1_ssim_native(x: torch.Tensor, y: torch.Tensor, data_range: float) -> tuple[torch.Tensor, torch.Tensor]:

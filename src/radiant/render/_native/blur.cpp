@@ -1,4 +1,4 @@
-// Separable blur of [H, W] planes (the SSIM window of radiant.render.native.separable_blur).
+// Separable blur of [H, W] planes (the SSIM window of radiant.render.native_loss.separable_blur).
 
 #include <omp.h>
 
