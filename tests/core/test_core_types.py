@@ -129,5 +129,5 @@ def test_concatenate_select_crop_nbytes():
     expect = ((xy >= 0) & (xy <= 1)).all(1)
     assert len(inside) == int(expect.sum())
     assert torch.equal(inside.means, c.means[expect])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="cannot concatenate an empty list"):
         GaussianModel.concatenate([])

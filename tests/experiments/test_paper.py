@@ -200,10 +200,12 @@ def test_experiment_fusion_reports_both_merges(tiny_paper, tmp_path: Path) -> No
     cfg = RunConfig(scene=settings.scene, system=Path(settings.systems[0]), out=tmp_path / "fusion", iters=60,
                     schedule="short", num_threads=2, with_lpips=False, progress=False, profile="assumed")
     result = run_fusion(cfg, [0, 1], centralized=False, log=lambda _m: None)
-    assert result["merge"]["psnr"] is not None
-    if "merge-footprint" in FUSION_MODES:
-        assert result["merge_footprint"]["psnr"] is not None and result["missing"] == []
-        assert result["gains"]["aggregate_minus_merge_footprint_boundary_psnr"] is not None
-    else:
-        assert result["merge_footprint"] is None and result["missing"][0]["method"] == "merge-footprint"
-    assert "Merge (footprints)" in (tmp_path / "fusion" / "fusion.md").read_text() or result["missing"]
+    assert "merge-footprint" in FUSION_MODES and result["missing"] == []
+    for method in ("merge", "merge_footprint", "aggregate"):
+        assert np.isfinite(result[method]["psnr"]) and np.isfinite(result[method]["boundary_psnr"]), method
+    gains = result["gains"]
+    assert gains["aggregate_minus_merge_psnr"] == pytest.approx(result["aggregate"]["psnr"] - result["merge"]["psnr"])
+    assert gains["aggregate_minus_merge_footprint_boundary_psnr"] == pytest.approx(
+        result["aggregate"]["boundary_psnr"] - result["merge_footprint"]["boundary_psnr"])
+    assert json.loads((tmp_path / "fusion" / "fusion.json").read_text())["gains"] == pytest.approx(gains)
+    assert "Merge (footprints)" in (tmp_path / "fusion" / "fusion.md").read_text()

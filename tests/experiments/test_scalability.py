@@ -1,4 +1,5 @@
-"""The scalability experiment's figures and checks (the runs themselves: tests/runtime/test_run_extend.py)."""
+"""The scalability experiment: its figures and checks, and the experiment run end to end at a tiny size
+(the extension pipeline itself: tests/runtime/test_run_extend.py)."""
 
 from __future__ import annotations
 
@@ -44,16 +45,25 @@ def test_figures_and_checks() -> None:
     assert quality_checks_met(doc)
 
 
-@pytest.mark.parametrize(("old", "new", "seam"), [(24.8, 24.0, 23.8), (25.0, 23.4, 23.8), (25.0, 24.0, 22.9)])
-def test_a_failed_check_is_reported(old: float, new: float, seam: float) -> None:
+@pytest.mark.parametrize(("old", "new", "seam", "failed"), [(24.8, 24.0, 23.8, "old_area"),
+                                                            (25.0, 23.4, 23.8, "new_area"),
+                                                            (25.0, 24.0, 22.9, "seam_views")])
+def test_a_failed_check_is_reported(old: float, new: float, seam: float, failed: str) -> None:
+    """Each quality check fails alone (the latency met), and the report's row of that check, only,
+    says so."""
     doc = scalability_figures(metrics(old, new, seam, before_old=25.0), metrics(25.2, 24.0, 23.5),
-                              latency(50.0), latency(100.0))
+                              latency(30.0), latency(100.0))
     assert not quality_checks_met(doc)
-    assert doc["latency"]["met"] is False
+    assert doc["latency"]["met"] is True
+    assert {k: doc[k]["met"] for k in ("old_area", "new_area", "seam_views")} == {
+        k: k != failed for k in ("old_area", "new_area", "seam_views")}
     doc.update(config={"cameras": 64, "fraction": 0.5, "steps_scaler": 0.015, "downscale": 2.0, "epochs": 1,
                        "profile": "assumed"}, seconds=1.0)
-    text = "\n".join(report_lines(doc))
-    assert "**not met**" in text and "plans.png" in text
+    lines = report_lines(doc)
+    missed = [line for line in lines if "**not met**" in line]
+    assert len(missed) == 1 and "plans.png" in "\n".join(lines)
+    label = {"old_area": "old area", "new_area": "new area", "seam_views": "seam"}[failed]
+    assert label in missed[0].lower(), missed[0]
 
 
 def test_no_views_in_an_area_is_not_a_pass() -> None:
@@ -246,3 +256,43 @@ def test_paired_difference_and_its_interval_in_the_report() -> None:
     text = "\n".join(report_lines(doc))
     assert "new area -0.25 dB (95 % interval -1.28 to +0.78 dB) on 4 views" in text
     assert "seam +1.00 dB on 1 view." in text
+
+
+@pytest.mark.slow
+def test_the_experiment_runs_end_to_end_and_its_figures_are_its_runs(tmp_path: Path) -> None:
+    """`run_scalability` itself (the tests above feed its parts made-up figures): the base run, the
+    extension and the full run at a tiny size, and every figure it writes read back from those runs'
+    own files: the per-view PSNRs are the extension's and the full run's metrics.json views, the
+    latency ratio their latency.json end to end."""
+    import json
+
+    from radiant.experiments.scalability import ScalabilityConfig, run_scalability
+
+    out = tmp_path / "scal"
+    cfg = ScalabilityConfig(cameras=24, steps_per_image=10, downscale=4.0, epochs=1, profile="assumed",
+                            num_threads=1)
+    doc = run_scalability(out, cfg, log=lambda m: None)
+    for name in ("scalability.json", "scalability.md", "plans.png", "base_run/global.ply", "extension/global.ply",
+                 "full_run/global.ply"):
+        assert (out / name).is_file(), name
+    assert json.loads((out / "scalability.json").read_text()) == json.loads(json.dumps(doc))
+    runs = {k: json.loads((out / k / "metrics.json").read_text()) for k in ("extension", "full_run")}
+    views = {k: {v["name"]: v["psnr"] for v in m["views"]} for k, m in runs.items()}
+    groups = {"old_area": "old_area", "new_area": "new_area", "seam": "seam_views"}
+    assert len(doc["per_view"]) == sum(doc[g]["n_views"] for g in groups.values())
+    assert {r["group"] for r in doc["per_view"]} == set(groups) and doc["new_area"]["n_views"] > 0
+    for row in doc["per_view"]:  # the full run's model scored view for view as its own run scored it
+        assert row["extension_psnr"] == pytest.approx(views["extension"][row["name"]], abs=1e-9)
+        assert row["full_run_psnr"] == pytest.approx(views["full_run"][row["name"]], abs=1e-9)
+    for group, key in groups.items():
+        mine = [r["extension_psnr"] for r in doc["per_view"] if r["group"] == group]
+        assert len(mine) == doc[key]["n_views"]
+    assert doc["old_area"]["after_psnr"] == pytest.approx(runs["extension"]["old_area"]["psnr"])
+    assert doc["old_area"]["before_psnr"] == pytest.approx(runs["extension"]["before_extension"]["old_area"]["psnr"])
+    e2e = {k: json.loads((out / k / "latency.json").read_text())["end_to_end"]["emulated_s"]
+           for k in ("extension", "full_run")}
+    assert doc["latency"]["ratio"] == pytest.approx(e2e["extension"] / e2e["full_run"])
+    assert doc["latency"]["met"] is (doc["latency"]["ratio"] <= 0.4)
+    (row,) = [line for line in (out / "scalability.md").read_text().splitlines()
+              if line.startswith("| latency.json `end_to_end.emulated_s` |")]
+    assert f"| {100 * doc['latency']['ratio']:.0f} % |" in row

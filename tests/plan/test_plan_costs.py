@@ -155,10 +155,16 @@ def test_fit_keeps_coefficients_nonnegative_and_reports_error() -> None:
 
 
 def test_fit_rejects_bad_points() -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="equally many k and y values"):
         fit_polynomial([1, 2], [1.0], 1)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="equally many k and y values"):
+        fit_polynomial([], [], 1)
+    with pytest.raises(ValueError, match="fit points must be finite"):
         fit_polynomial([1, 2], [1.0, math.nan], 1)
+    with pytest.raises(ValueError, match="must be non-negative"):
+        fit_polynomial([-1, 2], [1.0, 2.0], 1)
+    with pytest.raises(ValueError, match="degree must be >= 0"):
+        fit_polynomial([1, 2], [1.0, 2.0], -1)
 
 
 def _cls(**kw: object) -> DeviceClass:

@@ -50,6 +50,8 @@ def test_deterministic_across_thread_counts_on_each_path(isa: str) -> None:
 
 
 def test_paths_agree_to_rounding() -> None:
+    if len(AVAILABLE) < 2:
+        pytest.skip(f"this CPU runs one path only ({AVAILABLE}): nothing to compare")
     scene = random_scene(94, n=800, C=1, width=48, height=40, sh_degree=3)
     before = native_library.get_isa()
     outs = {}

@@ -383,13 +383,17 @@ def test_run_reports_prediction_beside_outcome(tiny_scene: Path, tiny_system: Pa
     assert lat["profile"]["source"] == "calibrated" and lat["profile"]["counts"] == [2, 4]
     assert 0 < lat["profile"]["share_of_run"] < 1
     plan = json.loads((out / "plan.json").read_text())
+    working = [d for d in lat["devices"].values() if d["cameras"] > 0]
+    assert working
     for d in lat["devices"].values():
+        if d["cameras"] == 0:  # a device the plan gave no camera has nothing predicted to compare with
+            continue
         for st in ("init", "train", "upload"):
             s = d["stages"][st]
-            if s["predicted_s"]:  # a device the plan gave no camera has nothing predicted to compare with
-                assert s["ratio"] == pytest.approx(s["emulated_s"] / s["predicted_s"])
-        if d["total"]["predicted_s"]:
-            assert d["total"]["ratio"] == pytest.approx(d["total"]["emulated_s"] / d["total"]["predicted_s"])
+            assert s["predicted_s"] > 0, (st, d)
+            assert s["ratio"] == pytest.approx(s["emulated_s"] / s["predicted_s"])
+        assert d["total"]["predicted_s"] > 0
+        assert d["total"]["ratio"] == pytest.approx(d["total"]["emulated_s"] / d["total"]["predicted_s"])
     for e in lat["edges"].values():
         assert e["total"]["ratio"] == pytest.approx(e["total"]["emulated_s"] / e["total"]["predicted_s"])
     e2e = lat["end_to_end"]

@@ -12,7 +12,7 @@ from PIL import Image
 from radiant.data import Camera, load_scene
 from radiant.data.synth import SyntheticWorld, held_out_views, make_synthetic_scene, plan_survey
 from radiant.data.synth.raycast import pixel_rays, render, trace
-from radiant.data.synth.world import SKY
+from radiant.data.synth.world import FLAT_ROOF, SKY, TERRAIN
 
 SEED = 3
 EXTENT = 20.0  # a small area keeps pixels (~0.8 units at 64x48) close to the default scene's scale
@@ -123,19 +123,27 @@ def test_points_land_on_pixels_of_their_colour(scene_dir: Path, world: Synthetic
     assert np.mean(np.abs(shuffled - cols).max(axis=1) < 0.06) < 0.5
 
 
-def test_points_are_on_visible_surfaces_with_true_colours(world: SyntheticWorld) -> None:
+def test_points_are_on_visible_surfaces_with_true_colours(world: SyntheticWorld, world50: SyntheticWorld) -> None:
     cam = plan_survey(8, 64, 48, ground_z=world.h_max, seed=1).cameras[5]
     uv = np.array([[10.5, 7.5], [32.5, 24.5], [60.5, 40.5]])
     o, d = pixel_rays(cam, uv)
     hits = trace(world, o, d)
-    # the hit is on the surface: terrain hits sit at terrain height, building hits on a face
-    terrain = hits["kind"] == 1
-    h = world.terrain_height(hits["point"][terrain, 0], hits["point"][terrain, 1])
-    assert np.allclose(hits["point"][terrain, 2], h, atol=1e-6)
-    # re-casting through the hit point from another direction reaches the same colour
+    # the hit is on the surface: these three rays hit the terrain, at its height
+    assert np.all(hits["kind"] == TERRAIN), hits["kind"]
+    h = world.terrain_height(hits["point"][:, 0], hits["point"][:, 1])
+    assert np.allclose(hits["point"][:, 2], h, atol=1e-6)
+    # re-casting through the hit point from another direction reaches the same point and colour
     again = trace(world, hits["point"] + np.array([0.0, 0.0, 30.0]), np.tile([0.0, 0.0, -1.0], (3, 1)))
-    same = np.abs(again["t"] - 30.0) < 1e-4
-    assert np.allclose(again["rgb"][same], hits["rgb"][same], atol=1e-6)
+    assert np.allclose(again["t"], 30.0, atol=1e-4)
+    assert np.allclose(again["rgb"], hits["rgb"], atol=1e-6)
+    # a ray straight down onto a flat roof's centre (the town of the default world) hits that roof at its height
+    flat = [(i, b) for i, b in enumerate(world50.buildings) if b.ridge == 0]
+    assert flat
+    i, b = flat[0]
+    top = max(x.z_top + x.ridge for x in world50.buildings) + 20.0
+    roof = trace(world50, np.array([[b.center[0], b.center[1], top]]), np.array([[0.0, 0.0, -1.0]]))
+    assert roof["kind"][0] == FLAT_ROOF and roof["building"][0] == i
+    assert roof["point"][0, 2] == pytest.approx(b.z_top, abs=1e-6)
 
 
 def test_default_world_has_a_town(world50: SyntheticWorld) -> None:

@@ -93,7 +93,7 @@ def test_empty_initialisation_or_no_cameras_give_an_empty_model_and_a_reason(tin
 def test_random_job_is_seeded_and_depths_come_from_the_reference_points(tiny_scene) -> None:
     model, views, _ = tiny_scene
     cams, images = _cams_images(views)
-    cfg = TrainConfig(iters=3, densify=False, **BASE)
+    cfg = TrainConfig(iters=3, densify=False, spatial_order=False, **BASE)  # (points in the order drawn)
     a = train_from_images(cams, images, cfg, init="random", random_points=50, points=model.means.numpy())
     b = train_from_images(cams, images, cfg, init="random", random_points=50, points=model.means.numpy())
     c = train_from_images(cams, images, replace(cfg, seed=1), init="random", random_points=50,
@@ -102,6 +102,26 @@ def test_random_job_is_seeded_and_depths_come_from_the_reference_points(tiny_sce
     assert torch.equal(a.model.means, b.model.means) and not torch.equal(a.model.means, c.model.means)
     no_ref = train_from_images(cams, images, cfg, init="random", random_points=50)
     assert "triangulated points" not in no_ref.init_message
+
+    # where the points lie (3 steps barely move them): each at a depth of the range its cue gives, in
+    # the camera whose frustum drew it (sample_frusta: the first 50 // n to the first camera, ...)
+    from radiant.sfm.fallback import estimate_depth_range
+
+    def depths_in_their_cameras(means: torch.Tensor) -> np.ndarray:
+        per = [len(means) // len(cams) + (i < len(means) % len(cams)) for i in range(len(cams))]
+        owner = np.repeat(np.arange(len(cams)), per)
+        pts = means.detach().numpy().astype(np.float64)
+        return np.array([(cams[o].R @ x + cams[o].t)[2] for o, x in zip(owner, pts, strict=True)])
+
+    (near, far), _ = estimate_depth_range(cams, model.means.numpy())
+    (near0, far0), _ = estimate_depth_range(cams)
+    # the cue-less range is wider (1.6-4.9 against 2.7-4.1 here): 50 points drawn in it would not all
+    # fall in the reference points' range
+    assert near0 < near and far0 > far, ((near, far), (near0, far0))
+    for job, (lo, hi) in ((a, (near, far)), (no_ref, (near0, far0))):
+        z = depths_in_their_cameras(job.model.means)
+        slack = 0.02 * (hi - lo)
+        assert np.all(z >= lo - slack) and np.all(z <= hi + slack), (lo, hi, z.min(), z.max())
 
 
 def test_uint8_images_are_scaled_to_unit_range(tiny_scene) -> None:

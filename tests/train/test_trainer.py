@@ -264,12 +264,6 @@ def test_reorder_moves_each_gaussian_with_its_moments_and_statistics() -> None:
     assert state["radii"] is None and state["scene_scale"] == 1.0
 
 
-def test_gsplat_default_strategy_reset_condition_is_the_known_bug() -> None:
-    # Why RadiantDefaultStrategy performs the reset itself: gsplat 1.5.3's test is always false.
-    step, reset_every = 3000, 3000
-    assert (step % reset_every == 0 & step > 0) is False
-
-
 def test_resume_is_bit_exact(tiny_scene, tmp_path: Path) -> None:
     start, views, cfg = _densify_setup(tiny_scene)
     cfg = replace(cfg, iters=60, densify_start=10, densify_every=10, densify_stop=50, opacity_reset_every=30,
