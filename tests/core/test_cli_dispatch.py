@@ -120,3 +120,27 @@ def test_fusion_adam_is_parsed_into_the_run_configuration() -> None:
     with pytest.raises(SystemExit):
         build_parser().parse_args([*base, "--fusion-adam", "sparse"])
 
+
+
+def test_experiment_fusion_passes_every_fusion_option_on(tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`radiant experiment fusion`'s --aggregation, --fusion-adam and --sfm-fallback-per-image reach the
+    run it makes (they were parsed and dropped), and its steps default to its own 0.015."""
+    from radiant.cli import experiment, main
+    from radiant.data.synth import make_synthetic_scene
+    from radiant.experiments import fusion
+
+    scene = make_synthetic_scene(tmp_path / "scene", seed=1, cameras=8, width=16, height=16, points=50,
+                                 supersample=1)
+    seen = []
+
+    def record(cfg, epochs, centralized=True, **_kw):  # type: ignore[no-untyped-def]
+        seen.append(cfg)
+        return {"missing": []}
+
+    monkeypatch.setattr(fusion, "run_fusion", record)
+    base = ["experiment", "fusion", "--scene", str(scene), "--system", "system1", "--out", str(tmp_path / "f")]
+    assert main([*base, "--aggregation", "paper", "--fusion-adam", "visible", "--sfm-fallback-per-image", "77"]) == 0
+    assert main(base) == 0
+    assert (seen[0].aggregation, seen[0].fusion_adam, seen[0].sfm_fallback_per_image) == ("paper", "visible", 77)
+    assert (seen[1].aggregation, seen[1].fusion_adam, seen[1].steps_scaler) == (
+        "owned", "dense", experiment.FUSION_STEPS_SCALER)

@@ -31,7 +31,9 @@ def fusion_main(args: argparse.Namespace) -> int:
     check_experiment_scene(Path(args.scene))
     cfg = RunConfig(scene=Path(args.scene).resolve(), system=resolve_system_path(args.system), out=Path(args.out),
                     planner=args.planner, steps_scaler=scaler, iters=args.iters, downscale=args.downscale,
-                    sfm_max_size=args.sfm_max_size, schedule=args.schedule, optimise=args.optimise, seed=args.seed, backend=args.backend, num_threads=args.threads,
+                    sfm_max_size=args.sfm_max_size, sfm_fallback_per_image=args.sfm_fallback_per_image,
+                    schedule=args.schedule, optimise=args.optimise, aggregation=args.aggregation,
+                    fusion_adam=args.fusion_adam, seed=args.seed, backend=args.backend, num_threads=args.threads,
                     with_lpips=not args.no_lpips, progress=not args.no_progress)
     result = run_fusion(cfg, eps, centralized=not args.no_centralized)
     return 3 if result["missing"] else 0
@@ -150,7 +152,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     f.add_argument("--out", required=True, help="output folder")
     f.add_argument("--epochs", default="0,1,2,5,10", help="aggregation epoch counts (default 0,1,2,5,10)")
     f.add_argument("--no-centralized", action="store_true", help="skip the centralized baseline")
-    add_run_options(f, schedule_default="short", downscale_default=FUSION_DOWNSCALE)
+    add_run_options(f, schedule_default="short", downscale_default=FUSION_DOWNSCALE,
+                    steps_scaler_default=FUSION_STEPS_SCALER)
     f.set_defaults(func=fusion_main)
     for name in COMPARISONS:
         add_comparison_parser(sub, name)

@@ -45,20 +45,22 @@ def _doc(name: str, default: Any = None) -> str:
 
 
 def add_run_options(p: argparse.ArgumentParser, *, schedule_default: str = "short",
-                    downscale_default: float = 1.0) -> None:
+                    downscale_default: float = 1.0, steps_scaler_default: float = 1.0) -> None:
     """The training and fusion options shared by ``radiant run`` and the experiments."""
     p.add_argument("--planner", choices=("radiant", "even"), default="radiant", help=_doc("planner", "radiant"))
-    add_job_options(p, schedule_default=schedule_default, downscale_default=downscale_default)
+    add_job_options(p, schedule_default=schedule_default, downscale_default=downscale_default,
+                    steps_scaler_default=steps_scaler_default)
     p.add_argument("--seed", type=int, default=0, help=_doc("seed", 0))
     p.add_argument("--no-lpips", action="store_true", help="skip LPIPS (reported as null with the reason)")
     p.add_argument("--no-progress", action="store_true", help="no per-step progress bars")
 
 
 def add_job_options(p: argparse._ActionsContainer, *, schedule_default: str = "short",
-                    downscale_default: float = 1.0) -> None:
+                    downscale_default: float = 1.0, steps_scaler_default: float = 1.0) -> None:
     """What a device's training and a fusion's work depend on (so a calibration's key does too):
-    ``radiant run``'s options that ``radiant plan --calibrate`` shares."""
-    p.add_argument("--steps-scaler", type=float, default=None, help=_doc("steps_scaler", 1.0))
+    ``radiant run``'s options that ``radiant plan --calibrate`` shares. (``--steps-scaler`` parses to
+    None when not given: the command applies ``steps_scaler_default``, which its help states.)"""
+    p.add_argument("--steps-scaler", type=float, default=None, help=_doc("steps_scaler", steps_scaler_default))
     p.add_argument("--iters", type=int, default=20_000, help=_doc("iters", 20000))
     p.add_argument("--schedule", choices=("paper", "short"), default=schedule_default,
                    help=_doc("schedule", schedule_default).replace("%", "%%"))

@@ -58,7 +58,7 @@ class ExperimentScale:
 #: paper's 10 aggregation epochs, the 7,000-step centralized standard.
 DEFAULT_SCALE = ExperimentScale("default", downscale=1.0, steps_per_image=220, steps_scaler=1.0, epochs=10,
                                 centralized_steps=7000, centralized_schedule="paper", fusion_epochs=(0, 1, 2, 5, 10))
-#: The first-look sizes of the fusion experiment and the demo: 80×60, 15 steps per image (about 300
+#: The first-look sizes of the experiments (``--quick``): 80×60, 15 steps per image (about 300
 #: for a System 2 device), 3 epochs; the centralized baseline keeps the ratio of its steps to a mean
 #: device's that the default had at 110 steps per image (7,000 / 2,140 ≈ 3.3).
 QUICK_SCALE = ExperimentScale("quick", downscale=2.0, steps_per_image=100, steps_scaler=0.15, epochs=3,
