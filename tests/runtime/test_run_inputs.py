@@ -30,7 +30,7 @@ def _no_test_views(scene: Path, tmp_path: Path) -> Path:
     return copy
 
 
-@pytest.mark.parametrize("case", ["no test views", "downscale", "images root", "gsplat"])
+@pytest.mark.parametrize("case", ["no test views", "downscale", "images root"])
 def test_inputs_a_run_cannot_use_are_refused_before_any_device_trains(
         case: str, tiny_scene: Path, tiny_system: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import torch
@@ -47,14 +47,21 @@ def test_inputs_a_run_cannot_use_are_refused_before_any_device_trains(
         scene, match = _no_test_views(tiny_scene, tmp_path), "no test views"
     elif case == "downscale":  # 48x36 at 1/4: 12x9, under the SSIM window
         kw, match = {"downscale": 4.0}, r"at --downscale 4 image .* is 12x9 px.*at least 11x11"
-    elif case == "images root":
-        kw, match = {"image_roots": {"ea-d0": tmp_path / "nowhere"}}, r"--images-root ea-d0=.*nowhere: no such folder"
     else:
-        kw, match = {"backend": "gsplat"}, "gsplat needs a CUDA GPU"
+        kw, match = {"image_roots": {"ea-d0": tmp_path / "nowhere"}}, r"--images-root ea-d0=.*nowhere: no such folder"
     out = tmp_path / "run"
     with pytest.raises(ValueError, match=match):
         LocalExecutor(config(scene, tiny_system, out, **kw), log=lambda m: None).run()
     assert not out.exists()  # nothing written, not even the folder
+
+
+def test_the_gsplat_backend_is_no_backend_of_the_hierarchy(tiny_scene: Path, tiny_system: Path,
+                                                            tmp_path: Path) -> None:
+    """The roles' fusions retrain on the CPU and their emulated times are CPU times: `radiant run
+    --backend gsplat` is refused in one line (it failed at the first device's or edge's step)."""
+    with pytest.raises(ValueError, match=r"--backend gsplat: the hierarchy's roles train and fuse on the CPU"):
+        config(tiny_scene, tiny_system, tmp_path / "run", backend="gsplat")
+    assert not (tmp_path / "run").exists()
 
 
 def test_a_rerun_replaces_the_earlier_results_and_keeps_the_roles_work(tiny_system: Path, tmp_path: Path) -> None:

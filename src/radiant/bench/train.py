@@ -21,11 +21,17 @@ import resource
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from radiant._atomic import atomic_directory
 from radiant.bench.host import cpu_times, steal_share
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from radiant.data import Camera
 
 #: The benchmark's densification on the default synthetic scene (AbsGS; see docs/train.md): applied
 #: when no ``--scene`` is given, under any ``--set`` of the same fields.
@@ -55,6 +61,35 @@ def synthetic_scene(cache: Path) -> Path:
     return root
 
 
+@dataclass
+class BenchViews:
+    """What a benchmark run trains on and is scored on: a scene's views, loaded (float32 images in
+    [0, 1]), its sparse points and its background."""
+
+    train_cameras: list[Camera]
+    train_images: list[np.ndarray]
+    test_cameras: list[Camera]
+    test_images: list[np.ndarray]
+    points: np.ndarray
+    colors: np.ndarray
+    background: tuple[float, float, float]
+
+
+def load_views(scene_dir: Path, downscale: float) -> BenchViews:
+    """The train and test views of ``scene_dir`` at 1/``downscale`` size, with its sparse points."""
+    from radiant.data import ImageLoader, load_scene
+
+    scene = load_scene(scene_dir)
+    loader = ImageLoader(scene, downscale=downscale)
+    train_cams = [loader.camera(c.name) for c in scene.train_cameras]
+    test_cams = [loader.camera(c.name) for c in scene.test_cameras]
+    if len(scene.points) == 0:
+        raise ValueError(f"{scene_dir}: the scene has no sparse points to start from")
+    return BenchViews(train_cams, [loader.load(c.name) for c in train_cams], test_cams,
+                      [loader.load(c.name) for c in test_cams], scene.points, scene.point_colors,
+                      tuple(float(v) for v in scene.background))  # type: ignore[arg-type]
+
+
 def run_case(
     scene_dir: Path,
     steps_scaler: float,
@@ -64,26 +99,38 @@ def run_case(
     progress_every: int,
     overrides: dict[str, Any],
 ) -> dict[str, Any]:
-    """Train and evaluate once in this process; the result record."""
+    """Load ``scene_dir``, train and evaluate once in this process; the result record."""
+    load_start = os.getloadavg()[0]
+    cpu_start = cpu_times()
+    t0 = time.perf_counter()
+    views = load_views(scene_dir, downscale)
+    loaded_s = time.perf_counter() - t0
+    rec = train_and_score(views, steps_scaler, threads, out_dir, progress_every, overrides)
+    # the scene's loading counted in as before: load, wall time and the host's figures span it
+    rec.update(scene=str(scene_dir), load_seconds=loaded_s + rec["load_seconds"],
+               wall_seconds=time.perf_counter() - t0, loadavg_start=load_start,
+               steal_share=steal_share(cpu_start, cpu_times()))
+    return rec
+
+
+def train_and_score(
+    views: BenchViews,
+    steps_scaler: float,
+    threads: int | None,
+    out_dir: Path | None,
+    progress_every: int,
+    overrides: dict[str, Any],
+) -> dict[str, Any]:
+    """Train on ``views``' training views from its sparse points and evaluate its test views, in
+    this process; the result record (``wall_seconds`` from the configuration to the scores)."""
     import torch
 
-    from radiant.data import ImageLoader, load_scene
     from radiant.train import TrainConfig, evaluate, set_threads, train_from_images
 
     load_start = os.getloadavg()[0]
     cpu_start = cpu_times()
     t0 = time.perf_counter()
-    scene = load_scene(scene_dir)
-    loader = ImageLoader(scene, downscale=downscale)
-    train_cams = [loader.camera(c.name) for c in scene.train_cameras]
-    train_images = [loader.load(c.name) for c in train_cams]
-    test_cams = [loader.camera(c.name) for c in scene.test_cameras]
-    test_images = [loader.load(c.name) for c in test_cams]
-    if len(scene.points) == 0:
-        raise ValueError(f"{scene_dir}: the scene has no sparse points to start from")
-    config = TrainConfig(
-        steps_scaler=steps_scaler, num_threads=threads, background=scene.background, **overrides
-    )
+    config = TrainConfig(steps_scaler=steps_scaler, num_threads=threads, background=views.background, **overrides)
     set_threads(threads)
     t_loaded = time.perf_counter()
 
@@ -96,13 +143,17 @@ def run_case(
                 flush=True,
             )
 
-    job = train_from_images(train_cams, train_images, config, init="sparse", points=scene.points,
-                            colors=scene.point_colors, progress=report)
+    on_gpu = config.backend == "gsplat"
+    if on_gpu:
+        torch.cuda.reset_peak_memory_stats()
+    job = train_from_images(views.train_cameras, views.train_images, config, init="sparse", points=views.points,
+                            colors=views.colors, progress=report)
     if job.result is None:
-        raise ValueError(f"{scene_dir}: nothing to train: {job.message}")
+        raise ValueError(f"nothing to train: {job.message}")
     res = job.result
     t_trained = time.perf_counter()
-    metrics = evaluate(res.model, test_cams, test_images, background=scene.background)
+    # scored on this host's CPU kernel whatever trained it: the same renderer for every backend's model
+    metrics = evaluate(res.model, views.test_cameras, views.test_images, background=views.background)
     t_eval = time.perf_counter()
     if out_dir is not None:
         from radiant.gaussians.ply import save_ply
@@ -110,13 +161,14 @@ def run_case(
         out_dir.mkdir(parents=True, exist_ok=True)
         save_ply(res.model, out_dir / f"model-{res.steps}.ply")
     last = res.history[-100:]
+    cam = views.train_cameras[0]
     return {
-        "scene": str(scene_dir),
         "steps_scaler": steps_scaler,
         "steps": res.steps,
-        "image_size": [train_cams[0].width, train_cams[0].height],
-        "train_views": len(train_cams),
-        "test_views": len(test_cams),
+        "backend": config.backend,
+        "image_size": [cam.width, cam.height],
+        "train_views": len(views.train_cameras),
+        "test_views": len(views.test_cameras),
         "threads": threads if threads is not None else torch.get_num_threads(),
         "test_psnr": metrics["psnr"],
         "test_ssim": metrics["ssim"],
@@ -132,6 +184,7 @@ def run_case(
         "final_gaussians": len(res.model),
         "densification": res.stats["densification_totals"],
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "gpu_peak_mib": torch.cuda.max_memory_allocated() / 2**20 if on_gpu else None,
         "loadavg_start": load_start,
         "loadavg_end": os.getloadavg()[0],
         "steal_share": steal_share(cpu_start, cpu_times()),

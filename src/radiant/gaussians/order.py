@@ -46,6 +46,7 @@ def morton_codes(points: np.ndarray, bits: int = 21) -> np.ndarray:
 
 
 def spatial_order(means: Tensor, bits: int = 21) -> Tensor:
-    """The int64 permutation [N] that puts Gaussian centres ``means`` [N, 3] in Morton order."""
+    """The int64 permutation [N] (on the device of ``means``) that puts Gaussian centres ``means``
+    [N, 3] in Morton order."""
     codes = morton_codes(means.detach().to("cpu", torch.float64).numpy(), bits)
-    return torch.from_numpy(np.argsort(codes, kind="stable").astype(np.int64))
+    return torch.from_numpy(np.argsort(codes, kind="stable").astype(np.int64)).to(means.device)

@@ -137,7 +137,8 @@ class RunConfig:
     seed: int = 0
     """Seed of every random choice of the run."""
     backend: str = "auto"
-    """Rasterizer backend: auto, native, torch, gsplat."""
+    """Rasterizer backend of every role: auto, native or torch (the CPU; gsplat trains one model on a
+    GPU: radiant train)."""
     matcher: str = "auto"
     """Device SfM pair selection: auto, exhaustive, spatial, sequential."""
     sfm_max_size: int = 1600
@@ -219,6 +220,11 @@ class RunConfig:
             raise ValueError(f"profile counts must be positive, got {list(self.profile_counts)}")
         if self.faults and self.executor != "ray":
             raise ValueError("fault injection kills a role's process: it needs --executor ray")
+        if self.backend not in ("auto", "native", "torch"):
+            # the roles' fusions retrain on the CPU, and every emulated time is a CPU time: a GPU
+            # trains one model (radiant train --backend gsplat, python -m radiant.bench gpu)
+            raise ValueError(f"--backend {self.backend}: the hierarchy's roles train and fuse on the CPU "
+                             "(auto, native or torch); gsplat on a GPU is `radiant train --backend gsplat`")
 
 
 @cache

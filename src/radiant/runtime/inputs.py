@@ -38,7 +38,8 @@ def check_run_inputs(cfg: RunConfig, scene: Scene, loader: ImageLoader, train_na
     folder (a file there, or above it); no training views; no test views (when the run
     will evaluate, ``test_views``); an image smaller than the SSIM window at ``cfg.downscale`` (the
     sizes ``loader`` gives); and, where the devices run on this machine, an ``--images-root`` folder
-    that does not exist or ``--backend gsplat`` without a CUDA GPU."""
+    that does not exist. (``--backend gsplat`` is refused by :class:`~radiant.runtime.config.RunConfig`:
+    the roles train and fuse on the CPU.)"""
     from radiant._atomic import check_output
 
     check_output(cfg.out, "--out", folder=True)
@@ -61,9 +62,3 @@ def check_run_inputs(cfg: RunConfig, scene: Scene, loader: ImageLoader, train_na
     for device, folder in cfg.image_roots.items():
         if not folder.is_dir():
             raise ValueError(f"--images-root {device}={folder}: no such folder on this machine")
-    if cfg.backend == "gsplat":
-        import torch
-
-        if not torch.cuda.is_available():
-            raise ValueError("--backend gsplat needs a CUDA GPU, and this machine has none "
-                             "(use --backend native or auto)")

@@ -16,9 +16,12 @@ import inspect
 import json
 import textwrap
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from radiant._threads import threads_problem
+
+if TYPE_CHECKING:
+    import torch
 
 BACKGROUND_NAMES = ("black", "white", "random")
 Background = str | tuple[float, float, float]
@@ -185,6 +188,21 @@ DEVICE_DENSIFICATION: dict[str, Any] = {"absgrad": True, "grow_grad2d": 0.004}
 
 # Fields that do not change what a run computes; a checkpoint may be resumed with other values.
 RUNTIME_ONLY_FIELDS = frozenset({"checkpoint_every", "checkpoint_dir", "num_threads"})
+
+
+def training_device(config: TrainConfig) -> torch.device:  # (torch imported here: this module stays light)
+    """Where ``config``'s run keeps its parameters, images and optimiser state: the CUDA device with
+    ``backend="gsplat"`` (a ValueError where torch sees none), the CPU otherwise. ``auto`` trains on
+    the CPU with the native kernel also where a GPU is present: the hierarchy's emulated times are
+    CPU times (radiant.runtime), and a GPU run is asked for by name."""
+    import torch
+
+    if config.backend != "gsplat":
+        return torch.device("cpu")
+    if not torch.cuda.is_available():
+        raise ValueError("backend gsplat trains on a CUDA device, and torch sees none here "
+                         "(give backend native or auto for the CPU kernel)")
+    return torch.device("cuda")
 
 
 def parse_background(value: Background | list[float]) -> Background:

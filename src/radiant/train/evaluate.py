@@ -50,14 +50,21 @@ def iter_renders(
     backend: str = "auto",
     batch: int = RENDER_BATCH,
 ) -> Iterator[tuple[Camera, Tensor]]:
-    """Yield ``(camera, render [H, W, 3] float)`` per camera, rasterising runs of same-size cameras together."""
+    """Yield ``(camera, render [H, W, 3] float)`` per camera, rasterising runs of same-size cameras
+    together. With ``backend="gsplat"`` the model is rendered on the CUDA device and the renders come
+    back to the CPU (as a model trained there does: :func:`radiant.train.config.training_device`)."""
     from radiant.render import rasterize
 
     if len(model) == 0:
         for cam in cameras:
             yield cam, _background(background).expand(cam.height, cam.width, 3).clone()
         return
-    bg = _background(background)
+    if backend == "gsplat" and not torch.cuda.is_available():
+        raise ValueError("backend gsplat renders on a CUDA device, and torch sees none here "
+                         "(give backend native or auto for the CPU kernel)")
+    device = torch.device("cuda") if backend == "gsplat" else model.means.device
+    model = model.to(device)
+    bg = _background(background).to(device)
     means, quats = model.means, model.quats
     scales, opac = model.activated_scales(), model.activated_opacities()
     colors = model.colors()
@@ -69,13 +76,13 @@ def iter_renders(
                and (cameras[i + len(group)].width, cameras[i + len(group)].height)
                == (group[0].width, group[0].height)):
             group.append(cameras[i + len(group)])
-        viewmats = torch.stack([torch.as_tensor(c.viewmat, dtype=torch.float32) for c in group])
-        Ks = torch.stack([torch.as_tensor(c.K, dtype=torch.float32) for c in group])
+        viewmats = torch.stack([torch.as_tensor(c.viewmat, dtype=torch.float32) for c in group]).to(device)
+        Ks = torch.stack([torch.as_tensor(c.K, dtype=torch.float32) for c in group]).to(device)
         renders, _alpha, _info = rasterize(
             means, quats, scales, opac, colors, viewmats, Ks, group[0].width, group[0].height,
             sh_degree=model.sh_degree, backgrounds=bg.expand(len(group), 3).contiguous(), backend=backend)  # type: ignore[arg-type]  # validated by rasterize
         for cam, img in zip(group, renders, strict=True):
-            yield cam, img.clamp(0.0, 1.0)
+            yield cam, img.clamp(0.0, 1.0).cpu()
         i += len(group)
 
 

@@ -22,7 +22,7 @@ import torch
 from radiant.data import Camera
 from radiant.gaussians import GaussianModel
 from radiant.train.checkpoint import initial_model_from_checkpoint
-from radiant.train.config import TrainConfig
+from radiant.train.config import TrainConfig, training_device
 from radiant.train.trainer import ProgressFn, TrainResult, TrainView, scene_extent_of, train_gaussians
 
 if TYPE_CHECKING:
@@ -130,6 +130,7 @@ def train_from_images(
             raise ValueError(f"{len(init_cameras)} initialisation cameras but {len(init_images)} images")
         if [c.name for c in init_cameras] != [c.name for c in cameras]:
             raise ValueError("init_cameras must be the training cameras' views, in the same order")
+    training_device(config)  # a gsplat run without a CUDA device is refused before the initialisation
     extent = scene_extent_of(cameras) if scene_extent is None else float(scene_extent)
     init_result: InitResult | None = None
     init_message = ""

@@ -32,7 +32,7 @@ from radiant.train.checkpoint import (
     seeded_global_rng,
     views_digest,
 )
-from radiant.train.config import RUNTIME_ONLY_FIELDS, TrainConfig
+from radiant.train.config import RUNTIME_ONLY_FIELDS, TrainConfig, training_device
 from radiant.train.densify import densification_strategy
 
 if TYPE_CHECKING:
@@ -110,6 +110,7 @@ class TrainState:
     """The model the run started from (CPU, at ``config.sh_degree``)."""
     fingerprint: dict[str, Any]
     params: torch.nn.ParameterDict
+    """On :func:`~radiant.train.config.training_device` (the CPU, or CUDA with the gsplat backend)."""
     optimizers: dict[str, Optimiser]
     strategy_state: dict[str, Any]
     """gsplat's densification state (accumulated gradients and counts)."""
@@ -139,7 +140,8 @@ class TrainState:
               scene_extent: float) -> TrainState:
         """Step 0 of a run of ``config`` from ``model`` on ``views``."""
         initial = model.detach().to("cpu").with_sh_degree(config.sh_degree)
-        params = (initial.select(spatial_order(initial.means)) if config.spatial_order else initial).as_params()
+        start = initial.select(spatial_order(initial.means)) if config.spatial_order else initial
+        params = start.to(training_device(config)).as_params()
         return cls(
             config=config, scene_extent=scene_extent, initial_model=initial,
             fingerprint=run_fingerprint(initial, views, config, scene_extent),
@@ -159,10 +161,14 @@ class TrainState:
         except (TypeError, ValueError) as exc:
             raise CheckpointError(f"{path}: checkpoint holds an unusable configuration: {exc}") from None
         extent = float(data["fingerprint"]["extent"])
-        params = torch.nn.ParameterDict({k: torch.nn.Parameter(data["params"][k].clone()) for k in PARAM_ORDER})
+        device = training_device(config)
+        params = torch.nn.ParameterDict({k: torch.nn.Parameter(data["params"][k].clone().to(device))
+                                         for k in PARAM_ORDER})
         optimizers = make_optimizers(params, config, extent)
         for name in PARAM_ORDER:
-            optimizers[name].load_state_dict(data["optimizers"][name])
+            optimizers[name].load_state_dict(data["optimizers"][name])  # (torch's moves the moments to the parameter's device)
+        strategy_state = {k: v.to(device) if isinstance(v, torch.Tensor) else v
+                          for k, v in data["strategy_state"].items()}
         rng = data["rng"]
         order_rng = np.random.default_rng()
         order_rng.bit_generator.state = rng["order"]
@@ -171,7 +177,7 @@ class TrainState:
         return cls(
             config=config, scene_extent=extent, initial_model=GaussianModel(**data["initial_model"]),
             fingerprint=data["fingerprint"], params=params, optimizers=optimizers,
-            strategy_state=data["strategy_state"], events=[list(e) for e in data["strategy_events"]],
+            strategy_state=strategy_state, events=[list(e) for e in data["strategy_events"]],
             order_rng=order_rng, background_rng=background_rng,
             order=[int(i) for i in data["order"]], order_pos=int(data["order_pos"]), step=int(data["step"]),
             history=list(data["history"]), seconds=float(data["seconds"]),

@@ -198,9 +198,12 @@ def train_gaussians(
     params, optimizers = state.params, state.optimizers
     state.install_global_rng()
 
-    # Cameras as float32 tensors once, not every step.
-    viewmats = [torch.as_tensor(v.camera.viewmat, dtype=torch.float32) for v in views]
-    Ks = [torch.as_tensor(v.camera.K, dtype=torch.float32) for v in views]
+    # Cameras as float32 tensors once, not every step, and the images, where the parameters are
+    # (the CPU, or the CUDA device of the gsplat backend: training_device)
+    device = params["means"].device
+    viewmats = [torch.as_tensor(v.camera.viewmat, dtype=torch.float32).to(device) for v in views]
+    Ks = [torch.as_tensor(v.camera.K, dtype=torch.float32).to(device) for v in views]
+    images = [v.image.to(device) for v in views]
 
     bar = _Progress(progress, sched.total, start)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -215,7 +218,7 @@ def train_gaussians(
             state.order_pos += 1
             view = views[vi]
             sh_deg = active_sh_degree(step, sched, config.sh_degree)
-            bg = _background_tensor(background, state.background_rng)
+            bg = _background_tensor(background, state.background_rng).to(device)
             optimizers["means"].param_groups[0]["lr"] = means_lr_at(step, sched.total, config, scene_extent)
             # the screen-space statistics feed densification only: past its last step the backward
             # need not compute |dL/dmeans2d| (the parameters' gradients are the same either way)
@@ -229,7 +232,7 @@ def train_gaussians(
             if densifying:
                 strategy.step_pre_backward(params, optimizers, state.strategy_state, step, info)
             pred = render.squeeze(0)  # [H, W, 3] (a view; render[0]'s backward fills a zero image)
-            gt = view.image
+            gt = images[vi]
             loss, l1, ssim_val = photometric_loss(pred, gt, config.ssim_lambda)
             if config.opacity_reg > 0:
                 loss = loss + config.opacity_reg * torch.sigmoid(params["opacities"]).mean()
@@ -268,7 +271,7 @@ def train_gaussians(
     if ckpt_path is not None:
         state.to_checkpoint(ckpt_path)
 
-    trained = GaussianModel.from_params(params)
+    trained = GaussianModel.from_params(params).to("cpu")  # (a CUDA run's model comes back to the CPU)
     stats = {
         "schedule": sched.__dict__,
         "initial_gaussians": len(state.initial_model),
