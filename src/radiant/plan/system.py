@@ -29,7 +29,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import yaml
 
 from radiant.plan._validate import (
     _DERIVE_KEYS,
@@ -45,6 +44,7 @@ from radiant.plan._validate import (
 )
 from radiant.plan.costs import ZERO, DeviceClass, Polynomial
 from radiant.plan.profiles import load_profiles
+from radiant.plan.strict_yaml import parse_strict_yaml
 
 #: Errors in a system file (an alias: system and profiles files share one error type).
 SystemFileError = PlanFileError
@@ -366,43 +366,4 @@ def load_system(path: str | Path) -> System:
         text = read_text_file(p, "system file", "YAML")
     except FileNotFoundError:
         raise SystemFileError(f"{p}: system file not found") from None
-    try:
-        data = yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
-    except _DuplicateKey as exc:
-        raise SystemFileError(f"{p}:{exc.line}: {exc.key!r} is given twice in one mapping") from None
-    except yaml.MarkedYAMLError as exc:  # the line and column, not PyYAML's "<unicode string>"
-        raise SystemFileError(_yaml_error(p, exc)) from None
-    except yaml.YAMLError as exc:
-        raise SystemFileError(f"{p}: not valid YAML: {exc}") from None
-    return parse_system(data, source=str(p), base_dir=p.parent)
-
-
-def _yaml_error(path: Path, exc: yaml.MarkedYAMLError) -> str:
-    """``FILE:LINE:COLUMN: not valid YAML: problem (context, from line L)``."""
-    mark = exc.problem_mark or exc.context_mark
-    where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark is not None else str(path)
-    context = ""
-    if exc.context:
-        line = f", from line {exc.context_mark.line + 1}" if exc.context_mark is not None else ""
-        context = f" ({exc.context}{line})"
-    return f"{where}: not valid YAML: {exc.problem or 'cannot be parsed'}{context}"
-
-
-class _StrictLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that refuses a key given twice in one mapping (plain YAML keeps the last:
-    a second ``edges:`` would silently replace the whole edge list, a second ``class:`` a device's class)."""
-
-    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
-        seen: set = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=True)  # type: ignore[no-untyped-call]
-            if key in seen:
-                raise _DuplicateKey(key, key_node.start_mark.line + 1)
-            seen.add(key)
-        return super().construct_mapping(node, deep=deep)
-
-
-class _DuplicateKey(yaml.YAMLError):
-    def __init__(self, key: object, line: int) -> None:
-        super().__init__(f"key {key!r} twice, line {line}")
-        self.key, self.line = key, line
+    return parse_system(parse_strict_yaml(text, p), source=str(p), base_dir=p.parent)
