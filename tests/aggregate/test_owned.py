@@ -50,10 +50,11 @@ def test_compaction_never_removes_a_gaussian_that_changes_a_view_by_more_than_it
     model = GaussianModel.concatenate([visible, faint, away, tiny])
     tol = 0.01
     out = compact(model, cams, tol, backend="native")
-    assert out.transparent + out.unseen >= 40  # the faint and the far ones at least
     kept = {tuple(p) for p in out.model.means.numpy().round(6).tolist()}
     removed = [i for i, p in enumerate(model.means.numpy().round(6).tolist()) if tuple(p) not in kept]
-    assert len(removed) == len(model) - len(out.model)
+    # what it says it removed is what it removed: the faint and the far ones at least (rows 120-159)
+    assert len(removed) == len(model) - len(out.model) == out.transparent + out.unseen >= 40
+    assert set(range(120, 160)) <= set(removed)
     full = render_views(model, cams, backend="native")
     for i in removed:
         keep = torch.ones(len(model), dtype=torch.bool)
@@ -138,6 +139,9 @@ def no_images(monkeypatch: pytest.MonkeyPatch) -> None:
 
     for name in ("load", "load_uint8"):
         monkeypatch.setattr(ImageLoader, name, refuse)
+    import PIL.Image  # nor any image file by another way
+
+    monkeypatch.setattr(PIL.Image, "open", refuse)
 
 
 def test_aggregation_owns_retrains_the_overlap_and_reads_no_image(no_images: None) -> None:
@@ -199,3 +203,19 @@ def test_gaussians_outside_the_overlap_that_a_retraining_view_sees_are_retrained
                != b.select(torch.as_tensor(own.keep[1])).sh0).flatten(1).any(dim=1)
     # seen (in a view's frustum) is at least what moved (a seen Gaussian may still get no gradient)
     assert int(moved.sum() + moved_b.sum()) <= out.trainable < len(out.model)
+    # the report counts exactly the Gaussians a retraining view sees, and every other one stays
+    # exactly as its part trained it, in every parameter (compaction is off: compact_tol 0)
+    from radiant.aggregate.owned import owned_model, retraining_parts
+    from radiant.render import rasterize
+
+    before = owned_model(parts, own)
+    cams = [c for part in retraining_parts(parts, own, cfg) for c in part.cameras]
+    viewmats = torch.stack([torch.as_tensor(c.viewmat, dtype=torch.float32) for c in cams])
+    Ks = torch.stack([torch.as_tensor(c.K, dtype=torch.float32) for c in cams])
+    _r, _a, info = rasterize(before.means, before.quats, before.activated_scales(), before.activated_opacities(),
+                             before.colors(), viewmats, Ks, W, H, sh_degree=before.sh_degree, backend="native")
+    seen = (info["radii"] > 0).all(-1).any(0)
+    assert 0 < int(seen.sum()) < len(before) and len(out.model) == len(before)
+    assert out.trainable == int(seen.sum())
+    for name, t in before.tensors().items():
+        assert torch.equal(getattr(out.model, name)[~seen], t[~seen]), name

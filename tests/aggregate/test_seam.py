@@ -8,7 +8,7 @@ import shapely
 import torch
 
 from radiant.aggregate import seam
-from radiant.aggregate.retrain import AggregateConfig, AggregateResult, AggregationPart
+from radiant.aggregate.retrain import AggregateConfig, AggregationPart
 from radiant.gaussians import GaussianModel
 
 
@@ -18,12 +18,14 @@ def model_at(xs: list[float]) -> GaussianModel:
 
 
 def test_new_gaussians_outside_the_zone_are_dropped(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The paper's aggregation, the real one (a spy records what it is given): the parts carry no
+    cameras, so it retrains nothing and concatenates."""
     seen: list[list[AggregationPart]] = []
+    real = seam.aggregate_models
 
-    def capture(parts, config, **kw):  # the retraining itself is tested elsewhere
+    def capture(parts, config, **kw):  # type: ignore[no-untyped-def]
         seen.append(list(parts))
-        fused = GaussianModel.concatenate([p.model for p in parts if len(p.model)])
-        return AggregateResult(fused, 0, 0, 0, 0.0, 0.0, 0, len(fused))
+        return real(parts, config, **kw)
 
     monkeypatch.setattr(seam, "aggregate_models", capture)
     zone = shapely.box(10.0, -5.0, 20.0, 5.0)
@@ -46,15 +48,15 @@ def test_the_seam_is_fused_by_the_clouds_owned_aggregation(monkeypatch: pytest.M
     from radiant.aggregate.owned import fuse_owned as real_fuse_owned
 
     calls: list[str] = []
+    real_paper = seam.aggregate_models
 
-    def owned(parts, config, up, **kw):
+    def owned(parts, config, up, **kw):  # type: ignore[no-untyped-def]
         calls.append("owned")
         return real_fuse_owned(parts, config, up, **kw)
 
-    def paper(parts, config, **kw):
+    def paper(parts, config, **kw):  # type: ignore[no-untyped-def]
         calls.append("paper")
-        fused = GaussianModel.concatenate([p.model for p in parts if len(p.model)])
-        return AggregateResult(fused, 0, 0, 0, 0.0, 0.0, 0, len(fused))
+        return real_paper(parts, config, **kw)
 
     monkeypatch.setattr(seam, "fuse_owned", owned)
     monkeypatch.setattr(seam, "aggregate_models", paper)
@@ -67,5 +69,6 @@ def test_the_seam_is_fused_by_the_clouds_owned_aggregation(monkeypatch: pytest.M
     assert out.kept == 2 and out.dropped_new == 1
     assert torch.equal(out.model.means[:2], old.means[:2])
     assert "dropped_by_ownership" in out.details  # the owned fusion's report, for latency.json
-    seam.fuse_at_seam(old, [], [new], zone, up, 0.0, 100.0, AggregateConfig.paper_defaults(epochs=1))
+    paper_out = seam.fuse_at_seam(old, [], [new], zone, up, 0.0, 100.0, AggregateConfig.paper_defaults(epochs=1))
     assert calls == ["owned", "paper"]
+    assert torch.equal(paper_out.model.means[:2], old.means[:2]) and paper_out.kept == 2

@@ -135,6 +135,9 @@ def test_disk_cache(scene_dir: Path, tmp_path: Path) -> None:
     fourth = ImageLoader(scene, downscale=2, cache_dir=cache)
     np.testing.assert_array_equal(fourth.load(scene.names[1]), imgs[scene.names[1]])
     assert fourth.decodes == 1
+    fifth = ImageLoader(scene, downscale=2, cache_dir=cache)  # the rebuilt file is read, not decoded again
+    np.testing.assert_array_equal(fifth.load(scene.names[1]), imgs[scene.names[1]])
+    assert fifth.decodes == 0
 
 
 def test_only_scene_images_can_be_loaded(scene_dir: Path) -> None:

@@ -64,6 +64,10 @@ def test_random_backbone_compute_path(empty_torch_home: Path) -> None:
     d = metric(x, y)
     assert d.shape == (2,)
     assert torch.isfinite(d).all() and (d > 0).all()
+    # the same network called by hand, on [N, 3, H, W] images in [-1, 1] (what normalize=True makes of
+    # [0, 1]): the wrapper's layout and range conversions, checked against lpips's own convention
+    want = metric.net(x.permute(0, 3, 1, 2) * 2 - 1, y.permute(0, 3, 1, 2) * 2 - 1).reshape(2)
+    assert torch.allclose(d, want, rtol=1e-5, atol=1e-7)
     assert torch.allclose(metric(x, x), torch.zeros(2), atol=1e-6)
     single = metric(x[0], y[0])
     assert single.shape == () and float(single) == pytest.approx(float(d[0]), rel=1e-4)

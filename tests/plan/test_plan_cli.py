@@ -170,7 +170,7 @@ def _profiles(tmp_path: Path) -> Path:
     return path
 
 
-def test_profile_derive(tmp_path: Path) -> None:
+def test_profile_derive(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = _profiles(tmp_path)
     rc = main(["profile", "--derive", "rtx2080ti", "--speed", "0.35", "--from", str(path), "--out", str(path)])
     assert rc == 0
@@ -182,15 +182,21 @@ def test_profile_derive(tmp_path: Path) -> None:
     doc = json.loads(path.read_text())
     assert doc["classes"]["rtx2080ti"]["derived_from"] == "host"
     assert "points" in doc["classes"]["host"] and "fit_error" in doc["classes"]["host"]
-    assert main(["profile", "--derive", "x", "--speed", "0.5", "--base", "ghost", "--from", str(path),
-                 "--out", str(path)]) == 2
+    capsys.readouterr()
+
+    def refused(args: list[str], message: str) -> None:
+        assert main([*args, "--from", str(path), "--out", str(path)]) == 2
+        assert message in capsys.readouterr().err, message
+
+    refused(["profile", "--derive", "x", "--speed", "0.5", "--base", "ghost"], "no class 'ghost' to derive from")
     # deriving under the measured class's own name replaced it (its points and fit lost, its times scaled)
     before = path.read_text()
-    assert main(["profile", "--derive", "host", "--speed", "0.5", "--from", str(path), "--out", str(path)]) == 2
-    assert main(["profile", "--derive", "rtx2080ti", "--base", "rtx2080ti", "--speed", "0.5", "--from", str(path),
-                 "--out", str(path)]) == 2
-    assert main(["profile", "--derive", "y", "--speed", "0.5", "--max-images", "0", "--from", str(path),
-                 "--out", str(path)]) == 2
+    refused(["profile", "--derive", "host", "--speed", "0.5"],
+            "--derive host: would replace the class it is derived from or the measured host class")
+    refused(["profile", "--derive", "rtx2080ti", "--base", "rtx2080ti", "--speed", "0.5"],
+            "--derive rtx2080ti: would replace the class it is derived from or the measured host class")
+    refused(["profile", "--derive", "y", "--speed", "0.5", "--max-images", "0"],
+            "--max-images must be a positive image count, got 0")
     assert path.read_text() == before
 
 

@@ -112,9 +112,10 @@ def test_even_split_is_equal_within_caps(devs: list[Device], k: int) -> None:
 def test_sub_regions_are_consecutive_runs_along_the_long_axis(n: int, weights: list[int], seed: int) -> None:
     rng = np.random.default_rng(seed)
     xy = rng.uniform(0, 1, size=(n, 2)) * np.array([3.0, 1.0])  # x is the longer axis
-    counts = np.zeros(len(weights), dtype=np.int64)
-    for i in range(n):
-        counts[i % len(weights)] += 1
+    # unequal runs, as RTP gives them: the n cameras split in proportion to the weights (some empty)
+    w = np.asarray(weights, dtype=np.float64)
+    counts = rng.multinomial(n, w / w.sum()) if w.sum() > 0 else np.bincount(np.arange(n) % len(w), minlength=len(w))
+    counts = counts.astype(np.int64)
     runs = sub_regions(xy, counts)
     assert [r.size for r in runs] == counts.tolist()
     allidx = np.concatenate(runs) if runs else np.zeros(0)

@@ -154,7 +154,7 @@ def test_a_count_times_part_of_the_aggregation_and_reports_it(tiny_scene: Path, 
 
 
 def test_the_largest_count_times_the_cloud_on_its_threads(tiny_scene: Path, tiny_system: Path,
-                                                          tmp_path: Path) -> None:
+                                                          tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Where the cloud fuses on more threads than an edge (a local Ray instance), the largest count's
     aggregation is timed on the cloud's threads too, and the cloud is priced by the ratio."""
     from dataclasses import replace
@@ -162,6 +162,14 @@ def test_the_largest_count_times_the_cloud_on_its_threads(tiny_scene: Path, tiny
     job = replace(calibration_job(tiny_scene, tiny_system, tmp_path, epochs=2, num_threads=1, steps_per_image=10),
                   cloud_threads=2)
     logged: list[str] = []
+    timed_unseen: list[int] = []  # the real timing, recorded (lanes=1: the counts run in this process)
+    real = cost_measurement.step_per_unseen_gaussian
+
+    def spy(model, *a, **k):  # type: ignore[no-untyped-def]
+        timed_unseen.append(len(model))
+        return real(model, *a, **k)
+
+    monkeypatch.setattr(cost_measurement, "step_per_unseen_gaussian", spy)
     pts = cost_measurement.measure_costs(job, [2, 4], log=logged.append)
     assert pts["aggregate_cloud_s"][0] == 0.0 and pts["aggregate_cloud_s"][1] > 0  # the largest count only
     assert "on the cloud's 2 threads" in logged[1] and "cloud's" not in logged[0]
@@ -177,6 +185,7 @@ def test_the_largest_count_times_the_cloud_on_its_threads(tiny_scene: Path, tiny
     # scene's other cameras keeps at most all of them), the second largest times an unseen Gaussian
     assert pts["owned_per_view"][0] == 0.0 and 0 < pts["owned_per_view"][1] <= pts["gaussians"][1] / 4
     assert pts["aggregate_step_per_gaussian_s"][1] == 0.0 and pts["aggregate_step_per_gaussian_s"][0] >= 0.0
+    assert timed_unseen == [int(pts["gaussians"][0])]  # once, on the second largest (2-image) count's model
     growth = profile_document.aggregate_growth(pts)
     assert growth is not None and growth["gaussians"] == pts["gaussians"][1]
 

@@ -140,8 +140,11 @@ def test_edge_fusion_with_an_empty_device_model_and_after_a_restart(tmp_path, ti
     # merge too
     merged = Edge(dataclasses.replace(cfg, fusion="merge")).fuse()
     assert 0 < len(merged.model) <= len(red) and merged.mode == "merge"
-    with pytest.raises(RoleFailure, match="ea"):
-        edge.receive(DeviceResult("x", "eb", red, (), 0.0, 0.0))
+    # a model of its own device sent as another edge's, and one of a device it does not have: each refused
+    with pytest.raises(RoleFailure, match=r"^edge ea: received the model of device ea-d0 of edge eb$"):
+        edge.receive(DeviceResult("ea-d0", "eb", red, (), 0.0, 0.0))
+    with pytest.raises(RoleFailure, match=r"^edge ea: received the model of device x of edge ea$"):
+        edge.receive(DeviceResult("x", "ea", red, (), 0.0, 0.0))
     with pytest.raises(RoleFailure, match="no device results"):
         Edge(dataclasses.replace(cfg, workdir=None)).fuse()
 

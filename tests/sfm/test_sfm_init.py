@@ -77,9 +77,18 @@ def test_private_temp_folder_is_removed(scene, tmp_path: Path, monkeypatch: pyte
     temp_root = tmp_path / "tmp"
     temp_root.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(temp_root))
+    made: list[str] = []
+    real = tempfile.mkdtemp
+
+    def recorded(*a, **k):  # type: ignore[no-untyped-def]
+        made.append(real(*a, **k))
+        return made[-1]
+
+    monkeypatch.setattr(tempfile, "mkdtemp", recorded)
     r = initialize_points(cameras[:3], images[:3], num_threads=2, min_points=10)
     assert r.method == "sfm"
-    assert list(temp_root.iterdir()) == []
+    assert len(made) == 1 and Path(made[0]).parent == temp_root  # its folder was made there ...
+    assert not Path(made[0]).exists() and list(temp_root.iterdir()) == []  # ... and removed
 
 
 def test_workdir_is_kept_and_must_be_empty(scene, tmp_path: Path) -> None:
