@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from radiant._atomic import write_text_atomic
 from radiant.bench.train import (
     SYNTH_PRESET,
     BenchViews,
@@ -167,7 +168,7 @@ def run(pack_path: Path, out: Path, steps_scaler: float, cpu_baseline: bool, rep
     doc: dict[str, Any] = {"pack": str(pack_path), "steps_scaler": steps_scaler}
 
     def save() -> None:
-        (out / "gpu.json").write_text(json.dumps(doc, indent=2) + "\n")
+        write_text_atomic(out / "gpu.json", json.dumps(doc, indent=2) + "\n")
 
     def step(name: str, fn: Callable[[], Any]) -> Any:
         print(f"[bench gpu] {name} ...", file=sys.stderr, flush=True)

@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from radiant._atomic import write_text_atomic
+
 #: A test view is inside a device's footprint when at least this share of its own footprint is.
 INSIDE = 0.9
 
@@ -179,7 +181,7 @@ def run(args: argparse.Namespace) -> dict:
         if name == "owned":
             ex.timings["total_s"] = time.perf_counter() - t_all
             lat = ex.latency(out)
-            (Path(args.out) / "latency.json").write_text(json.dumps(lat, indent=1, default=str))
+            write_text_atomic(Path(args.out) / "latency.json", json.dumps(lat, indent=1, default=str))
             result["latency"] = latency_summary(lat)
         if i == 0:  # the device breakdown as soon as the device results are at hand
             compare_devices(ex, args, devices, result)
@@ -220,8 +222,8 @@ def write(args: argparse.Namespace, result: dict, t_all: float, load0: tuple) ->
     result["wall_s"] = time.perf_counter() - t_all
     result["loadavg_start"], result["loadavg_end"] = list(load0), list(os.getloadavg())
     out = Path(args.out)
-    (out / "hierarchy.json").write_text(json.dumps(result, indent=1, default=str))
-    (out / "hierarchy.md").write_text(markdown(result))
+    write_text_atomic(out / "hierarchy.json", json.dumps(result, indent=1, default=str))
+    write_text_atomic(out / "hierarchy.md", markdown(result))
 
 
 def markdown(r: dict) -> str:

@@ -39,6 +39,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from radiant._atomic import write_text_atomic
 from radiant.experiments.scalability_report import (
     paired_difference,
     per_view,
@@ -189,8 +190,8 @@ def run_scalability(out: Path, cfg: ScalabilityConfig = ScalabilityConfig(), log
     base_scene, extended_scene = _scenes(out, cfg, log)
     base_text, extended_text = system_files(cfg.epochs, cfg.new_edges)
     base_system, extended_system = out / "base_system.yaml", out / "extended_system.yaml"
-    base_system.write_text(base_text)
-    extended_system.write_text(extended_text)
+    write_text_atomic(base_system, base_text)
+    write_text_atomic(extended_system, extended_text)
 
     log("scalability: the base run")
     base = LocalExecutor(_run_config(cfg, base_scene, base_system, out / "base_run"), log=log)
@@ -224,7 +225,7 @@ def run_scalability(out: Path, cfg: ScalabilityConfig = ScalabilityConfig(), log
     plot_plans(json.loads((out / "base_run" / "plan.json").read_text()),
                json.loads((out / "extension" / "plan.json").read_text()), out / "plans.png")
     write_json(out / "scalability.json", doc)
-    (out / "scalability.md").write_text("\n".join(report_lines(doc)) + "\n")
+    write_text_atomic(out / "scalability.md", "\n".join(report_lines(doc)) + "\n")
     log(f"scalability: old area {doc['old_area']['change_db']:+.2f} dB, new area {doc['new_area']['gap_db']:+.2f} dB "
         f"and seam {doc['seam_views']['gap_db']:+.2f} dB against the full run, latency "
         f"{100 * doc['latency']['ratio']:.0f} % of it; wrote {out / 'scalability.md'}")
