@@ -39,6 +39,11 @@ def nap(s: float) -> int:
     return os.getpid()
 
 
+def echo_after(s: float) -> tuple[float, int]:
+    time.sleep(s)
+    return s, os.getpid()
+
+
 def fail_on_odd(i: int) -> int:
     if i % 2:
         raise ValueError(f"task {i} failed")
@@ -85,8 +90,13 @@ def test_an_interrupt_ends_the_workers_at_once_and_quietly(tmp_path: Path, to_gr
 
 
 def test_results_come_in_task_order_from_the_workers() -> None:
-    pids = run_in_workers(nap, [0.3, 0.0, 0.0, 0.1], 2)
-    assert len(pids) == 4 and os.getpid() not in pids and len(set(pids)) <= 2
+    """One worker takes the long first task while the other does the rest: they finish in the order
+    1, 2, 3, 0, and the results still come in the tasks' order, from both workers."""
+    tasks = [0.3, 0.0, 0.05, 0.1]
+    out = run_in_workers(echo_after, tasks, 2)
+    assert [s for s, _pid in out] == tasks
+    pids = {pid for _s, pid in out}
+    assert len(pids) == 2 and os.getpid() not in pids
     assert run_in_workers(nap, [], 2) == []
 
 

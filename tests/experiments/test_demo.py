@@ -58,18 +58,41 @@ def test_demo_trains_every_device_by_its_share(tmp_path: Path, monkeypatch: pyte
         demo.run_demo(tmp_path / "d", progress=False)
     cfg = seen[0]
     assert cfg.step_rule == "per_image" and cfg.steps_per_image == demo.DEMO_STEPS_PER_IMAGE
-    assert round(cfg.steps_per_image * cfg.steps_scaler * 105 / 9) >= 1_900  # 105 train images, 9 devices
+    # the mean share of the demo's scene and system (105 training images over 9 devices today), derived
+    from radiant.data.synth import held_out_views, plan_survey
+    from radiant.plan import load_system
+    from radiant.plan.system import resolve_system_path
+
+    train = demo.DEMO_CAMERAS - len(held_out_views(plan_survey(demo.DEMO_CAMERAS, 160, 120)))
+    devices = sum(len(e.devices) for e in load_system(resolve_system_path("system2")).edges)
+    assert round(cfg.steps_per_image * cfg.steps_scaler * train / devices) >= 1_900
 
 
-def test_a_demo_rerun_with_another_scene_makes_it(tmp_path: Path) -> None:
+def test_a_demo_rerun_with_another_scene_makes_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The demo's scene is kept for a rerun with the same --cameras and --seed, and made again for
     others (it was kept, and reported as the scene asked for)."""
+    import radiant.data.synth as synth
     from radiant.data.synth import make_synthetic_scene
+    from radiant.experiments import demo
     from radiant.experiments.demo import kept_scene
 
     scene = tmp_path / "demo" / "scene"
     assert kept_scene(scene) is None
     make_synthetic_scene(scene, cameras=16, seed=0, width=16, height=16, points=100, supersample=1)
     assert kept_scene(scene) == (16, 0)
+
+    class Stop(Exception):
+        pass
+
+    def no_run(cfg, log):  # type: ignore[no-untyped-def]
+        raise Stop
+
+    made: list[dict] = []
+    monkeypatch.setattr(demo, "make_executor", no_run)
+    monkeypatch.setattr(synth, "make_synthetic_scene", lambda out, **kw: made.append(kw) or out)
+    for cameras, seed in ((16, 0), (24, 0), (16, 1)):  # the demo run itself, up to its executor
+        with pytest.raises(Stop):
+            demo.run_demo(tmp_path / "demo", cameras=cameras, seed=seed, progress=False, log=lambda m: None)
+    assert [(kw["cameras"], kw["seed"]) for kw in made] == [(24, 0), (16, 1)]  # the same one kept, others made
     (scene / "scene.json").write_text("{damaged")
     assert kept_scene(scene) is None  # made again, as for no scene

@@ -65,7 +65,11 @@ def test_culled_behind_camera_and_near_plane() -> None:
     radii = nat["info"]["radii"]  # type: ignore[index]
     k = n // 8
     assert (radii[0, : 2 * k] == 0).all()  # behind camera 0 / inside its near plane
-    assert (nat["grads"]["means"][: 2 * k].abs().sum(-1) == 0).sum() > 0  # type: ignore[index]
+    # a Gaussian no camera sees gets no gradient at all, in any parameter
+    culled = (radii == 0).all(-1).all(0)
+    assert culled[: 2 * k].all()
+    for name in NAMES:
+        assert (nat["grads"][name][culled] == 0).all(), name  # type: ignore[index]
 
 
 def test_thousands_overlapping_one_pixel() -> None:
@@ -140,6 +144,21 @@ def test_absgrad_native() -> None:
     assert absgrad.shape == grad.shape
     assert (absgrad >= grad.abs() - 1e-6).all()
     assert (absgrad > grad.abs() + 1e-6).any()
+    # AbsGS's statistic, per pixel: sum over the pixels of |d pixel / d means2d|, here from the torch
+    # reference's autograd one pixel at a time (a small scene: 16x12 pixels)
+    small = random_scene(60, n=120, C=1, width=16, height=12)
+    ps = [p.clone().requires_grad_(True) for p in small.params()]
+    r, _, inf = rasterize(*ps, small.viewmats, small.Ks, small.width, small.height, backend="native", absgrad=True)
+    inf["means2d"].retain_grad()
+    r.sum().backward()
+    rr, _, ii = rasterize(*[p.clone().requires_grad_(True) for p in small.params()], small.viewmats, small.Ks,
+                          small.width, small.height, backend="torch")
+    want = torch.zeros_like(ii["means2d"])
+    for y in range(small.height):
+        for x in range(small.width):
+            want += torch.autograd.grad(rr[0, y, x].sum(), ii["means2d"], retain_graph=True)[0].abs()
+    assert float(want.abs().max()) > 0
+    assert float((inf["means2d"].absgrad - want).abs().max()) <= 1e-5 * float(want.abs().max())
 
 
 @pytest.mark.parametrize("degree", [1, 3])

@@ -84,11 +84,24 @@ def test_sh_matches_gsplat_torch_impl() -> None:
 
 
 def test_opacity_bound_radius_culls_faint() -> None:
+    """Gaussians a camera sees at their opacity are culled by both projections once it is below 1/255,
+    and most stay just above it (the cut is the opacity's, not the position's)."""
+    from radiant.render import native, reference
+
     scene = random_scene(6, n=200)
-    opac = scene.opacities.clone()
-    opac[:50] = 1.0 / 255.0 * 0.9
-    radii, _, _, _ = project(
-        scene.means, scene.quats, scene.scales, opac, scene.viewmats, scene.Ks, scene.width, scene.height,
-        0.3, 0.01, 1e10, 0.0,
-    )  # fmt: skip
-    assert (radii[:, :50] == 0).all()
+
+    def radii_at(module, opacities: torch.Tensor) -> torch.Tensor:
+        return module.project(
+            scene.means, scene.quats, scene.scales, opacities, scene.viewmats, scene.Ks, scene.width, scene.height,
+            0.3, 0.01, 1e10, 0.0,
+        )[0]  # fmt: skip
+
+    seen = (radii_at(native, scene.opacities) > 0).all(-1).any(0)
+    assert int(seen.sum()) > 50
+    for module in (native, reference):
+        faint = scene.opacities.clone()
+        faint[seen] = 0.9 / 255.0
+        assert (radii_at(module, faint)[:, seen] == 0).all(), module.__name__
+        above = scene.opacities.clone()
+        above[seen] = 1.1 / 255.0
+        assert float((radii_at(module, above) > 0).all(-1).any(0)[seen].float().mean()) > 0.5, module.__name__

@@ -52,7 +52,8 @@ def test_default_strategy_post_backward_on_cpu() -> None:
             opt.step()
             opt.zero_grad()
     # step 2 refined: every seen Gaussian had a gradient above the threshold -> grown, faint ones pruned
-    assert len(params["means"]) != n
+    assert len(params["means"]) > n
+    assert (torch.sigmoid(params["opacities"]) >= 0.005).all()
     assert all(len(p) == len(params["means"]) for p in params.values())
     assert state["grad2d"].sum() == 0  # reset after refinement
 

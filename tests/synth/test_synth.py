@@ -154,20 +154,24 @@ def test_default_world_has_a_town(world50: SyntheticWorld) -> None:
     assert all(max(abs(b.center[0]), abs(b.center[1])) < 50.0 for b in world50.buildings)
 
 
+def view_overlap(world: SyntheticWorld, a: Camera, b: Camera) -> float:
+    """The share of a grid of camera ``a``'s pixels whose ground point camera ``b`` sees."""
+    w, h = a.width, a.height
+    grid = np.stack(np.meshgrid(np.arange(w / 20, w, w / 10), np.arange(h / 20, h, h / 10)), -1).reshape(-1, 2)
+    o, d = pixel_rays(a, grid)
+    pts = trace(world, o, d)["point"]
+    uv, z = project(b, pts)
+    return float(np.mean((z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < b.width) & (uv[:, 1] >= 0) & (uv[:, 1] < b.height)))
+
+
 def test_neighbouring_views_overlap_by_more_than_half(world50: SyntheticWorld) -> None:
     world = world50
     survey = plan_survey(200, 160, 120, ground_z=world.h_max, seed=0)
     assert survey.strips >= 2 and sum(survey.per_strip) == 200
     cams = survey.cameras
-    grid = np.stack(np.meshgrid(np.arange(8, 160, 16) + 0.5, np.arange(6, 120, 12) + 0.5), -1).reshape(-1, 2)
 
     def overlap(a: Camera, b: Camera) -> float:
-        o, d = pixel_rays(a, grid)
-        pts = trace(world, o, d)["point"]
-        uv, z = project(b, pts)
-        return float(
-            np.mean((z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < 160) & (uv[:, 1] >= 0) & (uv[:, 1] < 120))
-        )
+        return view_overlap(world, a, b)
 
     start = np.cumsum([0] + survey.per_strip)
     along = [overlap(cams[start[s] + j], cams[start[s] + j + 1]) for s in (0, 4) for j in (0, 7, 15)]
@@ -184,12 +188,16 @@ def test_neighbouring_views_overlap_by_more_than_half(world50: SyntheticWorld) -
     assert min(across) > 0.5, across
 
 
-def test_survey_overlap_holds_for_few_cameras() -> None:
+def test_survey_overlap_holds_for_few_cameras(world50: SyntheticWorld) -> None:
     # with few cameras the altitude rises so that neighbours still overlap
-    few = plan_survey(12, 64, 48, seed=0)
+    few = plan_survey(12, 64, 48, ground_z=world50.h_max, seed=0)
     many = plan_survey(200, 64, 48, seed=0)
     assert few.altitude > many.altitude
     assert sum(few.per_strip) == 12
+    start = np.cumsum([0] + few.per_strip)
+    along = [view_overlap(world50, few.cameras[start[s] + j], few.cameras[start[s] + j + 1])
+             for s in range(few.strips) for j in range(few.per_strip[s] - 1)]
+    assert along and min(along) > 0.5, along
 
 
 def test_textures_are_not_flat(scene_dir: Path) -> None:
@@ -273,8 +281,11 @@ def test_cli_writes_a_loadable_binary_scene(tmp_path: Path, capsys: pytest.Captu
     assert (out / "sparse/0/points3D.bin").is_file() and not (out / "sparse/0/points3D.txt").exists()
     scene = load_scene(out)
     assert len(scene.cameras) == 3 and len(scene.points) == 90
-    with pytest.raises(SystemExit):
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as stopped:
         main(["scene", "synth", "--out", str(out), "--cameras", "0"])
+    assert stopped.value.code == 2
+    assert "argument --cameras: expected a positive integer, got 0" in capsys.readouterr().err
 
 
 def test_held_out_views_skip_line_starts_on_the_default_survey() -> None:
