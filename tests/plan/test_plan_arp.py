@@ -54,8 +54,9 @@ def test_plan_properties(case, planner: str) -> None:  # type: ignore[no-untyped
     assert_tiling(plan.regions, plan.bounds)
     assert_labels_cover(plan.regions, region_of, xy, plan.bounds)
     if planner == "radiant":
-        # never slower than the Voronoi start
+        # never slower than the Voronoi start, and `converged` is said of the plan returned
         assert plan.edge_times.max() <= plan.start_times.max() * (1 + 1e-12)
+        assert plan.converged == (plan.final_imbalance <= system.arp.threshold)
         again = make_plan(xy, system, planner, max_iterations=60)
         assert again.imbalance == plan.imbalance
         for a, b in zip(plan.edges, again.edges, strict=True):
@@ -392,3 +393,32 @@ def test_capacity_is_asked_once_and_its_error_names_the_system_file(planner: str
     xy = lawnmower()[:8]  # within the 10 cameras the device takes
     plan_regions(xy, system, [Counting(e) for e in system.edges], planner, max_iterations=5)
     assert len(asked) == len(system.edges)
+
+
+# A case where the balanced plan ARP reached was slower than the Voronoi start, which it then
+# returned: found by a random search (seed 7, trial 1262), kept as it was
+_REVERTED_XY = [
+    [5.387837746197, 8.540683049309], [-3.913003834391, 8.389322813541],
+    [3.353509153316, 9.814355285106], [-3.317634883313, -2.891032477284],
+    [7.933222348203, 7.107214401017], [1.817908850044, -2.515522195049],
+    [-9.700977475744, -8.916019151045], [-0.209545246442, -5.914881981129],
+    [-2.75555153132, 0.488287867939], [-5.905949958811, -0.489230543012],
+    [-2.506047839719, 8.471599267877], [8.05202750227, 6.172859703812],
+    [1.11149666346, -8.665685046171], [-0.640840768945, -4.915654160328],
+    [8.01953019898, -3.854431639366], [2.626110119404, 8.039313170326],
+    [-9.547032567028, -0.056472199611], [0.31532020766, -8.456761909705],
+    [-1.736432669365, -9.384986399851], [3.365486414595, 6.210131835334],
+    [-0.403893809792, -5.089597720691], [-4.236675796636, -8.138122287813],
+    [7.475337430681, -2.720428084484], [0.814056951022, 1.384198502992],
+]
+_REVERTED_EDGES = [{"name": "e0", "position_frac": [0.08885474640001689, 0.8849213701919039], "uplink": 10000000.0, "aggregate_s": [1.0007237389125345, 0.9889477181285597], "devices": [{"name": "e0d0", "class": "c1", "uplink": 10000000.0}]}, {"name": "e1", "position_frac": [0.9622402708805919, 0.6244289943763603], "uplink": 10000000.0, "aggregate_s": [10.830100118669444, 0.4848367244719103], "devices": [{"name": "e1d0", "class": "c2", "uplink": 10000000.0}, {"name": "e1d1", "class": "c2", "uplink": 10000000.0}]}]
+_REVERTED_CLASSES = {"c0": {"train_s": [88.71427573905315, 0.6371829875007324], "init_s": [0.0], "model_bytes": [100000.0, 100000.0]}, "c1": {"train_s": [48.939260266836456, 4.600502770100891], "init_s": [0.0], "model_bytes": [100000.0, 100000.0]}, "c2": {"train_s": [95.46615031041654, 0.34185255509993084], "init_s": [0.0], "model_bytes": [100000.0, 100000.0]}}
+
+
+def test_converged_says_whether_the_plan_returned_meets_the_threshold() -> None:
+    """ARP returns the Voronoi start where its best balanced plan is slower; `converged` is then the
+    start's (it said True, from the last iteration, for a plan 13.8 % off a 5 % threshold)."""
+    from radiant.plan.planner import make_plan
+
+    plan = make_plan(np.array(_REVERTED_XY), parse_system(system_doc(_REVERTED_EDGES, _REVERTED_CLASSES)))
+    assert plan.final_imbalance > 0.05 and not plan.converged

@@ -54,6 +54,22 @@ def test_no_regions_and_a_sound_plan(tmp_path: Path) -> None:
     assert list(regions) == ["e0"] and regions["e0"].area == pytest.approx(100.0)
 
 
+def test_an_idle_region_without_cameras_or_polygon_is_read(tmp_path: Path) -> None:
+    """ARP may shrink a slow edge's region away: plan.json then holds it with no camera and no
+    polygon, and `radiant extend` and `radiant view` read the plan (they refused it as damaged)."""
+    plan = copy.deepcopy(PLAN)
+    plan["regions"].append({"edge": "e1", "position": [20.0, 5.0], "polygon": [], "parts": [], "cameras": [],
+                            "devices": [{"device": "e1-d0", "cameras": []}]})
+    (tmp_path / "plan.json").write_text(json.dumps(plan))
+    assert [r["edge"] for r in read_plan_file(tmp_path / "plan.json")["regions"]] == ["e0", "e1"]
+    _plan, regions = read_old_plan(tmp_path)
+    assert regions["e0"].area == pytest.approx(100.0) and regions["e1"].is_empty
+    plan["regions"][1]["cameras"] = ["c.png"]  # a region with cameras needs its polygon
+    (tmp_path / "plan.json").write_text(json.dumps(plan))
+    with pytest.raises(PlanFileError, match=r"regions\[1\] \(e1\)\.parts: must be a non-empty list"):
+        read_plan_file(tmp_path / "plan.json")
+
+
 def test_a_missing_or_unreadable_plan(tmp_path: Path) -> None:
     with pytest.raises(ExtensionError, match=r"plan\.json: no such file \(--run must be a finished run folder\)"):
         read_old_plan(tmp_path)

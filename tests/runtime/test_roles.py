@@ -175,3 +175,80 @@ def test_fusion_roles_warm_their_software_before_models_arrive_and_a_merge_needs
     Edge(EdgeConfig(system.edges[0], up, fusion="merge", aggregation=agg)).prepare()
     Cloud(CloudConfig(system, up, fusion="merge-footprint", aggregation=agg)).prepare()
     assert calls == [1, 1]  # nothing to warm for a merge
+
+
+def test_a_device_restarted_before_its_first_checkpoint_reports_its_kept_sfm(tmp_path) -> None:
+    """An attempt killed after its SfM but before a checkpoint leaves the initialisation kept and no
+    checkpoint: the next attempt reads the SfM back (not run again) and reports it as it was, its CPU
+    time counted once (it reported the read, ~0 s, as the device's whole initialisation)."""
+    import time as _time
+
+    from PIL import Image
+
+    from radiant.sfm.result import InitResult
+    from radiant.train import TrainConfig
+
+    cams = (nadir("a.png", -1, 0), nadir("b.png", 1, 0))
+    rng = np.random.default_rng(0)
+    for c in cams:
+        Image.fromarray(rng.integers(0, 255, (c.height, c.width, 3), dtype=np.uint8)).save(tmp_path / c.name)
+    calls: list[int] = []
+
+    def sfm(cameras, images, **kw):  # type: ignore[no-untyped-def]
+        calls.append(1)
+        t0 = _time.process_time()
+        while _time.process_time() - t0 < 0.3:  # CPU time a real SfM would take
+            pass
+        pts = rng.uniform(-2, 2, (40, 3)).astype(np.float32)
+        pts[:, 2] = 0.0
+        return InitResult(points=pts, colors=np.full((40, 3), 128, np.uint8), seconds=0.3, method="sfm",
+                          message="ok", n_images=2, n_verified_pairs=1)
+
+    cfg = DeviceConfig("d0", "e0", tmp_path, TrainConfig(iters=5, densify=False, num_threads=1),
+                       workdir=tmp_path / "work")
+    task = DeviceTask("d0", "e0", cams)
+    first = Device(cfg, initializer=sfm).run(task)
+    (tmp_path / "work" / "result.rdnt").unlink()  # as if it had died before finishing, with no checkpoint
+    dev = Device(cfg, initializer=sfm)
+    again = dev.run(task)
+    assert calls == [1] and again.resumed_from_step == 0
+    # the SfM call's wall time as kept (at least its 0.3 s of CPU; the first attempt's stage also paid
+    # the SfM module's first import, which a prepared device has paid before its task)
+    assert 0.3 <= again.init_s <= first.init_s and again.init_method == "sfm" and again.n_points == 40
+    assert again.n_verified_pairs == 1
+    assert again.cpu_s >= 0.3  # the kept SfM's CPU time, counted in
+    assert any("reused its kept initialisation" in m for m in dev.log)
+
+
+def test_a_device_training_again_is_not_read_as_finished_by_an_earlier_result(tmp_path) -> None:
+    """A rerun with other settings leaves the earlier run's result.rdnt (another key) until it finishes:
+    the device says at once that it trains, so the driver's progress does not count it finished (its
+    thread stopped when every device was still in its SfM)."""
+    from PIL import Image
+
+    from radiant.runtime.progress import finished_devices
+    from radiant.sfm.result import InitResult
+    from radiant.train import TrainConfig
+
+    cams = (nadir("a.png", -1, 0), nadir("b.png", 1, 0))
+    rng = np.random.default_rng(1)
+    for c in cams:
+        Image.fromarray(rng.integers(0, 255, (c.height, c.width, 3), dtype=np.uint8)).save(tmp_path / c.name)
+    work = tmp_path / "work"
+    seen: list[set[str]] = []
+
+    def sfm(cameras, images, **kw):  # type: ignore[no-untyped-def]
+        seen.append(finished_devices({"d0": work}))  # what the driver sees while the device is in its SfM
+        pts = rng.uniform(-2, 2, (30, 3)).astype(np.float32)
+        pts[:, 2] = 0.0
+        return InitResult(points=pts, colors=np.full((30, 3), 128, np.uint8), seconds=0.0, method="sfm",
+                          message="ok", n_images=2)
+
+    task = DeviceTask("d0", "e0", cams)
+    first = DeviceConfig("d0", "e0", tmp_path, TrainConfig(iters=4, densify=False, num_threads=1), workdir=work)
+    Device(first, initializer=sfm).run(task)
+    assert finished_devices({"d0": work}) == {"d0"}
+    other = dataclasses.replace(first, train=TrainConfig(iters=6, densify=False, num_threads=1))  # another key
+    Device(other, initializer=sfm).run(task)
+    assert seen == [set(), set()]  # training, both times: not finished
+    assert finished_devices({"d0": work}) == {"d0"}

@@ -221,7 +221,8 @@ def test_a_kept_initialisation_comes_back_as_it_was_with_its_cpu_time(tmp_path: 
     assert again.seconds == first.seconds and again.method == "sfm" and again.n_images == 2
     np.testing.assert_array_equal(again.points, first.points)
     kept = store.kept_init(path)
-    assert kept is not None and kept.points == 5 and kept.seconds == 0.25
+    # the call's wall time, as the device's init stage timed it (the result keeps SfM's own 0.25 s)
+    assert kept is not None and kept.points == 5 and 0 < kept.seconds < 0.25 and again.seconds == 0.25
     assert kept.verified_pairs == 1 and kept.long_side == 768  # what a resumed device reports of its SfM
     assert kept.cpu_seconds is not None and kept.cpu_seconds > 0
 

@@ -94,6 +94,8 @@ class AggregateConfig:
     def __post_init__(self) -> None:
         if self.epochs < 0:
             raise ValueError(f"aggregation epochs must be >= 0, got {self.epochs}")
+        if self.backend == "gsplat":  # the retraining and compaction keep their tensors on the CPU
+            raise ValueError("aggregation backend must be auto, native or torch: the fusions retrain on the CPU")
         if self.optimise not in ("all", "appearance"):
             raise ValueError(f"aggregation optimise must be 'all' or 'appearance', got {self.optimise!r}")
         if self.ownership not in ("footprint", "none"):

@@ -369,6 +369,8 @@ def run_arp(camera_xy: FloatArray, edge_xy: FloatArray, oracles: Sequence[EdgeOr
         converged = imb <= threshold
     if best[0][2] > start[0][2]:  # never slower than the start, balanced or not
         best = start
+    # of the plan returned, not of the last iteration: it may be the start or an earlier iteration's
+    converged = best[0][0] == 0
     _, best_it, regions, labels, best_times = best
     return ArpResult(regions=regions, labels=labels, times=best_times, imbalance=history,
                      bounds=tuple(tiling.bounds_poly.bounds),  # type: ignore[arg-type]

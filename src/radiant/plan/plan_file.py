@@ -30,8 +30,8 @@ def read_plan_file(path: Path) -> dict[str, Any]:
 def check_plan_regions(path: Path, plan: Any) -> None:
     """PlanFileError naming ``path`` and the field, unless every region is what ``radiant plan``
     and ``radiant run`` write: an edge name and camera names, polygons (``parts``, and ``polygon``
-    where given) of finite rings of three points or more, a finite position, devices that name
-    themselves and their cameras."""
+    where given) of finite rings of three points or more (none for a region ARP left without
+    cameras), a finite position, devices that name themselves and their cameras."""
     def fail(where: str, problem: str) -> NoReturn:
         raise PlanFileError(f"{path}: {where}: {problem}")
 
@@ -56,14 +56,16 @@ def check_plan_regions(path: Path, plan: Any) -> None:
         if not isinstance(cams, list) or not all(isinstance(c, str) for c in cams):
             fail(f"{where}.cameras", "must be a list of image names")
         parts = r.get("parts")
-        if not isinstance(parts, list) or not parts:
-            fail(f"{where}.parts", "must be a non-empty list of polygons")
+        # an edge ARP left idle (its region shrunk away, no camera) is written with no polygon at all
+        idle = not cams and parts == [] and r.get("polygon", []) == []
+        if not isinstance(parts, list) or not (parts or idle):
+            fail(f"{where}.parts", "must be a non-empty list of polygons (empty only for a region without cameras)")
         for j, part in enumerate(parts):
             if not isinstance(part, list) or not part:
                 fail(f"{where}.parts[{j}]", "must be a polygon: an outer ring, then any holes")
             for h, rng in enumerate(part):
                 ring(f"{where}.parts[{j}][{h}]", rng)
-        if "polygon" in r:
+        if "polygon" in r and not idle:
             ring(f"{where}.polygon", r["polygon"])
         if "position" in r and not (isinstance(r["position"], list) and len(r["position"]) == 2
                                     and all(_finite(v) for v in r["position"])):

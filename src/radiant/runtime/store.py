@@ -76,15 +76,17 @@ def cached_initializer(path: Path, initializer: Callable[..., Any] | None) -> Ca
         if path.is_file():
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
-                for role_only in ("cpu_seconds", "long_side"):  # the role's record (kept_init), not the result's
+                for role_only in ("cpu_seconds", "long_side", "wall_seconds"):  # the role's record (kept_init)
                     meta.pop(role_only, None)
                 return InitResult(points=np.array(z["points"]), colors=np.array(z["colors"]), **meta)
-        c0 = time.process_time()
+        c0, w0 = time.process_time(), time.perf_counter()
         res = (initializer or initialize_points)(cameras, images, **kw)
+        wall = time.perf_counter() - w0
         meta = {k: getattr(res, k) for k in ("seconds", "method", "message", "n_images", "n_features", "n_matches",
                                               "n_verified_pairs", "n_triangulated", "n_sfm_points",
                                               "n_fallback_points", "matcher", "matching") if hasattr(res, k)}
         meta["cpu_seconds"] = time.process_time() - c0  # the process's, as the roles' clock counts
+        meta["wall_seconds"] = wall  # the call's, as the device's init stage times it
         meta["long_side"] = max((max(int(c.width), int(c.height)) for c in cameras), default=0)  # SfM's size
         import io
 
@@ -102,6 +104,8 @@ class KeptInit:
     """What :func:`cached_initializer` kept of an initialisation (a resumed device reports it)."""
 
     seconds: float
+    """The wall time of the initialisation call, as the device timed its init stage (for a file kept
+    before session 27: the initialiser's own ``seconds``)."""
     method: str
     points: int
     cpu_seconds: float | None
@@ -119,7 +123,8 @@ def kept_init(path: Path) -> KeptInit | None:
     with np.load(path, allow_pickle=False) as z:
         meta = json.loads(str(z["meta"]))
         cpu, pairs = meta.get("cpu_seconds"), meta.get("n_verified_pairs")
-        return KeptInit(float(meta.get("seconds", 0.0)), str(meta.get("method", "")), int(z["points"].shape[0]),
+        seconds = meta.get("wall_seconds", meta.get("seconds", 0.0))
+        return KeptInit(float(seconds), str(meta.get("method", "")), int(z["points"].shape[0]),
                         None if cpu is None else float(cpu), None if pairs is None else int(pairs),
                         int(meta.get("long_side") or 0))
 

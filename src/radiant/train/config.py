@@ -123,6 +123,10 @@ class TrainConfig:
             raise ValueError(f"ssim_lambda must be in [0, 1], got {self.ssim_lambda}")
         if not 0.0 <= self.prune_opa < 0.5:  # the opacity reset sets 2 * prune_opa, an opacity below 1
             raise ValueError(f"prune_opa must be in [0, 0.5) (opacity resets set 2 x prune_opa), got {self.prune_opa}")
+        if self.densify and self.prune_opa == 0.0:  # a reset to opacity 0 is a logit of -inf: no Gaussian comes back
+            raise ValueError("prune_opa must be above 0 when densifying (an opacity reset sets every opacity to "
+                             "2 x prune_opa, and at 0 no Gaussian is visible again); to prune almost nothing give "
+                             "a small value such as 1e-4")
         if not self.opacity_reg >= 0:
             raise ValueError(f"opacity_reg must be >= 0, got {self.opacity_reg}")
         for name in ("densify_start", "sh_increase_every", "checkpoint_every"):
@@ -153,7 +157,8 @@ class TrainConfig:
             densify_every=max(1, int(round(self.densify_every * s))),
             densify_stop=int(round(self.densify_stop * s)),
             opacity_reset_every=max(1, int(round(self.opacity_reset_every * s))),
-            sh_increase_every=int(round(self.sh_increase_every * s)) if self.sh_increase_every > 0 else 0,
+            # (0 means the full degree at once: a period set is at least 1 step, as the others)
+            sh_increase_every=max(1, int(round(self.sh_increase_every * s))) if self.sh_increase_every > 0 else 0,
         )
 
     @property

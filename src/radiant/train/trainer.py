@@ -201,6 +201,10 @@ def train_gaussians(
     # Cameras as float32 tensors once, not every step, and the images, where the parameters are
     # (the CPU, or the CUDA device of the gsplat backend: training_device)
     device = params["means"].device
+    if device.type == "cuda":
+        # gsplat's splits draw from the CUDA generator, which the global RNG state (CPU) does not hold:
+        # seeded from the run's seed (and the step a resume starts at), not left at torch's default
+        torch.cuda.manual_seed_all(config.seed + start)
     viewmats = [torch.as_tensor(v.camera.viewmat, dtype=torch.float32).to(device) for v in views]
     Ks = [torch.as_tensor(v.camera.K, dtype=torch.float32).to(device) for v in views]
     images = [v.image.to(device) for v in views]

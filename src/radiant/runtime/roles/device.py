@@ -142,8 +142,10 @@ class Device:
         from radiant.train.checkpoint import FILENAME as CKPT
 
         cfg = self.config
-        cpu = CpuClock()
         cameras, images = self._images(task, cfg.downscale)
+        # the clock starts after the images are read, as the calibration's does (cost_measurement):
+        # the emulated init and train are these CPU seconds over their wall times, which read none
+        cpu = CpuClock()
         train_cfg = cfg.train_for(len(task.cameras))
         resume = None
         if wd is not None and cfg.checkpoint_every > 0:
@@ -161,13 +163,20 @@ class Device:
             # checkpoint is redone and counted in this attempt)
             resumed_step, cpu_before = int(ckpt["step"]), float(ckpt.get("cpu_seconds", 0.0))
             del ckpt
-        initializer = store.cached_initializer(wd / f"init-{key}.npz", self._initializer) if wd is not None \
+        init_path = wd / f"init-{key}.npz" if wd is not None else None
+        # an earlier attempt's SfM, kept: this one reads it back (cached_initializer) and reports it as
+        # it was, whether or not that attempt reached a checkpoint (one killed in its first tenth had not)
+        kept = store.kept_init(init_path) if init_path is not None else None
+        initializer = store.cached_initializer(init_path, self._initializer) if init_path is not None \
             else self._initializer
         fault = fault_hook("device", self.name, wd, cfg.fault_step)
         if wd is not None:  # the device's own record of every training attempt (what was redone)
             wd.mkdir(parents=True, exist_ok=True)
             with open(wd / "attempts.log", "a") as fh:
                 fh.write(f"train from step {resumed_step} on node {self.node_id} (pid {os.getpid()})\n")
+            # training (again): said at once, so that an earlier run's result.rdnt, older than this, no
+            # longer reads as finished to the driver's progress (it stopped reporting, the whole run)
+            write_device_progress(wd, resumed_step, train_cfg.schedule().total, 0)
 
         def progress(rec: dict) -> None:
             step = int(rec["step"]) + 1
@@ -180,7 +189,7 @@ class Device:
         sfm_cameras: list[Camera] | None = None
         sfm_images: list[np.ndarray] | None = None
         sfm_ds = sfm_downscale(task.cameras, int(cfg.sfm.get("max_image_size", DEFAULT_MAX_IMAGE_SIZE)))
-        if resume is None and abs(sfm_ds - cfg.downscale) > 1e-9:
+        if resume is None and kept is None and abs(sfm_ds - cfg.downscale) > 1e-9:
             sfm_cameras, sfm_images = self._images(task, sfm_ds, uint8=True)
         job = train_from_images(cameras, images, train_cfg, init="sfm", sfm_options=dict(cfg.sfm),
                                 initializer=initializer, init_cameras=sfm_cameras, init_images=sfm_images,
@@ -190,14 +199,16 @@ class Device:
         ir = job.init_result
         pairs = None if ir is None else int(ir.n_verified_pairs)
         sfm_long_side = 0 if ir is None else max(max(c.width, c.height) for c in (sfm_cameras or cameras))
-        if resume is not None:  # the initial points were made before the crash: report them as they were
-            kept = store.kept_init(wd / f"init-{key}.npz") if wd is not None else None
-            if kept is not None:
-                init_s, init_method, n_points = kept.seconds, kept.method, kept.points
-                # (reported as "-" before session 25: the SfM facts came from this attempt's init, which it skipped)
-                pairs, sfm_long_side = kept.verified_pairs, kept.long_side
-                # (an initialisation kept before its CPU time was recorded: its wall time stands in)
-                cpu_before += kept.seconds if kept.cpu_seconds is None else kept.cpu_seconds
+        if kept is not None:  # the initial points were made before the crash: report them as they were
+            init_s, init_method, n_points = kept.seconds, kept.method, kept.points
+            # (reported as "-" before session 25: the SfM facts came from this attempt's init, which it skipped)
+            pairs, sfm_long_side = kept.verified_pairs, kept.long_side
+            # (an initialisation kept before its CPU time was recorded: its wall time stands in)
+            cpu_before += kept.seconds if kept.cpu_seconds is None else kept.cpu_seconds
+            if resume is None:
+                self.log.append(f"device {self.name}: reused its kept initialisation ({kept.method}, "
+                                f"{kept.points} points) and trained from step 0")
+        if resume is not None:
             self.log.append(f"device {self.name}: resumed from its checkpoint at step {resumed_step}")
         threads = compute_threads(train_cfg.num_threads)
         msg = job.message
