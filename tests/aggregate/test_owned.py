@@ -128,6 +128,8 @@ def test_refine_decays_its_learning_rates_from_lr_scale_to_lr_final_scale() -> N
     for bad in ({"lr_scale": 0.0}, {"lr_final_scale": -1.0}):
         with pytest.raises(ValueError, match="lr_scale and lr_final_scale"):
             AggregateConfig(**bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="aggregation backend must be auto, native or torch"):
+        AggregateConfig(backend="gsplat")  # its retraining and compaction keep their tensors on the CPU
 
 
 @pytest.fixture

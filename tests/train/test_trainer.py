@@ -61,6 +61,12 @@ def test_config_docs_cover_every_field_and_bad_values_are_errors() -> None:
         TrainConfig(seed=-1)
     with pytest.raises(ValueError, match=r"prune_opa must be in \[0, 0.5\)"):  # resets at 2 x: every Gaussian pruned
         TrainConfig(prune_opa=0.5)
+    with pytest.raises(ValueError, match=r"prune_opa must be above 0 when densifying"):  # a reset to a logit of -inf
+        TrainConfig(prune_opa=0.0)
+    assert TrainConfig(prune_opa=0.0, densify=False).prune_opa == 0.0  # no densification, no reset
+    # a scaled period is at least one step (0 would mean the full SH degree from the first step)
+    assert TrainConfig(sh_increase_every=1, steps_scaler=0.35).schedule().sh_increase_every == 1
+    assert TrainConfig(sh_increase_every=0).schedule().sh_increase_every == 0
 
 
 def test_loss_decreases_and_psnr_rises(tiny_scene) -> None:
