@@ -59,6 +59,7 @@ def temporary_prefix(target: Path) -> str:
         entries = list(os.scandir(target.parent))
     except OSError:
         entries = []
+    dead = []
     for e in entries:
         if not e.name.startswith(mine):
             continue
@@ -66,11 +67,40 @@ def temporary_prefix(target: Path) -> str:
         if not at or not pid.isdigit() or not rest.startswith(_HOST + ".") or int(pid) == os.getpid() \
                 or _running(int(pid)):
             continue
+        dead.append(e)
+    # a process killed between atomic_directory's two renames left the target missing and its only
+    # copy in a ".old" folder: put it back before anything is removed
+    if not os.path.lexists(target):
+        for e in dead:
+            kept = Path(e.path) / target.name
+            if e.name.endswith(".old") and e.is_dir(follow_symlinks=False) and os.path.lexists(kept):
+                os.replace(kept, target)
+                break
+    for e in dead:
         if e.is_dir(follow_symlinks=False):
             shutil.rmtree(e.path, ignore_errors=True)
         else:
             Path(e.path).unlink(missing_ok=True)
     return f"{mine}{os.getpid()}@{_HOST}."
+
+
+def _sync_folder(folder: Path) -> None:
+    """fsync ``folder`` (a rename in it survives a crash), where the system allows it."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _sync_file(path: Path) -> None:
+    with open(path, "rb") as fh:
+        os.fsync(fh.fileno())
 
 
 def check_output(path: str | Path, option: str, *, folder: bool = False, replaced: bool = False) -> None:
@@ -100,14 +130,17 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=temporary_prefix(p), suffix=".tmp", dir=p.parent)
-    os.chmod(tmp, _umask_mode(0o666))  # mkstemp makes 0600; the file should read as one written in place
     try:
+        os.chmod(tmp, _umask_mode(0o666))  # mkstemp makes 0600; the file should read as one written in place
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())  # the data on disk before the name points at it (a lost machine)
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    _sync_folder(p.parent)
     return p
 
 
@@ -197,13 +230,15 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
                                     dir=p.parent)
     os.close(fd)
     tmp = Path(tmp_name)
-    os.chmod(tmp, _umask_mode(0o666))
     try:
+        os.chmod(tmp, _umask_mode(0o666))
         yield tmp
+        _sync_file(tmp)
         os.replace(tmp, p)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    _sync_folder(p.parent)
 
 
 @contextmanager
@@ -225,13 +260,19 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     if p.exists():
         old = Path(tempfile.mkdtemp(prefix=prefix, suffix=".old", dir=p.parent))
         os.replace(p, old / p.name)
+    # between the two renames the target is missing; a process killed there leaves it in ".old",
+    # which the next write's temporary_prefix puts back
+    settled = old is None
     try:
         os.replace(tmp, p)
+        settled = True
     except BaseException:
         if old is not None:
             os.replace(old / p.name, p)
+            settled = True
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     finally:
-        if old is not None:
+        if old is not None and settled:  # never the only copy removed
             shutil.rmtree(old, ignore_errors=True)
+    _sync_folder(p.parent)

@@ -130,3 +130,29 @@ def test_an_output_in_a_folder_that_is_not_writable_is_refused_before_any_work(
     check_output(locked / "scene", "--out", folder=True)  # written into: its own folder counts
     with pytest.raises(ValueError, match=rf"--out {locked / 'scene'}: {locked} is not writable"):
         check_output(locked / "scene", "--out", folder=True, replaced=True)
+
+
+def test_a_folder_swap_killed_between_its_renames_loses_nothing(tmp_path) -> None:
+    """atomic_directory moves the old folder aside, then the new one in: a process killed between
+    the two left the target missing and its only copy in a ".old" folder, and the next write's
+    clean-up deleted both. The old folder is now put back first."""
+    import subprocess
+    import sys
+
+    from radiant._atomic import _HOST, atomic_directory, temporary_prefix
+
+    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = int(done.stdout)  # a process of this host that no longer runs
+    target = tmp_path / "scene"
+    old = tmp_path / f".scene.pid{dead}@{_HOST}.abcd.old"
+    (old / "scene").mkdir(parents=True)
+    (old / "scene" / "data.txt").write_text("the only copy")
+    new = tmp_path / f".scene.pid{dead}@{_HOST}.efgh.tmp"
+    new.mkdir()
+    (new / "data.txt").write_text("new")
+    temporary_prefix(target)
+    assert (target / "data.txt").read_text() == "the only copy"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene"]  # the leftovers cleaned up after
+    with atomic_directory(target) as d:  # and a swap still replaces it whole
+        (d / "data.txt").write_text("replaced")
+    assert (target / "data.txt").read_text() == "replaced" and sorted(p.name for p in tmp_path.iterdir()) == ["scene"]

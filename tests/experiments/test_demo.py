@@ -72,14 +72,13 @@ def test_a_demo_rerun_with_another_scene_makes_it(tmp_path: Path, monkeypatch: p
     """The demo's scene is kept for a rerun with the same --cameras and --seed, and made again for
     others (it was kept, and reported as the scene asked for)."""
     import radiant.data.synth as synth
-    from radiant.data.synth import make_synthetic_scene
+    from radiant.data.synth import made_with, make_synthetic_scene
     from radiant.experiments import demo
-    from radiant.experiments.demo import kept_scene
 
     scene = tmp_path / "demo" / "scene"
-    assert kept_scene(scene) is None
+    assert made_with(scene) is None
     make_synthetic_scene(scene, cameras=16, seed=0, width=16, height=16, points=100, supersample=1)
-    assert kept_scene(scene) == (16, 0)
+    assert made_with(scene) == (16, 0)
 
     class Stop(Exception):
         pass
@@ -95,4 +94,4 @@ def test_a_demo_rerun_with_another_scene_makes_it(tmp_path: Path, monkeypatch: p
             demo.run_demo(tmp_path / "demo", cameras=cameras, seed=seed, progress=False, log=lambda m: None)
     assert [(kw["cameras"], kw["seed"]) for kw in made] == [(24, 0), (16, 1)]  # the same one kept, others made
     (scene / "scene.json").write_text("{damaged")
-    assert kept_scene(scene) is None  # made again, as for no scene
+    assert made_with(scene) is None  # made again, as for no scene

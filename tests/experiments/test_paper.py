@@ -99,11 +99,14 @@ def test_report_json_follows_the_schema_and_html_has_its_images(tiny_paper) -> N
 
 @pytest.mark.slow
 def test_rerun_reuses_every_finished_run(tiny_paper) -> None:
+    from dataclasses import replace
+
     from radiant.experiments.paper import run_paper
 
     settings, paper, _log = tiny_paper
     log: list[str] = []
-    again = run_paper(settings, log.append)
+    # on other threads too: they are not part of what is kept (the Fed3DGS-style stage's key held them)
+    again = run_paper(replace(settings, num_threads=None if settings.num_threads else 1), log.append)
     assert not any(line.endswith(": running") for line in log), log
     assert any("reusing the finished run" in line for line in log)
     assert [r["psnr"] for r in again["quality"]["rows"]] == [r["psnr"] for r in paper["quality"]["rows"]]
@@ -209,3 +212,26 @@ def test_experiment_fusion_reports_both_merges(tiny_paper, tmp_path: Path) -> No
         result["aggregate"]["boundary_psnr"] - result["merge_footprint"]["boundary_psnr"])
     assert json.loads((tmp_path / "fusion" / "fusion.json").read_text())["gains"] == pytest.approx(gains)
     assert "Merge (footprints)" in (tmp_path / "fusion" / "fusion.md").read_text()
+
+
+def test_the_reproduce_commands_parse_and_keep_the_options_that_change_the_runs(tmp_path: Path) -> None:
+    """report.html's commands: every one is accepted by the command line (the other experiments have
+    no --jobs), and each carries the options that enter the kept runs' keys, so it reuses them."""
+    import shlex
+
+    from radiant.cli import build_parser
+    from radiant.experiments.paper import reproduce_commands
+    from radiant.experiments.scale import QUICK_SCALE
+
+    s = ExperimentSettings(scene=tmp_path / "my scene", out=tmp_path / "o", scale=QUICK_SCALE, seed=3,
+                           with_lpips=False, profile="assumed", backend="torch", jobs=2, num_threads=1)
+    cmds = reproduce_commands(s, None)
+    assert [c.split()[2] for c in cmds] == ["paper", "quality", "latency", "convergence"]
+    for cmd in cmds:
+        args = build_parser().parse_args(shlex.split(cmd)[1:])  # (exits on an option it does not take)
+        assert (args.seed, args.profile, args.backend, args.no_lpips, args.threads, args.quick) == (
+            3, "assumed", "torch", True, 1, True), cmd
+        assert args.scene == str(tmp_path / "my scene")
+    assert "--jobs 2" in cmds[0] and not any("--jobs" in c for c in cmds[1:])
+    plain = reproduce_commands(ExperimentSettings(scene=tmp_path, out=tmp_path / "o", scale=QUICK_SCALE), None)
+    assert not any(opt in c for c in plain for opt in ("--seed", "--profile", "--backend", "--no-lpips", "--threads"))

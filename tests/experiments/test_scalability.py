@@ -226,11 +226,13 @@ def test_the_paper_step_is_kept_and_reused_until_its_sizes_change(tmp_path: Path
         return {"old_area": {"met": True}, "cameras": cfg.cameras}
 
     monkeypatch.setattr(scalability, "run_scalability", fake)
-    s = ExperimentSettings(scene=tmp_path, out=tmp_path / "out", scale=QUICK_SCALE, num_threads=1)
+    s = ExperimentSettings(scene=tmp_path, out=tmp_path / "out", scale=QUICK_SCALE, num_threads=1,
+                           profile="assumed", backend="torch")
     log: list[str] = []
     first = scalability.run_for_paper(s, log.append)
     assert first == scalability.run_for_paper(replace(s, num_threads=2), log.append)
     assert len(calls) == 1 and calls[0].num_threads == 1 and calls[0].cameras == scalability.QUICK.cameras
+    assert (calls[0].profile, calls[0].backend) == ("assumed", "torch")  # the paper's, not calibrate and auto
     assert any("reusing the finished experiment" in m for m in log)
     scalability.run_for_paper(replace(s, seed=1), log.append)  # another seed: run again
     assert len(calls) == 2
@@ -296,3 +298,28 @@ def test_the_experiment_runs_end_to_end_and_its_figures_are_its_runs(tmp_path: P
     (row,) = [line for line in (out / "scalability.md").read_text().splitlines()
               if line.startswith("| latency.json `end_to_end.emulated_s` |")]
     assert f"| {100 * doc['latency']['ratio']:.0f} % |" in row
+
+
+
+def test_a_kept_base_survey_of_other_cameras_or_seed_is_made_again(tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """The base survey and its extension are kept for a rerun of the same sizes, and made again for
+    others: a quick run's 64-camera survey served a following default-size run of 120."""
+    import radiant.data.synth as synth
+    import radiant.data.synth.extend as extend
+    from radiant.data.synth import make_synthetic_scene
+    from radiant.experiments.scalability import ScalabilityConfig, _scenes
+
+    out = tmp_path / "scal"
+    make_synthetic_scene(out / "base_scene", cameras=16, seed=0, width=16, height=16, points=60, supersample=1)
+    extend.extend_synthetic_scene(out / "base_scene", out / "extended_scene", fraction=0.5, test_every=4,
+                                  test_between=True)
+    made: list[tuple[str, dict]] = []
+    monkeypatch.setattr(synth, "make_synthetic_scene", lambda path, **kw: made.append(("base", kw)))
+    monkeypatch.setattr(extend, "extend_synthetic_scene", lambda base, path, **kw: made.append(("ext", kw)))
+    _scenes(out, ScalabilityConfig(cameras=16, seed=0), lambda m: None)
+    assert made == []  # the same sizes: both kept
+    _scenes(out, ScalabilityConfig(cameras=24, seed=0), lambda m: None)
+    _scenes(out, ScalabilityConfig(cameras=16, seed=3), lambda m: None)
+    assert [(what, kw.get("cameras"), kw.get("seed")) for what, kw in made] == [
+        ("base", 24, 0), ("ext", None, None), ("base", 16, 3), ("ext", None, None)]

@@ -304,3 +304,19 @@ def test_view_command_serves_until_stopped(run_dir: Path, stop: signal.Signals) 
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_the_start_camera_looks_at_the_model_shown_first(run_dir: Path) -> None:
+    """`radiant view RUNDIR --model EDGE` opens aimed at that edge's model (it was aimed at the
+    global model's middle whatever was shown)."""
+    content = load_view_content(run_dir)
+    for label, ply in ((GLOBAL_MODEL, run_dir / "global.ply"), ("eb", run_dir / "edge_models" / "eb.ply")):
+        viewer = start_viewer(content, host="127.0.0.1", port=0, log=lambda _: None, model=label)
+        try:
+            want = np.median(load_ply(ply).means.numpy().astype(np.float64), axis=0)
+            np.testing.assert_allclose(np.asarray(viewer.server.initial_camera.look_at), want, rtol=1e-5, atol=1e-5)
+        finally:
+            viewer.stop()
+    a = np.median(load_ply(run_dir / "global.ply").means.numpy(), axis=0)
+    b = np.median(load_ply(run_dir / "edge_models" / "eb.ply").means.numpy(), axis=0)
+    assert np.linalg.norm(a - b) > 1e-3  # (the two aims differ, so the check above tells them apart)

@@ -7,7 +7,7 @@ import argparse
 import time
 from pathlib import Path
 
-from radiant.experiments.fusion import boundary_crops, figures, fusion_seconds
+from radiant.experiments.fusion import boundary_crops, figures, fusion_seconds, whole
 from radiant.plan.system import resolve_system_path
 from radiant.runtime.executor import Pipeline, RunConfig, make_executor, print_log
 from radiant.runtime.report import fmt, metrics_table, write_run_report
@@ -38,31 +38,16 @@ def add_size_options(p: argparse.ArgumentParser) -> None:
                    help=f"train and evaluate on images downscaled by this factor (default {DEMO_DOWNSCALE:g})")
 
 
-def kept_scene(scene_dir: Path) -> tuple[int, int] | None:
-    """(cameras, seed) of the synthetic scene a demo made in ``scene_dir`` before, or None (none
-    there, or not readable). A rerun with other ``--cameras`` or ``--seed`` makes its own: it kept
-    the earlier one, without a word, and reported it as the one asked for."""
-    import json
-
-    try:
-        doc = json.loads((scene_dir / "scene.json").read_text())
-        if not (scene_dir / "sparse" / "0").is_dir():
-            return None
-        return int(doc["cameras"]), int(doc["seed"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-
-
 def run_demo(out: Path, *, cameras: int = DEMO_CAMERAS, steps_per_image: int = DEMO_STEPS_PER_IMAGE,
              steps_scaler: float = DEMO_STEPS_SCALER, epochs: int = DEMO_EPOCHS, downscale: float = DEMO_DOWNSCALE, system: str = "system2", seed: int = 0, num_threads: int | None = None,
              progress: bool = True, log=print_log, executor: str = "ray") -> dict:
-    from radiant.data.synth import make_synthetic_scene
+    from radiant.data.synth import made_with, make_synthetic_scene
 
     t_all = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     scene_dir = out / "scene"
-    made = kept_scene(scene_dir)
+    made = made_with(scene_dir)
     if made == (cameras, seed):
         log(f"reusing the synthetic scene in {scene_dir}")
     else:
@@ -84,7 +69,7 @@ def _demo(ex: Pipeline, out: Path, epochs: int, t_all: float, log) -> dict:
     res = ex.run()
     metrics, latency = res["metrics"], res["latency"]
     log("demo: the same device models fused by merge, for comparison")
-    o = ex.fuse("merge", "merge", 0, 0)
+    o = whole(ex.fuse("merge", "merge", 0, 0), "demo: the merge for comparison")
     merge_metrics = ex.evaluate(o.model)
     crops = boundary_crops(ex, {"merge": o.model, "aggregate": ex.outcome.model},
                            {"merge": merge_metrics, "aggregate": metrics}, out / "merge_vs_aggregate.png")

@@ -21,6 +21,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 from radiant._workers import run_in_workers
+from radiant.errors import RunFailure
 from radiant.experiments.scale import ExperimentSettings
 
 Log = Callable[[str], None]
@@ -119,7 +120,7 @@ def train_in_lanes(settings: ExperimentSettings, log: Log) -> dict[str, dict[str
         else:
             errors.append(f"{name}: {error}")
     if errors:
-        raise RuntimeError("experiment lanes failed: " + "; ".join(errors))
+        raise RunFailure("experiment lanes failed: " + "; ".join(errors))  # one line, as with --jobs 1
     for name, t in seconds.items():
         log(f"{name}: done in {t['wall_s']:.0f} s ({t['cpu_s']:.0f} s CPU)")
     return seconds

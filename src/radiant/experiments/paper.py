@@ -83,12 +83,27 @@ def check_report(doc: dict) -> list[str]:
 
 
 def reproduce_commands(settings: ExperimentSettings, argv: Sequence[str] | None) -> list[str]:
-    common = f"--scene {shlex.quote(str(settings.scene))} --out {shlex.quote(str(settings.out))}"
-    common += f" --systems {','.join(settings.systems)}" + (" --quick" if settings.scale.name == "quick" else "")
-    if settings.jobs > 1:
-        common += f" --jobs {settings.jobs}"
-    cmds = [] if not argv else ["radiant " + " ".join(shlex.quote(a) for a in argv)]
-    cmds += [f"radiant experiment {e} {common}" for e in ("paper", "quality", "latency", "convergence")]
+    """The command as given, then each experiment's over the same folder: every option that enters
+    the kept runs' keys where it is not its default (seed, profile, backend, LPIPS) and the threads,
+    so that they reuse the runs, not retrain them otherwise; ``--jobs`` on ``paper`` only (the others
+    have none)."""
+    q = shlex.quote
+    common = f"--scene {q(str(settings.scene))} --out {q(str(settings.out))}"
+    common += f" --systems {q(','.join(settings.systems))}" + (" --quick" if settings.scale.name == "quick" else "")
+    if settings.seed != 0:
+        common += f" --seed {settings.seed}"
+    if settings.profile != "calibrate":
+        common += f" --profile {q(settings.profile)}"
+    if settings.backend != "auto":
+        common += f" --backend {q(settings.backend)}"
+    if not settings.with_lpips:
+        common += " --no-lpips"
+    if settings.num_threads is not None:
+        common += f" --threads {settings.num_threads}"
+    jobs = f" --jobs {settings.jobs}" if settings.jobs > 1 else ""
+    cmds = [] if not argv else ["radiant " + " ".join(q(a) for a in argv)]
+    cmds += [f"radiant experiment paper {common}{jobs}"]
+    cmds += [f"radiant experiment {e} {common}" for e in ("quality", "latency", "convergence")]
     return list(dict.fromkeys(cmds))
 
 

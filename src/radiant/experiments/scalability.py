@@ -129,6 +129,8 @@ class ScalabilityConfig:
     with_lpips: bool = False
     num_threads: int | None = None
     """CPU threads per role (None: all cores)."""
+    backend: str = "auto"
+    """Rasterizer backend of the three runs (auto, native or torch)."""
 
 
 #: ``--quick``: small sizes, a first look in minutes (30 steps per image at 80×60; a mean device
@@ -142,7 +144,7 @@ def _run_config(cfg: ScalabilityConfig, scene: Path, system: Path, out: Path, pr
     return RunConfig(scene=scene, system=system, out=out, steps_scaler=cfg.steps_scaler, step_rule="per_image",
                      steps_per_image=cfg.steps_per_image, downscale=cfg.downscale, epochs=cfg.epochs, seed=cfg.seed,
                      schedule="short", profile=profile or cfg.profile, executor="local", with_lpips=cfg.with_lpips,
-                     num_threads=cfg.num_threads, progress=False)
+                     num_threads=cfg.num_threads, backend=cfg.backend, progress=False)
 
 
 def shared_profile(cfg: ScalabilityConfig, base_choice: ProfileChoice) -> str:
@@ -154,28 +156,34 @@ def shared_profile(cfg: ScalabilityConfig, base_choice: ProfileChoice) -> str:
 
 
 def _scenes(out: Path, cfg: ScalabilityConfig, log: Log) -> tuple[Path, Path]:
-    from radiant.data.synth import make_synthetic_scene
+    from radiant.data.synth import made_with, make_synthetic_scene
     from radiant.data.synth.extend import extend_synthetic_scene
 
     base, extended = out / "base_scene", out / "extended_scene"
-    if not (base / "scene.json").exists():
-        log(f"scalability: making the base synthetic survey ({cfg.cameras} cameras) in {base}")
+    made = made_with(base)
+    remade = made != (cfg.cameras, cfg.seed)  # (a quick survey of 64 cameras served the default's 120)
+    if remade:
+        was = "" if made is None else f" (the one there has {made[0]} cameras, seed {made[1]})"
+        log(f"scalability: making the base synthetic survey ({cfg.cameras} cameras, seed {cfg.seed}) in {base}{was}")
         make_synthetic_scene(base, seed=cfg.seed, cameras=cfg.cameras, progress=False)
-    if not _extension_matches(extended, cfg):
+    if remade or not _extension_matches(extended, cfg, base):
         log(f"scalability: surveying a new area east of it (fraction {cfg.fraction}) in {extended}")
         extend_synthetic_scene(base, extended, fraction=cfg.fraction, test_every=cfg.new_test_every,
                                test_between=cfg.new_test_between)
     return base, extended
 
 
-def _extension_matches(extended: Path, cfg: ScalabilityConfig) -> bool:
-    """Whether ``extended`` holds the extension ``cfg`` asks for (a scene of other settings is made again)."""
+def _extension_matches(extended: Path, cfg: ScalabilityConfig, base: Path) -> bool:
+    """Whether ``extended`` holds the extension ``cfg`` asks for, of the base survey ``base`` (a scene
+    of other settings, or of another base, is made again)."""
     try:
         ext = json.loads((extended / "scene.json").read_text())["extension"]
     except (OSError, ValueError, KeyError):
         return False
     return (float(ext.get("fraction", -1)) == cfg.fraction and int(ext.get("test_every", -1)) == cfg.new_test_every
-            and bool(ext.get("test_between")) == cfg.new_test_between)
+            and bool(ext.get("test_between")) == cfg.new_test_between
+            and int(ext.get("base_cameras", -1)) == cfg.cameras
+            and Path(str(ext.get("base", ""))).resolve() == base.resolve())
 
 
 def run_scalability(out: Path, cfg: ScalabilityConfig = ScalabilityConfig(), log: Log = print_log) -> dict[str, Any]:
@@ -245,7 +253,10 @@ def run_for_paper(settings: ExperimentSettings, log: Log, runs: object = None) -
         return {"skipped": f"custom scale {settings.scale.name!r}"}
     from radiant.experiments.kept import keep, load_kept, stage_key
 
-    cfg = replace(sizes, seed=settings.seed, with_lpips=settings.with_lpips, num_threads=settings.num_threads)
+    # the paper's options that reach its runs reach these three too (the profile and the backend were
+    # left at calibrate and auto whatever the paper was given)
+    cfg = replace(sizes, seed=settings.seed, with_lpips=settings.with_lpips, num_threads=settings.num_threads,
+                  profile=settings.profile, backend=settings.backend)
     d = Path(settings.out) / "scalability"
     key = stage_key(method="scalability", **{k: v for k, v in asdict(cfg).items() if k != "num_threads"})
     kept = load_kept(d, key)

@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, cast
 
+from radiant.errors import RunFailure
 from radiant.experiments.baselines.fed3dgs import Fed3DGSConfig
 from radiant.experiments.columns import privacy_of, scalability_of
 from radiant.experiments.kept import RESULT, keep, load_kept, stage_key, system_identity
@@ -142,7 +143,7 @@ class SystemRuns:
             edge_h, cloud_h = ex.schedule_fusion(dev)
             failed = {e: err for e, h in edge_h.items() if (err := ex.runner.error(h)) is not None}
             if failed:  # the cloud would only say it got nothing: say why
-                raise RuntimeError(f"{self.name} {planner}: edge fusion failed: "
+                raise RunFailure(f"{self.name} {planner}: edge fusion failed: "
                                    + "; ".join(f"{e}: {err}" for e, err in failed.items()))
             outcome = ex.collect(dev, edge_h, cloud_h)
             latency = ex.latency(outcome)
@@ -164,7 +165,7 @@ class SystemRuns:
 
             o: FusionOutcome = ex.fuse(cast(FusionMode, edge_mode), cast(FusionMode, cloud_mode), epochs, epochs)
             if o.failed:
-                raise RuntimeError(f"{self.name} {method}: {'; '.join(f'{k}: {v}' for k, v in o.failed.items())}")
+                raise RunFailure(f"{self.name} {method}: {'; '.join(f'{k}: {v}' for k, v in o.failed.items())}")
             latency = ex.latency(o)
             return self._row(method, self.evaluate(o.model), latency, o.model, d, epochs=epochs,
                              fusion_host_s=sum(e.aggregate_s for e in o.edge_results.values()) + o.cloud.aggregate_s)
@@ -209,7 +210,10 @@ class SystemRuns:
             return self._row("fed3dgs", self.evaluate(out.model), out.latency, out.model, d,
                              updates=len(out.latency["updates"]), order=out.latency["order"])
 
-        return self._stage("fed3dgs", self.key("fed3dgs", config=cfg.__dict__, devices=self.source("even")), make)
+        # the threads are not part of what is kept, as in every other stage's key (identity()): a
+        # paper run's lanes (one thread each) and a later `quality` (all cores) share the result
+        kept = {k: v for k, v in cfg.__dict__.items() if k != "num_threads"}
+        return self._stage("fed3dgs", self.key("fed3dgs", config=kept, devices=self.source("even")), make)
 
     def method(self, method: str) -> dict:
         """The row of one of the system's methods (radiant, even, fed3dgs, merge-camera, merge-footprint)."""

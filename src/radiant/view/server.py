@@ -123,7 +123,7 @@ class Viewer:
                 centre = np.mean(np.concatenate([ring[:-1] for ring in r.rings]), axis=0)
                 self.region_nodes.append(scene.add_label(f"{REGIONS_NODE}/{r.edge}-label", r.edge, position=centre,
                                                          anchor="center-center"))
-        self._place_initial_camera()
+        self._place_initial_camera(first)
         self._draw_panel(first)
 
     def _draw_cameras(self) -> None:
@@ -141,10 +141,11 @@ class Viewer:
                 color=cam.colour, wxyz=cam.wxyz, position=cam.position, thickness=1.5, thickness_units="screen",
                 cast_shadow=False, receive_shadow=False))
 
-    def _place_initial_camera(self) -> None:
-        """Look at the model's middle from above and to one side, far enough to see the cameras."""
+    def _place_initial_camera(self, shown: str) -> None:
+        """Look at the middle of the model shown first (``--model``) from above and to one side, far
+        enough to see the cameras."""
         up = np.asarray(self.content.up, dtype=np.float64)
-        s = self.splats[next(iter(self.splats))]
+        s = self.splats[shown]
         model = s.centers.astype(np.float64) if len(s) else np.zeros((1, 3))
         pts = np.concatenate([model] + ([np.stack([c.position for c in self.content.cameras])]
                                         if self.content.cameras else []))

@@ -13,7 +13,7 @@ It is Radiant's embedded default and a small stand-in for Mill-19 (docs/synth.md
   the scene folder (images, COLMAP model with tracks, ``split.json``, ``scene.json``).
 """
 
-from radiant.data.synth.scene import GENERATOR_VERSION, make_synthetic_scene
+from radiant.data.synth.scene import GENERATOR_VERSION, made_with, make_synthetic_scene
 from radiant.data.synth.survey import Survey, held_out_views, plan_survey
 from radiant.data.synth.world import SyntheticWorld
 
@@ -22,6 +22,7 @@ __all__ = [
     "Survey",
     "SyntheticWorld",
     "held_out_views",
+    "made_with",
     "make_synthetic_scene",
     "plan_survey",
 ]

@@ -9,6 +9,7 @@ caster), at its exact projection.
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import time
@@ -289,3 +290,19 @@ def make_synthetic_scene(
         write_json_atomic(out / "split.json", {"test": held_out_views(survey)})
         write_json_atomic(out / "scene.json", meta)
     return final
+
+
+def made_with(scene_dir: str | Path) -> tuple[int, int] | None:
+    """(cameras, seed) of the synthetic scene :func:`make_synthetic_scene` wrote in ``scene_dir``,
+    or None (none there, not whole, or not readable): what a caller that keeps a scene between runs
+    compares with the scene it is asked for (the demo and the scalability experiment kept an earlier
+    scene and reported it as the one asked for)."""
+    root = Path(scene_dir)
+    try:
+        doc = json.loads((root / "scene.json").read_text())
+        if not (root / "sparse" / "0").is_dir():
+            return None
+        return int(doc["cameras"]), int(doc["seed"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
