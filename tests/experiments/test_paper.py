@@ -235,3 +235,20 @@ def test_the_reproduce_commands_parse_and_keep_the_options_that_change_the_runs(
     assert "--jobs 2" in cmds[0] and not any("--jobs" in c for c in cmds[1:])
     plain = reproduce_commands(ExperimentSettings(scene=tmp_path, out=tmp_path / "o", scale=QUICK_SCALE), None)
     assert not any(opt in c for c in plain for opt in ("--seed", "--profile", "--backend", "--no-lpips", "--threads"))
+
+
+def test_the_report_counts_the_lanes_runs_as_computed_and_names_systems_with_underscores() -> None:
+    """With --jobs the lanes train the runs and the report's pass finds them kept: the report said
+    they were reused from an earlier invocation. And a system file named `my_system` was captioned
+    "system"."""
+    from radiant.experiments.paper import merged_stages
+    from radiant.experiments.report_html import _stage_line, _system_of
+
+    final = {"system1": {"radiant": "reused", "even": "reused", "centralized-scored": "ran"}}
+    lanes = {"system1": {"radiant": "ran", "even": "reused", "merge-camera": "ran"}}
+    merged = merged_stages(final, lanes)
+    assert merged == {"system1": {"radiant": "ran", "even": "reused", "centralized-scored": "ran",
+                                  "merge-camera": "ran"}}
+    line = _stage_line(merged)
+    assert "system1 radiant" in line and "system1 merge-camera" in line and "1 finished runs reused" in line
+    assert _system_of("gantt_my_system.png") == "my_system" and _system_of("fig10_partition_system2.png") == "system2"

@@ -115,11 +115,17 @@ def test_comparisons_refuse_their_inputs_before_any_work_or_folder(tmp_path: Pat
     csv = tmp_path / "cams.csv"
     csv.write_text("a,0,0\n")
     (tmp_path / "afile").write_text("x")
+    from radiant.plan.system import resolve_system_path
+
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "system1.yaml").write_text(resolve_system_path("system1").read_text())
     for name, options, message in (
             ("quality", ["--scene", str(scene), "--profile", "nope.json"], "--profile nope.json: no such profiles file"),
             ("convergence", ["--scene", str(csv)], "is a file; give a scene folder"),
             ("latency", ["--scene", str(tmp_path / "missing")], "no such scene folder"),
             ("paper", ["--scene", str(scene), "--systems", "system1,system9"], "system file system9 not found"),
+            ("paper", ["--scene", str(scene), "--systems", f"system1,{tmp_path / 'other' / 'system1.yaml'}"],
+             "--systems: two systems named system1 (their runs would share OUT/runs/system1)"),
             ("quality", ["--scene", str(scene), "--threads", "0"], "--threads must be positive"),
             ("paper", ["--scene", str(scene)], f"{scene}: no scene found"),  # a folder that holds no scene
             ("quality", ["--scene", str(scene), "--profile", str(csv)], f"{csv}: not valid JSON")):

@@ -85,19 +85,28 @@ def synthetic_system(n_edges: int, n_devices: int, n_cameras: int, seed: int) ->
     }
 
 
-def bench_scale(n_cameras: int, n_edges: int, n_devices: int, seed: int) -> dict[str, Any]:
+def bench_scale(n_cameras: int, n_edges: int, n_devices: int, seed: int, repeats: int = 3) -> dict[str, Any]:
+    """The plan of ``n_cameras`` random cameras over a synthetic system, made ``repeats`` times (the
+    same plan each time): the median and minimum of its wall and CPU seconds (``seconds`` and
+    ``cpu_seconds`` are the medians)."""
     rng = np.random.default_rng(seed)
     xy = rng.uniform(-500.0, 500.0, size=(n_cameras, 2))
     system = parse_system(synthetic_system(n_edges, n_devices, n_cameras, seed), "<bench>")
-    t0, c0 = time.perf_counter(), time.process_time()
-    plan = make_plan(xy, system, "radiant", seed=seed)
-    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    walls, cpus = [], []
+    for _ in range(max(1, repeats)):
+        t0, c0 = time.perf_counter(), time.process_time()
+        plan = make_plan(xy, system, "radiant", seed=seed)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     return {
         "cameras": n_cameras,
         "edges": n_edges,
         "devices": n_devices,
-        "seconds": seconds,
-        "cpu_seconds": cpu,
+        "repeats": len(walls),
+        "seconds": float(np.median(walls)),
+        "min_seconds": float(min(walls)),
+        "cpu_seconds": float(np.median(cpus)),
+        "min_cpu_seconds": float(min(cpus)),
         "iterations": plan.iterations,
         "converged": plan.converged,
         "start_imbalance": plan.imbalance[0],
@@ -175,12 +184,12 @@ def main(argv: list[str] | None = None) -> int:
         )
     cases = [(100_000, 16, 64, 2.0)] + ([] if args.quick else [(1_000_000, 64, 512, 30.0)])
     for n, m, d, target in cases:
-        r = bench_scale(n, m, d, args.seed)
+        r = bench_scale(n, m, d, args.seed, repeats=1 if args.quick else 3)
         r["target_s"] = target
         results["scale"].append(r)
         print(
-            f"scale: {n:,} cameras, {m} edges, {d} devices: {r['seconds']:.2f} s wall, {r['cpu_seconds']:.2f} s CPU "
-            f"(target {target:g} s), "
+            f"scale: {n:,} cameras, {m} edges, {d} devices: {r['seconds']:.2f} s wall median (min "
+            f"{r['min_seconds']:.2f}) of {r['repeats']} runs, {r['cpu_seconds']:.2f} s CPU (target {target:g} s), "
             f"{r['iterations']} iterations, imbalance {r['start_imbalance']:.1%} -> {r['final_imbalance']:.1%}"
             f"{'' if r['converged'] else ' (not converged)'}"
         )

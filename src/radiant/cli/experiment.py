@@ -72,6 +72,11 @@ def settings_from_args(args: argparse.Namespace):
     systems = tuple(names("--systems", args.systems))
     for system in systems:
         resolve_system_path(system)  # an unknown name or a missing file, now
+    stems = [Path(system).stem for system in systems]  # each system's runs go to OUT/runs/<its name>
+    if len(set(stems)) < len(stems):
+        same = sorted({s for s in stems if stems.count(s) > 1})
+        raise ValueError(f"--systems: two systems named {', '.join(same)} (their runs would share OUT/runs/"
+                         f"{same[0]}): rename one file")
     if (why := threads_problem(args.threads)) is not None:
         raise ValueError(f"--threads {why}")
     check_experiment_folder(args.out, args.profile)

@@ -39,7 +39,22 @@ def load_kept(stage_dir: Path, key: str) -> dict | None:
     if not isinstance(doc, dict) or doc.get("key") != key:
         return None
     result = doc.get("result")
-    return result if isinstance(result, dict) else None
+    return relocated(result, Path(stage_dir)) if isinstance(result, dict) else None
+
+
+#: The fields of a kept result that name a file of its own stage folder.
+STAGE_FILES = ("model", "latency_file", "plan_file", "plan_figure")
+
+
+def relocated(result: dict, stage_dir: Path) -> dict:
+    """``result`` with its own files (:data:`STAGE_FILES`) named in ``stage_dir`` as it is now: the
+    paths were written as the run's ``--out`` was given, so a later command from another folder, or
+    on a moved or copied experiment folder, read no file or another folder's."""
+    out = dict(result)
+    for name in STAGE_FILES:
+        if isinstance(out.get(name), str):
+            out[name] = str(stage_dir / Path(out[name]).name)
+    return out
 
 
 def keep(stage_dir: Path, key: str, result: dict) -> dict:

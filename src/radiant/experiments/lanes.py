@@ -53,9 +53,11 @@ def assign(units: Sequence[Unit], jobs: int) -> list[list[Unit]]:
     return [lane for lane in lanes if lane]
 
 
-def run_lane(settings: ExperimentSettings, units: Sequence[Unit], name: str) -> tuple[float, float]:
+def run_lane(settings: ExperimentSettings, units: Sequence[Unit], name: str
+             ) -> tuple[float, float, dict[str, dict[str, str]]]:
     """One lane (in its own process): train and keep ``units``; returns its wall and CPU seconds
-    (the lane process's, all threads)."""
+    (the lane process's, all threads) and, by system, which of its runs it computed or found kept
+    (``SystemRuns.stages``: the report's pass finds them all kept)."""
     from radiant.experiments.quality import SYSTEM_METHODS, centralized
     from radiant.experiments.scalability import run_for_paper
     from radiant.experiments.system_runs import SystemRuns
@@ -84,25 +86,30 @@ def run_lane(settings: ExperimentSettings, units: Sequence[Unit], name: str) -> 
             runs.methods(SYSTEM_METHODS)  # a baseline that cannot run is reported by the final pass
             for epochs in settings.scale.fusion_epochs:
                 runs.aggregate_epochs(epochs)
-    return time.perf_counter() - t0, time.process_time() - cpu0
+    stages = {u: dict(r.stages) for u, r in systems.items()}
+    return time.perf_counter() - t0, time.process_time() - cpu0, stages
 
 
-def lane_outcome(job: tuple[ExperimentSettings, Sequence[str], str]) -> tuple[float, float, str | None]:
-    """:func:`run_lane` of ``(settings, units, name)`` in a lane's process: its wall and CPU seconds,
-    or its error in one line."""
+LaneOutcome = tuple[float, float, dict[str, dict[str, str]], str | None]
+
+
+def lane_outcome(job: tuple[ExperimentSettings, Sequence[str], str]) -> LaneOutcome:
+    """:func:`run_lane` of ``(settings, units, name)`` in a lane's process: its wall and CPU seconds
+    and its runs, or its error in one line."""
     try:
         return (*run_lane(*job), None)
     except Exception as exc:  # noqa: BLE001 - every lane's error is reported together
-        return 0.0, 0.0, f"{type(exc).__name__}: {exc}"
+        return 0.0, 0.0, {}, f"{type(exc).__name__}: {exc}"
 
 
-def train_in_lanes(settings: ExperimentSettings, log: Log) -> dict[str, dict[str, float]]:
+def train_in_lanes(settings: ExperimentSettings, log: Log
+                   ) -> tuple[dict[str, dict[str, float]], dict[str, dict[str, str]]]:
     """Run :func:`run_lane` for each lane of :func:`assign` at once; each lane's ``wall_s`` and
-    ``cpu_s``. Any lane's failure is raised here, after the others have finished (their kept work
-    stays kept)."""
+    ``cpu_s``, and by system which runs the lanes computed (``ran``) or found kept (``reused``).
+    Any lane's failure is raised here, after the others have finished (their kept work stays kept)."""
     lanes = assign(units_of(settings), settings.jobs)
     if len(lanes) <= 1:
-        return {}
+        return {}, {}
     settings = replace(lane_settings(settings), progress=False)  # interleaved bars help no one
     for i, units in enumerate(lanes):
         log(f"lane {i + 1}/{len(lanes)}: {', '.join(units)} ({settings.num_threads} thread(s) per role)")
@@ -113,14 +120,17 @@ def train_in_lanes(settings: ExperimentSettings, log: Log) -> dict[str, dict[str
     jobs = [(settings, units, name) for units, name in zip(lanes, names, strict=True)]
     outcomes = run_in_workers(lane_outcome, jobs, len(lanes))
     seconds: dict[str, dict[str, float]] = {}
+    stages: dict[str, dict[str, str]] = {}
     errors: list[str] = []
-    for name, (wall, cpu, error) in zip(names, outcomes, strict=True):
+    for name, (wall, cpu, ran, error) in zip(names, outcomes, strict=True):
         if error is None:
             seconds[name] = {"wall_s": wall, "cpu_s": cpu}
+            for system, how in ran.items():
+                stages.setdefault(system, {}).update(how)
         else:
             errors.append(f"{name}: {error}")
     if errors:
         raise RunFailure("experiment lanes failed: " + "; ".join(errors))  # one line, as with --jobs 1
     for name, t in seconds.items():
         log(f"{name}: done in {t['wall_s']:.0f} s ({t['cpu_s']:.0f} s CPU)")
-    return seconds
+    return seconds, stages

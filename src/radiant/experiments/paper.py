@@ -107,6 +107,17 @@ def reproduce_commands(settings: ExperimentSettings, argv: Sequence[str] | None)
     return list(dict.fromkeys(cmds))
 
 
+def merged_stages(final: dict[str, dict[str, str]], lanes: dict[str, dict[str, str]]) -> dict[str, dict[str, str]]:
+    """The report's pass's stages with the lanes' over them: a run a lane computed is ``ran`` (the
+    pass found it kept and said ``reused``)."""
+    out = {system: dict(d) for system, d in final.items()}
+    for system, d in lanes.items():
+        for method, how in d.items():
+            if how == "ran" or method not in out.setdefault(system, {}):
+                out[system][method] = how
+    return out
+
+
 def run_paper(settings: ExperimentSettings, log: Log, argv: Sequence[str] | None = None) -> dict:
     from radiant.experiments.lanes import lane_settings, train_in_lanes
     from radiant.experiments.report_html import write_report_html
@@ -116,7 +127,7 @@ def run_paper(settings: ExperimentSettings, log: Log, argv: Sequence[str] | None
     out = Path(settings.out)
     out.mkdir(parents=True, exist_ok=True)
     settings = lane_settings(settings)
-    lanes = train_in_lanes(settings, log) if settings.jobs > 1 else {}
+    lanes, lane_stages = train_in_lanes(settings, log) if settings.jobs > 1 else ({}, {})
     runs = {s: SystemRuns(settings, s, log) for s in settings.systems}
     steps = [("scalability (Table II's scalability column)", run_scalability_for_paper), ("quality (Table II)", run_quality), ("latency (Figs. 9-10)", run_latency),
              ("convergence (Fig. 13)", run_convergence), ("fusion (Table III, Figs. 11-12)", run_fusion_sweep)]
@@ -137,7 +148,9 @@ def run_paper(settings: ExperimentSettings, log: Log, argv: Sequence[str] | None
              "wall_s": time.perf_counter() - t0,
              # this process and its lanes' (all threads); the lanes' alone are in lanes_s
              "process_cpu_s": time.process_time() - cpu0 + sum(t["cpu_s"] for t in lanes.values()),
-             "stages": {name: dict(r.stages) for name, r in runs.items()},
+             # what this invocation computed, in its lanes or in the report's pass (which then finds
+             # the lanes' runs kept), and what it read back from an earlier one
+             "stages": merged_stages({name: dict(r.stages) for name, r in runs.items()}, lane_stages),
              "missing": docs["quality"]["missing"], **docs}
     write_json(out / "paper.json", paper)
     write_report_html(out, paper)

@@ -54,8 +54,12 @@ def _stage_line(stages: dict[str, dict[str, str]]) -> str:
 
 
 def _system_of(figure_file: str) -> str:
-    """``gantt_system2.png`` -> ``system2``."""
-    return Path(figure_file).stem.split("_")[-1]
+    """``gantt_system2.png`` -> ``system2``, ``fig10_partition_my_system.png`` -> ``my_system``."""
+    stem = Path(figure_file).stem
+    for prefix in ("fig10_partition_", "gantt_", "fig11_", "fig12_"):
+        if stem.startswith(prefix):
+            return stem[len(prefix):]
+    return stem.split("_")[-1]
 
 
 def _plain(v: Any) -> Any:
