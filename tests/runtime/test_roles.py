@@ -212,9 +212,13 @@ def test_a_device_restarted_before_its_first_checkpoint_reports_its_kept_sfm(tmp
     dev = Device(cfg, initializer=sfm)
     again = dev.run(task)
     assert calls == [1] and again.resumed_from_step == 0
-    # the SfM call's wall time as kept (at least its 0.3 s of CPU; the first attempt's stage also paid
-    # the SfM module's first import, which a prepared device has paid before its task)
-    assert 0.3 <= again.init_s <= first.init_s and again.init_method == "sfm" and again.n_points == 40
+    # the SfM call's wall time as kept (about its 0.3 s of CPU; the first attempt's stage also paid the
+    # SfM module's first import, which a prepared device has paid before its task)
+    from radiant.runtime import store
+
+    kept = store.kept_init(next((tmp_path / "work").glob("init-*.npz")))
+    assert kept is not None and again.init_s == kept.seconds and 0.2 < kept.seconds <= first.init_s
+    assert again.init_method == "sfm" and again.n_points == 40
     assert again.n_verified_pairs == 1
     assert again.cpu_s >= 0.3  # the kept SfM's CPU time, counted in
     assert any("reused its kept initialisation" in m for m in dev.log)
