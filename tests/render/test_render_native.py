@@ -144,3 +144,34 @@ def test_visible_rows_are_the_gaussians_some_camera_saw(make: object) -> None:
     assert visible_rows(torch.zeros(2, 5, 2, dtype=torch.int32)).numel() == 0
     mixed = torch.tensor([[[0, 3], [2, 2], [4, 0]], [[0, 0], [0, 0], [1, 1]]], dtype=torch.int32)
     assert visible_rows(mixed).tolist() == [1, 2]  # a Gaussian counts where both its radii are above zero
+
+
+def test_a_gaussian_whose_radius_passes_int32_still_covers_the_screen() -> None:
+    """A huge Gaussian just past the near plane projects to a radius above 2^31 pixels: converted as
+    is, that is undefined (INT_MIN on x86) and read as culled, so a Gaussian covering the whole
+    screen was missing from the render. Its radius saturates now, as CUDA's conversion does."""
+    W, H = 640, 480
+    means = torch.tensor([[0.0, 0.0, 0.02]])
+    quats = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+    scales = torch.full((1, 3), 3.0e4)
+    opacities = torch.tensor([0.9])
+    colors = torch.tensor([[1.0, 0.5, 0.25]])
+    viewmats = torch.eye(4)[None]
+    Ks = torch.tensor([[[1000.0, 0.0, W / 2], [0.0, 1000.0, H / 2], [0.0, 0.0, 1.0]]])
+    render, alpha, info = rasterize(means, quats, scales, opacities, colors, viewmats, Ks, W, H, backend="native")
+    assert (info["radii"] > 0).all() and int(info["radii"].min()) > 10**9
+    assert float(alpha[0, H // 2, W // 2, 0]) == pytest.approx(0.9, abs=1e-3)
+    assert torch.allclose(render[0, H // 2, W // 2], 0.9 * colors[0], atol=1e-3)
+
+
+def test_sh_colors_refuses_fewer_coefficients_than_its_degree_reads() -> None:
+    """`native.sh_colors` called directly (rasterize checks first) with fewer SH bands than the
+    degree reads: a clear error, not a read past the buffers (a segfault on a missing `rest`)."""
+    from radiant.render import native
+
+    means, viewmats = torch.zeros(5, 3), torch.eye(4)[None]
+    with pytest.raises(ValueError, match=r"degree 3 needs 16 SH coefficients per Gaussian, got 4"):
+        native.sh_colors(3, means, torch.randn(5, 4, 3), viewmats)
+    with pytest.raises(ValueError, match=r"degree must be 0..3, got 4"):
+        native.sh_colors(4, means, torch.randn(5, 25, 3), viewmats)
+    assert native.sh_colors(1, means, torch.randn(5, 1, 3), viewmats, rest=torch.randn(5, 3, 3)).shape == (1, 5, 3)

@@ -97,3 +97,33 @@ def test_fused_ssim_rejects_bad_input() -> None:
         native_loss.fused_ssim(x, x, torch.tensor([0.2, 0.3, 0.5]), C1, C2, 0)
     with pytest.raises(ValueError, match="crop"):
         native_loss.fused_ssim(x, x, taps, C1, C2, 10)
+
+
+@pytest.mark.parametrize("crop", [0, 5, 16, 20, 25])
+def test_fused_ssim_of_a_cropped_map_and_its_gradient_match_torch(crop: int) -> None:
+    """The mean SSIM over the map less ``crop`` pixels each side, against the zero-padded map cropped
+    the same in torch; the gradient too (beyond three radii of crop the top rows' gradient was left
+    unwritten: whatever the buffer held)."""
+    g = torch.Generator().manual_seed(3)
+    x = torch.rand(64, 64, 3, generator=g, dtype=torch.float64)
+    y = (x + 0.3 * torch.randn(64, 64, 3, generator=g, dtype=torch.float64)).clamp(0, 1)
+    taps = gaussian_window_1d(dtype=torch.float64)
+    R = taps.numel() // 2
+    k = torch.outer(taps, taps)[None, None]
+
+    def blur(t: torch.Tensor) -> torch.Tensor:
+        return torch.nn.functional.conv2d(t.permute(2, 0, 1)[:, None], k, padding=R)[:, 0].permute(1, 2, 0)
+
+    xr = x.clone().requires_grad_()
+    mu1, mu2 = blur(xr), blur(y)
+    s11, s22, s12 = blur(xr * xr) - mu1**2, blur(y * y) - mu2**2, blur(xr * y) - mu1 * mu2
+    m = ((2 * mu1 * mu2 + C1) * (2 * s12 + C2)) / ((mu1**2 + mu2**2 + C1) * (s11 + s22 + C2))
+    ref = m[crop:64 - crop, crop:64 - crop].mean()
+    ref.backward()
+    for _ in range(2):  # a second time on a fresh buffer that held other values
+        xf = x.float().requires_grad_()
+        out = native_loss.fused_ssim(xf, y.float(), taps.float(), C1, C2, crop=crop)
+        assert abs(float(out.detach()) - float(ref.detach())) < 1e-5
+        out.backward()
+        assert xf.grad is not None and torch.isfinite(xf.grad).all()
+        assert float((xf.grad.double() - xr.grad).abs().max() / xr.grad.abs().max()) < 1e-4

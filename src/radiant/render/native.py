@@ -240,6 +240,14 @@ def sh_colors(
     concatenation. With ``radii`` only Gaussians visible in a camera are evaluated; the others get
     colour 0 and no gradient (exact for the compositor, which never reads culled Gaussians).
     """
+    # (rasterize checks these before it calls here; the kernel reads (degree + 1)^2 bands from
+    # coeffs, then rest: fewer is a read past the buffers)
+    if not 0 <= degree <= 3:
+        raise ValueError(f"sh_colors: degree must be 0..3, got {degree}")
+    bands = coeffs.shape[1] + (0 if rest is None else rest.shape[1])
+    if coeffs.dim() != 3 or bands < (degree + 1) ** 2:
+        raise ValueError(f"sh_colors: degree {degree} needs {(degree + 1) ** 2} SH coefficients per Gaussian, "
+                         f"got {bands} ({tuple(coeffs.shape)}{'' if rest is None else f' + {tuple(rest.shape)}'})")
     out = _SphericalHarmonics.apply(degree, means, coeffs, rest, viewmats.detach(), radii)
     return out  # type: ignore[no-any-return]
 

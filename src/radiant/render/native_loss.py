@@ -56,7 +56,10 @@ class _FusedL1SSIM(torch.autograd.Function):
         B, (H, W, C) = xs.numel() // max(xs.shape[-3:].numel(), 1), xs.shape[-3:]
         l1 = torch.empty(B, dtype=torch.float32)
         ssim = torch.empty(B, dtype=torch.float32)
-        grad = torch.empty_like(xs) if x.requires_grad else None  # dssim/dx, formed with the values
+        # dssim/dx, formed with the values. The kernel writes the rows whose window reaches a kept row:
+        # with a crop of more than three radii the top rows' gradient (0) is not written, so zeroed here
+        deep_crop = crop > 3 * ((tp.numel() - 1) // 2)
+        grad = (torch.zeros_like(xs) if deep_crop else torch.empty_like(xs)) if x.requires_grad else None
         rc = library().rd_l1_ssim_fwd(
             B, H, W, C, (tp.numel() - 1) // 2, ptr(tp), ptr(xs), ptr(ys), c1, c2, crop, ptr(l1), ptr(ssim),
             ptr(grad),

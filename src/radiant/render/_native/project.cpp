@@ -261,8 +261,10 @@ void rd_project_fwd(int C, int N, const float *means, const float *quats, const 
             for (int l = 0; l < n; ++l) {
                 if (out[7][l] == 0.0f) continue;
                 const size_t o = on + bid[l];
-                radii[2 * o] = int32_t(out[0][l]);
-                radii[2 * o + 1] = int32_t(out[1][l]);
+                // saturated as CUDA's conversion does: a float radius past 2^31 converted as is is
+                // undefined (INT_MIN on x86), which reads as culled and drops a screen-covering Gaussian
+                radii[2 * o] = int32_t(std::min(out[0][l], 2147483520.0f));
+                radii[2 * o + 1] = int32_t(std::min(out[1][l], 2147483520.0f));
                 means2d[2 * o] = out[2][l];
                 means2d[2 * o + 1] = out[3][l];
                 conics[3 * o] = out[4][l];
