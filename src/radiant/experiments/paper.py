@@ -126,6 +126,7 @@ def run_paper(settings: ExperimentSettings, log: Log, argv: Sequence[str] | None
     start = machine()
     out = Path(settings.out)
     out.mkdir(parents=True, exist_ok=True)
+    given = settings  # (the commands to reproduce it are the user's options, not the lanes' threads)
     settings = lane_settings(settings)
     lanes, lane_stages = train_in_lanes(settings, log) if settings.jobs > 1 else ({}, {})
     runs = {s: SystemRuns(settings, s, log) for s in settings.systems}
@@ -144,7 +145,7 @@ def run_paper(settings: ExperimentSettings, log: Log, argv: Sequence[str] | None
     paper = {"settings": {"scene": str(settings.scene), "systems": list(settings.systems), "seed": settings.seed,
                           "scale": settings.scale.as_dict(), "threads": settings.num_threads, "jobs": settings.jobs},
              "lanes_s": lanes,
-             "machine": {**start, "loadavg_end": end["loadavg"]}, "commands": reproduce_commands(settings, argv),
+             "machine": {**start, "loadavg_end": end["loadavg"]}, "commands": reproduce_commands(given, argv),
              "wall_s": time.perf_counter() - t0,
              # this process and its lanes' (all threads); the lanes' alone are in lanes_s
              "process_cpu_s": time.process_time() - cpu0 + sum(t["cpu_s"] for t in lanes.values()),
