@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from radiant._atomic import atomic_directory
-from radiant.bench.host import cpu_times, steal_share
+from radiant.bench.host import CpuTimes, cpu_times, steal_share
 
 if TYPE_CHECKING:
     import numpy as np
@@ -90,6 +90,19 @@ def load_views(scene_dir: Path, downscale: float) -> BenchViews:
                       tuple(float(v) for v in scene.background))  # type: ignore[arg-type]
 
 
+@dataclass(frozen=True)
+class HostStart:
+    """Where a record's timings start: the host's load average and CPU counters, and the wall clock."""
+
+    loadavg: float
+    cpu: CpuTimes | None
+    wall: float
+
+    @classmethod
+    def now(cls) -> HostStart:
+        return cls(os.getloadavg()[0], cpu_times(), time.perf_counter())
+
+
 def run_case(
     scene_dir: Path,
     steps_scaler: float,
@@ -99,18 +112,12 @@ def run_case(
     progress_every: int,
     overrides: dict[str, Any],
 ) -> dict[str, Any]:
-    """Load ``scene_dir``, train and evaluate once in this process; the result record."""
-    load_start = os.getloadavg()[0]
-    cpu_start = cpu_times()
-    t0 = time.perf_counter()
+    """Load ``scene_dir``, train and evaluate once in this process; the result record (its load, wall
+    time and the host's figures span the scene's loading too)."""
+    started = HostStart.now()
     views = load_views(scene_dir, downscale)
-    loaded_s = time.perf_counter() - t0
-    rec = train_and_score(views, steps_scaler, threads, out_dir, progress_every, overrides)
-    # the scene's loading counted in as before: load, wall time and the host's figures span it
-    rec.update(scene=str(scene_dir), load_seconds=loaded_s + rec["load_seconds"],
-               wall_seconds=time.perf_counter() - t0, loadavg_start=load_start,
-               steal_share=steal_share(cpu_start, cpu_times()))
-    return rec
+    return {"scene": str(scene_dir),
+            **train_and_score(views, steps_scaler, threads, out_dir, progress_every, overrides, started)}
 
 
 def train_and_score(
@@ -120,16 +127,17 @@ def train_and_score(
     out_dir: Path | None,
     progress_every: int,
     overrides: dict[str, Any],
+    started: HostStart | None = None,
 ) -> dict[str, Any]:
     """Train on ``views``' training views from its sparse points and evaluate its test views, in
-    this process; the result record (``wall_seconds`` from the configuration to the scores)."""
+    this process; the result record, its timings from ``started`` (default: now, the configuration)
+    to the scores."""
     import torch
 
     from radiant.train import TrainConfig, evaluate, set_threads, train_from_images
 
-    load_start = os.getloadavg()[0]
-    cpu_start = cpu_times()
-    t0 = time.perf_counter()
+    started = started or HostStart.now()
+    t0 = started.wall
     config = TrainConfig(steps_scaler=steps_scaler, num_threads=threads, background=views.background, **overrides)
     set_threads(threads)
     t_loaded = time.perf_counter()
@@ -185,9 +193,9 @@ def train_and_score(
         "densification": res.stats["densification_totals"],
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         "gpu_peak_mib": torch.cuda.max_memory_allocated() / 2**20 if on_gpu else None,
-        "loadavg_start": load_start,
+        "loadavg_start": started.loadavg,
         "loadavg_end": os.getloadavg()[0],
-        "steal_share": steal_share(cpu_start, cpu_times()),
+        "steal_share": steal_share(started.cpu, cpu_times()),
         "overrides": overrides,
     }
 

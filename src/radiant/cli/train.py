@@ -23,12 +23,12 @@ from radiant.cli._lists import names as name_list
 from radiant.cli.eval import check_downscaled_size
 from radiant.train.config import Background, TrainConfig, background_rgb, field_docs, parse_background
 
-INIT_METHODS = ("sparse", "sfm", "random")
+INIT_METHODS = ("sparse", "sfm", "random")  # radiant.train.job.INIT_KINDS (not imported: it pulls in torch)
 RANDOM_POINTS = 10_000
 """--init random's points when --random-points is not given."""
 SFM_MAX_SIZE = 1600
 """--init sfm's matching size when --sfm-max-size is not given (radiant.sfm.DEFAULT_MAX_IMAGE_SIZE, not
-imported: radiant.sfm pulls in pycolmap)."""  # radiant.train.job.INIT_KINDS (not imported: it pulls in torch)
+imported: radiant.sfm pulls in pycolmap)."""
 # Options spelled differently from their TrainConfig field, or given by hand below.
 _RENAMED = {"num_threads": "threads"}
 _BY_HAND = {"iters", "steps_scaler"}

@@ -7,7 +7,7 @@ import argparse
 import time
 from pathlib import Path
 
-from radiant.experiments.fusion import boundary_crops, figures, fusion_seconds, whole
+from radiant.experiments.fusion import boundary_crops, figures, fusion_seconds
 from radiant.plan.system import resolve_system_path
 from radiant.runtime.executor import Pipeline, RunConfig, make_executor, print_log
 from radiant.runtime.report import fmt, metrics_table, write_run_report
@@ -69,7 +69,7 @@ def _demo(ex: Pipeline, out: Path, epochs: int, t_all: float, log) -> dict:
     res = ex.run()
     metrics, latency = res["metrics"], res["latency"]
     log("demo: the same device models fused by merge, for comparison")
-    o = whole(ex.fuse("merge", "merge", 0, 0), "demo: the merge for comparison")
+    o = ex.fuse("merge", "merge", 0, 0).whole("demo: the merge for comparison")
     merge_metrics = ex.evaluate(o.model)
     crops = boundary_crops(ex, {"merge": o.model, "aggregate": ex.outcome.model},
                            {"merge": merge_metrics, "aggregate": metrics}, out / "merge_vs_aggregate.png")

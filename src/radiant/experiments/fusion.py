@@ -31,7 +31,6 @@ import numpy as np
 
 from radiant._text import counted
 from radiant.aggregate.strategy import FusionMode
-from radiant.errors import RunFailure
 from radiant.experiments.system_runs import FOOTPRINT_MERGE, MissingStrategy, require_fusion_mode
 from radiant.figures import save_figure
 from radiant.runtime.executor import FusionOutcome, LocalExecutor, Pipeline, RunConfig, print_log
@@ -148,15 +147,6 @@ def table_lines(result: dict) -> list[str]:
     return L
 
 
-def whole(outcome: FusionOutcome, what: str) -> FusionOutcome:
-    """``outcome`` if every edge's model reached the cloud; else RunFailure naming what failed (a
-    fusion short of an edge was scored as a whole one, with fewer Gaussians and a lower PSNR)."""
-    if outcome.failed:
-        raise RunFailure(f"{what}: " + "; ".join(f"{k}: {v}" for k, v in outcome.failed.items())
-                         + " (a fusion without it would be scored as if whole)")
-    return outcome
-
-
 def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, centralized: bool = True,
                log=print_log) -> dict:
     """Run the fusion experiment; writes its files under ``config.out`` and returns fusion.json."""
@@ -179,7 +169,7 @@ def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, cen
     audits: dict[str, dict] = {}
 
     log("fusion (a): merge at edges and cloud")
-    o = whole(ex.fuse("merge", "merge", 0, 0), "fusion (a): merge")
+    o = ex.fuse("merge", "merge", 0, 0).whole("fusion (a): merge")
     metrics["merge"] = ex.evaluate(o.model)
     models["merge"] = o.model
     audits["merge"] = o.transport.audit().as_dict()
@@ -194,7 +184,7 @@ def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, cen
     else:
         log("fusion (a'): merge by the cameras' footprints at edges and cloud")
         mode = cast(FusionMode, FOOTPRINT_MERGE)
-        o = whole(ex.fuse(mode, mode, 0, 0), "fusion (a'): merge-footprint")
+        o = ex.fuse(mode, mode, 0, 0).whole("fusion (a'): merge-footprint")
         metrics["merge_footprint"] = ex.evaluate(o.model)
         models["merge_footprint"] = o.model
         audits["merge_footprint"] = o.transport.audit().as_dict()
@@ -203,7 +193,7 @@ def run_fusion(config: RunConfig, epochs: Sequence[int] = DEFAULT_EPOCHS, *, cen
     sweep = []
     for e in eps:
         log(f"fusion (b/c): aggregate at edges and cloud, {e} epochs")
-        o = whole(ex.fuse("aggregate", "aggregate", e, e), f"fusion (b/c): aggregate, {e} epochs")
+        o = ex.fuse("aggregate", "aggregate", e, e).whole(f"fusion (b/c): aggregate, {e} epochs")
         m = ex.evaluate(o.model)
         fig = figures(m, len(o.model), fusion_seconds(o), epochs=e,
                       edge_render_s=sum(r.render_s for r in o.edge_results.values()),

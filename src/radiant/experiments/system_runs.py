@@ -163,9 +163,8 @@ class SystemRuns:
             ex = self.executor("radiant")
             from radiant.aggregate.strategy import FusionMode
 
-            o: FusionOutcome = ex.fuse(cast(FusionMode, edge_mode), cast(FusionMode, cloud_mode), epochs, epochs)
-            if o.failed:
-                raise RunFailure(f"{self.name} {method}: {'; '.join(f'{k}: {v}' for k, v in o.failed.items())}")
+            o: FusionOutcome = ex.fuse(cast(FusionMode, edge_mode), cast(FusionMode, cloud_mode), epochs,
+                                       epochs).whole(f"{self.name} {method}")
             latency = ex.latency(o)
             return self._row(method, self.evaluate(o.model), latency, o.model, d, epochs=epochs,
                              fusion_host_s=sum(e.aggregate_s for e in o.edge_results.values()) + o.cloud.aggregate_s)

@@ -77,6 +77,15 @@ class FusionOutcome:
     def model(self) -> GaussianModel:
         return self.cloud.model
 
+    def whole(self, what: str) -> FusionOutcome:
+        """This outcome if every role's result reached the cloud; else RunFailure naming ``what``
+        and what failed (a fusion short of an edge would be scored as a whole one, with fewer
+        Gaussians and a lower PSNR)."""
+        if self.failed:
+            raise RunFailure(f"{what}: " + "; ".join(f"{k}: {v}" for k, v in self.failed.items())
+                             + " (a fusion without it would be scored as if whole)")
+        return self
+
 
 def save_edge_models(outcome: FusionOutcome, out: Path) -> None:
     """Each edge's model as ``out/edge_models/EDGE.ply``, for ``radiant view RUNDIR --model EDGE``."""

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -99,8 +98,8 @@ def decode(value: Any, arrays: Any) -> Any:
 
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
-    """Write ``payload`` to ``path`` atomically and durably (synced before the rename: a checkpoint
-    exists to survive a crash)."""
+    """Write ``payload`` to ``path`` atomically and durably (``atomic_path`` syncs it before the
+    rename: a checkpoint exists to survive a crash)."""
     arrays: list[np.ndarray] = []
     structure = encode({"format": FORMAT, "version": VERSION, **payload}, arrays)
     text = json.dumps(structure, allow_nan=True).encode()
@@ -108,8 +107,6 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
     members[STRUCTURE] = np.frombuffer(text, dtype=np.uint8)
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(f, allow_pickle=False, **members)  # type: ignore[arg-type]
-        f.flush()
-        os.fsync(f.fileno())
 
 
 def load_checkpoint(path: Path | str) -> dict[str, Any]:

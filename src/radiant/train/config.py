@@ -202,10 +202,16 @@ def training_device(config: TrainConfig) -> torch.device:  # (torch imported her
     CPU times (radiant.runtime), and a GPU run is asked for by name."""
     import torch
 
-    if config.backend != "gsplat":
-        return torch.device("cpu")
+    return gsplat_device("trains") if config.backend == "gsplat" else torch.device("cpu")
+
+
+def gsplat_device(doing: str) -> torch.device:
+    """The CUDA device the gsplat backend ``doing`` ("trains", "renders") its work on; a ValueError
+    where torch sees none."""
+    import torch
+
     if not torch.cuda.is_available():
-        raise ValueError("backend gsplat trains on a CUDA device, and torch sees none here "
+        raise ValueError(f"backend gsplat {doing} on a CUDA device, and torch sees none here "
                          "(give backend native or auto for the CPU kernel)")
     return torch.device("cuda")
 

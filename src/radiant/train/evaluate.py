@@ -19,6 +19,7 @@ from torch import Tensor
 from radiant.data import Camera
 from radiant.errors import raise_lost_interrupt
 from radiant.gaussians import GaussianModel
+from radiant.train.config import gsplat_device
 
 RENDER_BATCH = 4
 """Cameras rasterised together (same image size); bounds memory for big models and images."""
@@ -59,10 +60,7 @@ def iter_renders(
         for cam in cameras:
             yield cam, _background(background).expand(cam.height, cam.width, 3).clone()
         return
-    if backend == "gsplat" and not torch.cuda.is_available():
-        raise ValueError("backend gsplat renders on a CUDA device, and torch sees none here "
-                         "(give backend native or auto for the CPU kernel)")
-    device = torch.device("cuda") if backend == "gsplat" else model.means.device
+    device = gsplat_device("renders") if backend == "gsplat" else model.means.device
     model = model.to(device)
     bg = _background(background).to(device)
     means, quats = model.means, model.quats
