@@ -54,9 +54,11 @@ def test_plan_properties(case, planner: str) -> None:  # type: ignore[no-untyped
     assert_tiling(plan.regions, plan.bounds)
     assert_labels_cover(plan.regions, region_of, xy, plan.bounds)
     if planner == "radiant":
-        # never slower than the Voronoi start, and `converged` is said of the plan returned
+        # never slower than the Voronoi start, and a plan said converged is balanced (ARP measures over
+        # the edges its idle rule leaves out, final_imbalance over those given cameras: one camera on
+        # two equal edges is balanced by the second and not by the first, so only this way round holds)
         assert plan.edge_times.max() <= plan.start_times.max() * (1 + 1e-12)
-        assert plan.converged == (plan.final_imbalance <= system.arp.threshold)
+        assert not plan.converged or plan.final_imbalance <= system.arp.threshold
         again = make_plan(xy, system, planner, max_iterations=60)
         assert again.imbalance == plan.imbalance
         for a, b in zip(plan.edges, again.edges, strict=True):
